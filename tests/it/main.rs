@@ -1,0 +1,3 @@
+//! The one integration-test binary of the workspace (one link step, as in ripgrep).
+
+mod ci_contract;
