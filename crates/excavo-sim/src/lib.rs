@@ -6,3 +6,25 @@
 //!
 //! **Never depends on** another excavo crate: learning, planning and hardware code build on it,
 //! never the other way round.
+//!
+//! **Entry points:**
+//! - [`hydraulic`]: the Menzi Muck M545 arm of egli-m545 — kinematics ([`hydraulic::ArmKinematics`]),
+//!   a ground-truth pilot-valve hydraulic model stepped at 100 Hz ([`hydraulic::M545`]), machine
+//!   variation ([`hydraulic::M545Config::sample_variant`]) and the paper's data-collection
+//!   excitation ([`hydraulic::collect`]) recorded to MCAP ([`hydraulic::write_log`]).
+//! - [`mcap_log`]: JSON-over-MCAP logs (Foxglove opens them) written atomically, and a reader that
+//!   keeps what came before any damage.
+//! - [`ChaCha8Rng`] and [`rng_from_seed`]: the one seeded generator every simulator draws from.
+
+pub mod error;
+pub mod hydraulic;
+pub mod mcap_log;
+
+pub use error::{Error, Result};
+pub use rand::rngs::ChaCha8Rng;
+
+/// The seeded generator of excavo: the same seed gives the same stream on every platform.
+pub fn rng_from_seed(seed: u64) -> ChaCha8Rng {
+    use rand::SeedableRng;
+    ChaCha8Rng::seed_from_u64(seed)
+}
