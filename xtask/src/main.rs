@@ -1,10 +1,12 @@
 //! `cargo xtask`: excavo's thin orchestrator.
 //!
 //! It parses arguments, calls library functions and shows results; no algorithm lives here. Today it
-//! provides `tidy` (the repository's own lint); `collect`, `train`, `eval`, `bench` and
-//! `reproduce-paper` arrive with the issues that build their stages.
+//! provides `tidy` (the repository's own lint) and `collect` (egli-m545 so far); `train`,
+//! `eval`, `bench` and `reproduce-paper` arrive with the issues that build their stages.
 
+mod collect;
 mod layering;
+mod run_dir;
 mod tidy;
 
 use std::path::{Path, PathBuf};
@@ -29,13 +31,53 @@ enum Command {
         #[arg(long)]
         no_clippy: bool,
     },
+    /// Record a paper's dataset from its simulator into `runs/<paper>-<profile>-<timestamp>/`.
+    Collect {
+        /// The paper whose data to collect.
+        #[arg(long, value_enum)]
+        paper: Paper,
+        /// `smoke` (seconds), `quick` (minutes) or `full` (the paper's scale).
+        #[arg(long, default_value = "quick")]
+        profile: String,
+        /// Override the profile's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// A TOML config replacing the built-in profile (unknown keys are errors).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Where run folders go.
+        #[arg(long, default_value = "runs")]
+        runs: PathBuf,
+    },
+}
+
+/// The three reproduced papers.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Paper {
+    /// Zhu et al.: fragmented rocks, Franka + bucket.
+    ZhuRocks,
+    /// Egli & Hutter: the M545 hydraulic excavator.
+    EgliM545,
+    /// Cloud et al.: RASSOR lunar excavation.
+    CloudRassor,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
     let result = match cli.command {
         Command::Tidy { no_clippy } => {
             tidy::run(&project_root(), tidy::Options { clippy: !no_clippy })
+        }
+        Command::Collect { paper, profile, seed, config, runs } => {
+            run_collect(paper, &profile, seed, config.as_deref(), &runs)
         }
     };
     match result {
@@ -44,6 +86,29 @@ fn main() -> ExitCode {
             eprintln!("error: {err:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+fn run_collect(
+    paper: Paper,
+    profile: &str,
+    seed: Option<u64>,
+    config: Option<&Path>,
+    runs: &Path,
+) -> anyhow::Result<()> {
+    match paper {
+        Paper::EgliM545 => {
+            let mut config = collect::load_config(config, profile)?;
+            if let Some(seed) = seed {
+                config.seed = seed;
+            }
+            let report = collect::egli_m545(runs, profile, config)?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            Ok(())
+        }
+        Paper::ZhuRocks | Paper::CloudRassor => anyhow::bail!(
+            "collection for {paper:?} arrives with its simulator (excavo-sim `rocks` / `regolith` issues)"
+        ),
     }
 }
 

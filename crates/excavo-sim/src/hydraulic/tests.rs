@@ -375,3 +375,28 @@ fn logs_round_trip_and_damage_is_an_error_that_keeps_the_good_part() {
     }
     assert!(errors > 0);
 }
+
+#[test]
+fn the_papers_circle_start_is_reachable_without_violations() {
+    // Fig. 8: a circle starting at x = 4.75 m, z = 0.69 m relative to the cabin.
+    let kin = ArmKinematics::new(M545Config::default().geometry);
+    let g = kin.geometry().clone();
+    let grid = |j: usize, i: usize, n: usize| {
+        g.joint_min[j] + (g.joint_max[j] - g.joint_min[j]) * i as f64 / (n - 1) as f64
+    };
+    let mut best = f64::INFINITY;
+    for a in 0..25 {
+        for b in 0..25 {
+            for c in 0..8 {
+                for d in 0..12 {
+                    let q = [grid(0, a, 25), grid(1, b, 25), grid(2, c, 8), grid(3, d, 12)];
+                    if kin.violation(&q).is_none() {
+                        let p = kin.shovel_position(&q);
+                        best = best.min(((p[0] - 4.75).powi(2) + (p[1] - 0.69).powi(2)).sqrt());
+                    }
+                }
+            }
+        }
+    }
+    assert!(best < 0.1, "closest allowed configuration is {best} m away");
+}
