@@ -1,12 +1,14 @@
 //! Speed of the M545 ground-truth model: steps per second, all four joints moving.
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use excavo_sim::hydraulic::{M545, M545Config, OperatingConditions, modulated_sine};
 
 fn bench_step(c: &mut Criterion) {
     let mut machine = M545::new(M545Config::default(), OperatingConditions::default()).unwrap();
     let mut k = 0u64;
-    c.bench_function("m545_step_4_joints", |b| {
+    let mut group = c.benchmark_group("m545");
+    group.throughput(Throughput::Elements(1));
+    group.bench_function("step_4_joints", |b| {
         b.iter(|| {
             let t = k as f64 * 0.01;
             k += 1;
@@ -14,6 +16,7 @@ fn bench_step(c: &mut Criterion) {
             std::hint::black_box(machine.step(u))
         })
     });
+    group.finish();
 }
 
 criterion_group!(benches, bench_step);
