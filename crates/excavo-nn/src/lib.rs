@@ -1,13 +1,43 @@
 //! excavo-nn: the neural-network core that every learned part of excavo runs on.
 //!
-//! It will hold dense f32 tensors on faer with reverse-mode gradients, the layers the three papers
-//! use (Linear, BatchNorm1d, activations, a small Conv2d image encoder, GRU, additive attention),
-//! the models built from them (zhu-rocks' multimodal seq2seq dynamics and its feed-forward
-//! baseline, plain MLPs for actuator models, policies, values and Q-functions), losses, Adam/SGD,
-//! a batched no-tape inference path for planning, and safetensors weights with PyTorch's names.
+//! Dense row-major f32 [`Tensor`]s with matrix products on faer ([`set_num_threads`]), layers
+//! with hand-derived backward passes that are checked against finite differences and PyTorch
+//! ([`layers`]: Linear, BatchNorm1d, activations, Conv2d image encoder, GRU cell, additive
+//! attention, MLP), the papers' models ([`models`]: zhu-rocks' multimodal `Seq2SeqDynamics` and
+//! `FeedForwardDynamics`), losses ([`loss`]), optimisers ([`optim`]: Adam and SGD with PyTorch's
+//! arithmetic, gradient clipping, step decay), a training loop with checkpoint/resume
+//! ([`train`]), and safetensors weights with PyTorch's `state_dict` names ([`io`]).
 //!
-//! **Never depends on** another excavo crate, and knows nothing about excavation: its vocabulary is
-//! tensors, layers and optimisers.
+//! **Never depends on** another excavo crate, and knows nothing about excavation: its vocabulary
+//! is tensors, layers and optimisers.
 //!
-//! **Entry points:** none yet. The tensor, layer and model API arrives with the excavo-nn issue
-//! ("the neural-network core"); until then the crate exports nothing, by design.
+//! Conventions: the first dimension is the batch; parameters carry their gradient ([`Param`]);
+//! `forward_train` returns a cache that `backward` consumes and accumulates gradients from;
+//! `forward`/`forward_eval` need no cache (inference).
+
+pub mod error;
+pub mod init;
+pub mod io;
+pub mod layers;
+pub mod loss;
+pub mod models;
+pub mod module;
+mod ops;
+pub mod optim;
+pub mod tensor;
+pub mod train;
+
+#[cfg(test)]
+mod gradcheck;
+
+pub use error::{Error, Result};
+pub use module::{BufferMut, Module, Param};
+pub use ops::{num_threads, set_num_threads};
+pub use rand::rngs::ChaCha8Rng;
+pub use tensor::Tensor;
+
+/// The seeded generator of excavo (same as `excavo_sim::rng_from_seed`).
+pub fn rng_from_seed(seed: u64) -> ChaCha8Rng {
+    use rand::SeedableRng;
+    ChaCha8Rng::seed_from_u64(seed)
+}

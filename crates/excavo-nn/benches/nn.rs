@@ -1,0 +1,2 @@
+//! Benchmarks of excavo-nn (filled in below).
+fn main() {}

@@ -1,0 +1,394 @@
+//! Finite-difference checks of every backward pass (test only).
+//!
+//! The loss is `L = sum_i w_i y_i` with fixed random `w` (accumulated in f64), so `dL/dy = w`.
+//! Parameters and inputs are perturbed by `h = 2e-3` (central differences) in f32. Justification
+//! of the tolerance: the truncation error is O(h^2 |f'''|) ~ 1e-5 relative for these smooth
+//! compositions, and f32 rounding of L (~1e-7 |L| per evaluation) divided by 2h gives an absolute
+//! noise of about 1e-4 |L| / (|grad| scale); we accept an entry when
+//! `|fd - an| <= 0.05 max(|fd|, |an|) + 5e-3 (1 + max |grad|)`. LeakyReLU and max-pooling have
+//! kinks, and a perturbation that crosses one gives a meaningless difference. Such entries are
+//! detected by differencing with `h` and `h/2` as well: where the two disagree the loss is not
+//! smooth at that point, and the entry is skipped. At least half of the sampled entries of each
+//! tensor must be smooth, and 95 % of the smooth ones must match (a wrong formula fails nearly all
+//! of them).
+
+use rand::RngExt;
+
+use crate::layers::*;
+use crate::models::*;
+use crate::module::Module;
+use crate::{ChaCha8Rng, Tensor, rng_from_seed};
+
+const H: f32 = 2e-3;
+
+fn random_tensor(shape: &[usize], rng: &mut ChaCha8Rng) -> Tensor {
+    let n = shape.iter().product();
+    Tensor::from_vec(shape, (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect()).unwrap()
+}
+
+fn weighted_sum(y: &Tensor, w: &[f32]) -> f64 {
+    y.data().iter().zip(w).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum()
+}
+
+fn accept(fd: f64, an: f64, scale: f64) -> bool {
+    (fd - an).abs() <= 0.05 * fd.abs().max(an.abs()) + 5e-3 * (1.0 + scale)
+}
+
+/// Checks every parameter of `model`: `loss` evaluates L, `grad` zeroes and accumulates dL/dθ.
+fn check_params<M: Module>(
+    model: &mut M,
+    loss: &dyn Fn(&mut M) -> f64,
+    grad: &dyn Fn(&mut M),
+    samples: usize,
+) {
+    grad(model);
+    let mut analytic: Vec<(String, Vec<f32>)> = Vec::new();
+    model
+        .visit_params("", &mut |name, p| analytic.push((name.to_string(), p.grad.data().to_vec())));
+    let mut rng = rng_from_seed(99);
+    for (pi, (name, an)) in analytic.iter().enumerate() {
+        let scale = an.iter().fold(0.0f32, |m, g| m.max(g.abs())) as f64;
+        let picks: Vec<usize> =
+            (0..samples.min(an.len())).map(|_| rng.random_range(0..an.len())).collect();
+        let (mut ok, mut smooth) = (0, 0);
+        for &i in &picks {
+            let mut set = |m: &mut M, delta: f32| {
+                let mut k = 0;
+                m.visit_params("", &mut |_, p| {
+                    if k == pi {
+                        p.value.data_mut()[i] += delta;
+                    }
+                    k += 1;
+                });
+            };
+            let mut central = |m: &mut M, h: f32| {
+                set(m, h);
+                let plus = loss(m);
+                set(m, -2.0 * h);
+                let minus = loss(m);
+                set(m, h);
+                (plus - minus) / (2.0 * f64::from(h))
+            };
+            let fd = central(model, H);
+            let fd_half = central(model, H / 2.0);
+            if !accept(fd_half, fd, scale) {
+                continue;
+            }
+            smooth += 1;
+            if accept(fd, f64::from(an[i]), scale) {
+                ok += 1;
+            } else {
+                eprintln!("{name}[{i}]: fd {fd:.6} vs analytic {:.6}", an[i]);
+            }
+        }
+        assert!(
+            smooth * 2 >= picks.len(),
+            "{name}: only {smooth}/{} sampled entries are smooth",
+            picks.len()
+        );
+        assert!(
+            ok * 20 >= smooth * 19,
+            "{name}: only {ok}/{smooth} smooth entries match finite differences"
+        );
+    }
+}
+
+/// Checks an input gradient: `loss(x)` evaluates L, `an` is the analytic dL/dx.
+fn check_input(x: &Tensor, an: &Tensor, loss: &dyn Fn(&Tensor) -> f64, samples: usize) {
+    let mut rng = rng_from_seed(98);
+    let scale = an.data().iter().fold(0.0f32, |m, g| m.max(g.abs())) as f64;
+    let mut ok = 0;
+    for _ in 0..samples {
+        let i = rng.random_range(0..x.numel());
+        let mut xp = x.clone();
+        xp.data_mut()[i] += H;
+        let mut xm = x.clone();
+        xm.data_mut()[i] -= H;
+        let fd = (loss(&xp) - loss(&xm)) / (2.0 * f64::from(H));
+        if accept(fd, f64::from(an.data()[i]), scale) {
+            ok += 1;
+        } else {
+            eprintln!("input[{i}]: fd {fd:.6} vs analytic {:.6}", an.data()[i]);
+        }
+    }
+    assert!(ok * 20 >= samples * 19, "input: only {ok}/{samples} entries match finite differences");
+}
+
+#[test]
+fn linear() {
+    let mut rng = rng_from_seed(1);
+    let mut layer = LinearConfig::new(5, 3).init(&mut rng);
+    let x = random_tensor(&[4, 5], &mut rng);
+    let w: Vec<f32> = random_tensor(&[12], &mut rng).into_vec();
+    let loss = |m: &mut Linear| weighted_sum(&m.forward(&x).unwrap(), &w);
+    let grad = |m: &mut Linear| {
+        m.zero_grad();
+        m.backward(&x, &Tensor::from_vec(&[4, 3], w.clone()).unwrap());
+    };
+    check_params(&mut layer, &loss, &grad, 15);
+    let dx = layer.backward(&x, &Tensor::from_vec(&[4, 3], w.clone()).unwrap());
+    check_input(&x, &dx, &|x| weighted_sum(&layer.forward(x).unwrap(), &w), 20);
+}
+
+#[test]
+fn activations() {
+    let mut rng = rng_from_seed(2);
+    for act in [
+        Activation::Relu,
+        Activation::LEAKY_RELU,
+        Activation::Tanh,
+        Activation::Sigmoid,
+        Activation::Identity,
+    ] {
+        // Inputs kept at least 0.05 away from the kink at 0.
+        let x = Tensor::from_vec(
+            &[30],
+            (0..30)
+                .map(|_| {
+                    let v: f32 = rng.random_range(0.05..1.5);
+                    if rng.random_bool(0.5) { v } else { -v }
+                })
+                .collect(),
+        )
+        .unwrap();
+        let w = random_tensor(&[30], &mut rng).into_vec();
+        let f = |x: &Tensor| {
+            let mut y = x.clone();
+            act.forward(y.data_mut());
+            weighted_sum(&y, &w)
+        };
+        let mut y = x.clone();
+        act.forward(y.data_mut());
+        let mut d = Tensor::from_vec(&[30], w.clone()).unwrap();
+        act.backward(y.data(), d.data_mut());
+        check_input(&x, &d, &f, 30);
+    }
+}
+
+#[test]
+fn batch_norm_training_mode() {
+    let mut rng = rng_from_seed(3);
+    let mut bn = BatchNormConfig::new(4).init();
+    // Non-trivial affine parameters.
+    bn.weight.value = random_tensor(&[4], &mut rng);
+    bn.bias.value = random_tensor(&[4], &mut rng);
+    let x = random_tensor(&[6, 4], &mut rng);
+    let w = random_tensor(&[24], &mut rng).into_vec();
+    let loss = |m: &mut BatchNorm1d| weighted_sum(&m.forward_train(&x).unwrap().0, &w);
+    let grad = |m: &mut BatchNorm1d| {
+        m.zero_grad();
+        let (_, c) = m.forward_train(&x).unwrap();
+        m.backward(&c, &Tensor::from_vec(&[6, 4], w.clone()).unwrap());
+    };
+    check_params(&mut bn, &loss, &grad, 4);
+    let (_, c) = bn.forward_train(&x).unwrap();
+    let dx = bn.backward(&c, &Tensor::from_vec(&[6, 4], w.clone()).unwrap());
+    let mut probe = bn.clone();
+    check_input(&x, &dx, &|x| weighted_sum(&probe.clone().forward_train(x).unwrap().0, &w), 24);
+    let _ = &mut probe;
+}
+
+#[test]
+fn gru_cell() {
+    let mut rng = rng_from_seed(4);
+    let mut cell = GruCellConfig { input: 3, hidden: 4 }.init(&mut rng);
+    let x = random_tensor(&[2, 3], &mut rng);
+    let h = random_tensor(&[2, 4], &mut rng);
+    let w = random_tensor(&[8], &mut rng).into_vec();
+    let dy = Tensor::from_vec(&[2, 4], w.clone()).unwrap();
+    let loss = |m: &mut GruCell| weighted_sum(&m.forward(&x, &h).unwrap(), &w);
+    let grad = |m: &mut GruCell| {
+        m.zero_grad();
+        let (_, c) = m.forward_train(&x, &h).unwrap();
+        m.backward(&c, &dy);
+    };
+    check_params(&mut cell, &loss, &grad, 20);
+    let (_, c) = cell.forward_train(&x, &h).unwrap();
+    let (dx, dh) = cell.backward(&c, &dy);
+    check_input(&x, &dx, &|x| weighted_sum(&cell.forward(x, &h).unwrap(), &w), 6);
+    check_input(&h, &dh, &|h| weighted_sum(&cell.forward(&x, h).unwrap(), &w), 8);
+}
+
+#[test]
+fn additive_attention() {
+    let mut rng = rng_from_seed(5);
+    let mut att = AdditiveAttentionConfig { enc_dim: 4, query_dim: 3, attn_dim: 5 }.init(&mut rng);
+    let enc = random_tensor(&[2, 3, 4], &mut rng);
+    let q = random_tensor(&[2, 3], &mut rng);
+    let w = random_tensor(&[8], &mut rng).into_vec();
+    let dctx = Tensor::from_vec(&[2, 4], w.clone()).unwrap();
+    let loss = |m: &mut AdditiveAttention| weighted_sum(&m.forward(&enc, &q).unwrap().0, &w);
+    let grad = |m: &mut AdditiveAttention| {
+        m.zero_grad();
+        let (_, c) = m.forward_train(&enc, &q).unwrap();
+        m.backward(&c, &dctx);
+    };
+    check_params(&mut att, &loss, &grad, 15);
+    let (_, c) = att.forward_train(&enc, &q).unwrap();
+    let (de, dq) = att.backward(&c, &dctx);
+    check_input(&enc, &de, &|e| weighted_sum(&att.forward(e, &q).unwrap().0, &w), 24);
+    check_input(&q, &dq, &|q| weighted_sum(&att.forward(&enc, q).unwrap().0, &w), 6);
+}
+
+#[test]
+fn conv2d_and_image_encoder() {
+    let mut rng = rng_from_seed(6);
+    let mut conv =
+        Conv2dConfig { in_channels: 2, out_channels: 3, kernel: 3, stride: 2, padding: 1 }
+            .init(&mut rng);
+    let x = random_tensor(&[2, 2, 7, 7], &mut rng);
+    let y = conv.forward(&x).unwrap();
+    let w = random_tensor(&[y.numel()], &mut rng).into_vec();
+    let dy = Tensor::from_vec(y.shape(), w.clone()).unwrap();
+    let loss = |m: &mut Conv2d| weighted_sum(&m.forward(&x).unwrap(), &w);
+    let grad = |m: &mut Conv2d| {
+        m.zero_grad();
+        m.backward(&x, &dy);
+    };
+    check_params(&mut conv, &loss, &grad, 20);
+    let dx = conv.backward(&x, &dy);
+    check_input(&x, &dx, &|x| weighted_sum(&conv.forward(x).unwrap(), &w), 30);
+
+    let cfg = ImageEncoderConfig {
+        image_size: 16,
+        in_channels: 3,
+        convs: vec![
+            Conv2dConfig { in_channels: 3, out_channels: 4, kernel: 5, stride: 2, padding: 2 },
+            Conv2dConfig { in_channels: 4, out_channels: 4, kernel: 3, stride: 1, padding: 1 },
+        ],
+        feature_dim: 5,
+    };
+    let mut enc = cfg.init(&mut rng).unwrap();
+    let img = random_tensor(&[3, 3, 16, 16], &mut rng);
+    let w = random_tensor(&[15], &mut rng).into_vec();
+    let dy = Tensor::from_vec(&[3, 5], w.clone()).unwrap();
+    let loss = |m: &mut ImageEncoder| weighted_sum(&m.forward_train(&img).unwrap().0, &w);
+    let grad = |m: &mut ImageEncoder| {
+        m.zero_grad();
+        let (_, c) = m.forward_train(&img).unwrap();
+        m.backward(&c, &dy);
+    };
+    check_params(&mut enc, &loss, &grad, 20);
+}
+
+#[test]
+fn mlp_with_batch_norm() {
+    let mut rng = rng_from_seed(7);
+    let cfg = MlpConfig {
+        d_in: 4,
+        hidden: vec![6, 5],
+        d_out: 3,
+        activation: Activation::Tanh,
+        batch_norm: true,
+    };
+    let mut mlp = cfg.init(&mut rng).unwrap();
+    let x = random_tensor(&[8, 4], &mut rng);
+    let w = random_tensor(&[24], &mut rng).into_vec();
+    let dy = Tensor::from_vec(&[8, 3], w.clone()).unwrap();
+    let loss = |m: &mut Mlp| weighted_sum(&m.forward_train(&x).unwrap().0, &w);
+    let grad = |m: &mut Mlp| {
+        m.zero_grad();
+        let (_, c) = m.forward_train(&x).unwrap();
+        m.backward(&c, &dy);
+    };
+    check_params(&mut mlp, &loss, &grad, 15);
+}
+
+/// A tiny multimodal batch: `b` windows, history `l`, horizon `k`, 8x8 images.
+pub(crate) fn tiny_batch(
+    b: usize,
+    l: usize,
+    k: usize,
+    images: bool,
+    rng: &mut ChaCha8Rng,
+) -> DynamicsBatch {
+    DynamicsBatch {
+        batch: b,
+        frames: Frames {
+            images: images.then(|| random_tensor(&[b * l, 3, 8, 8], rng)),
+            poses: random_tensor(&[b * l, POSE_DIM], rng),
+            wrenches: random_tensor(&[b * l, WRENCH_DIM], rng),
+        },
+        actions: (0..b * k).map(|_| rng.random_range(0..N_ACTIONS)).collect(),
+    }
+}
+
+pub(crate) fn tiny_frame(images: bool) -> FrameEncoderConfig {
+    FrameEncoderConfig {
+        image: images.then(|| ImageEncoderConfig {
+            image_size: 8,
+            in_channels: 3,
+            convs: vec![Conv2dConfig {
+                in_channels: 3,
+                out_channels: 2,
+                kernel: 3,
+                stride: 1,
+                padding: 1,
+            }],
+            feature_dim: 3,
+        }),
+        pose_feature: Some(3),
+        wrench_feature: Some(2),
+        latent: 4,
+    }
+}
+
+#[test]
+fn seq2seq_dynamics() {
+    let mut rng = rng_from_seed(8);
+    let cfg = Seq2SeqConfig {
+        history: 3,
+        horizon: 2,
+        frame: tiny_frame(true),
+        hidden: 5,
+        action_feature: 3,
+        attn_dim: 4,
+        head_hidden: 4,
+    };
+    let mut model = cfg.init(&mut rng).unwrap();
+    let batch = tiny_batch(4, 3, 2, true, &mut rng);
+    let w = random_tensor(&[4 * 2 * STATE_DIM], &mut rng).into_vec();
+    let dy = Tensor::from_vec(&[8, STATE_DIM], w.clone()).unwrap();
+    let loss = |m: &mut Seq2SeqDynamics| weighted_sum(&m.forward_train(&batch).unwrap().0, &w);
+    let grad = |m: &mut Seq2SeqDynamics| {
+        m.zero_grad();
+        let (_, c) = m.forward_train(&batch).unwrap();
+        m.backward(&c, &dy).unwrap();
+    };
+    check_params(&mut model, &loss, &grad, 12);
+}
+
+#[test]
+fn feed_forward_dynamics() {
+    let mut rng = rng_from_seed(9);
+    let cfg = FeedForwardConfig {
+        history: 2,
+        horizon: 2,
+        frame: tiny_frame(false),
+        action_feature: 3,
+        width_unit: 8,
+    };
+    let mut model = cfg.init(&mut rng).unwrap();
+    let batch = tiny_batch(5, 2, 2, false, &mut rng);
+    let w = random_tensor(&[5 * 2 * STATE_DIM], &mut rng).into_vec();
+    let dy = Tensor::from_vec(&[10, STATE_DIM], w.clone()).unwrap();
+    let loss = |m: &mut FeedForwardDynamics| weighted_sum(&m.forward_train(&batch).unwrap().0, &w);
+    let grad = |m: &mut FeedForwardDynamics| {
+        m.zero_grad();
+        let (_, c) = m.forward_train(&batch).unwrap();
+        m.backward(&c, &dy).unwrap();
+    };
+    check_params(&mut model, &loss, &grad, 30);
+}
+
+#[test]
+fn losses() {
+    let mut rng = rng_from_seed(10);
+    let p = random_tensor(&[4, 3], &mut rng);
+    let t = random_tensor(&[4, 3], &mut rng);
+    let weights = [10.0, 1.0, 2.0];
+    let (_, g) = crate::loss::weighted_mse(&p, &t, &weights).unwrap();
+    check_input(&p, &g, &|p| f64::from(crate::loss::weighted_mse(p, &t, &weights).unwrap().0), 12);
+    let (_, g) = crate::loss::huber(&p, &t, 0.5).unwrap();
+    check_input(&p, &g, &|p| f64::from(crate::loss::huber(p, &t, 0.5).unwrap().0), 12);
+}

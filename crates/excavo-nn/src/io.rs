@@ -1,0 +1,159 @@
+//! Weights in safetensors with PyTorch's `state_dict` names, so they move both ways.
+//!
+//! Loading is strict, like `load_state_dict(strict=True)`: every tensor the model has must be
+//! present with its exact shape and dtype, and the file may hold nothing else. Writes are atomic.
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+
+use crate::module::{BufferMut, Module};
+use crate::{Error, Result};
+
+/// Every parameter and buffer of `model` as `(name, dtype, shape, little-endian bytes)`.
+pub fn state_dict(model: &mut dyn Module) -> Vec<(String, Dtype, Vec<usize>, Vec<u8>)> {
+    let mut out = Vec::new();
+    model.visit_params("", &mut |name, p| {
+        let bytes = p.value.data().iter().flat_map(|x| x.to_le_bytes()).collect();
+        out.push((name.to_string(), Dtype::F32, p.value.shape().to_vec(), bytes));
+    });
+    model.visit_buffers("", &mut |name, b| match b {
+        BufferMut::F32(t) => {
+            let bytes = t.data().iter().flat_map(|x| x.to_le_bytes()).collect();
+            out.push((name.to_string(), Dtype::F32, t.shape().to_vec(), bytes));
+        }
+        BufferMut::I64(v) => {
+            out.push((name.to_string(), Dtype::I64, vec![], v.to_le_bytes().to_vec()))
+        }
+    });
+    out
+}
+
+/// Serialises `model` (and string `metadata`) to safetensors bytes.
+pub fn to_bytes(
+    model: &mut dyn Module,
+    metadata: &BTreeMap<String, String>,
+    extra: &[(String, Vec<usize>, Vec<f32>)],
+) -> Result<Vec<u8>> {
+    let mut tensors = state_dict(model);
+    for (name, shape, data) in extra {
+        tensors.push((
+            name.clone(),
+            Dtype::F32,
+            shape.clone(),
+            data.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        ));
+    }
+    let mut views = Vec::with_capacity(tensors.len());
+    for (name, dtype, shape, bytes) in &tensors {
+        let view = TensorView::new(*dtype, shape.clone(), bytes)
+            .map_err(|source| Error::SafeTensors { path: name.into(), source })?;
+        views.push((name.clone(), view));
+    }
+    let meta: HashMap<String, String> = metadata.clone().into_iter().collect();
+    safetensors::serialize(views, if meta.is_empty() { None } else { Some(meta) })
+        .map_err(|source| Error::SafeTensors { path: "<memory>".into(), source })
+}
+
+/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let file_name = path.file_name().and_then(|n| n.to_str()).unwrap_or("weights");
+    let tmp = path.with_file_name(format!(".{file_name}.tmp"));
+    std::fs::write(&tmp, bytes).map_err(|source| Error::Io { path: tmp.clone(), source })?;
+    std::fs::rename(&tmp, path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
+}
+
+/// Saves `model` to `path` (safetensors, PyTorch names), atomically.
+pub fn save(
+    model: &mut dyn Module,
+    path: &Path,
+    metadata: &BTreeMap<String, String>,
+) -> Result<()> {
+    let bytes = to_bytes(model, metadata, &[])?;
+    write_atomic(path, &bytes)
+}
+
+/// Loads `path` into `model` strictly; returns the file's metadata.
+pub fn load(model: &mut dyn Module, path: &Path) -> Result<BTreeMap<String, String>> {
+    let bytes =
+        std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+    let st = SafeTensors::deserialize(&bytes)
+        .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
+    load_from(model, &st, &[])?;
+    let (_, meta) = SafeTensors::read_metadata(&bytes)
+        .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
+    Ok(meta.metadata().clone().unwrap_or_default().into_iter().collect())
+}
+
+/// Loads the model's tensors from a parsed file; names in `ignore` may also be present.
+pub fn load_from(model: &mut dyn Module, st: &SafeTensors<'_>, ignore: &[&str]) -> Result<()> {
+    let mut known = Vec::new();
+    let mut result = Ok(());
+    model.visit_params("", &mut |name, p| {
+        known.push(name.to_string());
+        if result.is_ok() {
+            result = read_f32(st, name, p.value.shape())
+                .map(|data| p.value.data_mut().copy_from_slice(&data));
+        }
+    });
+    model.visit_buffers("", &mut |name, b| {
+        known.push(name.to_string());
+        if result.is_err() {
+            return;
+        }
+        result = match b {
+            BufferMut::F32(t) => {
+                read_f32(st, name, t.shape()).map(|data| t.data_mut().copy_from_slice(&data))
+            }
+            BufferMut::I64(v) => read_i64(st, name).map(|x| *v = x),
+        };
+    });
+    result?;
+    for name in st.names() {
+        if !known.iter().any(|k| k == name) && !ignore.iter().any(|i| name.starts_with(i)) {
+            return Err(Error::UnexpectedTensor { name: name.to_string() });
+        }
+    }
+    Ok(())
+}
+
+fn read_f32(st: &SafeTensors<'_>, name: &str, shape: &[usize]) -> Result<Vec<f32>> {
+    let view = st.tensor(name).map_err(|_| Error::MissingTensor { name: name.to_string() })?;
+    if view.dtype() != Dtype::F32 || view.shape() != shape {
+        return Err(Error::TensorMismatch {
+            name: name.to_string(),
+            expected: format!("F32 {shape:?}"),
+            found: format!("{:?} {:?}", view.dtype(), view.shape()),
+        });
+    }
+    Ok(view
+        .data()
+        .chunks_exact(4)
+        .map(|c| <[u8; 4]>::try_from(c).map(f32::from_le_bytes).unwrap_or(f32::NAN))
+        .collect())
+}
+
+fn read_i64(st: &SafeTensors<'_>, name: &str) -> Result<i64> {
+    let view = st.tensor(name).map_err(|_| Error::MissingTensor { name: name.to_string() })?;
+    let data = view.data();
+    match (view.dtype(), <[u8; 8]>::try_from(data)) {
+        (Dtype::I64, Ok(bytes)) if view.shape().iter().product::<usize>() == 1 => {
+            Ok(i64::from_le_bytes(bytes))
+        }
+        _ => Err(Error::TensorMismatch {
+            name: name.to_string(),
+            expected: "I64 scalar".into(),
+            found: format!("{:?} {:?}", view.dtype(), view.shape()),
+        }),
+    }
+}
+
+/// Reads an f32 tensor of any shape by name (fixtures, checkpoints' extra state).
+pub fn read_tensor(st: &SafeTensors<'_>, name: &str) -> Result<crate::Tensor> {
+    let view = st.tensor(name).map_err(|_| Error::MissingTensor { name: name.to_string() })?;
+    let shape = view.shape().to_vec();
+    let data = read_f32(st, name, &shape)?;
+    crate::Tensor::from_vec(&shape, data)
+}

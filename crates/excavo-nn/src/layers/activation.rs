@@ -1,0 +1,64 @@
+//! Element-wise activations: forward in place, backward from the outputs.
+
+use serde::{Deserialize, Serialize};
+
+/// An element-wise activation. Backward passes use the activation's *output*, which determines
+/// the derivative for all of these (for ReLU-like ones because the slope is positive).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Activation {
+    /// `max(0, x)`.
+    Relu,
+    /// `x` for x > 0, `slope * x` otherwise (PyTorch's default slope 0.01).
+    LeakyRelu(f32),
+    /// `tanh(x)`.
+    Tanh,
+    /// `1 / (1 + exp(-x))`.
+    Sigmoid,
+    /// `x`.
+    Identity,
+}
+
+impl Activation {
+    /// Leaky ReLU with PyTorch's default slope 0.01.
+    pub const LEAKY_RELU: Activation = Activation::LeakyRelu(0.01);
+
+    /// Applies the activation in place.
+    pub fn forward(self, x: &mut [f32]) {
+        match self {
+            Self::Relu => x.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Self::LeakyRelu(slope) => x.iter_mut().for_each(|v| {
+                if *v < 0.0 {
+                    *v *= slope
+                }
+            }),
+            Self::Tanh => x.iter_mut().for_each(|v| *v = v.tanh()),
+            Self::Sigmoid => x.iter_mut().for_each(|v| *v = sigmoid(*v)),
+            Self::Identity => {}
+        }
+    }
+
+    /// Turns `dy` (gradient w.r.t. the output `y`) into the gradient w.r.t. the input, in place.
+    pub fn backward(self, y: &[f32], dy: &mut [f32]) {
+        match self {
+            Self::Relu => dy.iter_mut().zip(y).for_each(|(d, y)| {
+                if *y <= 0.0 {
+                    *d = 0.0
+                }
+            }),
+            Self::LeakyRelu(slope) => dy.iter_mut().zip(y).for_each(|(d, y)| {
+                if *y < 0.0 {
+                    *d *= slope
+                }
+            }),
+            Self::Tanh => dy.iter_mut().zip(y).for_each(|(d, y)| *d *= 1.0 - y * y),
+            Self::Sigmoid => dy.iter_mut().zip(y).for_each(|(d, y)| *d *= y * (1.0 - y)),
+            Self::Identity => {}
+        }
+    }
+}
+
+/// The logistic function.
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}

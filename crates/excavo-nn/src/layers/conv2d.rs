@@ -1,0 +1,411 @@
+//! 2-D convolution (im2col + matrix product), 2x2 max pooling, and the small CNN that encodes a
+//! camera image into a feature vector (zhu-rocks' visual encoder, small enough to train on 2
+//! cores instead of the paper's ResNet50).
+//!
+//! Images are `[B, C, H, W]` row-major, as PyTorch's NCHW.
+
+use serde::{Deserialize, Serialize};
+
+use super::activation::Activation;
+use super::dense::{Dense, DenseCache, DenseConfig};
+use crate::module::{BufferMut, Module, Param, join};
+use crate::ops::gemm;
+use crate::{ChaCha8Rng, Error, Result, Tensor, init};
+
+/// A convolution's sizes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Conv2dConfig {
+    /// Input channels.
+    pub in_channels: usize,
+    /// Output channels.
+    pub out_channels: usize,
+    /// Square kernel size.
+    pub kernel: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Zero padding on every side.
+    pub padding: usize,
+}
+
+impl Conv2dConfig {
+    /// Initialises as PyTorch (U(-1/sqrt(fan_in), 1/sqrt(fan_in)), fan_in = C k^2).
+    pub fn init(&self, rng: &mut ChaCha8Rng) -> Conv2d {
+        let fan_in = self.in_channels * self.kernel * self.kernel;
+        let bound = init::fan_in_bound(fan_in);
+        Conv2d {
+            weight: Param::new(init::uniform(
+                &[self.out_channels, self.in_channels, self.kernel, self.kernel],
+                bound,
+                rng,
+            )),
+            bias: Param::new(init::uniform(&[self.out_channels], bound, rng)),
+            config: *self,
+        }
+    }
+
+    /// Output height/width for an input of `size`.
+    pub fn out_size(&self, size: usize) -> usize {
+        (size + 2 * self.padding).saturating_sub(self.kernel) / self.stride.max(1) + 1
+    }
+}
+
+/// A convolution with bias; PyTorch names `weight` (`[O, C, k, k]`) and `bias`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Conv2d {
+    /// `[O, C, k, k]`.
+    pub weight: Param,
+    /// `[O]`.
+    pub bias: Param,
+    config: Conv2dConfig,
+}
+
+impl Conv2d {
+    fn im2col(&self, img: &[f32], h: usize, w: usize, cols: &mut [f32]) {
+        let c = self.config;
+        let (oh, ow) = (c.out_size(h), c.out_size(w));
+        let mut r = 0;
+        for ch in 0..c.in_channels {
+            for ky in 0..c.kernel {
+                for kx in 0..c.kernel {
+                    let row = &mut cols[r * oh * ow..(r + 1) * oh * ow];
+                    for oy in 0..oh {
+                        let iy = (oy * c.stride + ky) as isize - c.padding as isize;
+                        for ox in 0..ow {
+                            let ix = (ox * c.stride + kx) as isize - c.padding as isize;
+                            row[oy * ow + ox] =
+                                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
+                                    img[(ch * h + iy as usize) * w + ix as usize]
+                                } else {
+                                    0.0
+                                };
+                        }
+                    }
+                    r += 1;
+                }
+            }
+        }
+    }
+
+    fn col2im(&self, cols: &[f32], h: usize, w: usize, img: &mut [f32]) {
+        let c = self.config;
+        let (oh, ow) = (c.out_size(h), c.out_size(w));
+        let mut r = 0;
+        for ch in 0..c.in_channels {
+            for ky in 0..c.kernel {
+                for kx in 0..c.kernel {
+                    let row = &cols[r * oh * ow..(r + 1) * oh * ow];
+                    for oy in 0..oh {
+                        let iy = (oy * c.stride + ky) as isize - c.padding as isize;
+                        if iy < 0 || iy as usize >= h {
+                            continue;
+                        }
+                        for ox in 0..ow {
+                            let ix = (ox * c.stride + kx) as isize - c.padding as isize;
+                            if ix >= 0 && (ix as usize) < w {
+                                img[(ch * h + iy as usize) * w + ix as usize] += row[oy * ow + ox];
+                            }
+                        }
+                    }
+                    r += 1;
+                }
+            }
+        }
+    }
+
+    fn check(&self, x: &Tensor) -> Result<(usize, usize, usize)> {
+        let s = x.shape();
+        if s.len() != 4 || s[1] != self.config.in_channels {
+            return Err(Error::Shape {
+                context: "Conv2d input [B, C, H, W]".into(),
+                expected: vec![x.rows(), self.config.in_channels, 0, 0],
+                got: s.to_vec(),
+            });
+        }
+        Ok((s[0], s[2], s[3]))
+    }
+
+    /// `[B, C, H, W]` -> `[B, O, OH, OW]`.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, h, w) = self.check(x)?;
+        let c = self.config;
+        let (oh, ow) = (c.out_size(h), c.out_size(w));
+        let k = c.in_channels * c.kernel * c.kernel;
+        let mut cols = vec![0.0f32; k * oh * ow];
+        let mut out = Tensor::zeros(&[b, c.out_channels, oh, ow]);
+        let per_in = c.in_channels * h * w;
+        let per_out = c.out_channels * oh * ow;
+        for bi in 0..b {
+            self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
+            let o = &mut out.data_mut()[bi * per_out..(bi + 1) * per_out];
+            gemm(
+                o,
+                self.weight.value.data(),
+                &cols,
+                c.out_channels,
+                k,
+                oh * ow,
+                false,
+                false,
+                false,
+            );
+            for (oc, chunk) in o.chunks_exact_mut(oh * ow).enumerate() {
+                let bias = self.bias.value.data()[oc];
+                chunk.iter_mut().for_each(|v| *v += bias);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Accumulates gradients for input `x` and output gradient `dy`; returns `dx`.
+    pub fn backward(&mut self, x: &Tensor, dy: &Tensor) -> Tensor {
+        let s = x.shape();
+        let (b, h, w) = (s[0], s[2], s[3]);
+        let c = self.config;
+        let (oh, ow) = (c.out_size(h), c.out_size(w));
+        let k = c.in_channels * c.kernel * c.kernel;
+        let mut cols = vec![0.0f32; k * oh * ow];
+        let mut dcols = vec![0.0f32; k * oh * ow];
+        let mut dx = Tensor::zeros(s);
+        let per_in = c.in_channels * h * w;
+        let per_out = c.out_channels * oh * ow;
+        for bi in 0..b {
+            let d = &dy.data()[bi * per_out..(bi + 1) * per_out];
+            self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
+            gemm(
+                self.weight.grad.data_mut(),
+                d,
+                &cols,
+                c.out_channels,
+                oh * ow,
+                k,
+                false,
+                true,
+                true,
+            );
+            for (oc, chunk) in d.chunks_exact(oh * ow).enumerate() {
+                self.bias.grad.data_mut()[oc] += chunk.iter().sum::<f32>();
+            }
+            gemm(
+                &mut dcols,
+                self.weight.value.data(),
+                d,
+                k,
+                c.out_channels,
+                oh * ow,
+                true,
+                false,
+                false,
+            );
+            self.col2im(&dcols, h, w, &mut dx.data_mut()[bi * per_in..(bi + 1) * per_in]);
+        }
+        dx
+    }
+}
+
+impl Module for Conv2d {
+    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
+        f(&join(prefix, "weight"), &mut self.weight);
+        f(&join(prefix, "bias"), &mut self.bias);
+    }
+}
+
+/// 2x2 max pooling with stride 2 (`nn.MaxPool2d(2)`); returns the output and argmax indices.
+pub fn max_pool2(x: &Tensor) -> (Tensor, Vec<usize>) {
+    let s = x.shape();
+    let (bc, h, w) = (s[0] * s[1], s[2], s[3]);
+    let (oh, ow) = (h / 2, w / 2);
+    let mut out = Tensor::zeros(&[s[0], s[1], oh, ow]);
+    let mut idx = vec![0usize; bc * oh * ow];
+    for p in 0..bc {
+        for oy in 0..oh {
+            for ox in 0..ow {
+                let mut best = (f32::NEG_INFINITY, 0);
+                for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                    let i = (p * h + 2 * oy + dy) * w + 2 * ox + dx;
+                    if x.data()[i] > best.0 {
+                        best = (x.data()[i], i);
+                    }
+                }
+                let o = (p * oh + oy) * ow + ox;
+                out.data_mut()[o] = best.0;
+                idx[o] = best.1;
+            }
+        }
+    }
+    (out, idx)
+}
+
+/// Backward of [`max_pool2`]: routes each output gradient to its argmax.
+pub fn max_pool2_backward(input_shape: &[usize], idx: &[usize], dy: &Tensor) -> Tensor {
+    let mut dx = Tensor::zeros(input_shape);
+    for (o, &i) in idx.iter().enumerate() {
+        dx.data_mut()[i] += dy.data()[o];
+    }
+    dx
+}
+
+/// The image encoder's architecture.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImageEncoderConfig {
+    /// Image side (square images), e.g. 64.
+    pub image_size: usize,
+    /// Input channels (3 for RGB).
+    pub in_channels: usize,
+    /// Convolutions, each followed by LeakyReLU and 2x2 max pooling.
+    pub convs: Vec<Conv2dConfig>,
+    /// Size of the output feature (a Dense block with BatchNorm + LeakyReLU).
+    pub feature_dim: usize,
+}
+
+impl ImageEncoderConfig {
+    /// Our default for 64x64 RGB: conv 5x5/2 (16) -> pool -> conv 3x3 (32) -> pool -> conv 3x3
+    /// (32) -> pool -> 512 -> Dense -> `feature_dim`.
+    pub fn small(image_size: usize, feature_dim: usize) -> Self {
+        Self {
+            image_size,
+            in_channels: 3,
+            convs: vec![
+                Conv2dConfig { in_channels: 3, out_channels: 16, kernel: 5, stride: 2, padding: 2 },
+                Conv2dConfig {
+                    in_channels: 16,
+                    out_channels: 32,
+                    kernel: 3,
+                    stride: 1,
+                    padding: 1,
+                },
+                Conv2dConfig {
+                    in_channels: 32,
+                    out_channels: 32,
+                    kernel: 3,
+                    stride: 1,
+                    padding: 1,
+                },
+            ],
+            feature_dim,
+        }
+    }
+
+    /// Flattened size after the convolutions and pools.
+    pub fn flat_dim(&self) -> Result<usize> {
+        let mut size = self.image_size;
+        let mut ch = self.in_channels;
+        for (i, c) in self.convs.iter().enumerate() {
+            if c.in_channels != ch || c.kernel == 0 || c.stride == 0 {
+                return Err(Error::InvalidConfig {
+                    field: format!("convs[{i}]"),
+                    reason: "channels do not chain, or zero kernel/stride".into(),
+                });
+            }
+            size = c.out_size(size) / 2;
+            ch = c.out_channels;
+            if size == 0 {
+                return Err(Error::InvalidConfig {
+                    field: format!("convs[{i}]"),
+                    reason: "image shrinks to nothing".into(),
+                });
+            }
+        }
+        Ok(ch * size * size)
+    }
+
+    /// Initialises the encoder.
+    pub fn init(&self, rng: &mut ChaCha8Rng) -> Result<ImageEncoder> {
+        let flat = self.flat_dim()?;
+        Ok(ImageEncoder {
+            convs: self.convs.iter().map(|c| c.init(rng)).collect(),
+            fc: DenseConfig::bn_leaky(flat, self.feature_dim).init(rng),
+        })
+    }
+}
+
+/// CNN image encoder; PyTorch names `convs.{i}.*`, `fc.linear.*`, `fc.bn.*`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageEncoder {
+    /// The convolutions.
+    pub convs: Vec<Conv2d>,
+    /// The final Dense block.
+    pub fc: Dense,
+}
+
+/// What [`ImageEncoder::backward`] needs.
+#[derive(Clone, Debug)]
+pub struct ImageEncoderCache {
+    inputs: Vec<Tensor>,
+    activated: Vec<Tensor>,
+    pool_idx: Vec<Vec<usize>>,
+    fc: DenseCache,
+    flat_shape: Vec<usize>,
+}
+
+const CONV_ACT: Activation = Activation::LEAKY_RELU;
+
+impl ImageEncoder {
+    /// Output feature size.
+    pub fn feature_dim(&self) -> usize {
+        self.fc.d_out()
+    }
+
+    fn convs_forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mut h = x.clone();
+        for conv in &self.convs {
+            let mut y = conv.forward(&h)?;
+            CONV_ACT.forward(y.data_mut());
+            h = max_pool2(&y).0;
+        }
+        Ok(h)
+    }
+
+    /// Eval mode: `[B, C, H, W]` -> `[B, feature_dim]`.
+    pub fn forward_eval(&self, x: &Tensor) -> Result<Tensor> {
+        let h = self.convs_forward(x)?;
+        let (b, n) = (h.rows(), h.cols());
+        self.fc.forward_eval(&h.reshape(&[b, n])?)
+    }
+
+    /// Training mode.
+    pub fn forward_train(&mut self, x: &Tensor) -> Result<(Tensor, ImageEncoderCache)> {
+        let mut h = x.clone();
+        let (mut inputs, mut activated, mut pool_idx) = (Vec::new(), Vec::new(), Vec::new());
+        for conv in &self.convs {
+            let mut y = conv.forward(&h)?;
+            CONV_ACT.forward(y.data_mut());
+            let (p, idx) = max_pool2(&y);
+            inputs.push(h);
+            activated.push(y);
+            pool_idx.push(idx);
+            h = p;
+        }
+        let flat_shape = h.shape().to_vec();
+        let (b, n) = (h.rows(), h.cols());
+        let (out, fc) = self.fc.forward_train(&h.reshape(&[b, n])?)?;
+        Ok((out, ImageEncoderCache { inputs, activated, pool_idx, fc, flat_shape }))
+    }
+
+    /// Accumulates gradients; returns the image gradient.
+    pub fn backward(&mut self, cache: &ImageEncoderCache, dy: &Tensor) -> Tensor {
+        let d = self.fc.backward(&cache.fc, dy);
+        let mut d = d.reshape(&cache.flat_shape).unwrap_or_default();
+        for (i, conv) in self.convs.iter_mut().enumerate().rev() {
+            let act = &cache.activated[i];
+            let mut da = max_pool2_backward(act.shape(), &cache.pool_idx[i], &d);
+            CONV_ACT.backward(act.data(), da.data_mut());
+            d = conv.backward(&cache.inputs[i], &da);
+        }
+        d
+    }
+}
+
+impl Module for ImageEncoder {
+    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
+        for (i, c) in self.convs.iter_mut().enumerate() {
+            c.visit_params(&join(prefix, &format!("convs.{i}")), f);
+        }
+        self.fc.visit_params(&join(prefix, "fc"), f);
+    }
+
+    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
+        self.fc.visit_buffers(&join(prefix, "fc"), f);
+    }
+}

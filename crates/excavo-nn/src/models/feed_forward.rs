@@ -1,0 +1,144 @@
+//! zhu-rocks' feed-forward baseline: the same per-frame encoders, the `l` latents and `k` action
+//! features concatenated, five FC layers of widths (l+k)x512, (l+k)x1024, (l+k)x512, kx512, kx64
+//! (BatchNorm + LeakyReLU), and a linear layer predicting all `k` states at once.
+
+use serde::{Deserialize, Serialize};
+
+use super::frame::{FrameCache, FrameEncoder, FrameEncoderConfig};
+use super::seq2seq::DynamicsBatch;
+use super::{N_ACTIONS, STATE_DIM};
+use crate::layers::dense::DenseCache;
+use crate::layers::mlp::MlpCache;
+use crate::layers::{Activation, Dense, DenseConfig, Mlp, MlpConfig};
+use crate::module::{BufferMut, Module, Param, join};
+use crate::{ChaCha8Rng, Error, Result, Tensor};
+
+/// Sizes of a [`FeedForwardDynamics`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeedForwardConfig {
+    /// History length `l`.
+    pub history: usize,
+    /// Horizon `k`.
+    pub horizon: usize,
+    /// The per-frame encoders.
+    pub frame: FrameEncoderConfig,
+    /// Width of the action FC.
+    pub action_feature: usize,
+    /// The paper's width unit (512); the layers are (l+k)u, 2(l+k)u, (l+k)u, ku, ku/8.
+    pub width_unit: usize,
+}
+
+impl FeedForwardConfig {
+    /// The hidden widths for this config.
+    pub fn widths(&self) -> Vec<usize> {
+        let (lk, k, u) = (self.history + self.horizon, self.horizon, self.width_unit);
+        vec![lk * u, 2 * lk * u, lk * u, k * u, (k * u / 8).max(1)]
+    }
+
+    /// Initialises the model.
+    pub fn init(&self, rng: &mut ChaCha8Rng) -> Result<FeedForwardDynamics> {
+        if self.history == 0 || self.horizon == 0 || self.width_unit == 0 {
+            return Err(Error::InvalidConfig {
+                field: "feed_forward".into(),
+                reason: "history, horizon and width_unit must be > 0".into(),
+            });
+        }
+        let frame = self.frame.init(rng)?;
+        let d_in = self.history * frame.latent() + self.horizon * self.action_feature;
+        let mlp = MlpConfig {
+            d_in,
+            hidden: self.widths(),
+            d_out: self.horizon * STATE_DIM,
+            activation: Activation::LEAKY_RELU,
+            batch_norm: true,
+        };
+        Ok(FeedForwardDynamics {
+            action: DenseConfig::bn_leaky(N_ACTIONS, self.action_feature).init(rng),
+            mlp: mlp.init(rng)?,
+            frame,
+            history: self.history,
+            horizon: self.horizon,
+        })
+    }
+}
+
+/// The FF baseline; PyTorch names `frame.*`, `action.*`, `mlp.*`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FeedForwardDynamics {
+    /// Per-frame encoders.
+    pub frame: FrameEncoder,
+    /// Action FC.
+    pub action: Dense,
+    /// The five FC layers and the output layer.
+    pub mlp: Mlp,
+    history: usize,
+    horizon: usize,
+}
+
+/// What [`FeedForwardDynamics::backward`] needs.
+#[derive(Clone, Debug)]
+pub struct FeedForwardCache {
+    frame: FrameCache,
+    action: DenseCache,
+    mlp: MlpCache,
+    batch: usize,
+}
+
+impl FeedForwardDynamics {
+    fn assemble(&self, z: &Tensor, a: &Tensor, batch: usize) -> Result<Tensor> {
+        let z = z.clone().reshape(&[batch, self.history * z.cols()])?;
+        let a = a.clone().reshape(&[batch, self.horizon * a.cols()])?;
+        Tensor::concat_cols(&[&z, &a])
+    }
+
+    /// Eval mode: `[B * k, 7]`.
+    pub fn forward(&self, batch: &DynamicsBatch) -> Result<Tensor> {
+        batch.check(self.history, self.horizon)?;
+        let z = self.frame.forward_eval(&batch.frames)?;
+        let a = self.action.forward_eval(&batch.one_hot_actions()?)?;
+        let y = self.mlp.forward(&self.assemble(&z, &a, batch.batch)?)?;
+        y.reshape(&[batch.batch * self.horizon, STATE_DIM])
+    }
+
+    /// Training mode.
+    pub fn forward_train(&mut self, batch: &DynamicsBatch) -> Result<(Tensor, FeedForwardCache)> {
+        batch.check(self.history, self.horizon)?;
+        let (z, frame) = self.frame.forward_train(&batch.frames)?;
+        let (a, action) = self.action.forward_train(&batch.one_hot_actions()?)?;
+        let x = self.assemble(&z, &a, batch.batch)?;
+        let (y, mlp) = self.mlp.forward_train(&x)?;
+        Ok((
+            y.reshape(&[batch.batch * self.horizon, STATE_DIM])?,
+            FeedForwardCache { frame, action, mlp, batch: batch.batch },
+        ))
+    }
+
+    /// Accumulates gradients from `d_out: [B * k, 7]`.
+    pub fn backward(&mut self, cache: &FeedForwardCache, d_out: &Tensor) -> Result<()> {
+        let b = cache.batch;
+        let d = d_out.clone().reshape(&[b, self.horizon * STATE_DIM])?;
+        let dx = self.mlp.backward(&cache.mlp, &d);
+        let latent = self.frame.latent();
+        let parts = dx.split_cols(&[self.history * latent, self.horizon * self.action.d_out()])?;
+        let dz = parts[0].clone().reshape(&[b * self.history, latent])?;
+        let da = parts[1].clone().reshape(&[b * self.horizon, self.action.d_out()])?;
+        self.action.backward(&cache.action, &da);
+        self.frame.backward(&cache.frame, &dz);
+        Ok(())
+    }
+}
+
+impl Module for FeedForwardDynamics {
+    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
+        self.frame.visit_params(&join(prefix, "frame"), f);
+        self.action.visit_params(&join(prefix, "action"), f);
+        self.mlp.visit_params(&join(prefix, "mlp"), f);
+    }
+
+    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
+        self.frame.visit_buffers(&join(prefix, "frame"), f);
+        self.action.visit_buffers(&join(prefix, "action"), f);
+        self.mlp.visit_buffers(&join(prefix, "mlp"), f);
+    }
+}

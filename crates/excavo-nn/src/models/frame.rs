@@ -1,0 +1,197 @@
+//! The per-time-step encoder shared by both dynamics models: image CNN, pose FC, wrench FC, each
+//! switchable, fused by an FC into the latent `z` (every FC with BatchNorm + LeakyReLU).
+
+use serde::{Deserialize, Serialize};
+
+use super::{POSE_DIM, WRENCH_DIM};
+use crate::layers::conv2d::ImageEncoderCache;
+use crate::layers::dense::DenseCache;
+use crate::layers::{Dense, DenseConfig, ImageEncoder, ImageEncoderConfig};
+use crate::module::{BufferMut, Module, Param, join};
+use crate::{ChaCha8Rng, Error, Result, Tensor};
+
+/// Which modalities are used and how wide their features are.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameEncoderConfig {
+    /// The image encoder, or `None` for no vision.
+    pub image: Option<ImageEncoderConfig>,
+    /// Pose feature width, or `None` to leave the pose out.
+    pub pose_feature: Option<usize>,
+    /// Wrench (tactile) feature width, or `None` to leave the wrench out.
+    pub wrench_feature: Option<usize>,
+    /// Width of the fused latent `z`.
+    pub latent: usize,
+}
+
+impl FrameEncoderConfig {
+    /// Initialises; at least one modality must be on.
+    pub fn init(&self, rng: &mut ChaCha8Rng) -> Result<FrameEncoder> {
+        let image = self.image.as_ref().map(|c| c.init(rng)).transpose()?;
+        let pose = self.pose_feature.map(|w| DenseConfig::bn_leaky(POSE_DIM, w).init(rng));
+        let wrench = self.wrench_feature.map(|w| DenseConfig::bn_leaky(WRENCH_DIM, w).init(rng));
+        let fused_in = image.as_ref().map_or(0, |i| i.feature_dim())
+            + self.pose_feature.unwrap_or(0)
+            + self.wrench_feature.unwrap_or(0);
+        if fused_in == 0 || self.latent == 0 {
+            return Err(Error::InvalidConfig {
+                field: "frame".into(),
+                reason: "needs at least one modality and latent > 0".into(),
+            });
+        }
+        let fuse = DenseConfig::bn_leaky(fused_in, self.latent).init(rng);
+        Ok(FrameEncoder { image, pose, wrench, fuse })
+    }
+}
+
+/// Observations of `n` frames (rows): images `[n, 3, S, S]`, poses `[n, 4]`, wrenches `[n, 3]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frames {
+    /// Camera images, when the model uses vision.
+    pub images: Option<Tensor>,
+    /// Bucket poses (x, y, z, pitch).
+    pub poses: Tensor,
+    /// Contact forces.
+    pub wrenches: Tensor,
+}
+
+/// The frame encoder; PyTorch names `image.*`, `pose.*`, `wrench.*`, `fuse.*`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameEncoder {
+    /// Image CNN.
+    pub image: Option<ImageEncoder>,
+    /// Pose FC.
+    pub pose: Option<Dense>,
+    /// Wrench FC.
+    pub wrench: Option<Dense>,
+    /// Fusion FC.
+    pub fuse: Dense,
+}
+
+/// What [`FrameEncoder::backward`] needs.
+#[derive(Clone, Debug)]
+pub struct FrameCache {
+    image: Option<ImageEncoderCache>,
+    pose: Option<DenseCache>,
+    wrench: Option<DenseCache>,
+    fuse: DenseCache,
+    widths: Vec<usize>,
+}
+
+impl FrameEncoder {
+    /// Latent width.
+    pub fn latent(&self) -> usize {
+        self.fuse.d_out()
+    }
+
+    fn image_input<'a>(&self, frames: &'a Frames) -> Result<Option<&'a Tensor>> {
+        match (&self.image, &frames.images) {
+            (Some(_), Some(images)) => Ok(Some(images)),
+            (Some(_), None) => Err(Error::Shape {
+                context: "frames: the model uses images, none given".into(),
+                expected: vec![frames.poses.rows()],
+                got: vec![],
+            }),
+            (None, _) => Ok(None),
+        }
+    }
+
+    /// Eval mode: `[n, latent]`.
+    pub fn forward_eval(&self, frames: &Frames) -> Result<Tensor> {
+        let mut parts = Vec::new();
+        if let (Some(enc), Some(img)) = (&self.image, self.image_input(frames)?) {
+            parts.push(enc.forward_eval(img)?);
+        }
+        if let Some(p) = &self.pose {
+            parts.push(p.forward_eval(&frames.poses)?);
+        }
+        if let Some(w) = &self.wrench {
+            parts.push(w.forward_eval(&frames.wrenches)?);
+        }
+        let refs: Vec<&Tensor> = parts.iter().collect();
+        self.fuse.forward_eval(&Tensor::concat_cols(&refs)?)
+    }
+
+    /// Training mode.
+    pub fn forward_train(&mut self, frames: &Frames) -> Result<(Tensor, FrameCache)> {
+        let img_in = self.image_input(frames)?.cloned();
+        let mut parts = Vec::new();
+        let image = match (&mut self.image, img_in) {
+            (Some(enc), Some(img)) => {
+                let (y, c) = enc.forward_train(&img)?;
+                parts.push(y);
+                Some(c)
+            }
+            _ => None,
+        };
+        let pose = match &mut self.pose {
+            Some(p) => {
+                let (y, c) = p.forward_train(&frames.poses)?;
+                parts.push(y);
+                Some(c)
+            }
+            None => None,
+        };
+        let wrench = match &mut self.wrench {
+            Some(w) => {
+                let (y, c) = w.forward_train(&frames.wrenches)?;
+                parts.push(y);
+                Some(c)
+            }
+            None => None,
+        };
+        let widths = parts.iter().map(|p| p.cols()).collect();
+        let refs: Vec<&Tensor> = parts.iter().collect();
+        let (z, fuse) = self.fuse.forward_train(&Tensor::concat_cols(&refs)?)?;
+        Ok((z, FrameCache { image, pose, wrench, fuse, widths }))
+    }
+
+    /// Accumulates gradients from `dz: [n, latent]` (input gradients are not needed).
+    pub fn backward(&mut self, cache: &FrameCache, dz: &Tensor) {
+        let d = self.fuse.backward(&cache.fuse, dz);
+        let mut parts = d.split_cols(&cache.widths).unwrap_or_default().into_iter();
+        if let (Some(enc), Some(c)) = (&mut self.image, &cache.image) {
+            if let Some(dp) = parts.next() {
+                enc.backward(c, &dp);
+            }
+        }
+        if let (Some(p), Some(c)) = (&mut self.pose, &cache.pose) {
+            if let Some(dp) = parts.next() {
+                p.backward(c, &dp);
+            }
+        }
+        if let (Some(w), Some(c)) = (&mut self.wrench, &cache.wrench) {
+            if let Some(dp) = parts.next() {
+                w.backward(c, &dp);
+            }
+        }
+    }
+}
+
+impl Module for FrameEncoder {
+    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
+        if let Some(i) = &mut self.image {
+            i.visit_params(&join(prefix, "image"), f);
+        }
+        if let Some(p) = &mut self.pose {
+            p.visit_params(&join(prefix, "pose"), f);
+        }
+        if let Some(w) = &mut self.wrench {
+            w.visit_params(&join(prefix, "wrench"), f);
+        }
+        self.fuse.visit_params(&join(prefix, "fuse"), f);
+    }
+
+    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
+        if let Some(i) = &mut self.image {
+            i.visit_buffers(&join(prefix, "image"), f);
+        }
+        if let Some(p) = &mut self.pose {
+            p.visit_buffers(&join(prefix, "pose"), f);
+        }
+        if let Some(w) = &mut self.wrench {
+            w.visit_buffers(&join(prefix, "wrench"), f);
+        }
+        self.fuse.visit_buffers(&join(prefix, "fuse"), f);
+    }
+}

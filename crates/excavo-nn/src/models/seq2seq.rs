@@ -1,0 +1,342 @@
+//! zhu-rocks' multimodal seq2seq dynamics: per-frame encoders fused into `z`, an encoder GRU over
+//! `l` history vectors, and a decoder GRU whose input is an FC of the one-hot action concatenated
+//! with the additive-attention context over the encoder states; separate heads for pose (4) and
+//! force (3).
+//!
+//! The decoder starts from the encoder's last state; at step j the attention query is the
+//! decoder state before the step (Bahdanau). Outputs are rows `b * k + j`.
+
+use serde::{Deserialize, Serialize};
+
+use super::frame::{FrameCache, FrameEncoder, FrameEncoderConfig, Frames};
+use super::{N_ACTIONS, POSE_DIM, STATE_DIM, WRENCH_DIM};
+use crate::layers::attention::AttentionCache;
+use crate::layers::dense::DenseCache;
+use crate::layers::gru::GruStepCache;
+use crate::layers::mlp::MlpCache;
+use crate::layers::{
+    Activation, AdditiveAttention, AdditiveAttentionConfig, Dense, DenseConfig, GruCell,
+    GruCellConfig, Mlp, MlpConfig,
+};
+use crate::module::{BufferMut, Module, Param, join};
+use crate::{ChaCha8Rng, Error, Result, Tensor};
+
+/// Sizes of a [`Seq2SeqDynamics`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Seq2SeqConfig {
+    /// History length `l`.
+    pub history: usize,
+    /// Prediction horizon `k`.
+    pub horizon: usize,
+    /// The per-frame encoders (modalities switchable).
+    pub frame: FrameEncoderConfig,
+    /// GRU hidden size (encoder and decoder).
+    pub hidden: usize,
+    /// Width of the action FC.
+    pub action_feature: usize,
+    /// Attention width.
+    pub attn_dim: usize,
+    /// Hidden width of each output head.
+    pub head_hidden: usize,
+}
+
+impl Seq2SeqConfig {
+    /// Initialises the model (PyTorch defaults for every layer).
+    pub fn init(&self, rng: &mut ChaCha8Rng) -> Result<Seq2SeqDynamics> {
+        if self.history == 0 || self.horizon == 0 || self.hidden == 0 {
+            return Err(Error::InvalidConfig {
+                field: "seq2seq".into(),
+                reason: "history, horizon and hidden must be > 0".into(),
+            });
+        }
+        let frame = self.frame.init(rng)?;
+        let latent = frame.latent();
+        let head = |d_out| MlpConfig {
+            d_in: self.hidden,
+            hidden: vec![self.head_hidden],
+            d_out,
+            activation: Activation::LEAKY_RELU,
+            batch_norm: true,
+        };
+        Ok(Seq2SeqDynamics {
+            encoder: GruCellConfig { input: latent, hidden: self.hidden }.init(rng),
+            action: DenseConfig::bn_leaky(N_ACTIONS, self.action_feature).init(rng),
+            attention: AdditiveAttentionConfig {
+                enc_dim: self.hidden,
+                query_dim: self.hidden,
+                attn_dim: self.attn_dim,
+            }
+            .init(rng),
+            decoder: GruCellConfig {
+                input: self.action_feature + self.hidden,
+                hidden: self.hidden,
+            }
+            .init(rng),
+            pose_head: head(POSE_DIM).init(rng)?,
+            force_head: head(WRENCH_DIM).init(rng)?,
+            frame,
+            history: self.history,
+            horizon: self.horizon,
+        })
+    }
+}
+
+/// A batch for the dynamics models: `batch` windows of `l` history frames and `k` actions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DynamicsBatch {
+    /// Number of windows `B`.
+    pub batch: usize,
+    /// History frames, row `b * l + t`.
+    pub frames: Frames,
+    /// Future actions in `0..10`, index `b * k + j`.
+    pub actions: Vec<usize>,
+}
+
+impl DynamicsBatch {
+    /// The actions as one-hot rows `[B * k, 10]`.
+    pub fn one_hot_actions(&self) -> Result<Tensor> {
+        let mut t = Tensor::zeros(&[self.actions.len(), N_ACTIONS]);
+        for (i, &a) in self.actions.iter().enumerate() {
+            if a >= N_ACTIONS {
+                return Err(Error::Shape {
+                    context: format!("action {i} out of range"),
+                    expected: vec![N_ACTIONS],
+                    got: vec![a],
+                });
+            }
+            t.data_mut()[i * N_ACTIONS + a] = 1.0;
+        }
+        Ok(t)
+    }
+
+    pub(crate) fn check(&self, history: usize, horizon: usize) -> Result<()> {
+        let rows = self.frames.poses.rows();
+        if rows != self.batch * history || self.actions.len() != self.batch * horizon {
+            return Err(Error::Shape {
+                context: "DynamicsBatch (frames = B * l, actions = B * k)".into(),
+                expected: vec![self.batch * history, self.batch * horizon],
+                got: vec![rows, self.actions.len()],
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The seq2seq model; PyTorch names `frame.*`, `encoder.*`, `action.*`, `attention.*`,
+/// `decoder.*`, `pose_head.*`, `force_head.*`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Seq2SeqDynamics {
+    /// Per-frame encoders.
+    pub frame: FrameEncoder,
+    /// Encoder GRU.
+    pub encoder: GruCell,
+    /// Action FC.
+    pub action: Dense,
+    /// Attention over encoder states.
+    pub attention: AdditiveAttention,
+    /// Decoder GRU.
+    pub decoder: GruCell,
+    /// Pose head.
+    pub pose_head: Mlp,
+    /// Force head.
+    pub force_head: Mlp,
+    history: usize,
+    horizon: usize,
+}
+
+/// What [`Seq2SeqDynamics::backward`] needs.
+#[derive(Clone, Debug)]
+pub struct Seq2SeqCache {
+    frame: FrameCache,
+    encoder: Vec<GruStepCache>,
+    action: DenseCache,
+    attention: Vec<AttentionCache>,
+    decoder: Vec<GruStepCache>,
+    pose_head: MlpCache,
+    force_head: MlpCache,
+    batch: usize,
+}
+
+/// Rows `b * n + t` of `x` for every b, as `[B, cols]`.
+pub(crate) fn gather_step(x: &Tensor, batch: usize, n: usize, t: usize) -> Tensor {
+    let c = x.cols();
+    let mut out = Tensor::zeros(&[batch, c]);
+    for b in 0..batch {
+        out.data_mut()[b * c..(b + 1) * c].copy_from_slice(x.row(b * n + t));
+    }
+    out
+}
+
+/// Adds `src` rows into rows `b * n + t` of `dst`.
+pub(crate) fn scatter_step(dst: &mut Tensor, src: &Tensor, n: usize, t: usize) {
+    let c = src.cols();
+    for b in 0..src.rows() {
+        let row = &mut dst.data_mut()[(b * n + t) * c..(b * n + t + 1) * c];
+        row.iter_mut().zip(src.row(b)).for_each(|(d, s)| *d += s);
+    }
+}
+
+impl Seq2SeqDynamics {
+    /// History length `l`.
+    pub fn history(&self) -> usize {
+        self.history
+    }
+
+    /// Horizon `k`.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// Hidden size.
+    pub fn hidden(&self) -> usize {
+        self.encoder.hidden()
+    }
+
+    /// Eval mode: predicted states `[B * k, 7]` (pose, force), rows `b * k + j`.
+    pub fn forward(&self, batch: &DynamicsBatch) -> Result<Tensor> {
+        batch.check(self.history, self.horizon)?;
+        let z = self.frame.forward_eval(&batch.frames)?;
+        let a_emb = self.action.forward_eval(&batch.one_hot_actions()?)?;
+        let (enc, mut s) = self.encode(&z, batch.batch)?;
+        let mut dec = Tensor::zeros(&[batch.batch * self.horizon, self.hidden()]);
+        for j in 0..self.horizon {
+            let (ctx, _) = self.attention.forward(&enc, &s)?;
+            let x =
+                Tensor::concat_cols(&[&gather_step(&a_emb, batch.batch, self.horizon, j), &ctx])?;
+            s = self.decoder.forward(&x, &s)?;
+            scatter_step(&mut dec, &s, self.horizon, j);
+        }
+        let pose = self.pose_head.forward(&dec)?;
+        let force = self.force_head.forward(&dec)?;
+        Tensor::concat_cols(&[&pose, &force])
+    }
+
+    /// Encoder states `[B, l, H]` and the last state `[B, H]` for latents `z: [B * l, latent]`.
+    pub(crate) fn encode(&self, z: &Tensor, batch: usize) -> Result<(Tensor, Tensor)> {
+        let hd = self.hidden();
+        let mut h = Tensor::zeros(&[batch, hd]);
+        let mut enc = Tensor::zeros(&[batch, self.history, hd]);
+        for t in 0..self.history {
+            h = self.encoder.forward(&gather_step(z, batch, self.history, t), &h)?;
+            for b in 0..batch {
+                let off = (b * self.history + t) * hd;
+                enc.data_mut()[off..off + hd].copy_from_slice(h.row(b));
+            }
+        }
+        Ok((enc, h))
+    }
+
+    /// Training mode: predictions and the cache for [`backward`](Self::backward).
+    pub fn forward_train(&mut self, batch: &DynamicsBatch) -> Result<(Tensor, Seq2SeqCache)> {
+        batch.check(self.history, self.horizon)?;
+        let (b, l, k, hd) = (batch.batch, self.history, self.horizon, self.hidden());
+        let (z, frame) = self.frame.forward_train(&batch.frames)?;
+        let mut h = Tensor::zeros(&[b, hd]);
+        let mut enc = Tensor::zeros(&[b, l, hd]);
+        let mut encoder = Vec::with_capacity(l);
+        for t in 0..l {
+            let (next, c) = self.encoder.forward_train(&gather_step(&z, b, l, t), &h)?;
+            encoder.push(c);
+            h = next;
+            for bi in 0..b {
+                let off = (bi * l + t) * hd;
+                enc.data_mut()[off..off + hd].copy_from_slice(h.row(bi));
+            }
+        }
+        let (a_emb, action) = self.action.forward_train(&batch.one_hot_actions()?)?;
+        let mut s = h;
+        let mut dec = Tensor::zeros(&[b * k, hd]);
+        let (mut attention, mut decoder) = (Vec::with_capacity(k), Vec::with_capacity(k));
+        for j in 0..k {
+            let (ctx, ac) = self.attention.forward_train(&enc, &s)?;
+            let x = Tensor::concat_cols(&[&gather_step(&a_emb, b, k, j), &ctx])?;
+            let (next, dc) = self.decoder.forward_train(&x, &s)?;
+            attention.push(ac);
+            decoder.push(dc);
+            s = next;
+            scatter_step(&mut dec, &s, k, j);
+        }
+        let (pose, pose_head) = self.pose_head.forward_train(&dec)?;
+        let (force, force_head) = self.force_head.forward_train(&dec)?;
+        let out = Tensor::concat_cols(&[&pose, &force])?;
+        Ok((
+            out,
+            Seq2SeqCache {
+                frame,
+                encoder,
+                action,
+                attention,
+                decoder,
+                pose_head,
+                force_head,
+                batch: b,
+            },
+        ))
+    }
+
+    /// Accumulates every parameter's gradient from `d_out: [B * k, 7]` (backprop through time).
+    pub fn backward(&mut self, cache: &Seq2SeqCache, d_out: &Tensor) -> Result<()> {
+        let (b, l, k, hd) = (cache.batch, self.history, self.horizon, self.hidden());
+        crate::error::check_shape(
+            "Seq2SeqDynamics::backward",
+            &[b * k, STATE_DIM],
+            &[d_out.rows(), d_out.cols()],
+        )?;
+        let parts = d_out.split_cols(&[POSE_DIM, WRENCH_DIM])?;
+        let mut d_dec = self.pose_head.backward(&cache.pose_head, &parts[0]);
+        let d_force = self.force_head.backward(&cache.force_head, &parts[1]);
+        d_dec.data_mut().iter_mut().zip(d_force.data()).for_each(|(a, b)| *a += b);
+        let a_dim = self.action.d_out();
+        let mut d_enc = Tensor::zeros(&[b, l, hd]);
+        let mut d_a = Tensor::zeros(&[b * k, a_dim]);
+        let mut ds = Tensor::zeros(&[b, hd]);
+        for j in (0..k).rev() {
+            let step = gather_step(&d_dec, b, k, j);
+            ds.data_mut().iter_mut().zip(step.data()).for_each(|(a, s)| *a += s);
+            let (dx, ds_prev) = self.decoder.backward(&cache.decoder[j], &ds);
+            let split = dx.split_cols(&[a_dim, hd])?;
+            scatter_step(&mut d_a, &split[0], k, j);
+            let (de, dq) = self.attention.backward(&cache.attention[j], &split[1]);
+            d_enc.data_mut().iter_mut().zip(de.data()).for_each(|(a, e)| *a += e);
+            ds = ds_prev;
+            ds.data_mut().iter_mut().zip(dq.data()).for_each(|(a, q)| *a += q);
+        }
+        self.action.backward(&cache.action, &d_a);
+        let mut dh = ds;
+        let mut dz = Tensor::zeros(&[b * l, self.frame.latent()]);
+        for t in (0..l).rev() {
+            for bi in 0..b {
+                let off = (bi * l + t) * hd;
+                dh.data_mut()[bi * hd..(bi + 1) * hd]
+                    .iter_mut()
+                    .zip(&d_enc.data()[off..off + hd])
+                    .for_each(|(a, e)| *a += e);
+            }
+            let (dx, dh_prev) = self.encoder.backward(&cache.encoder[t], &dh);
+            scatter_step(&mut dz, &dx, l, t);
+            dh = dh_prev;
+        }
+        self.frame.backward(&cache.frame, &dz);
+        Ok(())
+    }
+}
+
+impl Module for Seq2SeqDynamics {
+    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
+        self.frame.visit_params(&join(prefix, "frame"), f);
+        self.encoder.visit_params(&join(prefix, "encoder"), f);
+        self.action.visit_params(&join(prefix, "action"), f);
+        self.attention.visit_params(&join(prefix, "attention"), f);
+        self.decoder.visit_params(&join(prefix, "decoder"), f);
+        self.pose_head.visit_params(&join(prefix, "pose_head"), f);
+        self.force_head.visit_params(&join(prefix, "force_head"), f);
+    }
+
+    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
+        self.frame.visit_buffers(&join(prefix, "frame"), f);
+        self.action.visit_buffers(&join(prefix, "action"), f);
+        self.pose_head.visit_buffers(&join(prefix, "pose_head"), f);
+        self.force_head.visit_buffers(&join(prefix, "force_head"), f);
+    }
+}

@@ -1,0 +1,138 @@
+//! Dense row-major f32 tensors, batch-major: the first dimension is the batch.
+
+use crate::{Error, Result};
+
+/// A dense f32 tensor in row-major order.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Tensor {
+    shape: Vec<usize>,
+    data: Vec<f32>,
+}
+
+impl Tensor {
+    /// A tensor of zeros.
+    pub fn zeros(shape: &[usize]) -> Self {
+        Self { shape: shape.to_vec(), data: vec![0.0; shape.iter().product()] }
+    }
+
+    /// A tensor from data in row-major order; the length must match the shape.
+    pub fn from_vec(shape: &[usize], data: Vec<f32>) -> Result<Self> {
+        let n: usize = shape.iter().product();
+        if n != data.len() {
+            return Err(Error::Shape {
+                context: "Tensor::from_vec (element count)".into(),
+                expected: vec![n],
+                got: vec![data.len()],
+            });
+        }
+        Ok(Self { shape: shape.to_vec(), data })
+    }
+
+    /// The shape.
+    pub fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+
+    /// The elements in row-major order.
+    pub fn data(&self) -> &[f32] {
+        &self.data
+    }
+
+    /// The elements, mutably.
+    pub fn data_mut(&mut self) -> &mut [f32] {
+        &mut self.data
+    }
+
+    /// Consumes the tensor, returning its elements.
+    pub fn into_vec(self) -> Vec<f32> {
+        self.data
+    }
+
+    /// Number of elements.
+    pub fn numel(&self) -> usize {
+        self.data.len()
+    }
+
+    /// Size of the first (batch) dimension; 1 for a scalar.
+    pub fn rows(&self) -> usize {
+        self.shape.first().copied().unwrap_or(1)
+    }
+
+    /// Elements per row (product of all dimensions but the first).
+    pub fn cols(&self) -> usize {
+        self.shape.iter().skip(1).product()
+    }
+
+    /// The same data with another shape of equal element count.
+    pub fn reshape(mut self, shape: &[usize]) -> Result<Self> {
+        let n: usize = shape.iter().product();
+        if n != self.data.len() {
+            return Err(Error::Shape {
+                context: "Tensor::reshape".into(),
+                expected: shape.to_vec(),
+                got: self.shape,
+            });
+        }
+        self.shape = shape.to_vec();
+        Ok(self)
+    }
+
+    /// Row `i` as a slice.
+    pub fn row(&self, i: usize) -> &[f32] {
+        let c = self.cols();
+        &self.data[i * c..(i + 1) * c]
+    }
+
+    /// Sets every element to zero, keeping the shape.
+    pub fn fill_zero(&mut self) {
+        self.data.iter_mut().for_each(|x| *x = 0.0);
+    }
+
+    /// True when every element is finite.
+    pub fn is_finite(&self) -> bool {
+        self.data.iter().all(|x| x.is_finite())
+    }
+
+    /// Concatenates 2-D tensors with equal row counts along the columns.
+    pub fn concat_cols(parts: &[&Tensor]) -> Result<Self> {
+        let rows = parts.first().map(|t| t.rows()).unwrap_or(0);
+        for p in parts {
+            if p.rows() != rows {
+                return Err(Error::Shape {
+                    context: "Tensor::concat_cols (rows)".into(),
+                    expected: vec![rows],
+                    got: vec![p.rows()],
+                });
+            }
+        }
+        let cols: usize = parts.iter().map(|p| p.cols()).sum();
+        let mut data = Vec::with_capacity(rows * cols);
+        for r in 0..rows {
+            for p in parts {
+                data.extend_from_slice(p.row(r));
+            }
+        }
+        Ok(Self { shape: vec![rows, cols], data })
+    }
+
+    /// Splits a 2-D tensor's columns into consecutive blocks of the given widths.
+    pub fn split_cols(&self, widths: &[usize]) -> Result<Vec<Tensor>> {
+        let total: usize = widths.iter().sum();
+        crate::error::check_shape(
+            "Tensor::split_cols",
+            &[self.rows(), total],
+            &[self.rows(), self.cols()],
+        )?;
+        let mut out: Vec<Tensor> =
+            widths.iter().map(|w| Tensor::zeros(&[self.rows(), *w])).collect();
+        for r in 0..self.rows() {
+            let row = self.row(r);
+            let mut at = 0;
+            for (o, w) in out.iter_mut().zip(widths) {
+                o.data[r * w..(r + 1) * w].copy_from_slice(&row[at..at + w]);
+                at += w;
+            }
+        }
+        Ok(out)
+    }
+}
