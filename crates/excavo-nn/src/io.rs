@@ -81,38 +81,40 @@ pub fn load(model: &mut dyn Module, path: &Path) -> Result<BTreeMap<String, Stri
         std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
     let st = SafeTensors::deserialize(&bytes)
         .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
-    load_from(model, &st, &[])?;
+    load_from(model, &st, "")?;
     let (_, meta) = SafeTensors::read_metadata(&bytes)
         .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
     Ok(meta.metadata().clone().unwrap_or_default().into_iter().collect())
 }
 
-/// Loads the model's tensors from a parsed file; names in `ignore` may also be present.
-pub fn load_from(model: &mut dyn Module, st: &SafeTensors<'_>, ignore: &[&str]) -> Result<()> {
+/// Loads the model's tensors from a parsed file, each stored as `prefix` + its name; strict
+/// among the file's names that start with `prefix` (other names are left alone).
+pub fn load_from(model: &mut dyn Module, st: &SafeTensors<'_>, prefix: &str) -> Result<()> {
     let mut known = Vec::new();
     let mut result = Ok(());
     model.visit_params("", &mut |name, p| {
-        known.push(name.to_string());
+        let full = format!("{prefix}{name}");
         if result.is_ok() {
-            result = read_f32(st, name, p.value.shape())
+            result = read_f32(st, &full, p.value.shape())
                 .map(|data| p.value.data_mut().copy_from_slice(&data));
         }
+        known.push(full);
     });
     model.visit_buffers("", &mut |name, b| {
-        known.push(name.to_string());
-        if result.is_err() {
-            return;
+        let full = format!("{prefix}{name}");
+        if result.is_ok() {
+            result = match b {
+                BufferMut::F32(t) => {
+                    read_f32(st, &full, t.shape()).map(|data| t.data_mut().copy_from_slice(&data))
+                }
+                BufferMut::I64(v) => read_i64(st, &full).map(|x| *v = x),
+            };
         }
-        result = match b {
-            BufferMut::F32(t) => {
-                read_f32(st, name, t.shape()).map(|data| t.data_mut().copy_from_slice(&data))
-            }
-            BufferMut::I64(v) => read_i64(st, name).map(|x| *v = x),
-        };
+        known.push(full);
     });
     result?;
     for name in st.names() {
-        if !known.iter().any(|k| k == name) && !ignore.iter().any(|i| name.starts_with(i)) {
+        if name.starts_with(prefix) && !known.iter().any(|k| k == name) {
             return Err(Error::UnexpectedTensor { name: name.to_string() });
         }
     }
