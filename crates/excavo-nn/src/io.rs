@@ -31,13 +31,18 @@ pub fn state_dict(model: &mut dyn Module) -> Vec<(String, Dtype, Vec<usize>, Vec
     out
 }
 
-/// Serialises `model` (and string `metadata`) to safetensors bytes.
+/// Serialises `model` (names prefixed by `prefix`), `extra` f32 tensors and string `metadata`
+/// to safetensors bytes.
 pub fn to_bytes(
     model: &mut dyn Module,
+    prefix: &str,
     metadata: &BTreeMap<String, String>,
     extra: &[(String, Vec<usize>, Vec<f32>)],
 ) -> Result<Vec<u8>> {
     let mut tensors = state_dict(model);
+    for t in &mut tensors {
+        t.0 = format!("{prefix}{}", t.0);
+    }
     for (name, shape, data) in extra {
         tensors.push((
             name.clone(),
@@ -71,7 +76,7 @@ pub fn save(
     path: &Path,
     metadata: &BTreeMap<String, String>,
 ) -> Result<()> {
-    let bytes = to_bytes(model, metadata, &[])?;
+    let bytes = to_bytes(model, "", metadata, &[])?;
     write_atomic(path, &bytes)
 }
 

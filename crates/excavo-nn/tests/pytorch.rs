@@ -241,7 +241,7 @@ fn a_pytorch_weights_file_loads_and_gives_pytorchs_outputs() {
     let batch = dynamics_batch(&st, "seq2seq", 4);
     forward_close("seq2seq from file", &m.forward(&batch).unwrap(), &t(&st, "seq2seq.y_eval_file"));
     // And back: excavo's file holds the same tensors under the same names.
-    let bytes = excavo_nn::io::to_bytes(&mut m, &Default::default(), &[]).unwrap();
+    let bytes = excavo_nn::io::to_bytes(&mut m, "", &Default::default(), &[]).unwrap();
     let ours = SafeTensors::deserialize(&bytes).unwrap();
     let theirs_bytes = std::fs::read(&path).unwrap();
     let theirs = SafeTensors::deserialize(&theirs_bytes).unwrap();
