@@ -6,7 +6,9 @@
 //! attention, MLP), the papers' models ([`models`]: zhu-rocks' multimodal `Seq2SeqDynamics` and
 //! `FeedForwardDynamics`), losses ([`loss`]), optimisers ([`optim`]: Adam and SGD with PyTorch's
 //! arithmetic, gradient clipping, step decay), a training loop with checkpoint/resume
-//! ([`train`]), and safetensors weights with PyTorch's `state_dict` names ([`io`]).
+//! ([`train`]), safetensors weights with PyTorch's `state_dict` names ([`io`]), and the no-tape
+//! inference path the planner uses ([`infer`]: BatchNorm folded, a whole tree of action prefixes
+//! evaluated level by level).
 //!
 //! **Never depends on** another excavo crate, and knows nothing about excavation: its vocabulary
 //! is tensors, layers and optimisers.
@@ -16,6 +18,8 @@
 //! `forward`/`forward_eval` need no cache (inference).
 
 pub mod error;
+mod fastmath;
+pub mod infer;
 pub mod init;
 pub mod io;
 pub mod layers;

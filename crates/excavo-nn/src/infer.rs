@@ -1,0 +1,348 @@
+//! The planner's inference path for [`Seq2SeqDynamics`]: no tape, BatchNorm folded into the
+//! preceding Linear, the ten action inputs precomputed, and a whole tree of action prefixes
+//! evaluated level by level.
+//!
+//! In the decoder, step j's attention query is the state before the step, so the attention
+//! context, `W_ih[ctx] ctx` and `W_hh s + b_hh` of a node are shared by all its children; a child
+//! only adds its action's precomputed input gates and applies the GRU's element-wise update.
+//! Brute force over `n^k` sequences then costs matrix products for the `1 + n + ... + n^(k-1)`
+//! parents and element-wise work for the `n + ... + n^k` nodes, instead of `k n^k` full steps.
+
+use crate::fastmath;
+use crate::layers::{Activation, Linear};
+use crate::models::{Frames, N_ACTIONS, STATE_DIM, Seq2SeqDynamics};
+use crate::ops::{add_row_bias, gemm};
+use crate::{Error, Result, Tensor};
+
+/// A folded dense layer: `act(x W^T + b)`.
+#[derive(Clone, Debug)]
+struct FoldedLayer {
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    d_in: usize,
+    d_out: usize,
+    activation: Activation,
+}
+
+impl FoldedLayer {
+    fn from_linear(linear: &Linear, activation: Activation) -> Self {
+        let bias = linear
+            .bias
+            .as_ref()
+            .map(|b| b.value.data().to_vec())
+            .unwrap_or_else(|| vec![0.0; linear.d_out()]);
+        Self {
+            weight: linear.weight.value.data().to_vec(),
+            bias,
+            d_in: linear.d_in(),
+            d_out: linear.d_out(),
+            activation,
+        }
+    }
+
+    fn forward(&self, x: &[f32], rows: usize, out: &mut Vec<f32>) {
+        out.clear();
+        out.resize(rows * self.d_out, 0.0);
+        gemm(out, x, &self.weight, rows, self.d_in, self.d_out, false, true, false);
+        add_row_bias(out, &self.bias);
+        self.activation.forward(out);
+    }
+}
+
+/// A folded head: hidden layers then a linear output.
+#[derive(Clone, Debug)]
+struct FoldedMlp {
+    layers: Vec<FoldedLayer>,
+}
+
+impl FoldedMlp {
+    fn from_mlp(mlp: &crate::layers::Mlp) -> Self {
+        let mut layers: Vec<FoldedLayer> = mlp
+            .layers
+            .iter()
+            .map(|d| {
+                let (linear, act) = d.folded();
+                FoldedLayer::from_linear(&linear, act)
+            })
+            .collect();
+        layers.push(FoldedLayer::from_linear(&mlp.out, Activation::Identity));
+        Self { layers }
+    }
+
+    fn forward(&self, x: &[f32], rows: usize, scratch: &mut [Vec<f32>; 2]) -> Vec<f32> {
+        let mut input = x.to_vec();
+        for layer in &self.layers {
+            layer.forward(&input, rows, &mut scratch[0]);
+            std::mem::swap(&mut input, &mut scratch[0]);
+        }
+        input
+    }
+}
+
+/// One decision's history, encoded: what every tree node attends to.
+#[derive(Clone, Debug)]
+pub struct HistoryContext {
+    /// Encoder states `[l, H]`.
+    enc: Vec<f32>,
+    /// Attention keys `W1 h_i`, `[l, A]`.
+    keys: Vec<f32>,
+    /// The encoder's last state `[H]`, the decoder's start.
+    last: Vec<f32>,
+}
+
+/// Predictions of a tree: `levels[d]` holds `[n^(d+1), 7]`, node `i` of level `d` being the
+/// action sequence whose digits in base `n` (most significant first) are `i`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TreePredictions {
+    /// Number of actions per node.
+    pub branching: usize,
+    /// Predicted states per level.
+    pub levels: Vec<Tensor>,
+}
+
+impl TreePredictions {
+    /// The predicted state after step `step` of leaf sequence `leaf` (at the deepest level).
+    pub fn state(&self, leaf: usize, step: usize) -> &[f32] {
+        let depth = self.levels.len();
+        let node = leaf / self.branching.pow((depth - 1 - step) as u32);
+        self.levels[step].row(node)
+    }
+}
+
+/// A [`Seq2SeqDynamics`] prepared for planning (eval mode, folded). Rebuild after training.
+#[derive(Clone, Debug)]
+pub struct Seq2SeqInference {
+    hidden: usize,
+    attn: usize,
+    /// `W_ih` columns acting on the context, `[3H, H]`.
+    w_ih_ctx: Vec<f32>,
+    /// Input gates of each action: `W_ih[a] emb(a) + b_ih`, `[10, 3H]`.
+    action_gates: Vec<f32>,
+    w_hh: Vec<f32>,
+    b_hh: Vec<f32>,
+    w_query: Vec<f32>,
+    b_query: Vec<f32>,
+    v: Vec<f32>,
+    pose_head: FoldedMlp,
+    force_head: FoldedMlp,
+}
+
+impl Seq2SeqInference {
+    /// Prepares `model` (its current weights and running statistics).
+    pub fn new(model: &Seq2SeqDynamics) -> Result<Self> {
+        let h = model.hidden();
+        let dec = &model.decoder;
+        let a_dim = model.action.d_out();
+        let w_ih = dec.weight_ih.value.data();
+        let in_dim = dec.input();
+        let mut w_ih_ctx = vec![0.0; 3 * h * h];
+        for row in 0..3 * h {
+            w_ih_ctx[row * h..(row + 1) * h]
+                .copy_from_slice(&w_ih[row * in_dim + a_dim..row * in_dim + a_dim + h]);
+        }
+        // Action embeddings for the ten one-hot inputs, then their input gates.
+        let mut eye = Tensor::zeros(&[N_ACTIONS, N_ACTIONS]);
+        for a in 0..N_ACTIONS {
+            eye.data_mut()[a * N_ACTIONS + a] = 1.0;
+        }
+        let emb = model.action.forward_eval(&eye)?;
+        let mut action_gates = vec![0.0; N_ACTIONS * 3 * h];
+        for a in 0..N_ACTIONS {
+            let e = emb.row(a);
+            for row in 0..3 * h {
+                let w = &w_ih[row * in_dim..row * in_dim + a_dim];
+                action_gates[a * 3 * h + row] = dec.bias_ih.value.data()[row]
+                    + w.iter().zip(e).map(|(w, e)| w * e).sum::<f32>();
+            }
+        }
+        let att = &model.attention;
+        Ok(Self {
+            hidden: h,
+            attn: att.w_query.d_out(),
+            w_ih_ctx,
+            action_gates,
+            w_hh: dec.weight_hh.value.data().to_vec(),
+            b_hh: dec.bias_hh.value.data().to_vec(),
+            w_query: att.w_query.weight.value.data().to_vec(),
+            b_query: att
+                .w_query
+                .bias
+                .as_ref()
+                .map(|b| b.value.data().to_vec())
+                .unwrap_or_else(|| vec![0.0; att.w_query.d_out()]),
+            v: att.v.weight.value.data().to_vec(),
+            pose_head: FoldedMlp::from_mlp(&model.pose_head),
+            force_head: FoldedMlp::from_mlp(&model.force_head),
+        })
+    }
+
+    /// Encodes one history of `l` frames (eval mode).
+    pub fn context(&self, model: &Seq2SeqDynamics, frames: &Frames) -> Result<HistoryContext> {
+        if frames.poses.rows() != model.history() {
+            return Err(Error::Shape {
+                context: "history frames".into(),
+                expected: vec![model.history()],
+                got: vec![frames.poses.rows()],
+            });
+        }
+        let z = model.frame.forward_eval(frames)?;
+        let (enc, last) = model.encode(&z, 1)?;
+        let keys = model.attention.keys(&enc).into_vec();
+        Ok(HistoryContext { enc: enc.into_vec(), keys, last: last.into_vec() })
+    }
+
+    /// Shared per-parent work: the attention context and both gate products.
+    fn parent_gates(
+        &self,
+        ctx: &HistoryContext,
+        states: &[f32],
+        parents: usize,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let (h, a) = (self.hidden, self.attn);
+        let len = ctx.enc.len() / h;
+        let mut q = vec![0.0; parents * a];
+        gemm(&mut q, states, &self.w_query, parents, h, a, false, true, false);
+        add_row_bias(&mut q, &self.b_query);
+        let mut context = vec![0.0; parents * h];
+        let mut e = vec![0.0; a];
+        let mut scores = vec![0.0; len];
+        for p in 0..parents {
+            let qp = &q[p * a..(p + 1) * a];
+            for i in 0..len {
+                let k = &ctx.keys[i * a..(i + 1) * a];
+                for ((e, k), q) in e.iter_mut().zip(k).zip(qp) {
+                    *e = fastmath::tanh(k + q);
+                }
+                scores[i] = e.iter().zip(&self.v).map(|(e, v)| e * v).sum();
+            }
+            let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let mut sum = 0.0;
+            scores.iter_mut().for_each(|s| {
+                *s = fastmath::exp(*s - max);
+                sum += *s;
+            });
+            let c = &mut context[p * h..(p + 1) * h];
+            for i in 0..len {
+                let w = scores[i] / sum;
+                c.iter_mut().zip(&ctx.enc[i * h..(i + 1) * h]).for_each(|(c, e)| *c += w * e);
+            }
+        }
+        let mut gi = vec![0.0; parents * 3 * h];
+        gemm(&mut gi, &context, &self.w_ih_ctx, parents, h, 3 * h, false, true, false);
+        let mut gh = vec![0.0; parents * 3 * h];
+        gemm(&mut gh, states, &self.w_hh, parents, h, 3 * h, false, true, false);
+        add_row_bias(&mut gh, &self.b_hh);
+        (gi, gh)
+    }
+
+    /// The GRU update of one child from its parent's gates and its action's input gates.
+    #[inline]
+    fn child_update(&self, gi: &[f32], gh: &[f32], act: &[f32], parent: &[f32], out: &mut [f32]) {
+        let h = self.hidden;
+        for j in 0..h {
+            let r = fastmath::sigmoid(gi[j] + act[j] + gh[j]);
+            let z = fastmath::sigmoid(gi[h + j] + act[h + j] + gh[h + j]);
+            let n = fastmath::tanh(gi[2 * h + j] + act[2 * h + j] + r * gh[2 * h + j]);
+            out[j] = (1.0 - z) * n + z * parent[j];
+        }
+    }
+
+    fn heads(&self, states: &[f32], rows: usize) -> Tensor {
+        let mut scratch = [Vec::new(), Vec::new()];
+        let pose = self.pose_head.forward(states, rows, &mut scratch);
+        let force = self.force_head.forward(states, rows, &mut scratch);
+        let (pd, fd) = (pose.len() / rows.max(1), force.len() / rows.max(1));
+        let mut out = Vec::with_capacity(rows * STATE_DIM);
+        for r in 0..rows {
+            out.extend_from_slice(&pose[r * pd..(r + 1) * pd]);
+            out.extend_from_slice(&force[r * fd..(r + 1) * fd]);
+        }
+        Tensor::from_vec(&[rows, STATE_DIM], out).unwrap_or_default()
+    }
+
+    /// Predictions for every sequence of `depth` actions drawn from `actions` (each in `0..10`),
+    /// evaluated through the prefix tree.
+    pub fn evaluate_tree(
+        &self,
+        ctx: &HistoryContext,
+        actions: &[usize],
+        depth: usize,
+    ) -> Result<TreePredictions> {
+        check_actions(actions)?;
+        let (h, n) = (self.hidden, actions.len());
+        let mut states = ctx.last.clone();
+        let mut parents = 1usize;
+        let mut levels = Vec::with_capacity(depth);
+        for _ in 0..depth {
+            let (gi, gh) = self.parent_gates(ctx, &states, parents);
+            let mut children = vec![0.0; parents * n * h];
+            for p in 0..parents {
+                let (gi, gh) = (&gi[p * 3 * h..(p + 1) * 3 * h], &gh[p * 3 * h..(p + 1) * 3 * h]);
+                let parent = &states[p * h..(p + 1) * h];
+                for (c, &a) in actions.iter().enumerate() {
+                    let act = &self.action_gates[a * 3 * h..(a + 1) * 3 * h];
+                    let out = &mut children[(p * n + c) * h..(p * n + c + 1) * h];
+                    self.child_update(gi, gh, act, parent, out);
+                }
+            }
+            parents *= n;
+            levels.push(self.heads(&children, parents));
+            states = children;
+        }
+        Ok(TreePredictions { branching: n, levels })
+    }
+
+    /// Predictions `[N * k, 7]` (rows `s * k + j`) for `N` explicit sequences of length `k`,
+    /// given flat as `sequences[s * k + j]` (random shooting, MCTS rollouts).
+    pub fn evaluate_sequences(
+        &self,
+        ctx: &HistoryContext,
+        sequences: &[usize],
+        k: usize,
+    ) -> Result<Tensor> {
+        check_actions(sequences)?;
+        if k == 0 || sequences.len() % k != 0 {
+            return Err(Error::Shape {
+                context: "sequences (N * k)".into(),
+                expected: vec![k],
+                got: vec![sequences.len()],
+            });
+        }
+        let (h, n) = (self.hidden, sequences.len() / k);
+        let mut states: Vec<f32> = ctx.last.iter().copied().cycle().take(n * h).collect();
+        let mut out = Tensor::zeros(&[n * k, STATE_DIM]);
+        let mut next = vec![0.0; n * h];
+        for j in 0..k {
+            let (gi, gh) = self.parent_gates(ctx, &states, n);
+            for s in 0..n {
+                let a = sequences[s * k + j];
+                let act = &self.action_gates[a * 3 * h..(a + 1) * 3 * h];
+                self.child_update(
+                    &gi[s * 3 * h..(s + 1) * 3 * h],
+                    &gh[s * 3 * h..(s + 1) * 3 * h],
+                    act,
+                    &states[s * h..(s + 1) * h],
+                    &mut next[s * h..(s + 1) * h],
+                );
+            }
+            std::mem::swap(&mut states, &mut next);
+            let pred = self.heads(&states, n);
+            for s in 0..n {
+                out.data_mut()[(s * k + j) * STATE_DIM..(s * k + j + 1) * STATE_DIM]
+                    .copy_from_slice(pred.row(s));
+            }
+        }
+        Ok(out)
+    }
+}
+
+fn check_actions(actions: &[usize]) -> Result<()> {
+    match actions.iter().find(|&&a| a >= N_ACTIONS) {
+        Some(&a) => Err(Error::Shape {
+            context: "action out of range".into(),
+            expected: vec![N_ACTIONS],
+            got: vec![a],
+        }),
+        None => Ok(()),
+    }
+}

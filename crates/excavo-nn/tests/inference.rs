@@ -1,0 +1,143 @@
+//! The planner's inference path agrees with the model: BatchNorm folding, precomputed action
+//! gates and prefix-tree evaluation give the eval-mode model's predictions for every sequence.
+
+use excavo_nn::infer::Seq2SeqInference;
+use excavo_nn::layers::{Conv2dConfig, ImageEncoderConfig};
+use excavo_nn::models::*;
+use excavo_nn::{Tensor, rng_from_seed};
+use rand::RngExt;
+
+fn random(shape: &[usize], rng: &mut excavo_nn::ChaCha8Rng) -> Tensor {
+    let n = shape.iter().product();
+    Tensor::from_vec(shape, (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect()).unwrap()
+}
+
+fn model(images: bool) -> Seq2SeqDynamics {
+    let mut rng = rng_from_seed(3);
+    let cfg = Seq2SeqConfig {
+        history: 4,
+        horizon: 3,
+        frame: FrameEncoderConfig {
+            image: images.then(|| ImageEncoderConfig {
+                image_size: 16,
+                in_channels: 3,
+                convs: vec![Conv2dConfig {
+                    in_channels: 3,
+                    out_channels: 4,
+                    kernel: 3,
+                    stride: 2,
+                    padding: 1,
+                }],
+                feature_dim: 6,
+            }),
+            pose_feature: Some(8),
+            wrench_feature: Some(6),
+            latent: 12,
+        },
+        hidden: 16,
+        action_feature: 6,
+        attn_dim: 10,
+        head_hidden: 8,
+    };
+    let mut m = cfg.init(&mut rng).unwrap();
+    // Move the running statistics away from (0, 1) so that folding is exercised.
+    for _ in 0..5 {
+        let batch = DynamicsBatch {
+            batch: 8,
+            frames: Frames {
+                images: images.then(|| random(&[32, 3, 16, 16], &mut rng)),
+                poses: random(&[32, 4], &mut rng),
+                wrenches: random(&[32, 3], &mut rng),
+            },
+            actions: (0..24).map(|_| rng.random_range(0..N_ACTIONS)).collect(),
+        };
+        m.forward_train(&batch).unwrap();
+    }
+    m
+}
+
+#[test]
+fn tree_predictions_equal_the_models_for_every_sequence() {
+    for images in [false, true] {
+        let m = model(images);
+        let mut rng = rng_from_seed(4);
+        let frames = Frames {
+            images: images.then(|| random(&[4, 3, 16, 16], &mut rng)),
+            poses: random(&[4, 4], &mut rng),
+            wrenches: random(&[4, 3], &mut rng),
+        };
+        let inf = Seq2SeqInference::new(&m).unwrap();
+        let ctx = inf.context(&m, &frames).unwrap();
+        let actions: Vec<usize> = (0..9).collect();
+        let tree = inf.evaluate_tree(&ctx, &actions, 3).unwrap();
+        assert_eq!(tree.levels.iter().map(|l| l.rows()).collect::<Vec<_>>(), vec![9, 81, 729]);
+        // Every leaf against the model run on that sequence alone.
+        let leaves: Vec<usize> = (0..729).collect();
+        let seqs: Vec<usize> = leaves.iter().flat_map(|&i| [i / 81, (i / 9) % 9, i % 9]).collect();
+        let batch = DynamicsBatch {
+            batch: 729,
+            frames: Frames {
+                images: frames.images.as_ref().map(|t| {
+                    let reps: Vec<f32> =
+                        t.data().iter().copied().cycle().take(729 * t.numel()).collect();
+                    Tensor::from_vec(&[729 * 4, 3, 16, 16], reps).unwrap()
+                }),
+                poses: Tensor::from_vec(
+                    &[729 * 4, 4],
+                    frames.poses.data().iter().copied().cycle().take(729 * 16).collect(),
+                )
+                .unwrap(),
+                wrenches: Tensor::from_vec(
+                    &[729 * 4, 3],
+                    frames.wrenches.data().iter().copied().cycle().take(729 * 12).collect(),
+                )
+                .unwrap(),
+            },
+            actions: seqs.clone(),
+        };
+        let reference = m.forward(&batch).unwrap();
+        let explicit = inf.evaluate_sequences(&ctx, &seqs, 3).unwrap();
+        for leaf in 0..729 {
+            for step in 0..3 {
+                let t = tree.state(leaf, step);
+                let r = reference.row(leaf * 3 + step);
+                let e = explicit.row(leaf * 3 + step);
+                for d in 0..STATE_DIM {
+                    assert!(
+                        (t[d] - r[d]).abs() <= 2e-5 + 2e-5 * r[d].abs(),
+                        "leaf {leaf} step {step} dim {d}: tree {} vs model {}",
+                        t[d],
+                        r[d]
+                    );
+                    assert!(
+                        (t[d] - e[d]).abs() <= 1e-6 + 1e-6 * e[d].abs(),
+                        "tree {} vs sequences {}",
+                        t[d],
+                        e[d]
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_actions_and_histories_are_errors() {
+    let m = model(false);
+    let inf = Seq2SeqInference::new(&m).unwrap();
+    let mut rng = rng_from_seed(5);
+    let short = Frames {
+        images: None,
+        poses: random(&[2, 4], &mut rng),
+        wrenches: random(&[2, 3], &mut rng),
+    };
+    assert!(inf.context(&m, &short).is_err());
+    let frames = Frames {
+        images: None,
+        poses: random(&[4, 4], &mut rng),
+        wrenches: random(&[4, 3], &mut rng),
+    };
+    let ctx = inf.context(&m, &frames).unwrap();
+    assert!(inf.evaluate_tree(&ctx, &[0, 11], 2).is_err());
+    assert!(inf.evaluate_sequences(&ctx, &[0, 1, 2, 3], 3).is_err());
+}
