@@ -4,7 +4,9 @@
 //! tens of millions of gate activations per decision. This `exp` is Cephes' `expf` scheme (range
 //! reduction by ln 2 in two parts, a degree-5 polynomial, the exponent set through the bits), with
 //! a maximum relative error of about 2 ulp over the clamped range — far below the models' f32
-//! noise — and only straight-line arithmetic, so loops over slices auto-vectorise.
+//! noise — and only straight-line arithmetic, so loops over slices auto-vectorise even for the
+//! baseline x86-64 target (SSE2): the rounding uses the 1.5 * 2^23 "magic number" instead of
+//! `floor` (a libm call without SSE4.1), and the exponent comes from the same bits.
 
 const LN2_HI: f32 = 0.693_359_4;
 const LN2_LO: f32 = -2.121_944_4e-4;
@@ -13,8 +15,11 @@ const LOG2E: f32 = std::f32::consts::LOG2_E;
 /// `e^x`, clamped to `[-87, 88]` in the argument (no infinities or denormals).
 #[inline(always)]
 pub(crate) fn exp(x: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer in the low bits
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + 0.5).floor();
+    let t = x * LOG2E + MAGIC;
+    let n = t - MAGIC;
+    let n_bits = (t.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32);
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.987_569_2e-4;
     let p = p * r + 1.398_199_9e-3;
@@ -23,7 +28,7 @@ pub(crate) fn exp(x: f32) -> f32 {
     let p = p * r + 1.666_666_5e-1;
     let p = p * r + 5.000_000_1e-1;
     let y = p * r * r + r + 1.0;
-    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    y * f32::from_bits((n_bits.wrapping_add(127) as u32) << 23)
 }
 
 /// The logistic function.

@@ -69,14 +69,36 @@ impl FoldedMlp {
         Self { layers }
     }
 
-    fn forward(&self, x: &[f32], rows: usize, scratch: &mut [Vec<f32>; 2]) -> Vec<f32> {
-        let mut input = x.to_vec();
-        for layer in &self.layers {
-            layer.forward(&input, rows, &mut scratch[0]);
-            std::mem::swap(&mut input, &mut scratch[0]);
+    /// Forward into `out`, ping-ponging through `tmp` (no allocation once the buffers are big).
+    fn forward_into(&self, x: &[f32], rows: usize, tmp: &mut Vec<f32>, out: &mut Vec<f32>) {
+        let n = self.layers.len();
+        for (i, layer) in self.layers.iter().enumerate() {
+            // The last layer writes `out`; earlier ones alternate so the input is never the output.
+            let last = i + 1 == n;
+            let write_out = (n - 1 - i) % 2 == 0;
+            match (i == 0, write_out) {
+                (true, true) => layer.forward(x, rows, out),
+                (true, false) => layer.forward(x, rows, tmp),
+                (false, true) => layer.forward(tmp, rows, out),
+                (false, false) => layer.forward(out, rows, tmp),
+            }
+            debug_assert!(!last || write_out);
         }
-        input
     }
+}
+
+/// Reused buffers of the tree evaluation (large: they hold a whole level).
+#[derive(Clone, Debug, Default)]
+struct Scratch {
+    states: Vec<f32>,
+    children: Vec<f32>,
+    gi: Vec<f32>,
+    gh: Vec<f32>,
+    q: Vec<f32>,
+    context: Vec<f32>,
+    tmp: Vec<f32>,
+    pose: Vec<f32>,
+    force: Vec<f32>,
 }
 
 /// One decision's history, encoded: what every tree node attends to.
@@ -125,6 +147,7 @@ pub struct Seq2SeqInference {
     v: Vec<f32>,
     pose_head: FoldedMlp,
     force_head: FoldedMlp,
+    scratch: Scratch,
 }
 
 impl Seq2SeqInference {
@@ -173,6 +196,7 @@ impl Seq2SeqInference {
             v: att.v.weight.value.data().to_vec(),
             pose_head: FoldedMlp::from_mlp(&model.pose_head),
             force_head: FoldedMlp::from_mlp(&model.force_head),
+            scratch: Scratch::default(),
         })
     }
 
@@ -191,29 +215,27 @@ impl Seq2SeqInference {
         Ok(HistoryContext { enc: enc.into_vec(), keys, last: last.into_vec() })
     }
 
-    /// Shared per-parent work: the attention context and both gate products.
-    fn parent_gates(
-        &self,
-        ctx: &HistoryContext,
-        states: &[f32],
-        parents: usize,
-    ) -> (Vec<f32>, Vec<f32>) {
+    /// Shared per-parent work: the attention context and both gate products, into
+    /// `scratch.gi` (`W_ih[ctx] ctx`) and `scratch.gh` (`W_hh s + b_hh`), from `scratch.states`.
+    fn parent_gates(&self, ctx: &HistoryContext, parents: usize, scratch: &mut Scratch) {
         let (h, a) = (self.hidden, self.attn);
         let len = ctx.enc.len() / h;
-        let mut q = vec![0.0; parents * a];
-        gemm(&mut q, states, &self.w_query, parents, h, a, false, true, false);
-        add_row_bias(&mut q, &self.b_query);
-        let mut context = vec![0.0; parents * h];
+        let states = &scratch.states[..parents * h];
+        resize(&mut scratch.q, parents * a);
+        gemm(&mut scratch.q, states, &self.w_query, parents, h, a, false, true, false);
+        add_row_bias(&mut scratch.q, &self.b_query);
+        resize(&mut scratch.context, parents * h);
+        scratch.context.iter_mut().for_each(|c| *c = 0.0);
         let mut e = vec![0.0; a];
         let mut scores = vec![0.0; len];
         for p in 0..parents {
-            let qp = &q[p * a..(p + 1) * a];
-            for i in 0..len {
+            let qp = &scratch.q[p * a..(p + 1) * a];
+            for (i, score) in scores.iter_mut().enumerate() {
                 let k = &ctx.keys[i * a..(i + 1) * a];
                 for ((e, k), q) in e.iter_mut().zip(k).zip(qp) {
                     *e = fastmath::tanh(k + q);
                 }
-                scores[i] = e.iter().zip(&self.v).map(|(e, v)| e * v).sum();
+                *score = e.iter().zip(&self.v).map(|(e, v)| e * v).sum();
             }
             let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
             let mut sum = 0.0;
@@ -221,36 +243,24 @@ impl Seq2SeqInference {
                 *s = fastmath::exp(*s - max);
                 sum += *s;
             });
-            let c = &mut context[p * h..(p + 1) * h];
-            for i in 0..len {
-                let w = scores[i] / sum;
+            let c = &mut scratch.context[p * h..(p + 1) * h];
+            for (i, score) in scores.iter().enumerate() {
+                let w = score / sum;
                 c.iter_mut().zip(&ctx.enc[i * h..(i + 1) * h]).for_each(|(c, e)| *c += w * e);
             }
         }
-        let mut gi = vec![0.0; parents * 3 * h];
-        gemm(&mut gi, &context, &self.w_ih_ctx, parents, h, 3 * h, false, true, false);
-        let mut gh = vec![0.0; parents * 3 * h];
-        gemm(&mut gh, states, &self.w_hh, parents, h, 3 * h, false, true, false);
-        add_row_bias(&mut gh, &self.b_hh);
-        (gi, gh)
+        resize(&mut scratch.gi, parents * 3 * h);
+        gemm(&mut scratch.gi, &scratch.context, &self.w_ih_ctx, parents, h, 3 * h, false, true, false);
+        resize(&mut scratch.gh, parents * 3 * h);
+        gemm(&mut scratch.gh, states, &self.w_hh, parents, h, 3 * h, false, true, false);
+        add_row_bias(&mut scratch.gh, &self.b_hh);
     }
 
-    /// The GRU update of one child from its parent's gates and its action's input gates.
-    #[inline]
-    fn child_update(&self, gi: &[f32], gh: &[f32], act: &[f32], parent: &[f32], out: &mut [f32]) {
-        let h = self.hidden;
-        for j in 0..h {
-            let r = fastmath::sigmoid(gi[j] + act[j] + gh[j]);
-            let z = fastmath::sigmoid(gi[h + j] + act[h + j] + gh[h + j]);
-            let n = fastmath::tanh(gi[2 * h + j] + act[2 * h + j] + r * gh[2 * h + j]);
-            out[j] = (1.0 - z) * n + z * parent[j];
-        }
-    }
-
-    fn heads(&self, states: &[f32], rows: usize) -> Tensor {
-        let mut scratch = [Vec::new(), Vec::new()];
-        let pose = self.pose_head.forward(states, rows, &mut scratch);
-        let force = self.force_head.forward(states, rows, &mut scratch);
+    /// Both heads on `rows` states, as `[rows, 7]` (pose then force).
+    fn heads(&self, states: &[f32], rows: usize, scratch: &mut Scratch) -> Tensor {
+        self.pose_head.forward_into(states, rows, &mut scratch.tmp, &mut scratch.pose);
+        self.force_head.forward_into(states, rows, &mut scratch.tmp, &mut scratch.force);
+        let (pose, force) = (&scratch.pose, &scratch.force);
         let (pd, fd) = (pose.len() / rows.max(1), force.len() / rows.max(1));
         let mut out = Vec::with_capacity(rows * STATE_DIM);
         for r in 0..rows {
@@ -262,77 +272,120 @@ impl Seq2SeqInference {
 
     /// Predictions for every sequence of `depth` actions drawn from `actions` (each in `0..10`),
     /// evaluated through the prefix tree.
-    pub fn evaluate_tree(
-        &self,
-        ctx: &HistoryContext,
-        actions: &[usize],
-        depth: usize,
-    ) -> Result<TreePredictions> {
+    pub fn evaluate_tree(&mut self, ctx: &HistoryContext, actions: &[usize], depth: usize) -> Result<TreePredictions> {
         check_actions(actions)?;
         let (h, n) = (self.hidden, actions.len());
-        let mut states = ctx.last.clone();
+        let mut scratch = std::mem::take(&mut self.scratch);
+        scratch.states.clear();
+        scratch.states.extend_from_slice(&ctx.last);
         let mut parents = 1usize;
         let mut levels = Vec::with_capacity(depth);
         for _ in 0..depth {
-            let (gi, gh) = self.parent_gates(ctx, &states, parents);
-            let mut children = vec![0.0; parents * n * h];
-            for p in 0..parents {
-                let (gi, gh) = (&gi[p * 3 * h..(p + 1) * 3 * h], &gh[p * 3 * h..(p + 1) * 3 * h]);
-                let parent = &states[p * h..(p + 1) * h];
-                for (c, &a) in actions.iter().enumerate() {
-                    let act = &self.action_gates[a * 3 * h..(a + 1) * 3 * h];
-                    let out = &mut children[(p * n + c) * h..(p * n + c + 1) * h];
-                    self.child_update(gi, gh, act, parent, out);
-                }
-            }
+            self.parent_gates(ctx, parents, &mut scratch);
+            resize(&mut scratch.children, parents * n * h);
+            // Child c of parent p: row p * n + c, parent-major (lexicographic sequences).
+            let pairs: Vec<(usize, usize)> = (0..parents).flat_map(|p| actions.iter().map(move |&a| (p, a))).collect();
+            update_children(h, &scratch.gi, &scratch.gh, &self.action_gates, &scratch.states, &pairs, &mut scratch.children);
             parents *= n;
-            levels.push(self.heads(&children, parents));
-            states = children;
+            std::mem::swap(&mut scratch.states, &mut scratch.children);
+            let states = std::mem::take(&mut scratch.states);
+            levels.push(self.heads(&states, parents, &mut scratch));
+            scratch.states = states;
         }
+        self.scratch = scratch;
         Ok(TreePredictions { branching: n, levels })
     }
 
     /// Predictions `[N * k, 7]` (rows `s * k + j`) for `N` explicit sequences of length `k`,
     /// given flat as `sequences[s * k + j]` (random shooting, MCTS rollouts).
-    pub fn evaluate_sequences(
-        &self,
-        ctx: &HistoryContext,
-        sequences: &[usize],
-        k: usize,
-    ) -> Result<Tensor> {
+    pub fn evaluate_sequences(&mut self, ctx: &HistoryContext, sequences: &[usize], k: usize) -> Result<Tensor> {
         check_actions(sequences)?;
         if k == 0 || sequences.len() % k != 0 {
-            return Err(Error::Shape {
-                context: "sequences (N * k)".into(),
-                expected: vec![k],
-                got: vec![sequences.len()],
-            });
+            return Err(Error::Shape { context: "sequences (N * k)".into(), expected: vec![k], got: vec![sequences.len()] });
         }
         let (h, n) = (self.hidden, sequences.len() / k);
-        let mut states: Vec<f32> = ctx.last.iter().copied().cycle().take(n * h).collect();
+        let mut scratch = std::mem::take(&mut self.scratch);
+        scratch.states.clear();
+        scratch.states.extend(ctx.last.iter().copied().cycle().take(n * h));
         let mut out = Tensor::zeros(&[n * k, STATE_DIM]);
-        let mut next = vec![0.0; n * h];
         for j in 0..k {
-            let (gi, gh) = self.parent_gates(ctx, &states, n);
+            self.parent_gates(ctx, n, &mut scratch);
+            resize(&mut scratch.children, n * h);
+            let pairs: Vec<(usize, usize)> = (0..n).map(|s| (s, sequences[s * k + j])).collect();
+            update_children(h, &scratch.gi, &scratch.gh, &self.action_gates, &scratch.states, &pairs, &mut scratch.children);
+            std::mem::swap(&mut scratch.states, &mut scratch.children);
+            let states = std::mem::take(&mut scratch.states);
+            let pred = self.heads(&states, n, &mut scratch);
+            scratch.states = states;
             for s in 0..n {
-                let a = sequences[s * k + j];
-                let act = &self.action_gates[a * 3 * h..(a + 1) * 3 * h];
-                self.child_update(
-                    &gi[s * 3 * h..(s + 1) * 3 * h],
-                    &gh[s * 3 * h..(s + 1) * 3 * h],
-                    act,
-                    &states[s * h..(s + 1) * h],
-                    &mut next[s * h..(s + 1) * h],
-                );
-            }
-            std::mem::swap(&mut states, &mut next);
-            let pred = self.heads(&states, n);
-            for s in 0..n {
-                out.data_mut()[(s * k + j) * STATE_DIM..(s * k + j + 1) * STATE_DIM]
-                    .copy_from_slice(pred.row(s));
+                out.data_mut()[(s * k + j) * STATE_DIM..(s * k + j + 1) * STATE_DIM].copy_from_slice(pred.row(s));
             }
         }
+        self.scratch = scratch;
         Ok(out)
+    }
+}
+
+fn resize(v: &mut Vec<f32>, n: usize) {
+    v.resize(n, 0.0);
+}
+
+/// The GRU update of every child `(parent, action)` in `pairs`, into `out` rows in order, split
+/// over [`crate::num_threads`] threads when there are enough children.
+fn update_children(h: usize, gi: &[f32], gh: &[f32], action_gates: &[f32], states: &[f32], pairs: &[(usize, usize)], out: &mut [f32]) {
+    let threads = crate::num_threads();
+    if threads <= 1 || pairs.len() < 1024 {
+        return update_children_serial(h, gi, gh, action_gates, states, pairs, out);
+    }
+    use rayon::prelude::*;
+    let chunk = pairs.len().div_ceil(threads);
+    out.par_chunks_mut(chunk * h).zip(pairs.par_chunks(chunk)).for_each(|(out, pairs)| {
+        update_children_serial(h, gi, gh, action_gates, states, pairs, out);
+    });
+}
+
+/// Dispatches at run time to an AVX2+FMA build of the same loop where the CPU has it (8 lanes
+/// instead of the baseline target's 4); results are the same up to FMA rounding.
+fn update_children_serial(h: usize, gi: &[f32], gh: &[f32], action_gates: &[f32], states: &[f32], pairs: &[(usize, usize)], out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above), which is all the
+            // `target_feature` function requires; it is otherwise safe code.
+            #[allow(unsafe_code)]
+            unsafe {
+                update_children_avx2(h, gi, gh, action_gates, states, pairs, out)
+            };
+            return;
+        }
+    }
+    update_children_generic(h, gi, gh, action_gates, states, pairs, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn update_children_avx2(h: usize, gi: &[f32], gh: &[f32], action_gates: &[f32], states: &[f32], pairs: &[(usize, usize)], out: &mut [f32]) {
+    update_children_generic(h, gi, gh, action_gates, states, pairs, out);
+}
+
+/// The loop body shared by both builds (inlined into each).
+#[inline(always)]
+fn update_children_generic(h: usize, gi: &[f32], gh: &[f32], action_gates: &[f32], states: &[f32], pairs: &[(usize, usize)], out: &mut [f32]) {
+    for (row, &(p, a)) in pairs.iter().enumerate() {
+        let gi = &gi[p * 3 * h..(p + 1) * 3 * h];
+        let gh = &gh[p * 3 * h..(p + 1) * 3 * h];
+        let act = &action_gates[a * 3 * h..(a + 1) * 3 * h];
+        let parent = &states[p * h..(p + 1) * h];
+        let out = &mut out[row * h..(row + 1) * h];
+        let (gi_r, gi_z, gi_n) = (&gi[..h], &gi[h..2 * h], &gi[2 * h..3 * h]);
+        let (gh_r, gh_z, gh_n) = (&gh[..h], &gh[h..2 * h], &gh[2 * h..3 * h]);
+        let (a_r, a_z, a_n) = (&act[..h], &act[h..2 * h], &act[2 * h..3 * h]);
+        for j in 0..h {
+            let r = fastmath::sigmoid(gi_r[j] + a_r[j] + gh_r[j]);
+            let z = fastmath::sigmoid(gi_z[j] + a_z[j] + gh_z[j]);
+            let n = fastmath::tanh(gi_n[j] + a_n[j] + r * gh_n[j]);
+            out[j] = (1.0 - z) * n + z * parent[j];
+        }
     }
 }
 

@@ -66,7 +66,7 @@ fn tree_predictions_equal_the_models_for_every_sequence() {
             poses: random(&[4, 4], &mut rng),
             wrenches: random(&[4, 3], &mut rng),
         };
-        let inf = Seq2SeqInference::new(&m).unwrap();
+        let mut inf = Seq2SeqInference::new(&m).unwrap();
         let ctx = inf.context(&m, &frames).unwrap();
         let actions: Vec<usize> = (0..9).collect();
         let tree = inf.evaluate_tree(&ctx, &actions, 3).unwrap();
@@ -124,7 +124,7 @@ fn tree_predictions_equal_the_models_for_every_sequence() {
 #[test]
 fn bad_actions_and_histories_are_errors() {
     let m = model(false);
-    let inf = Seq2SeqInference::new(&m).unwrap();
+    let mut inf = Seq2SeqInference::new(&m).unwrap();
     let mut rng = rng_from_seed(5);
     let short = Frames {
         images: None,

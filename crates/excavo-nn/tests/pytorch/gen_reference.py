@@ -15,7 +15,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 from safetensors.torch import save_file
 
-torch.manual_seed(0)
 torch.set_default_dtype(torch.float32)
 OUT = {}
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -342,9 +341,15 @@ def case_adam():
             put(f"adam.after{step}.{k}", v)
 
 
-for case in [case_linear, case_batch_norm, case_activations, case_gru, case_attention, case_image,
-             case_mlp, case_seq2seq, case_feed_forward, case_losses, case_adam]:
-    case()
-meta = {"torch": torch.__version__, "generator": "gen_reference.py"}
-save_file(OUT, os.path.join(HERE, "reference.safetensors"), metadata=meta)
-print(f"wrote {len(OUT)} tensors")
+def main():
+    torch.manual_seed(0)
+    for case in [case_linear, case_batch_norm, case_activations, case_gru, case_attention, case_image,
+                 case_mlp, case_seq2seq, case_feed_forward, case_losses, case_adam]:
+        case()
+    meta = {"torch": torch.__version__, "generator": "gen_reference.py"}
+    save_file(OUT, os.path.join(HERE, "reference.safetensors"), metadata=meta)
+    print(f"wrote {len(OUT)} tensors")
+
+
+if __name__ == "__main__":
+    main()
