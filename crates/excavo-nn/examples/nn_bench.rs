@@ -46,7 +46,11 @@ fn seq2seq(horizon: usize, images: bool) -> Seq2SeqDynamics {
 fn planner(reps: usize) -> Vec<f64> {
     let m = seq2seq(5, false);
     let mut rng = rng_from_seed(2);
-    let frames = Frames { images: None, poses: random(&[7, 4], &mut rng), wrenches: random(&[7, 3], &mut rng) };
+    let frames = Frames {
+        images: None,
+        poses: random(&[7, 4], &mut rng),
+        wrenches: random(&[7, 3], &mut rng),
+    };
     let actions: Vec<usize> = (0..9).collect();
     // Prepared once per model, as a planner does; each decision encodes its history and
     // evaluates the whole tree.
@@ -82,7 +86,8 @@ impl Dataset<DynamicsTrainBatch> for Trajectories {
     fn batch(&self, idx: &[usize]) -> Result<DynamicsTrainBatch> {
         let (l, k, px) = (7, 7, 3 * 64 * 64);
         let b = idx.len();
-        let (mut img, mut pose, mut wr, mut act, mut target) = (Vec::with_capacity(b * l * px), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut img, mut pose, mut wr, mut act, mut target) =
+            (Vec::with_capacity(b * l * px), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for &w in idx {
             let (traj, start) = self.windows[w];
             for t in 0..l {
@@ -101,7 +106,11 @@ impl Dataset<DynamicsTrainBatch> for Trajectories {
         Ok(DynamicsTrainBatch {
             input: DynamicsBatch {
                 batch: b,
-                frames: Frames { images: Some(Tensor::from_vec(&[b * l, 3, 64, 64], img)?), poses: Tensor::from_vec(&[b * l, 4], pose)?, wrenches: Tensor::from_vec(&[b * l, 3], wr)? },
+                frames: Frames {
+                    images: Some(Tensor::from_vec(&[b * l, 3, 64, 64], img)?),
+                    poses: Tensor::from_vec(&[b * l, 4], pose)?,
+                    wrenches: Tensor::from_vec(&[b * l, 3], wr)?,
+                },
                 actions: act,
             },
             target: Tensor::from_vec(&[b * k, 7], target)?,
@@ -120,7 +129,16 @@ fn train_epoch(reps: usize) -> Vec<f64> {
         windows: (0..300).flat_map(|tr| (0..T - 7).map(move |s| (tr, s))).collect(),
         actions: (0..n).map(|_| rng.random_range(0..9)).collect(),
     };
-    let config = FitConfig { epochs: 1, batch_size: 16, seed: 1, adam: AdamConfig::new(1e-4), lr_decay_gamma: 1.0, lr_decay_epochs: 1, clip_grad_norm: Some(1.0), patience: None };
+    let config = FitConfig {
+        epochs: 1,
+        batch_size: 16,
+        seed: 1,
+        adam: AdamConfig::new(1e-4),
+        lr_decay_gamma: 1.0,
+        lr_decay_epochs: 1,
+        clip_grad_norm: Some(1.0),
+        patience: None,
+    };
     (0..reps)
         .map(|_| {
             let mut m = seq2seq(7, true);
@@ -134,7 +152,8 @@ fn train_epoch(reps: usize) -> Vec<f64> {
 fn actuator_step(reps: usize) -> Vec<f64> {
     let mut rng = rng_from_seed(4);
     let rows = 720_000;
-    let batch = RegressionBatch { x: random(&[rows, 186], &mut rng), y: random(&[rows, 4], &mut rng) };
+    let batch =
+        RegressionBatch { x: random(&[rows, 186], &mut rng), y: random(&[rows, 4], &mut rng) };
     let mut m = MlpConfig::relu(186, &[128, 128, 128], 4).init(&mut rng).unwrap();
     let mut adam = Adam::new(AdamConfig::new(1e-3));
     (0..reps)
@@ -152,7 +171,11 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let scenario = args.get(1).cloned().unwrap_or_else(|| "planner".into());
     let opt = |name: &str, default: usize| {
-        args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
     };
     let threads = opt("--threads", 1);
     excavo_nn::set_num_threads(threads);
@@ -168,5 +191,7 @@ fn main() {
     let mut sorted = seconds.clone();
     sorted.sort_by(f64::total_cmp);
     let median = sorted[sorted.len() / 2];
-    println!("{{\"impl\":\"excavo\",\"scenario\":\"{scenario}\",\"threads\":{threads},\"seconds\":{seconds:?},\"median_s\":{median}}}");
+    println!(
+        "{{\"impl\":\"excavo\",\"scenario\":\"{scenario}\",\"threads\":{threads},\"seconds\":{seconds:?},\"median_s\":{median}}}"
+    );
 }

@@ -250,7 +250,17 @@ impl Seq2SeqInference {
             }
         }
         resize(&mut scratch.gi, parents * 3 * h);
-        gemm(&mut scratch.gi, &scratch.context, &self.w_ih_ctx, parents, h, 3 * h, false, true, false);
+        gemm(
+            &mut scratch.gi,
+            &scratch.context,
+            &self.w_ih_ctx,
+            parents,
+            h,
+            3 * h,
+            false,
+            true,
+            false,
+        );
         resize(&mut scratch.gh, parents * 3 * h);
         gemm(&mut scratch.gh, states, &self.w_hh, parents, h, 3 * h, false, true, false);
         add_row_bias(&mut scratch.gh, &self.b_hh);
@@ -272,7 +282,12 @@ impl Seq2SeqInference {
 
     /// Predictions for every sequence of `depth` actions drawn from `actions` (each in `0..10`),
     /// evaluated through the prefix tree.
-    pub fn evaluate_tree(&mut self, ctx: &HistoryContext, actions: &[usize], depth: usize) -> Result<TreePredictions> {
+    pub fn evaluate_tree(
+        &mut self,
+        ctx: &HistoryContext,
+        actions: &[usize],
+        depth: usize,
+    ) -> Result<TreePredictions> {
         check_actions(actions)?;
         let (h, n) = (self.hidden, actions.len());
         let mut scratch = std::mem::take(&mut self.scratch);
@@ -284,8 +299,17 @@ impl Seq2SeqInference {
             self.parent_gates(ctx, parents, &mut scratch);
             resize(&mut scratch.children, parents * n * h);
             // Child c of parent p: row p * n + c, parent-major (lexicographic sequences).
-            let pairs: Vec<(usize, usize)> = (0..parents).flat_map(|p| actions.iter().map(move |&a| (p, a))).collect();
-            update_children(h, &scratch.gi, &scratch.gh, &self.action_gates, &scratch.states, &pairs, &mut scratch.children);
+            let pairs: Vec<(usize, usize)> =
+                (0..parents).flat_map(|p| actions.iter().map(move |&a| (p, a))).collect();
+            update_children(
+                h,
+                &scratch.gi,
+                &scratch.gh,
+                &self.action_gates,
+                &scratch.states,
+                &pairs,
+                &mut scratch.children,
+            );
             parents *= n;
             std::mem::swap(&mut scratch.states, &mut scratch.children);
             let states = std::mem::take(&mut scratch.states);
@@ -298,10 +322,19 @@ impl Seq2SeqInference {
 
     /// Predictions `[N * k, 7]` (rows `s * k + j`) for `N` explicit sequences of length `k`,
     /// given flat as `sequences[s * k + j]` (random shooting, MCTS rollouts).
-    pub fn evaluate_sequences(&mut self, ctx: &HistoryContext, sequences: &[usize], k: usize) -> Result<Tensor> {
+    pub fn evaluate_sequences(
+        &mut self,
+        ctx: &HistoryContext,
+        sequences: &[usize],
+        k: usize,
+    ) -> Result<Tensor> {
         check_actions(sequences)?;
         if k == 0 || sequences.len() % k != 0 {
-            return Err(Error::Shape { context: "sequences (N * k)".into(), expected: vec![k], got: vec![sequences.len()] });
+            return Err(Error::Shape {
+                context: "sequences (N * k)".into(),
+                expected: vec![k],
+                got: vec![sequences.len()],
+            });
         }
         let (h, n) = (self.hidden, sequences.len() / k);
         let mut scratch = std::mem::take(&mut self.scratch);
@@ -312,13 +345,22 @@ impl Seq2SeqInference {
             self.parent_gates(ctx, n, &mut scratch);
             resize(&mut scratch.children, n * h);
             let pairs: Vec<(usize, usize)> = (0..n).map(|s| (s, sequences[s * k + j])).collect();
-            update_children(h, &scratch.gi, &scratch.gh, &self.action_gates, &scratch.states, &pairs, &mut scratch.children);
+            update_children(
+                h,
+                &scratch.gi,
+                &scratch.gh,
+                &self.action_gates,
+                &scratch.states,
+                &pairs,
+                &mut scratch.children,
+            );
             std::mem::swap(&mut scratch.states, &mut scratch.children);
             let states = std::mem::take(&mut scratch.states);
             let pred = self.heads(&states, n, &mut scratch);
             scratch.states = states;
             for s in 0..n {
-                out.data_mut()[(s * k + j) * STATE_DIM..(s * k + j + 1) * STATE_DIM].copy_from_slice(pred.row(s));
+                out.data_mut()[(s * k + j) * STATE_DIM..(s * k + j + 1) * STATE_DIM]
+                    .copy_from_slice(pred.row(s));
             }
         }
         self.scratch = scratch;
@@ -332,7 +374,15 @@ fn resize(v: &mut Vec<f32>, n: usize) {
 
 /// The GRU update of every child `(parent, action)` in `pairs`, into `out` rows in order, split
 /// over [`crate::num_threads`] threads when there are enough children.
-fn update_children(h: usize, gi: &[f32], gh: &[f32], action_gates: &[f32], states: &[f32], pairs: &[(usize, usize)], out: &mut [f32]) {
+fn update_children(
+    h: usize,
+    gi: &[f32],
+    gh: &[f32],
+    action_gates: &[f32],
+    states: &[f32],
+    pairs: &[(usize, usize)],
+    out: &mut [f32],
+) {
     let threads = crate::num_threads();
     if threads <= 1 || pairs.len() < 1024 {
         return update_children_serial(h, gi, gh, action_gates, states, pairs, out);
@@ -346,10 +396,19 @@ fn update_children(h: usize, gi: &[f32], gh: &[f32], action_gates: &[f32], state
 
 /// Dispatches at run time to an AVX2+FMA build of the same loop where the CPU has it (8 lanes
 /// instead of the baseline target's 4); results are the same up to FMA rounding.
-fn update_children_serial(h: usize, gi: &[f32], gh: &[f32], action_gates: &[f32], states: &[f32], pairs: &[(usize, usize)], out: &mut [f32]) {
+fn update_children_serial(
+    h: usize,
+    gi: &[f32],
+    gh: &[f32],
+    action_gates: &[f32],
+    states: &[f32],
+    pairs: &[(usize, usize)],
+    out: &mut [f32],
+) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
             // SAFETY: the CPU supports AVX2 and FMA (checked just above), which is all the
             // `target_feature` function requires; it is otherwise safe code.
             #[allow(unsafe_code)]
@@ -364,13 +423,29 @@ fn update_children_serial(h: usize, gi: &[f32], gh: &[f32], action_gates: &[f32]
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn update_children_avx2(h: usize, gi: &[f32], gh: &[f32], action_gates: &[f32], states: &[f32], pairs: &[(usize, usize)], out: &mut [f32]) {
+fn update_children_avx2(
+    h: usize,
+    gi: &[f32],
+    gh: &[f32],
+    action_gates: &[f32],
+    states: &[f32],
+    pairs: &[(usize, usize)],
+    out: &mut [f32],
+) {
     update_children_generic(h, gi, gh, action_gates, states, pairs, out);
 }
 
 /// The loop body shared by both builds (inlined into each).
 #[inline(always)]
-fn update_children_generic(h: usize, gi: &[f32], gh: &[f32], action_gates: &[f32], states: &[f32], pairs: &[(usize, usize)], out: &mut [f32]) {
+fn update_children_generic(
+    h: usize,
+    gi: &[f32],
+    gh: &[f32],
+    action_gates: &[f32],
+    states: &[f32],
+    pairs: &[(usize, usize)],
+    out: &mut [f32],
+) {
     for (row, &(p, a)) in pairs.iter().enumerate() {
         let gi = &gi[p * 3 * h..(p + 1) * 3 * h];
         let gh = &gh[p * 3 * h..(p + 1) * 3 * h];

@@ -55,10 +55,7 @@ impl Trainable for Mlp {
     type Batch = RegressionBatch;
 
     fn train_batch(&mut self, batch: &RegressionBatch) -> Result<f32> {
-        let (pred, cache) = self.forward_train(&batch.x)?;
-        let (value, grad) = loss::mse(&pred, &batch.y)?;
-        self.backward(&cache, &grad);
-        Ok(value)
+        self.train_step(&batch.x, &mut |pred| loss::mse(pred, &batch.y))
     }
 
     fn eval_batch(&self, batch: &RegressionBatch) -> Result<f32> {

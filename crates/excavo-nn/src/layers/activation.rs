@@ -22,15 +22,14 @@ impl Activation {
     /// Leaky ReLU with PyTorch's default slope 0.01.
     pub const LEAKY_RELU: Activation = Activation::LeakyRelu(0.01);
 
-    /// Applies the activation in place.
+    /// Applies the activation in place. (The ReLU-like arms are written as selects, not
+    /// branches, so the loops vectorise.)
     pub fn forward(self, x: &mut [f32]) {
         match self {
             Self::Relu => x.iter_mut().for_each(|v| *v = v.max(0.0)),
-            Self::LeakyRelu(slope) => x.iter_mut().for_each(|v| {
-                if *v < 0.0 {
-                    *v *= slope
-                }
-            }),
+            Self::LeakyRelu(slope) => {
+                x.iter_mut().for_each(|v| *v *= if *v < 0.0 { slope } else { 1.0 })
+            }
             Self::Tanh => x.iter_mut().for_each(|v| *v = v.tanh()),
             Self::Sigmoid => x.iter_mut().for_each(|v| *v = sigmoid(*v)),
             Self::Identity => {}
@@ -40,16 +39,12 @@ impl Activation {
     /// Turns `dy` (gradient w.r.t. the output `y`) into the gradient w.r.t. the input, in place.
     pub fn backward(self, y: &[f32], dy: &mut [f32]) {
         match self {
-            Self::Relu => dy.iter_mut().zip(y).for_each(|(d, y)| {
-                if *y <= 0.0 {
-                    *d = 0.0
-                }
-            }),
-            Self::LeakyRelu(slope) => dy.iter_mut().zip(y).for_each(|(d, y)| {
-                if *y < 0.0 {
-                    *d *= slope
-                }
-            }),
+            Self::Relu => {
+                dy.iter_mut().zip(y).for_each(|(d, y)| *d = if *y > 0.0 { *d } else { 0.0 })
+            }
+            Self::LeakyRelu(slope) => {
+                dy.iter_mut().zip(y).for_each(|(d, y)| *d *= if *y < 0.0 { slope } else { 1.0 })
+            }
             Self::Tanh => dy.iter_mut().zip(y).for_each(|(d, y)| *d *= 1.0 - y * y),
             Self::Sigmoid => dy.iter_mut().zip(y).for_each(|(d, y)| *d *= y * (1.0 - y)),
             Self::Identity => {}

@@ -61,24 +61,48 @@ pub struct Conv2d {
 }
 
 impl Conv2d {
+    /// The output columns `[lo, hi)` whose input column `ox * stride + k - padding` lies in
+    /// `[0, size)`.
+    fn valid_range(&self, k: usize, size: usize, out: usize) -> (usize, usize) {
+        let c = self.config;
+        let (s, p) = (c.stride, c.padding);
+        // ox * s + k >= p  and  ox * s + k < size + p
+        let lo = if k >= p { 0 } else { (p - k).div_ceil(s) };
+        let hi = if size + p > k { ((size + p - k).div_ceil(s)).min(out) } else { 0 };
+        (lo.min(hi), hi)
+    }
+
+    /// Unfolds one image `[C, H, W]` into columns `[C k k, OH OW]`.
     fn im2col(&self, img: &[f32], h: usize, w: usize, cols: &mut [f32]) {
         let c = self.config;
         let (oh, ow) = (c.out_size(h), c.out_size(w));
         let mut r = 0;
         for ch in 0..c.in_channels {
+            let plane = &img[ch * h * w..(ch + 1) * h * w];
             for ky in 0..c.kernel {
+                let (oy0, oy1) = self.valid_range(ky, h, oh);
                 for kx in 0..c.kernel {
+                    let (ox0, ox1) = self.valid_range(kx, w, ow);
                     let row = &mut cols[r * oh * ow..(r + 1) * oh * ow];
                     for oy in 0..oh {
-                        let iy = (oy * c.stride + ky) as isize - c.padding as isize;
-                        for ox in 0..ow {
-                            let ix = (ox * c.stride + kx) as isize - c.padding as isize;
-                            row[oy * ow + ox] =
-                                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
-                                    img[(ch * h + iy as usize) * w + ix as usize]
-                                } else {
-                                    0.0
-                                };
+                        let dst = &mut row[oy * ow..(oy + 1) * ow];
+                        if oy < oy0 || oy >= oy1 {
+                            dst.fill(0.0);
+                            continue;
+                        }
+                        let iy = oy * c.stride + ky - c.padding;
+                        let src = &plane[iy * w..(iy + 1) * w];
+                        dst[..ox0].fill(0.0);
+                        dst[ox1..].fill(0.0);
+                        let ix0 = ox0 * c.stride + kx - c.padding;
+                        if c.stride == 1 {
+                            dst[ox0..ox1].copy_from_slice(&src[ix0..ix0 + (ox1 - ox0)]);
+                        } else {
+                            for (d, s) in
+                                dst[ox0..ox1].iter_mut().zip(src[ix0..].iter().step_by(c.stride))
+                            {
+                                *d = *s;
+                            }
                         }
                     }
                     r += 1;
@@ -87,23 +111,31 @@ impl Conv2d {
         }
     }
 
+    /// Folds columns back into an image gradient (accumulating): the adjoint of `im2col`.
     fn col2im(&self, cols: &[f32], h: usize, w: usize, img: &mut [f32]) {
         let c = self.config;
         let (oh, ow) = (c.out_size(h), c.out_size(w));
         let mut r = 0;
         for ch in 0..c.in_channels {
+            let plane = &mut img[ch * h * w..(ch + 1) * h * w];
             for ky in 0..c.kernel {
+                let (oy0, oy1) = self.valid_range(ky, h, oh);
                 for kx in 0..c.kernel {
+                    let (ox0, ox1) = self.valid_range(kx, w, ow);
                     let row = &cols[r * oh * ow..(r + 1) * oh * ow];
-                    for oy in 0..oh {
-                        let iy = (oy * c.stride + ky) as isize - c.padding as isize;
-                        if iy < 0 || iy as usize >= h {
-                            continue;
-                        }
-                        for ox in 0..ow {
-                            let ix = (ox * c.stride + kx) as isize - c.padding as isize;
-                            if ix >= 0 && (ix as usize) < w {
-                                img[(ch * h + iy as usize) * w + ix as usize] += row[oy * ow + ox];
+                    for oy in oy0..oy1 {
+                        let src = &row[oy * ow + ox0..oy * ow + ox1];
+                        let iy = oy * c.stride + ky - c.padding;
+                        let ix0 = ox0 * c.stride + kx - c.padding;
+                        let dst = &mut plane[iy * w..(iy + 1) * w];
+                        if c.stride == 1 {
+                            dst[ix0..ix0 + src.len()]
+                                .iter_mut()
+                                .zip(src)
+                                .for_each(|(d, s)| *d += s);
+                        } else {
+                            for (d, s) in dst[ix0..].iter_mut().step_by(c.stride).zip(src) {
+                                *d += s;
                             }
                         }
                     }
@@ -127,55 +159,73 @@ impl Conv2d {
 
     /// `[B, C, H, W]` -> `[B, O, OH, OW]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        Ok(self.forward_cols(x, false)?.0)
+    }
+
+    /// Forward, keeping every image's columns when `keep` (for a backward pass without redoing
+    /// the unfolding).
+    fn forward_cols(&self, x: &Tensor, keep: bool) -> Result<(Tensor, Vec<f32>)> {
         let (b, h, w) = self.check(x)?;
         let c = self.config;
         let (oh, ow) = (c.out_size(h), c.out_size(w));
         let k = c.in_channels * c.kernel * c.kernel;
-        let mut cols = vec![0.0f32; k * oh * ow];
+        let per_col = k * oh * ow;
+        let mut cols = vec![0.0f32; if keep { b * per_col } else { per_col }];
         let mut out = Tensor::zeros(&[b, c.out_channels, oh, ow]);
         let per_in = c.in_channels * h * w;
         let per_out = c.out_channels * oh * ow;
         for bi in 0..b {
-            self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
+            let col =
+                if keep { &mut cols[bi * per_col..(bi + 1) * per_col] } else { &mut cols[..] };
+            self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, col);
             let o = &mut out.data_mut()[bi * per_out..(bi + 1) * per_out];
-            gemm(
-                o,
-                self.weight.value.data(),
-                &cols,
-                c.out_channels,
-                k,
-                oh * ow,
-                false,
-                false,
-                false,
-            );
+            gemm(o, self.weight.value.data(), col, c.out_channels, k, oh * ow, false, false, false);
             for (oc, chunk) in o.chunks_exact_mut(oh * ow).enumerate() {
                 let bias = self.bias.value.data()[oc];
                 chunk.iter_mut().for_each(|v| *v += bias);
             }
         }
-        Ok(out)
+        Ok((out, if keep { cols } else { Vec::new() }))
     }
 
     /// Accumulates gradients for input `x` and output gradient `dy`; returns `dx`.
     pub fn backward(&mut self, x: &Tensor, dy: &Tensor) -> Tensor {
+        self.backward_cols(x, None, dy, true)
+    }
+
+    /// Backward with the forward pass's columns (`None`: recompute them), returning `dx` when
+    /// `input_grad` (an empty tensor otherwise).
+    fn backward_cols(
+        &mut self,
+        x: &Tensor,
+        kept: Option<&[f32]>,
+        dy: &Tensor,
+        input_grad: bool,
+    ) -> Tensor {
         let s = x.shape();
         let (b, h, w) = (s[0], s[2], s[3]);
         let c = self.config;
         let (oh, ow) = (c.out_size(h), c.out_size(w));
         let k = c.in_channels * c.kernel * c.kernel;
-        let mut cols = vec![0.0f32; k * oh * ow];
-        let mut dcols = vec![0.0f32; k * oh * ow];
-        let mut dx = Tensor::zeros(s);
+        let per_col = k * oh * ow;
+        let mut cols = vec![0.0f32; if kept.is_some() { 0 } else { per_col }];
+        let mut dcols = vec![0.0f32; if input_grad { per_col } else { 0 }];
+        let mut dx = Tensor::zeros(if input_grad { s } else { &[0] });
         let per_in = c.in_channels * h * w;
         let per_out = c.out_channels * oh * ow;
         for bi in 0..b {
             let d = &dy.data()[bi * per_out..(bi + 1) * per_out];
-            self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
+            let col: &[f32] = match kept {
+                Some(all) => &all[bi * per_col..(bi + 1) * per_col],
+                None => {
+                    self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
+                    &cols
+                }
+            };
             gemm(
                 self.weight.grad.data_mut(),
                 d,
-                &cols,
+                col,
                 c.out_channels,
                 oh * ow,
                 k,
@@ -186,18 +236,20 @@ impl Conv2d {
             for (oc, chunk) in d.chunks_exact(oh * ow).enumerate() {
                 self.bias.grad.data_mut()[oc] += chunk.iter().sum::<f32>();
             }
-            gemm(
-                &mut dcols,
-                self.weight.value.data(),
-                d,
-                k,
-                c.out_channels,
-                oh * ow,
-                true,
-                false,
-                false,
-            );
-            self.col2im(&dcols, h, w, &mut dx.data_mut()[bi * per_in..(bi + 1) * per_in]);
+            if input_grad {
+                gemm(
+                    &mut dcols,
+                    self.weight.value.data(),
+                    d,
+                    k,
+                    c.out_channels,
+                    oh * ow,
+                    true,
+                    false,
+                    false,
+                );
+                self.col2im(&dcols, h, w, &mut dx.data_mut()[bi * per_in..(bi + 1) * per_in]);
+            }
         }
         dx
     }
@@ -333,6 +385,7 @@ pub struct ImageEncoder {
 #[derive(Clone, Debug)]
 pub struct ImageEncoderCache {
     inputs: Vec<Tensor>,
+    cols: Vec<Vec<f32>>,
     activated: Vec<Tensor>,
     pool_idx: Vec<Vec<usize>>,
     fc: DenseCache,
@@ -367,9 +420,11 @@ impl ImageEncoder {
     /// Training mode.
     pub fn forward_train(&mut self, x: &Tensor) -> Result<(Tensor, ImageEncoderCache)> {
         let mut h = x.clone();
-        let (mut inputs, mut activated, mut pool_idx) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut inputs, mut activated, mut pool_idx, mut cols) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for conv in &self.convs {
-            let mut y = conv.forward(&h)?;
+            let (mut y, c) = conv.forward_cols(&h, true)?;
+            cols.push(c);
             CONV_ACT.forward(y.data_mut());
             let (p, idx) = max_pool2(&y);
             inputs.push(h);
@@ -380,18 +435,37 @@ impl ImageEncoder {
         let flat_shape = h.shape().to_vec();
         let (b, n) = (h.rows(), h.cols());
         let (out, fc) = self.fc.forward_train(&h.reshape(&[b, n])?)?;
-        Ok((out, ImageEncoderCache { inputs, activated, pool_idx, fc, flat_shape }))
+        Ok((out, ImageEncoderCache { inputs, cols, activated, pool_idx, fc, flat_shape }))
     }
 
     /// Accumulates gradients; returns the image gradient.
     pub fn backward(&mut self, cache: &ImageEncoderCache, dy: &Tensor) -> Tensor {
+        self.backward_impl(cache, dy, true)
+    }
+
+    /// Accumulates gradients only (the image needs no gradient when training the model).
+    pub fn backward_params(&mut self, cache: &ImageEncoderCache, dy: &Tensor) {
+        self.backward_impl(cache, dy, false);
+    }
+
+    fn backward_impl(
+        &mut self,
+        cache: &ImageEncoderCache,
+        dy: &Tensor,
+        image_grad: bool,
+    ) -> Tensor {
         let d = self.fc.backward(&cache.fc, dy);
         let mut d = d.reshape(&cache.flat_shape).unwrap_or_default();
         for (i, conv) in self.convs.iter_mut().enumerate().rev() {
             let act = &cache.activated[i];
             let mut da = max_pool2_backward(act.shape(), &cache.pool_idx[i], &d);
             CONV_ACT.backward(act.data(), da.data_mut());
-            d = conv.backward(&cache.inputs[i], &da);
+            d = conv.backward_cols(
+                &cache.inputs[i],
+                Some(&cache.cols[i]),
+                &da,
+                i > 0 || image_grad,
+            );
         }
         d
     }

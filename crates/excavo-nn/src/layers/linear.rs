@@ -73,6 +73,38 @@ impl Linear {
         y
     }
 
+    /// `out = x W^T + b` on raw row-major slices (`x: [rows, d_in]`, `out: [rows, d_out]`).
+    pub(crate) fn forward_into(&self, x: &[f32], rows: usize, out: &mut [f32]) {
+        gemm(out, x, self.weight.value.data(), rows, self.d_in(), self.d_out(), false, true, false);
+        if let Some(bias) = &self.bias {
+            add_row_bias(out, bias.value.data());
+        }
+    }
+
+    /// Accumulates the parameter gradients from raw slices.
+    pub(crate) fn backward_params_slices(&mut self, x: &[f32], dy: &[f32], rows: usize) {
+        let (i, o) = (self.d_in(), self.d_out());
+        gemm(self.weight.grad.data_mut(), dy, x, o, rows, i, true, false, true);
+        if let Some(bias) = &mut self.bias {
+            add_col_sums(bias.grad.data_mut(), dy);
+        }
+    }
+
+    /// `dx = dy W` into `dx: [rows, d_in]`.
+    pub(crate) fn input_grad_into(&self, dy: &[f32], rows: usize, dx: &mut [f32]) {
+        gemm(
+            dx,
+            dy,
+            self.weight.value.data(),
+            rows,
+            self.d_out(),
+            self.d_in(),
+            false,
+            false,
+            false,
+        );
+    }
+
     /// Accumulates the parameter gradients for input `x` and output gradient `dy`, and returns
     /// the gradient w.r.t. `x`.
     pub fn backward(&mut self, x: &Tensor, dy: &Tensor) -> Tensor {

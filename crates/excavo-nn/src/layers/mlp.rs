@@ -62,17 +62,38 @@ impl MlpConfig {
             layers.push(cfg.init(rng));
             d = h;
         }
-        Ok(Mlp { layers, out: LinearConfig::new(d, self.d_out).init(rng) })
+        Ok(Mlp {
+            layers,
+            out: LinearConfig::new(d, self.d_out).init(rng),
+            workspace: MlpWorkspace::default(),
+        })
     }
 }
 
 /// An MLP; PyTorch names `layers.{i}.linear.*`, `layers.{i}.bn.*`, `out.*`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct Mlp {
     /// Hidden blocks.
     pub layers: Vec<Dense>,
     /// Linear output layer.
     pub out: Linear,
+    /// Buffers reused by [`Mlp::train_step`] (not part of the model's value).
+    workspace: MlpWorkspace,
+}
+
+impl PartialEq for Mlp {
+    fn eq(&self, other: &Self) -> bool {
+        self.layers == other.layers && self.out == other.out
+    }
+}
+
+/// Activations and gradient buffers kept between training steps, so that a full-batch step on
+/// hundreds of thousands of rows does not allocate (and page-fault) gigabytes every time.
+#[derive(Clone, Debug, Default)]
+struct MlpWorkspace {
+    outputs: Vec<Vec<f32>>,
+    grad_a: Vec<f32>,
+    grad_b: Vec<f32>,
 }
 
 /// What [`Mlp::backward`] needs.
@@ -108,6 +129,62 @@ impl Mlp {
         }
         let y = self.out.forward(&h)?;
         Ok((y, MlpCache { layers: caches, last_hidden: h }))
+    }
+
+    /// One training step: forward, `loss` (prediction -> value and gradient), backward with the
+    /// gradients accumulated. Without BatchNorm it reuses internal buffers and skips the input
+    /// gradient; with BatchNorm it is `forward_train` + `backward`.
+    pub fn train_step(
+        &mut self,
+        x: &Tensor,
+        loss: &mut dyn FnMut(&Tensor) -> Result<(f32, Tensor)>,
+    ) -> Result<f32> {
+        if self.layers.iter().any(|l| l.bn.is_some()) {
+            let (pred, cache) = self.forward_train(x)?;
+            let (value, grad) = loss(&pred)?;
+            self.backward(&cache, &grad);
+            return Ok(value);
+        }
+        crate::error::check_shape(
+            "Mlp::train_step",
+            &[x.rows(), self.d_in()],
+            &[x.rows(), x.cols()],
+        )?;
+        let rows = x.rows();
+        let mut ws = std::mem::take(&mut self.workspace);
+        ws.outputs.resize(self.layers.len(), Vec::new());
+        for i in 0..self.layers.len() {
+            let (done, rest) = ws.outputs.split_at_mut(i);
+            let input: &[f32] = if i == 0 { x.data() } else { &done[i - 1] };
+            let layer = &self.layers[i];
+            let out = &mut rest[0];
+            out.resize(rows * layer.d_out(), 0.0);
+            layer.linear.forward_into(input, rows, out);
+            layer.activation.forward(out);
+        }
+        let last: &[f32] = ws.outputs.last().map_or(x.data(), |v| v.as_slice());
+        let mut pred = Tensor::zeros(&[rows, self.out.d_out()]);
+        self.out.forward_into(last, rows, pred.data_mut());
+        let (value, grad) = loss(&pred)?;
+        crate::error::check_shape("Mlp::train_step loss gradient", pred.shape(), grad.shape())?;
+        self.out.backward_params_slices(last, grad.data(), rows);
+        if !self.layers.is_empty() {
+            ws.grad_a.resize(rows * self.out.d_in(), 0.0);
+            self.out.input_grad_into(grad.data(), rows, &mut ws.grad_a);
+        }
+        for i in (0..self.layers.len()).rev() {
+            let input: &[f32] = if i == 0 { x.data() } else { &ws.outputs[i - 1] };
+            let layer = &mut self.layers[i];
+            layer.activation.backward(&ws.outputs[i], &mut ws.grad_a);
+            layer.linear.backward_params_slices(input, &ws.grad_a, rows);
+            if i > 0 {
+                ws.grad_b.resize(rows * layer.linear.d_in(), 0.0);
+                layer.linear.input_grad_into(&ws.grad_a, rows, &mut ws.grad_b);
+                std::mem::swap(&mut ws.grad_a, &mut ws.grad_b);
+            }
+        }
+        self.workspace = ws;
+        Ok(value)
     }
 
     /// Accumulates gradients; returns the input gradient.

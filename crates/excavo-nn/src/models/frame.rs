@@ -152,7 +152,7 @@ impl FrameEncoder {
         let mut parts = d.split_cols(&cache.widths).unwrap_or_default().into_iter();
         if let (Some(enc), Some(c)) = (&mut self.image, &cache.image) {
             if let Some(dp) = parts.next() {
-                enc.backward(c, &dp);
+                enc.backward_params(c, &dp);
             }
         }
         if let (Some(p), Some(c)) = (&mut self.pose, &cache.pose) {
