@@ -72,40 +72,37 @@ impl Conv2d {
         (lo.min(hi), hi)
     }
 
-    /// Unfolds one image `[C, H, W]` into columns `[C k k, OH OW]`.
-    fn im2col(&self, img: &[f32], h: usize, w: usize, cols: &mut [f32]) {
+    /// Unfolds one image `[C, H, W]` into columns `[C k k, OH OW]`, appended to `cols` (no
+    /// pre-zeroed buffer: every value is written exactly once, in order).
+    fn im2col(&self, img: &[f32], h: usize, w: usize, cols: &mut Vec<f32>) {
         let c = self.config;
         let (oh, ow) = (c.out_size(h), c.out_size(w));
-        let mut r = 0;
+        let zeros = |cols: &mut Vec<f32>, n: usize| cols.extend(std::iter::repeat_n(0.0f32, n));
         for ch in 0..c.in_channels {
             let plane = &img[ch * h * w..(ch + 1) * h * w];
             for ky in 0..c.kernel {
                 let (oy0, oy1) = self.valid_range(ky, h, oh);
                 for kx in 0..c.kernel {
                     let (ox0, ox1) = self.valid_range(kx, w, ow);
-                    let row = &mut cols[r * oh * ow..(r + 1) * oh * ow];
-                    for oy in 0..oh {
-                        let dst = &mut row[oy * ow..(oy + 1) * ow];
-                        if oy < oy0 || oy >= oy1 {
-                            dst.fill(0.0);
-                            continue;
-                        }
+                    zeros(cols, oy0 * ow);
+                    for oy in oy0..oy1 {
                         let iy = oy * c.stride + ky - c.padding;
                         let src = &plane[iy * w..(iy + 1) * w];
-                        dst[..ox0].fill(0.0);
-                        dst[ox1..].fill(0.0);
                         let ix0 = ox0 * c.stride + kx - c.padding;
+                        zeros(cols, ox0);
                         if c.stride == 1 {
-                            dst[ox0..ox1].copy_from_slice(&src[ix0..ix0 + (ox1 - ox0)]);
+                            cols.extend_from_slice(&src[ix0..ix0 + (ox1 - ox0)]);
                         } else {
-                            for (d, s) in
-                                dst[ox0..ox1].iter_mut().zip(src[ix0..].iter().step_by(c.stride))
-                            {
-                                *d = *s;
+                            let (start, n) = (cols.len(), ox1 - ox0);
+                            cols.resize(start + n, 0.0);
+                            let (dst, src) = (&mut cols[start..], &src[ix0..]);
+                            for (i, d) in dst.iter_mut().enumerate() {
+                                *d = src[i * c.stride];
                             }
                         }
+                        zeros(cols, ow - ox1);
                     }
-                    r += 1;
+                    zeros(cols, (oh - oy1) * ow);
                 }
             }
         }
@@ -164,28 +161,34 @@ impl Conv2d {
 
     /// Forward, keeping every image's columns when `keep` (for a backward pass without redoing
     /// the unfolding).
-    fn forward_cols(&self, x: &Tensor, keep: bool) -> Result<(Tensor, Vec<f32>)> {
+    fn forward_cols(&self, x: &Tensor, keep: bool) -> Result<(Tensor, Vec<Vec<f32>>)> {
         let (b, h, w) = self.check(x)?;
         let c = self.config;
         let (oh, ow) = (c.out_size(h), c.out_size(w));
         let k = c.in_channels * c.kernel * c.kernel;
         let per_col = k * oh * ow;
-        let mut cols = vec![0.0f32; if keep { b * per_col } else { per_col }];
+        // One buffer per image: each stays below the allocator's mmap threshold, so buffers are
+        // recycled from the heap instead of being mapped and page-faulted on every step.
+        let mut kept = Vec::with_capacity(if keep { b } else { 0 });
+        let mut cols = Vec::with_capacity(per_col);
         let mut out = Tensor::zeros(&[b, c.out_channels, oh, ow]);
         let per_in = c.in_channels * h * w;
         let per_out = c.out_channels * oh * ow;
         for bi in 0..b {
-            let col =
-                if keep { &mut cols[bi * per_col..(bi + 1) * per_col] } else { &mut cols[..] };
-            self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, col);
+            cols.clear();
+            self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
+            let col = &cols[..];
             let o = &mut out.data_mut()[bi * per_out..(bi + 1) * per_out];
             gemm(o, self.weight.value.data(), col, c.out_channels, k, oh * ow, false, false, false);
             for (oc, chunk) in o.chunks_exact_mut(oh * ow).enumerate() {
                 let bias = self.bias.value.data()[oc];
                 chunk.iter_mut().for_each(|v| *v += bias);
             }
+            if keep {
+                kept.push(std::mem::replace(&mut cols, Vec::with_capacity(per_col)));
+            }
         }
-        Ok((out, if keep { cols } else { Vec::new() }))
+        Ok((out, kept))
     }
 
     /// Accumulates gradients for input `x` and output gradient `dy`; returns `dx`.
@@ -198,7 +201,7 @@ impl Conv2d {
     fn backward_cols(
         &mut self,
         x: &Tensor,
-        kept: Option<&[f32]>,
+        kept: Option<&[Vec<f32>]>,
         dy: &Tensor,
         input_grad: bool,
     ) -> Tensor {
@@ -208,7 +211,7 @@ impl Conv2d {
         let (oh, ow) = (c.out_size(h), c.out_size(w));
         let k = c.in_channels * c.kernel * c.kernel;
         let per_col = k * oh * ow;
-        let mut cols = vec![0.0f32; if kept.is_some() { 0 } else { per_col }];
+        let mut cols = Vec::with_capacity(if kept.is_some() { 0 } else { per_col });
         let mut dcols = vec![0.0f32; if input_grad { per_col } else { 0 }];
         let mut dx = Tensor::zeros(if input_grad { s } else { &[0] });
         let per_in = c.in_channels * h * w;
@@ -216,8 +219,9 @@ impl Conv2d {
         for bi in 0..b {
             let d = &dy.data()[bi * per_out..(bi + 1) * per_out];
             let col: &[f32] = match kept {
-                Some(all) => &all[bi * per_col..(bi + 1) * per_col],
+                Some(all) => &all[bi],
                 None => {
+                    cols.clear();
                     self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
                     &cols
                 }
@@ -385,7 +389,7 @@ pub struct ImageEncoder {
 #[derive(Clone, Debug)]
 pub struct ImageEncoderCache {
     inputs: Vec<Tensor>,
-    cols: Vec<Vec<f32>>,
+    cols: Vec<Vec<Vec<f32>>>,
     activated: Vec<Tensor>,
     pool_idx: Vec<Vec<usize>>,
     fc: DenseCache,

@@ -12,7 +12,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::activation::sigmoid;
+use crate::fastmath;
 use crate::module::{Module, Param, join};
 use crate::ops::{add_col_sums, add_row_bias, gemm};
 use crate::{ChaCha8Rng, Result, Tensor, error::check_shape, init};
@@ -117,10 +117,10 @@ impl GruCell {
             let hrow = h.row(row);
             for j in 0..hd {
                 let k = row * hd + j;
-                r[k] = sigmoid(gi[j] + gh[j]);
-                z[k] = sigmoid(gi[hd + j] + gh[hd + j]);
+                r[k] = fastmath::sigmoid(gi[j] + gh[j]);
+                z[k] = fastmath::sigmoid(gi[hd + j] + gh[hd + j]);
                 hn[k] = gh[2 * hd + j];
-                n[k] = (gi[2 * hd + j] + r[k] * hn[k]).tanh();
+                n[k] = fastmath::tanh(gi[2 * hd + j] + r[k] * hn[k]);
                 out.data_mut()[k] = (1.0 - z[k]) * n[k] + z[k] * hrow[j];
             }
         }
