@@ -21,10 +21,15 @@ pub fn num_threads() -> usize {
     THREADS.load(Ordering::Relaxed)
 }
 
-fn par() -> Par {
+/// Products below this many multiply-adds run sequentially: splitting them costs more in
+/// thread synchronisation than it saves (measured: small per-image convolution products ran
+/// twice as slow on 2 threads).
+const PARALLEL_MIN_MACS: usize = 1 << 22;
+
+fn par(macs: usize) -> Par {
     match num_threads() {
-        1 => Par::Seq,
-        n => Par::rayon(n),
+        n if n > 1 && macs >= PARALLEL_MIN_MACS => Par::rayon(n),
+        _ => Par::Seq,
     }
 }
 
@@ -68,7 +73,7 @@ pub(crate) fn gemm(
         MatRef::from_row_major_slice(b, k, n)
     };
     let accum = if accumulate { Accum::Add } else { Accum::Replace };
-    matmul(dst, accum, lhs, rhs, 1.0f32, par());
+    matmul(dst, accum, lhs, rhs, 1.0f32, par(m * k * n));
 }
 
 /// Adds `bias` to every row of the row-major `rows x bias.len()` matrix `x`.

@@ -167,28 +167,51 @@ impl Conv2d {
         let (oh, ow) = (c.out_size(h), c.out_size(w));
         let k = c.in_channels * c.kernel * c.kernel;
         let per_col = k * oh * ow;
-        // One buffer per image: each stays below the allocator's mmap threshold, so buffers are
-        // recycled from the heap instead of being mapped and page-faulted on every step.
-        let mut kept = Vec::with_capacity(if keep { b } else { 0 });
-        let mut cols = Vec::with_capacity(per_col);
-        let mut out = Tensor::zeros(&[b, c.out_channels, oh, ow]);
         let per_in = c.in_channels * h * w;
         let per_out = c.out_channels * oh * ow;
-        for bi in 0..b {
-            cols.clear();
-            self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
-            let col = &cols[..];
-            let o = &mut out.data_mut()[bi * per_out..(bi + 1) * per_out];
-            gemm(o, self.weight.value.data(), col, c.out_channels, k, oh * ow, false, false, false);
-            for (oc, chunk) in o.chunks_exact_mut(oh * ow).enumerate() {
-                let bias = self.bias.value.data()[oc];
-                chunk.iter_mut().for_each(|v| *v += bias);
+        let mut out = Tensor::zeros(&[b, c.out_channels, oh, ow]);
+        // Images are independent: groups of them run on the configured threads, each image's
+        // product sequentially, so the result does not depend on the thread count. One column
+        // buffer per image: each stays below the allocator's mmap threshold, so buffers are
+        // recycled from the heap instead of being mapped and page-faulted on every step.
+        let group = b.div_ceil(crate::num_threads().min(b).max(1)).max(1);
+        let run = |(o, img): (&mut [f32], &[f32])| -> Vec<Vec<f32>> {
+            let mut kept = Vec::new();
+            let mut cols = Vec::with_capacity(per_col);
+            for (o, img) in o.chunks_exact_mut(per_out).zip(img.chunks_exact(per_in)) {
+                cols.clear();
+                self.im2col(img, h, w, &mut cols);
+                gemm(
+                    o,
+                    self.weight.value.data(),
+                    &cols,
+                    c.out_channels,
+                    k,
+                    oh * ow,
+                    false,
+                    false,
+                    false,
+                );
+                for (oc, chunk) in o.chunks_exact_mut(oh * ow).enumerate() {
+                    let bias = self.bias.value.data()[oc];
+                    chunk.iter_mut().for_each(|v| *v += bias);
+                }
+                if keep {
+                    kept.push(std::mem::replace(&mut cols, Vec::with_capacity(per_col)));
+                }
             }
-            if keep {
-                kept.push(std::mem::replace(&mut cols, Vec::with_capacity(per_col)));
-            }
-        }
-        Ok((out, kept))
+            kept
+        };
+        let chunks =
+            out.data_mut().chunks_mut(group * per_out).zip(x.data().chunks(group * per_in));
+        let kept: Vec<Vec<Vec<f32>>> = if group < b {
+            use rayon::prelude::*;
+            let work: Vec<_> = chunks.collect();
+            work.into_par_iter().map(run).collect()
+        } else {
+            chunks.map(run).collect()
+        };
+        Ok((out, kept.into_iter().flatten().collect()))
     }
 
     /// Accumulates gradients for input `x` and output gradient `dy`; returns `dx`.
@@ -197,7 +220,8 @@ impl Conv2d {
     }
 
     /// Backward with the forward pass's columns (`None`: recompute them), returning `dx` when
-    /// `input_grad` (an empty tensor otherwise).
+    /// `input_grad` (an empty tensor otherwise). With several threads, groups of images
+    /// accumulate partial weight gradients that are summed in group order.
     fn backward_cols(
         &mut self,
         x: &Tensor,
@@ -211,49 +235,67 @@ impl Conv2d {
         let (oh, ow) = (c.out_size(h), c.out_size(w));
         let k = c.in_channels * c.kernel * c.kernel;
         let per_col = k * oh * ow;
-        let mut cols = Vec::with_capacity(if kept.is_some() { 0 } else { per_col });
-        let mut dcols = vec![0.0f32; if input_grad { per_col } else { 0 }];
-        let mut dx = Tensor::zeros(if input_grad { s } else { &[0] });
         let per_in = c.in_channels * h * w;
         let per_out = c.out_channels * oh * ow;
-        for bi in 0..b {
-            let d = &dy.data()[bi * per_out..(bi + 1) * per_out];
-            let col: &[f32] = match kept {
-                Some(all) => &all[bi],
-                None => {
-                    cols.clear();
-                    self.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
-                    &cols
+        let mut dx = Tensor::zeros(if input_grad { s } else { &[0] });
+        let group = b.div_ceil(crate::num_threads().min(b).max(1)).max(1);
+        let n_groups = b.div_ceil(group);
+        let this = &*self;
+        let run = |g: usize, dx: &mut [f32]| -> (Vec<f32>, Vec<f32>) {
+            let mut wgrad = vec![0.0f32; this.weight.value.numel()];
+            let mut bgrad = vec![0.0f32; c.out_channels];
+            let mut cols = Vec::with_capacity(if kept.is_some() { 0 } else { per_col });
+            let mut dcols = vec![0.0f32; if input_grad { per_col } else { 0 }];
+            for bi in g * group..((g + 1) * group).min(b) {
+                let d = &dy.data()[bi * per_out..(bi + 1) * per_out];
+                let col: &[f32] = match kept {
+                    Some(all) => &all[bi],
+                    None => {
+                        cols.clear();
+                        this.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
+                        &cols
+                    }
+                };
+                gemm(&mut wgrad, d, col, c.out_channels, oh * ow, k, false, true, true);
+                for (oc, chunk) in d.chunks_exact(oh * ow).enumerate() {
+                    bgrad[oc] += chunk.iter().sum::<f32>();
                 }
-            };
-            gemm(
-                self.weight.grad.data_mut(),
-                d,
-                col,
-                c.out_channels,
-                oh * ow,
-                k,
-                false,
-                true,
-                true,
-            );
-            for (oc, chunk) in d.chunks_exact(oh * ow).enumerate() {
-                self.bias.grad.data_mut()[oc] += chunk.iter().sum::<f32>();
+                if input_grad {
+                    gemm(
+                        &mut dcols,
+                        this.weight.value.data(),
+                        d,
+                        k,
+                        c.out_channels,
+                        oh * ow,
+                        true,
+                        false,
+                        false,
+                    );
+                    let local = bi - g * group;
+                    this.col2im(&dcols, h, w, &mut dx[local * per_in..(local + 1) * per_in]);
+                }
             }
-            if input_grad {
-                gemm(
-                    &mut dcols,
-                    self.weight.value.data(),
-                    d,
-                    k,
-                    c.out_channels,
-                    oh * ow,
-                    true,
-                    false,
-                    false,
-                );
-                self.col2im(&dcols, h, w, &mut dx.data_mut()[bi * per_in..(bi + 1) * per_in]);
+            (wgrad, bgrad)
+        };
+        let partial: Vec<(Vec<f32>, Vec<f32>)> = if input_grad {
+            let chunks: Vec<(usize, &mut [f32])> =
+                dx.data_mut().chunks_mut(group * per_in).enumerate().collect();
+            if n_groups > 1 {
+                use rayon::prelude::*;
+                chunks.into_par_iter().map(|(g, dx)| run(g, dx)).collect()
+            } else {
+                chunks.into_iter().map(|(g, dx)| run(g, dx)).collect()
             }
+        } else if n_groups > 1 {
+            use rayon::prelude::*;
+            (0..n_groups).into_par_iter().map(|g| run(g, &mut [])).collect()
+        } else {
+            (0..n_groups).map(|g| run(g, &mut [])).collect()
+        };
+        for (wg, bg) in partial {
+            self.weight.grad.data_mut().iter_mut().zip(&wg).for_each(|(a, b)| *a += b);
+            self.bias.grad.data_mut().iter_mut().zip(&bg).for_each(|(a, b)| *a += b);
         }
         dx
     }
