@@ -1,9 +1,11 @@
 //! `cargo xtask`: excavo's thin orchestrator.
 //!
 //! It parses arguments, calls library functions and shows results; no algorithm lives here. Today it
-//! provides `tidy` (the repository's own lint) and `collect` (egli-m545 so far); `train`,
-//! `eval`, `bench` and `reproduce-paper` arrive with the issues that build their stages.
+//! provides `tidy` (the repository's own lint), `collect` (egli-m545 so far) and `bench nn`
+//! (excavo-nn against PyTorch); `train`, `eval` and `reproduce-paper` arrive with the issues that
+//! build their stages.
 
+mod bench;
 mod collect;
 mod layering;
 mod run_dir;
@@ -31,6 +33,21 @@ enum Command {
         #[arg(long)]
         no_clippy: bool,
     },
+    /// Benchmarks measured side by side with their baselines (`nn`: excavo-nn vs PyTorch).
+    Bench {
+        /// What to benchmark.
+        #[arg(value_enum)]
+        suite: BenchSuite,
+        /// Only these scenarios (default: all).
+        #[arg(long)]
+        scenario: Vec<String>,
+        /// Skip the slow scenarios (the nn training epoch).
+        #[arg(long)]
+        quick: bool,
+        /// Where the results folder goes.
+        #[arg(long, default_value = "runs")]
+        runs: PathBuf,
+    },
     /// Record a paper's dataset from its simulator into `runs/<paper>-<profile>-<timestamp>/`.
     Collect {
         /// The paper whose data to collect.
@@ -49,6 +66,13 @@ enum Command {
         #[arg(long, default_value = "runs")]
         runs: PathBuf,
     },
+}
+
+/// Benchmark suites.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum BenchSuite {
+    /// excavo-nn against PyTorch (planner batch, actuator MLP step, seq2seq training epoch).
+    Nn,
 }
 
 /// The three reproduced papers.
@@ -75,6 +99,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Tidy { no_clippy } => {
             tidy::run(&project_root(), tidy::Options { clippy: !no_clippy })
+        }
+        Command::Bench { suite: BenchSuite::Nn, scenario, quick, runs } => {
+            bench::nn(&project_root(), &runs, &scenario, quick)
         }
         Command::Collect { paper, profile, seed, config, runs } => {
             run_collect(paper, &profile, seed, config.as_deref(), &runs)

@@ -1,2 +1,80 @@
-//! Benchmarks of excavo-nn (filled in below).
-fn main() {}
+//! Criterion benches of excavo-nn's hot paths (the side-by-side comparison with PyTorch at the
+//! issue's full shapes is `cargo xtask bench nn`).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use excavo_nn::infer::Seq2SeqInference;
+use excavo_nn::layers::MlpConfig;
+use excavo_nn::models::*;
+use excavo_nn::optim::{Adam, AdamConfig};
+use excavo_nn::train::{RegressionBatch, Trainable};
+use excavo_nn::{Module, Tensor, rng_from_seed};
+use rand::RngExt;
+
+fn random(shape: &[usize], rng: &mut excavo_nn::ChaCha8Rng) -> Tensor {
+    let n = shape.iter().product();
+    Tensor::from_vec(shape, (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect()).unwrap()
+}
+
+fn planner(c: &mut Criterion) {
+    let cfg = Seq2SeqConfig {
+        history: 7,
+        horizon: 5,
+        frame: FrameEncoderConfig {
+            image: None,
+            pose_feature: Some(32),
+            wrench_feature: Some(32),
+            latent: 128,
+        },
+        hidden: 128,
+        action_feature: 32,
+        attn_dim: 64,
+        head_hidden: 64,
+    };
+    let mut rng = rng_from_seed(1);
+    let m = cfg.init(&mut rng).unwrap();
+    let frames = Frames {
+        images: None,
+        poses: random(&[7, 4], &mut rng),
+        wrenches: random(&[7, 3], &mut rng),
+    };
+    let mut inf = Seq2SeqInference::new(&m).unwrap();
+    let actions: Vec<usize> = (0..9).collect();
+    let mut group = c.benchmark_group("planner");
+    group.sample_size(10);
+    for depth in [3usize, 5] {
+        group.bench_function(format!("brute_force_tree_k{depth}"), |b| {
+            b.iter(|| {
+                let ctx = inf.context(&m, &frames).unwrap();
+                std::hint::black_box(inf.evaluate_tree(&ctx, &actions, depth).unwrap())
+            })
+        });
+    }
+    let seqs: Vec<usize> = (0..2000 * 7).map(|_| rng.random_range(0..9)).collect();
+    group.bench_function("random_shooting_2000x7", |b| {
+        b.iter(|| {
+            let ctx = inf.context(&m, &frames).unwrap();
+            std::hint::black_box(inf.evaluate_sequences(&ctx, &seqs, 7).unwrap())
+        })
+    });
+    group.finish();
+}
+
+fn actuator_mlp(c: &mut Criterion) {
+    let mut rng = rng_from_seed(2);
+    let rows = 20_000;
+    let batch =
+        RegressionBatch { x: random(&[rows, 186], &mut rng), y: random(&[rows, 4], &mut rng) };
+    let mut m = MlpConfig::relu(186, &[128, 128, 128], 4).init(&mut rng).unwrap();
+    let mut adam = Adam::new(AdamConfig::new(1e-3));
+    c.bench_function("actuator_mlp_adam_step_20k_rows", |b| {
+        b.iter(|| {
+            m.zero_grad();
+            let loss = m.train_batch(&batch).unwrap();
+            adam.step(&mut m);
+            std::hint::black_box(loss)
+        })
+    });
+}
+
+criterion_group!(benches, planner, actuator_mlp);
+criterion_main!(benches);

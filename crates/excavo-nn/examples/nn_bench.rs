@@ -9,6 +9,8 @@
 //! - `actuator-step`: one full-batch Adam step of the 186-128-128-128-4 ReLU MLP on 720,000 rows.
 //!
 //! Usage: `nn_bench <scenario> [--threads N] [--reps R]`
+// A benchmark program: its output is the point.
+#![allow(clippy::print_stdout, clippy::print_stderr)]
 
 use std::time::Instant;
 

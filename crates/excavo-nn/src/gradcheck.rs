@@ -52,7 +52,7 @@ fn check_params<M: Module>(
             (0..samples.min(an.len())).map(|_| rng.random_range(0..an.len())).collect();
         let (mut ok, mut smooth) = (0, 0);
         for &i in &picks {
-            let mut set = |m: &mut M, delta: f32| {
+            let set = |m: &mut M, delta: f32| {
                 let mut k = 0;
                 m.visit_params("", &mut |_, p| {
                     if k == pi {
@@ -61,7 +61,7 @@ fn check_params<M: Module>(
                     k += 1;
                 });
             };
-            let mut central = |m: &mut M, h: f32| {
+            let central = |m: &mut M, h: f32| {
                 set(m, h);
                 let plus = loss(m);
                 set(m, -2.0 * h);

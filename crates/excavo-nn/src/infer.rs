@@ -75,7 +75,7 @@ impl FoldedMlp {
         for (i, layer) in self.layers.iter().enumerate() {
             // The last layer writes `out`; earlier ones alternate so the input is never the output.
             let last = i + 1 == n;
-            let write_out = (n - 1 - i) % 2 == 0;
+            let write_out = (n - 1 - i).is_multiple_of(2);
             match (i == 0, write_out) {
                 (true, true) => layer.forward(x, rows, out),
                 (true, false) => layer.forward(x, rows, tmp),
@@ -329,7 +329,7 @@ impl Seq2SeqInference {
         k: usize,
     ) -> Result<Tensor> {
         check_actions(sequences)?;
-        if k == 0 || sequences.len() % k != 0 {
+        if k == 0 || !sequences.len().is_multiple_of(k) {
             return Err(Error::Shape {
                 context: "sequences (N * k)".into(),
                 expected: vec![k],

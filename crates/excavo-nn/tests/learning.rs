@@ -136,9 +136,12 @@ fn a_non_finite_loss_is_an_error_naming_epoch_and_step() {
     }
 }
 
+/// History states, future actions, future states.
+type Window = (Vec<[f32; 7]>, Vec<usize>, Vec<[f32; 7]>);
+
 /// A point driven by 9 discrete moves; force = stiffness x depth below z = 0.
 struct ToyDynamics {
-    windows: Vec<(Vec<[f32; 7]>, Vec<usize>, Vec<[f32; 7]>)>,
+    windows: Vec<Window>,
 }
 
 const L: usize = 3;

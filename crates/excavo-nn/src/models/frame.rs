@@ -150,20 +150,21 @@ impl FrameEncoder {
     pub fn backward(&mut self, cache: &FrameCache, dz: &Tensor) {
         let d = self.fuse.backward(&cache.fuse, dz);
         let mut parts = d.split_cols(&cache.widths).unwrap_or_default().into_iter();
-        if let (Some(enc), Some(c)) = (&mut self.image, &cache.image) {
-            if let Some(dp) = parts.next() {
-                enc.backward_params(c, &dp);
-            }
+        // The parts come in the forward pass's order: image, pose, wrench (those present).
+        if let (Some(enc), Some(c)) = (&mut self.image, &cache.image)
+            && let Some(dp) = parts.next()
+        {
+            enc.backward_params(c, &dp);
         }
-        if let (Some(p), Some(c)) = (&mut self.pose, &cache.pose) {
-            if let Some(dp) = parts.next() {
-                p.backward(c, &dp);
-            }
+        if let (Some(p), Some(c)) = (&mut self.pose, &cache.pose)
+            && let Some(dp) = parts.next()
+        {
+            p.backward(c, &dp);
         }
-        if let (Some(w), Some(c)) = (&mut self.wrench, &cache.wrench) {
-            if let Some(dp) = parts.next() {
-                w.backward(c, &dp);
-            }
+        if let (Some(w), Some(c)) = (&mut self.wrench, &cache.wrench)
+            && let Some(dp) = parts.next()
+        {
+            w.backward(c, &dp);
         }
     }
 }

@@ -1,0 +1,128 @@
+//! `cargo xtask bench nn`: excavo-nn against PyTorch, side by side on this machine.
+//!
+//! Builds `excavo-nn`'s `nn_bench` example in release, runs every scenario at 1 and 2 threads,
+//! and, when a Python with PyTorch is available (`EXCAVO_TORCH_PYTHON`, else `python3`), runs
+//! `crates/excavo-nn/benches/pytorch_bench.py` on the same scenarios right after each excavo run.
+//! Each program times its work in-process (PyTorch's import and set-up are not counted). Prints
+//! a table and writes `runs/bench-nn-<timestamp>/results.json`.
+
+use std::path::Path;
+use std::process::Command;
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::run_dir::RunDir;
+
+/// One program's timing of one scenario, as both bench programs print it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Timing {
+    #[serde(rename = "impl")]
+    implementation: String,
+    scenario: String,
+    threads: usize,
+    seconds: Vec<f64>,
+    median_s: f64,
+}
+
+/// One row of the report.
+#[derive(Debug, Serialize)]
+struct Row {
+    scenario: String,
+    threads: usize,
+    excavo_s: f64,
+    pytorch_s: Option<f64>,
+    /// PyTorch time over excavo time (>1: excavo is faster).
+    speedup: Option<f64>,
+}
+
+const SCENARIOS: &[&str] = &["planner", "actuator-step", "train-epoch"];
+
+fn torch_python() -> Option<String> {
+    let python = std::env::var("EXCAVO_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = Command::new(&python)
+        .args(["-c", "import torch"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    ok.then_some(python)
+}
+
+fn run_json(mut cmd: Command) -> anyhow::Result<Timing> {
+    let out = cmd.output().with_context(|| format!("running {cmd:?}"))?;
+    if !out.status.success() {
+        bail!("{cmd:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line =
+        stdout.lines().rev().find(|l| l.starts_with('{')).context("no JSON line in the output")?;
+    serde_json::from_str(line).with_context(|| format!("parsing {line}"))
+}
+
+/// Runs the comparison; `scenarios` empty means all, `quick` skips the training epoch.
+pub(crate) fn nn(root: &Path, runs: &Path, only: &[String], quick: bool) -> anyhow::Result<()> {
+    let status = Command::new(crate::cargo())
+        .current_dir(root)
+        .args(["build", "--release", "--locked", "-p", "excavo-nn", "--example", "nn_bench"])
+        .status()
+        .context("building nn_bench")?;
+    if !status.success() {
+        bail!("building nn_bench failed");
+    }
+    let exe = root.join("target/release/examples/nn_bench");
+    let python = torch_python();
+    if python.is_none() {
+        eprintln!("note: no Python with torch (set EXCAVO_TORCH_PYTHON); excavo numbers only");
+    }
+    let script = root.join("crates/excavo-nn/benches/pytorch_bench.py");
+    let mut rows = Vec::new();
+    let mut timings = Vec::new();
+    for scenario in SCENARIOS.iter().filter(|s| only.is_empty() || only.iter().any(|o| o == *s)) {
+        if quick && *scenario == "train-epoch" {
+            continue;
+        }
+        for threads in [1usize, 2] {
+            let mut cmd = Command::new(&exe);
+            cmd.args([scenario, "--threads", &threads.to_string()]);
+            let ours = run_json(cmd)?;
+            let theirs = match &python {
+                Some(py) => {
+                    let mut cmd = Command::new(py);
+                    cmd.arg(&script).args([scenario, "--threads", &threads.to_string()]);
+                    Some(run_json(cmd)?)
+                }
+                None => None,
+            };
+            let pytorch_s = theirs.as_ref().map(|t| t.median_s);
+            rows.push(Row {
+                scenario: scenario.to_string(),
+                threads,
+                excavo_s: ours.median_s,
+                pytorch_s,
+                speedup: pytorch_s.map(|p| p / ours.median_s),
+            });
+            timings.push(ours);
+            timings.extend(theirs);
+        }
+    }
+    println!(
+        "{:<14} {:>7} {:>12} {:>12} {:>9}",
+        "scenario", "threads", "excavo (s)", "PyTorch (s)", "speedup"
+    );
+    for r in &rows {
+        let fmt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |v| format!("{v:.p$}"));
+        println!(
+            "{:<14} {:>7} {:>12.4} {:>12} {:>9}",
+            r.scenario,
+            r.threads,
+            r.excavo_s,
+            fmt(r.pytorch_s, 4),
+            fmt(r.speedup, 2)
+        );
+    }
+    let run = RunDir::create(runs, "bench-nn", if quick { "quick" } else { "full" })?;
+    let json =
+        serde_json::to_string_pretty(&serde_json::json!({ "rows": rows, "timings": timings }))?;
+    let path = run.write_atomic("results.json", &json)?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
