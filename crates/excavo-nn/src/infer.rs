@@ -280,6 +280,34 @@ impl Seq2SeqInference {
         Tensor::from_vec(&[rows, STATE_DIM], out).unwrap_or_default()
     }
 
+    /// One decoder step: from `parents` states in `scratch.states` to one child per
+    /// `(parent, action)` pair (which become `scratch.states`), returning their predictions.
+    fn step(
+        &self,
+        ctx: &HistoryContext,
+        parents: usize,
+        pairs: &[(usize, usize)],
+        scratch: &mut Scratch,
+    ) -> Tensor {
+        let h = self.hidden;
+        self.parent_gates(ctx, parents, scratch);
+        resize(&mut scratch.children, pairs.len() * h);
+        update_children(
+            h,
+            &scratch.gi,
+            &scratch.gh,
+            &self.action_gates,
+            &scratch.states,
+            pairs,
+            &mut scratch.children,
+        );
+        std::mem::swap(&mut scratch.states, &mut scratch.children);
+        let states = std::mem::take(&mut scratch.states);
+        let pred = self.heads(&states, pairs.len(), scratch);
+        scratch.states = states;
+        pred
+    }
+
     /// Predictions for every sequence of `depth` actions drawn from `actions` (each in `0..10`),
     /// evaluated through the prefix tree.
     pub fn evaluate_tree(
@@ -296,25 +324,11 @@ impl Seq2SeqInference {
         let mut parents = 1usize;
         let mut levels = Vec::with_capacity(depth);
         for _ in 0..depth {
-            self.parent_gates(ctx, parents, &mut scratch);
-            resize(&mut scratch.children, parents * n * h);
             // Child c of parent p: row p * n + c, parent-major (lexicographic sequences).
             let pairs: Vec<(usize, usize)> =
                 (0..parents).flat_map(|p| actions.iter().map(move |&a| (p, a))).collect();
-            update_children(
-                h,
-                &scratch.gi,
-                &scratch.gh,
-                &self.action_gates,
-                &scratch.states,
-                &pairs,
-                &mut scratch.children,
-            );
+            levels.push(self.step(ctx, parents, &pairs, &mut scratch));
             parents *= n;
-            std::mem::swap(&mut scratch.states, &mut scratch.children);
-            let states = std::mem::take(&mut scratch.states);
-            levels.push(self.heads(&states, parents, &mut scratch));
-            scratch.states = states;
         }
         self.scratch = scratch;
         Ok(TreePredictions { branching: n, levels })
@@ -342,22 +356,8 @@ impl Seq2SeqInference {
         scratch.states.extend(ctx.last.iter().copied().cycle().take(n * h));
         let mut out = Tensor::zeros(&[n * k, STATE_DIM]);
         for j in 0..k {
-            self.parent_gates(ctx, n, &mut scratch);
-            resize(&mut scratch.children, n * h);
             let pairs: Vec<(usize, usize)> = (0..n).map(|s| (s, sequences[s * k + j])).collect();
-            update_children(
-                h,
-                &scratch.gi,
-                &scratch.gh,
-                &self.action_gates,
-                &scratch.states,
-                &pairs,
-                &mut scratch.children,
-            );
-            std::mem::swap(&mut scratch.states, &mut scratch.children);
-            let states = std::mem::take(&mut scratch.states);
-            let pred = self.heads(&states, n, &mut scratch);
-            scratch.states = states;
+            let pred = self.step(ctx, n, &pairs, &mut scratch);
             for s in 0..n {
                 out.data_mut()[(s * k + j) * STATE_DIM..(s * k + j + 1) * STATE_DIM]
                     .copy_from_slice(pred.row(s));

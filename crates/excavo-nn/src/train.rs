@@ -75,35 +75,27 @@ pub struct DynamicsTrainBatch {
     pub weights: Vec<f32>,
 }
 
-impl Trainable for Seq2SeqDynamics {
-    type Batch = DynamicsTrainBatch;
+/// Both dynamics models train the same way: forward, weighted MSE, backward.
+macro_rules! impl_dynamics_trainable {
+    ($($model:ty),*) => {$(
+        impl Trainable for $model {
+            type Batch = DynamicsTrainBatch;
 
-    fn train_batch(&mut self, batch: &DynamicsTrainBatch) -> Result<f32> {
-        let (pred, cache) = self.forward_train(&batch.input)?;
-        let (value, grad) = loss::weighted_mse(&pred, &batch.target, &batch.weights)?;
-        self.backward(&cache, &grad)?;
-        Ok(value)
-    }
+            fn train_batch(&mut self, batch: &DynamicsTrainBatch) -> Result<f32> {
+                let (pred, cache) = self.forward_train(&batch.input)?;
+                let (value, grad) = loss::weighted_mse(&pred, &batch.target, &batch.weights)?;
+                self.backward(&cache, &grad)?;
+                Ok(value)
+            }
 
-    fn eval_batch(&self, batch: &DynamicsTrainBatch) -> Result<f32> {
-        Ok(loss::weighted_mse(&self.forward(&batch.input)?, &batch.target, &batch.weights)?.0)
-    }
+            fn eval_batch(&self, batch: &DynamicsTrainBatch) -> Result<f32> {
+                Ok(loss::weighted_mse(&self.forward(&batch.input)?, &batch.target, &batch.weights)?.0)
+            }
+        }
+    )*};
 }
 
-impl Trainable for FeedForwardDynamics {
-    type Batch = DynamicsTrainBatch;
-
-    fn train_batch(&mut self, batch: &DynamicsTrainBatch) -> Result<f32> {
-        let (pred, cache) = self.forward_train(&batch.input)?;
-        let (value, grad) = loss::weighted_mse(&pred, &batch.target, &batch.weights)?;
-        self.backward(&cache, &grad)?;
-        Ok(value)
-    }
-
-    fn eval_batch(&self, batch: &DynamicsTrainBatch) -> Result<f32> {
-        Ok(loss::weighted_mse(&self.forward(&batch.input)?, &batch.target, &batch.weights)?.0)
-    }
-}
+impl_dynamics_trainable!(Seq2SeqDynamics, FeedForwardDynamics);
 
 /// How to train.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

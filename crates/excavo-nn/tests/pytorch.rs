@@ -331,3 +331,44 @@ fn adam_with_weight_decay_and_clipping() {
         );
     }
 }
+
+#[test]
+fn mismatched_weights_are_typed_errors_naming_the_tensor() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/pytorch/seq2seq_state_dict.safetensors");
+    // Another hidden size: the first GRU tensor has the wrong shape.
+    let mut wider =
+        Seq2SeqConfig { hidden: 7, ..seq2seq_config() }.init(&mut rng_from_seed(0)).unwrap();
+    match excavo_nn::io::load(&mut wider, &path) {
+        Err(excavo_nn::Error::TensorMismatch { name, .. }) => {
+            assert!(name.starts_with("encoder."), "{name}")
+        }
+        other => panic!("expected TensorMismatch, got {other:?}"),
+    }
+    // Without vision: the file has image tensors the model does not know.
+    let mut blind = Seq2SeqConfig {
+        frame: FrameEncoderConfig { image: None, ..small_frame() },
+        ..seq2seq_config()
+    }
+    .init(&mut rng_from_seed(0))
+    .unwrap();
+    assert!(matches!(
+        excavo_nn::io::load(&mut blind, &path),
+        Err(excavo_nn::Error::TensorMismatch { .. } | excavo_nn::Error::UnexpectedTensor { .. })
+    ));
+    // A file that is not safetensors, and one that does not exist.
+    let dir = std::env::temp_dir().join(format!("excavo-nn-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let junk = dir.join("junk.safetensors");
+    std::fs::write(&junk, b"not a safetensors file").unwrap();
+    let mut m = seq2seq_config().init(&mut rng_from_seed(0)).unwrap();
+    assert!(matches!(
+        excavo_nn::io::load(&mut m, &junk),
+        Err(excavo_nn::Error::SafeTensors { .. })
+    ));
+    assert!(matches!(
+        excavo_nn::io::load(&mut m, &dir.join("missing")),
+        Err(excavo_nn::Error::Io { .. })
+    ));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
