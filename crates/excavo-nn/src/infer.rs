@@ -317,7 +317,7 @@ impl Seq2SeqInference {
         depth: usize,
     ) -> Result<TreePredictions> {
         check_actions(actions)?;
-        let (h, n) = (self.hidden, actions.len());
+        let n = actions.len();
         let mut scratch = std::mem::take(&mut self.scratch);
         scratch.states.clear();
         scratch.states.extend_from_slice(&ctx.last);
