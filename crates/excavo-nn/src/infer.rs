@@ -292,15 +292,14 @@ impl Seq2SeqInference {
         let h = self.hidden;
         self.parent_gates(ctx, parents, scratch);
         resize(&mut scratch.children, pairs.len() * h);
-        update_children(
+        let inp = ChildInputs {
             h,
-            &scratch.gi,
-            &scratch.gh,
-            &self.action_gates,
-            &scratch.states,
-            pairs,
-            &mut scratch.children,
-        );
+            gi: &scratch.gi,
+            gh: &scratch.gh,
+            action_gates: &self.action_gates,
+            states: &scratch.states,
+        };
+        update_children(inp, pairs, &mut scratch.children);
         std::mem::swap(&mut scratch.states, &mut scratch.children);
         let states = std::mem::take(&mut scratch.states);
         let pred = self.heads(&states, pairs.len(), scratch);
@@ -372,39 +371,34 @@ fn resize(v: &mut Vec<f32>, n: usize) {
     v.resize(n, 0.0);
 }
 
+/// What every child update reads: the parents' shared gates (`gi`, `gh`, `[P, 3H]`), the action
+/// gates (`[10, 3H]`) and the parents' states (`[P, H]`).
+#[derive(Clone, Copy)]
+struct ChildInputs<'a> {
+    h: usize,
+    gi: &'a [f32],
+    gh: &'a [f32],
+    action_gates: &'a [f32],
+    states: &'a [f32],
+}
+
 /// The GRU update of every child `(parent, action)` in `pairs`, into `out` rows in order, split
 /// over [`crate::num_threads`] threads when there are enough children.
-fn update_children(
-    h: usize,
-    gi: &[f32],
-    gh: &[f32],
-    action_gates: &[f32],
-    states: &[f32],
-    pairs: &[(usize, usize)],
-    out: &mut [f32],
-) {
+fn update_children(inp: ChildInputs<'_>, pairs: &[(usize, usize)], out: &mut [f32]) {
     let threads = crate::num_threads();
     if threads <= 1 || pairs.len() < 1024 {
-        return update_children_serial(h, gi, gh, action_gates, states, pairs, out);
+        return update_children_serial(inp, pairs, out);
     }
     use rayon::prelude::*;
     let chunk = pairs.len().div_ceil(threads);
-    out.par_chunks_mut(chunk * h).zip(pairs.par_chunks(chunk)).for_each(|(out, pairs)| {
-        update_children_serial(h, gi, gh, action_gates, states, pairs, out);
+    out.par_chunks_mut(chunk * inp.h).zip(pairs.par_chunks(chunk)).for_each(|(out, pairs)| {
+        update_children_serial(inp, pairs, out);
     });
 }
 
 /// Dispatches at run time to an AVX2+FMA build of the same loop where the CPU has it (8 lanes
 /// instead of the baseline target's 4); results are the same up to FMA rounding.
-fn update_children_serial(
-    h: usize,
-    gi: &[f32],
-    gh: &[f32],
-    action_gates: &[f32],
-    states: &[f32],
-    pairs: &[(usize, usize)],
-    out: &mut [f32],
-) {
+fn update_children_serial(inp: ChildInputs<'_>, pairs: &[(usize, usize)], out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
@@ -413,39 +407,24 @@ fn update_children_serial(
             // `target_feature` function requires; it is otherwise safe code.
             #[allow(unsafe_code)]
             unsafe {
-                update_children_avx2(h, gi, gh, action_gates, states, pairs, out)
+                update_children_avx2(inp, pairs, out)
             };
             return;
         }
     }
-    update_children_generic(h, gi, gh, action_gates, states, pairs, out);
+    update_children_generic(inp, pairs, out);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn update_children_avx2(
-    h: usize,
-    gi: &[f32],
-    gh: &[f32],
-    action_gates: &[f32],
-    states: &[f32],
-    pairs: &[(usize, usize)],
-    out: &mut [f32],
-) {
-    update_children_generic(h, gi, gh, action_gates, states, pairs, out);
+fn update_children_avx2(inp: ChildInputs<'_>, pairs: &[(usize, usize)], out: &mut [f32]) {
+    update_children_generic(inp, pairs, out);
 }
 
 /// The loop body shared by both builds (inlined into each).
 #[inline(always)]
-fn update_children_generic(
-    h: usize,
-    gi: &[f32],
-    gh: &[f32],
-    action_gates: &[f32],
-    states: &[f32],
-    pairs: &[(usize, usize)],
-    out: &mut [f32],
-) {
+fn update_children_generic(inp: ChildInputs<'_>, pairs: &[(usize, usize)], out: &mut [f32]) {
+    let ChildInputs { h, gi, gh, action_gates, states } = inp;
     for (row, &(p, a)) in pairs.iter().enumerate() {
         let gi = &gi[p * 3 * h..(p + 1) * 3 * h];
         let gh = &gh[p * 3 * h..(p + 1) * 3 * h];
