@@ -50,6 +50,17 @@ impl Conv2dConfig {
     }
 }
 
+/// Sizes of a convolution on one input size: output height/width, column rows `k = C k^2`, and
+/// per-image element counts of the columns, the input and the output.
+struct Sizes {
+    oh: usize,
+    ow: usize,
+    k: usize,
+    per_col: usize,
+    per_in: usize,
+    per_out: usize,
+}
+
 /// A convolution with bias; PyTorch names `weight` (`[O, C, k, k]`) and `bias`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Conv2d {
@@ -61,6 +72,21 @@ pub struct Conv2d {
 }
 
 impl Conv2d {
+    /// The sizes of this convolution on an `h x w` input.
+    fn sizes(&self, h: usize, w: usize) -> Sizes {
+        let c = self.config;
+        let (oh, ow) = (c.out_size(h), c.out_size(w));
+        let k = c.in_channels * c.kernel * c.kernel;
+        Sizes {
+            oh,
+            ow,
+            k,
+            per_col: k * oh * ow,
+            per_in: c.in_channels * h * w,
+            per_out: c.out_channels * oh * ow,
+        }
+    }
+
     /// The output columns `[lo, hi)` whose input column `ox * stride + k - padding` lies in
     /// `[0, size)`.
     fn valid_range(&self, k: usize, size: usize, out: usize) -> (usize, usize) {
@@ -164,11 +190,7 @@ impl Conv2d {
     fn forward_cols(&self, x: &Tensor, keep: bool) -> Result<(Tensor, Vec<Vec<f32>>)> {
         let (b, h, w) = self.check(x)?;
         let c = self.config;
-        let (oh, ow) = (c.out_size(h), c.out_size(w));
-        let k = c.in_channels * c.kernel * c.kernel;
-        let per_col = k * oh * ow;
-        let per_in = c.in_channels * h * w;
-        let per_out = c.out_channels * oh * ow;
+        let Sizes { oh, ow, k, per_col, per_in, per_out } = self.sizes(h, w);
         let mut out = Tensor::zeros(&[b, c.out_channels, oh, ow]);
         // Images are independent: groups of them run on the configured threads, each image's
         // product sequentially, so the result does not depend on the thread count. One column
@@ -232,11 +254,7 @@ impl Conv2d {
         let s = x.shape();
         let (b, h, w) = (s[0], s[2], s[3]);
         let c = self.config;
-        let (oh, ow) = (c.out_size(h), c.out_size(w));
-        let k = c.in_channels * c.kernel * c.kernel;
-        let per_col = k * oh * ow;
-        let per_in = c.in_channels * h * w;
-        let per_out = c.out_channels * oh * ow;
+        let Sizes { oh, ow, k, per_col, per_in, per_out } = self.sizes(h, w);
         let mut dx = Tensor::zeros(if input_grad { s } else { &[0] });
         let group = b.div_ceil(crate::num_threads().min(b).max(1)).max(1);
         let n_groups = b.div_ceil(group);
