@@ -14,37 +14,18 @@ use crate::models::{Frames, N_ACTIONS, STATE_DIM, Seq2SeqDynamics};
 use crate::ops::{add_row_bias, gemm};
 use crate::{Error, Result, Tensor};
 
-/// A folded dense layer: `act(x W^T + b)`.
+/// A folded dense layer: `act(x W^T + b)` (BatchNorm already folded into the Linear).
 #[derive(Clone, Debug)]
 struct FoldedLayer {
-    weight: Vec<f32>,
-    bias: Vec<f32>,
-    d_in: usize,
-    d_out: usize,
+    linear: Linear,
     activation: Activation,
 }
 
 impl FoldedLayer {
-    fn from_linear(linear: &Linear, activation: Activation) -> Self {
-        let bias = linear
-            .bias
-            .as_ref()
-            .map(|b| b.value.data().to_vec())
-            .unwrap_or_else(|| vec![0.0; linear.d_out()]);
-        Self {
-            weight: linear.weight.value.data().to_vec(),
-            bias,
-            d_in: linear.d_in(),
-            d_out: linear.d_out(),
-            activation,
-        }
-    }
-
     fn forward(&self, x: &[f32], rows: usize, out: &mut Vec<f32>) {
         out.clear();
-        out.resize(rows * self.d_out, 0.0);
-        gemm(out, x, &self.weight, rows, self.d_in, self.d_out, false, true, false);
-        add_row_bias(out, &self.bias);
+        out.resize(rows * self.linear.d_out(), 0.0);
+        self.linear.forward_into(x, rows, out);
         self.activation.forward(out);
     }
 }
@@ -61,11 +42,11 @@ impl FoldedMlp {
             .layers
             .iter()
             .map(|d| {
-                let (linear, act) = d.folded();
-                FoldedLayer::from_linear(&linear, act)
+                let (linear, activation) = d.folded();
+                FoldedLayer { linear, activation }
             })
             .collect();
-        layers.push(FoldedLayer::from_linear(&mlp.out, Activation::Identity));
+        layers.push(FoldedLayer { linear: mlp.out.clone(), activation: Activation::Identity });
         Self { layers }
     }
 

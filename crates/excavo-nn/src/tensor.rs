@@ -15,6 +15,11 @@ impl Tensor {
         Self { shape: shape.to_vec(), data: vec![0.0; shape.iter().product()] }
     }
 
+    /// A tensor with every element `value`.
+    pub fn full(shape: &[usize], value: f32) -> Self {
+        Self { shape: shape.to_vec(), data: vec![value; shape.iter().product()] }
+    }
+
     /// A tensor from data in row-major order; the length must match the shape.
     pub fn from_vec(shape: &[usize], data: Vec<f32>) -> Result<Self> {
         let n: usize = shape.iter().product();
@@ -86,6 +91,12 @@ impl Tensor {
     /// Sets every element to zero, keeping the shape.
     pub fn fill_zero(&mut self) {
         self.data.iter_mut().for_each(|x| *x = 0.0);
+    }
+
+    /// Adds `other` element-wise (same number of elements).
+    pub fn add_assign(&mut self, other: &Tensor) {
+        debug_assert_eq!(self.numel(), other.numel());
+        self.data.iter_mut().zip(&other.data).for_each(|(a, b)| *a += b);
     }
 
     /// True when every element is finite.

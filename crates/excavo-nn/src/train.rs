@@ -17,7 +17,7 @@ use crate::io::{load_from, read_tensor, to_bytes, write_atomic};
 use crate::layers::Mlp;
 use crate::models::{DynamicsBatch, FeedForwardDynamics, Seq2SeqDynamics};
 use crate::module::Module;
-use crate::optim::{Adam, AdamConfig, clip_grad_norm, step_lr};
+use crate::optim::{Adam, AdamConfig, clip_grad_norm, grad_norm, step_lr};
 use crate::{Error, Result, Tensor, loss, rng_from_seed};
 
 /// A model the loop can train: one training step's loss and gradients, and an eval loss.
@@ -277,14 +277,6 @@ pub fn evaluate<M: Trainable>(
         n += 1;
     }
     Ok(sum / n.max(1) as f64)
-}
-
-fn grad_norm(model: &mut dyn Module) -> f32 {
-    let mut sq = 0.0f64;
-    model.visit_params("", &mut |_, p| {
-        sq += p.grad.data().iter().map(|g| f64::from(*g).powi(2)).sum::<f64>()
-    });
-    sq.sqrt() as f32
 }
 
 fn best_path(path: &Path) -> PathBuf {

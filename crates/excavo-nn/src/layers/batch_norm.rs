@@ -31,13 +31,10 @@ impl BatchNormConfig {
     pub fn init(&self) -> BatchNorm1d {
         let f = self.features;
         BatchNorm1d {
-            weight: Param::new(
-                Tensor::from_vec(&[f], vec![1.0; f]).unwrap_or_else(|_| Tensor::zeros(&[f])),
-            ),
+            weight: Param::new(Tensor::full(&[f], 1.0)),
             bias: Param::new(Tensor::zeros(&[f])),
             running_mean: Tensor::zeros(&[f]),
-            running_var: Tensor::from_vec(&[f], vec![1.0; f])
-                .unwrap_or_else(|_| Tensor::zeros(&[f])),
+            running_var: Tensor::full(&[f], 1.0),
             num_batches_tracked: 0,
             momentum: self.momentum,
             eps: self.eps,

@@ -64,12 +64,8 @@ impl Linear {
     }
 
     pub(crate) fn forward_unchecked(&self, x: &Tensor) -> Tensor {
-        let (b, i, o) = (x.rows(), self.d_in(), self.d_out());
-        let mut y = Tensor::zeros(&[b, o]);
-        gemm(y.data_mut(), x.data(), self.weight.value.data(), b, i, o, false, true, false);
-        if let Some(bias) = &self.bias {
-            add_row_bias(y.data_mut(), bias.value.data());
-        }
+        let mut y = Tensor::zeros(&[x.rows(), self.d_out()]);
+        self.forward_into(x.data(), x.rows(), y.data_mut());
         y
     }
 
@@ -109,19 +105,14 @@ impl Linear {
     /// the gradient w.r.t. `x`.
     pub fn backward(&mut self, x: &Tensor, dy: &Tensor) -> Tensor {
         self.backward_params(x, dy);
-        let (b, i, o) = (x.rows(), self.d_in(), self.d_out());
-        let mut dx = Tensor::zeros(&[b, i]);
-        gemm(dx.data_mut(), dy.data(), self.weight.value.data(), b, o, i, false, false, false);
+        let mut dx = Tensor::zeros(&[x.rows(), self.d_in()]);
+        self.input_grad_into(dy.data(), x.rows(), dx.data_mut());
         dx
     }
 
     /// Accumulates only the parameter gradients (for a first layer whose input needs none).
     pub fn backward_params(&mut self, x: &Tensor, dy: &Tensor) {
-        let (b, i, o) = (x.rows(), self.d_in(), self.d_out());
-        gemm(self.weight.grad.data_mut(), dy.data(), x.data(), o, b, i, true, false, true);
-        if let Some(bias) = &mut self.bias {
-            add_col_sums(bias.grad.data_mut(), dy.data());
-        }
+        self.backward_params_slices(x.data(), dy.data(), x.rows());
     }
 }
 

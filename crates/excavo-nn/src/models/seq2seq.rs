@@ -159,16 +159,19 @@ pub struct Seq2SeqCache {
 }
 
 /// Rows `b * n + t` of `x` for every b, as `[B, cols]`.
+///
+/// Rows are `last dimension` wide, so `x` may be `[B * n, c]` or `[B, n, c]`.
 pub(crate) fn gather_step(x: &Tensor, batch: usize, n: usize, t: usize) -> Tensor {
-    let c = x.cols();
+    let c = x.shape().last().copied().unwrap_or(1);
     let mut out = Tensor::zeros(&[batch, c]);
     for b in 0..batch {
-        out.data_mut()[b * c..(b + 1) * c].copy_from_slice(x.row(b * n + t));
+        let at = (b * n + t) * c;
+        out.data_mut()[b * c..(b + 1) * c].copy_from_slice(&x.data()[at..at + c]);
     }
     out
 }
 
-/// Adds `src` rows into rows `b * n + t` of `dst`.
+/// Adds `src` rows into rows `b * n + t` of `dst` (`[B * n, c]` or `[B, n, c]`).
 pub(crate) fn scatter_step(dst: &mut Tensor, src: &Tensor, n: usize, t: usize) {
     let c = src.cols();
     for b in 0..src.rows() {
@@ -219,10 +222,7 @@ impl Seq2SeqDynamics {
         let mut enc = Tensor::zeros(&[batch, self.history, hd]);
         for t in 0..self.history {
             h = self.encoder.forward(&gather_step(z, batch, self.history, t), &h)?;
-            for b in 0..batch {
-                let off = (b * self.history + t) * hd;
-                enc.data_mut()[off..off + hd].copy_from_slice(h.row(b));
-            }
+            scatter_step(&mut enc, &h, self.history, t);
         }
         Ok((enc, h))
     }
@@ -239,10 +239,7 @@ impl Seq2SeqDynamics {
             let (next, c) = self.encoder.forward_train(&gather_step(&z, b, l, t), &h)?;
             encoder.push(c);
             h = next;
-            for bi in 0..b {
-                let off = (bi * l + t) * hd;
-                enc.data_mut()[off..off + hd].copy_from_slice(h.row(bi));
-            }
+            scatter_step(&mut enc, &h, l, t);
         }
         let (a_emb, action) = self.action.forward_train(&batch.one_hot_actions()?)?;
         let mut s = h;
@@ -286,33 +283,27 @@ impl Seq2SeqDynamics {
         let parts = d_out.split_cols(&[POSE_DIM, WRENCH_DIM])?;
         let mut d_dec = self.pose_head.backward(&cache.pose_head, &parts[0]);
         let d_force = self.force_head.backward(&cache.force_head, &parts[1]);
-        d_dec.data_mut().iter_mut().zip(d_force.data()).for_each(|(a, b)| *a += b);
+        d_dec.add_assign(&d_force);
         let a_dim = self.action.d_out();
         let mut d_enc = Tensor::zeros(&[b, l, hd]);
         let mut d_a = Tensor::zeros(&[b * k, a_dim]);
         let mut ds = Tensor::zeros(&[b, hd]);
         for j in (0..k).rev() {
             let step = gather_step(&d_dec, b, k, j);
-            ds.data_mut().iter_mut().zip(step.data()).for_each(|(a, s)| *a += s);
+            ds.add_assign(&step);
             let (dx, ds_prev) = self.decoder.backward(&cache.decoder[j], &ds);
             let split = dx.split_cols(&[a_dim, hd])?;
             scatter_step(&mut d_a, &split[0], k, j);
             let (de, dq) = self.attention.backward(&cache.attention[j], &split[1]);
-            d_enc.data_mut().iter_mut().zip(de.data()).for_each(|(a, e)| *a += e);
+            d_enc.add_assign(&de);
             ds = ds_prev;
-            ds.data_mut().iter_mut().zip(dq.data()).for_each(|(a, q)| *a += q);
+            ds.add_assign(&dq);
         }
         self.action.backward(&cache.action, &d_a);
         let mut dh = ds;
         let mut dz = Tensor::zeros(&[b * l, self.frame.latent()]);
         for t in (0..l).rev() {
-            for bi in 0..b {
-                let off = (bi * l + t) * hd;
-                dh.data_mut()[bi * hd..(bi + 1) * hd]
-                    .iter_mut()
-                    .zip(&d_enc.data()[off..off + hd])
-                    .for_each(|(a, e)| *a += e);
-            }
+            dh.add_assign(&gather_step(&d_enc, b, l, t));
             let (dx, dh_prev) = self.encoder.backward(&cache.encoder[t], &dh);
             scatter_step(&mut dz, &dx, l, t);
             dh = dh_prev;

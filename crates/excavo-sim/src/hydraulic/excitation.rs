@@ -246,9 +246,11 @@ pub fn collect(
         // contact point's Jacobian), and moves the operator's targets along, so that the script
         // does not steer straight back.
         let mut reflex = false;
-        let jac = kin.jacobian(&q);
         let level = |j: usize| if j < 2 { config.manual_stick_max } else { config.ramp_level_max };
-        if lowest < geometry.ground_z_m + c {
+        let ground = lowest < geometry.ground_z_m + c;
+        // Only an intervening operator needs the Jacobian (the rare case: ~2 % of steps).
+        let jac = if ground || near_cabin { kin.jacobian(&q) } else { [[0.0; 4]; 2] };
+        if ground {
             for j in 0..4 {
                 base[j] = level(j) * jac[1][j].signum();
             }
@@ -272,14 +274,7 @@ pub fn collect(
             let (phi1, phi2) = phases[j];
             (base[j] + modulated_sine(config.sine_amplitude, t, phi1, phi2)).clamp(-1.0, 1.0)
         });
-        sink(&M545Sample {
-            time_s: readings.time_s,
-            joint_pos: readings.joint_pos,
-            joint_vel: readings.joint_vel,
-            valve_cmd: u,
-            engine_rpm: readings.engine_rpm,
-            oil_temp_c: readings.oil_temp_c,
-        })?;
+        sink(&M545Sample::new(&readings, u))?;
         summary.samples += 1;
         readings = machine.step(u);
         let truth = machine.true_joint_positions();

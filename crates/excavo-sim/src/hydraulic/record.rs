@@ -6,6 +6,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::config::{M545Config, OperatingConditions};
+use super::machine::M545Readings;
 use crate::mcap_log::{self, JsonMcapWriter, TopicId};
 use crate::{Error, Result};
 
@@ -30,6 +31,20 @@ pub struct M545Sample {
     pub engine_rpm: f64,
     /// Oil temperature (deg C).
     pub oil_temp_c: f64,
+}
+
+impl M545Sample {
+    /// The sample of `readings` with the setpoints `valve_cmd` applied from them.
+    pub fn new(readings: &M545Readings, valve_cmd: [f64; 4]) -> Self {
+        Self {
+            time_s: readings.time_s,
+            joint_pos: readings.joint_pos,
+            joint_vel: readings.joint_vel,
+            valve_cmd,
+            engine_rpm: readings.engine_rpm,
+            oil_temp_c: readings.oil_temp_c,
+        }
+    }
 }
 
 const SAMPLE_SCHEMA: &str = r#"{
