@@ -392,3 +392,48 @@ fn losses() {
     let (_, g) = crate::loss::huber(&p, &t, 0.5).unwrap();
     check_input(&p, &g, &|p| f64::from(crate::loss::huber(p, &t, 0.5).unwrap().0), 12);
 }
+
+#[test]
+fn mlp_param_jvp_matches_differences_and_backward() {
+    let mut rng = rng_from_seed(17);
+    let mut mlp = MlpConfig { activation: Activation::Tanh, ..MlpConfig::relu(3, &[8, 8], 2) }
+        .init(&mut rng)
+        .unwrap();
+    let x = random_tensor(&[5, 3], &mut rng);
+    let n = mlp.num_params();
+    let dir: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+    let (y, dy) = mlp.param_jvp(&x, &dir).unwrap();
+    assert_eq!(y, mlp.forward(&x).unwrap());
+    let shifted = |m: &Mlp, h: f32| {
+        let mut m = m.clone();
+        let mut k = 0;
+        m.visit_params("", &mut |_, p| {
+            for v in p.value.data_mut() {
+                *v += h * dir[k];
+                k += 1;
+            }
+        });
+        m.forward(&x).unwrap()
+    };
+    let (plus, minus) = (shifted(&mlp, H), shifted(&mlp, -H));
+    for i in 0..dy.numel() {
+        let fd = f64::from(plus.data()[i] - minus.data()[i]) / (2.0 * f64::from(H));
+        assert!(
+            accept(fd, f64::from(dy.data()[i]), 1.0),
+            "entry {i}: fd {fd} jvp {}",
+            dy.data()[i]
+        );
+    }
+    // Adjoint identity <w, J d> = <J^T w, d>.
+    let w = random_tensor(y.shape(), &mut rng);
+    let (_, cache) = mlp.forward_train(&x).unwrap();
+    mlp.zero_grad();
+    mlp.backward(&cache, &w);
+    let mut jt_w = Vec::new();
+    mlp.visit_params("", &mut |_, p| jt_w.extend_from_slice(p.grad.data()));
+    let lhs = weighted_sum(&dy, w.data());
+    let rhs: f64 = jt_w.iter().zip(&dir).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
+    assert!((lhs - rhs).abs() < 1e-4 * (1.0 + lhs.abs()), "{lhs} vs {rhs}");
+    let bad = mlp.param_jvp(&x, &dir[1..]);
+    assert!(matches!(bad, Err(crate::Error::Shape { .. })));
+}

@@ -1,12 +1,45 @@
-//! excavo-rl: reinforcement learning for the excavation tasks of cloud-rassor and egli-m545.
+//! excavo-rl: reinforcement learning for the excavation tasks of cloud-rassor and egli-m545,
+//! each algorithm first proven on the problems the RL community checks algorithms on.
 //!
-//! It will hold a Gymnasium-shaped `Env` trait (reset with a seed; step returning observation,
-//! reward, terminated, truncated), wrappers and a vectorised env, classic-control envs that prove
-//! each algorithm on a known problem, tabular Q-learning, DQN, TRPO with GAE, and the task
-//! environments built on excavo-sim (RASSOR trenching, M545 shovel reaching in a learned actuator
-//! simulator).
+//! - [`Env`]: Gymnasium's interface (`reset(seed)`, `step` returning observation, reward,
+//!   terminated, truncated), [`Space`]s, wrappers ([`TimeLimit`], [`ObservationNoise`],
+//!   [`ActionNoise`], [`NormalizeObservation`]) and a vectorised [`VecEnv`] with autoreset.
+//! - [`envs`]: CartPole-v1, Pendulum-v1, MountainCar-v0 and FrozenLake 4x4 with Gymnasium's exact
+//!   dynamics (checked against trajectories recorded from Gymnasium).
+//! - [`tabular`]: Q-learning over a finite observation space (cloud-rassor's 2D agent).
+//! - [`dqn`]: DQN with replay, Polyak-averaged target network, epsilon schedule, Huber or MSE
+//!   loss (cloud-rassor's 3D agent; its Table 2 as [`dqn::DqnConfig::cloud_rassor`]).
+//! - [`trpo`]: TRPO with GAE, conjugate gradient on exact Fisher-vector products and a KL line
+//!   search (egli-m545's controller), with a per-iteration curriculum hook.
 //!
-//! **Never depends on** excavo-plan or excavo-hw.
+//! Every trainer is deterministic for a seed, reports progress through a callback (it never
+//! prints), logs per-episode statistics ([`log`]), and checkpoints so that an interrupted run
+//! resumed from its checkpoint ends bit-identical to an uninterrupted one ([`checkpoint`]).
 //!
-//! **Entry points:** none yet. They arrive with the excavo-rl issue ("Gymnasium-shaped
-//! environments and tabular Q, DQN, TRPO+GAE"); until then the crate exports nothing, by design.
+//! **Never depends on** excavo-plan or excavo-hw. Networks come from excavo-nn.
+
+pub mod checkpoint;
+pub mod dqn;
+pub mod env;
+pub mod envs;
+mod error;
+pub mod gae;
+pub mod log;
+pub mod policy;
+pub mod replay;
+mod rng;
+pub mod schedule;
+mod space;
+pub mod tabular;
+pub mod trpo;
+mod vec_env;
+mod wrappers;
+
+pub use env::{Env, Info, Step};
+pub use error::{Error, Result};
+pub use rng::{ChaCha8Rng, SerdeRng, rng_from_seed};
+pub use space::Space;
+pub use vec_env::{VecEnv, VecStep};
+pub use wrappers::{
+    ActionNoise, NormalizeObservation, ObservationNoise, RunningMeanStd, TimeLimit,
+};

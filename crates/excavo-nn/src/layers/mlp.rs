@@ -187,6 +187,70 @@ impl Mlp {
         Ok(value)
     }
 
+    /// Forward-mode derivative along a parameter direction: returns `(y, dy)` where `dy` is the
+    /// derivative of the eval-mode output w.r.t. the parameters, applied to `direction` (a flat
+    /// vector in [`Module::visit_params`] order). With [`Mlp::backward`] this gives exact
+    /// Jacobian-transpose-Jacobian products without a tape (TRPO's Fisher-vector products).
+    /// MLPs with BatchNorm are rejected: their eval output is affine in other parameters too, and
+    /// no caller needs them.
+    pub fn param_jvp(&self, x: &Tensor, direction: &[f32]) -> Result<(Tensor, Tensor)> {
+        if self.layers.iter().any(|l| l.bn.is_some()) {
+            return Err(Error::InvalidConfig {
+                field: "mlp.batch_norm".into(),
+                reason: "param_jvp supports MLPs without BatchNorm".into(),
+            });
+        }
+        crate::error::check_shape("Mlp::param_jvp", &[x.rows(), self.d_in()], x.shape())?;
+        let n_params: usize = self
+            .layers
+            .iter()
+            .map(|l| &l.linear)
+            .chain([&self.out])
+            .map(|l| l.weight.value.numel() + l.bias.as_ref().map_or(0, |b| b.value.numel()))
+            .sum();
+        crate::error::check_shape("Mlp::param_jvp direction", &[n_params], &[direction.len()])?;
+        let rows = x.rows();
+        let mut h = x.data().to_vec();
+        let mut dh = vec![0.0f32; h.len()];
+        let mut offset = 0;
+        let n_layers = self.layers.len() + 1;
+        for i in 0..n_layers {
+            let (linear, activation) = match self.layers.get(i) {
+                Some(layer) => (&layer.linear, layer.activation),
+                None => (&self.out, Activation::Identity),
+            };
+            let (d_in, d_out) = (linear.d_in(), linear.d_out());
+            let dw = &direction[offset..offset + d_in * d_out];
+            offset += d_in * d_out;
+            let mut y = vec![0.0f32; rows * d_out];
+            linear.forward_into(&h, rows, &mut y);
+            // dy = dh W^T + h dW^T + db
+            let mut dy = vec![0.0f32; rows * d_out];
+            crate::ops::gemm(
+                &mut dy,
+                &dh,
+                linear.weight.value.data(),
+                rows,
+                d_in,
+                d_out,
+                false,
+                true,
+                false,
+            );
+            crate::ops::gemm(&mut dy, &h, dw, rows, d_in, d_out, false, true, true);
+            if linear.bias.is_some() {
+                crate::ops::add_row_bias(&mut dy, &direction[offset..offset + d_out]);
+                offset += d_out;
+            }
+            activation.forward(&mut y);
+            activation.backward(&y, &mut dy);
+            h = y;
+            dh = dy;
+        }
+        let d_out = self.out.d_out();
+        Ok((Tensor::from_vec(&[rows, d_out], h)?, Tensor::from_vec(&[rows, d_out], dh)?))
+    }
+
     /// Accumulates gradients; returns the input gradient.
     pub fn backward(&mut self, cache: &MlpCache, dy: &Tensor) -> Tensor {
         let mut d = self.out.backward(&cache.last_hidden, dy);
