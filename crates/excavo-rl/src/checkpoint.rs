@@ -1,1 +1,97 @@
-//! todo
+//! Checkpoints: a trainer's whole state as one JSON document, written atomically, from which a
+//! resumed run continues bit-identically.
+//!
+//! f32 arrays (weights, optimiser moments, replay memory) are stored as their IEEE bit patterns
+//! ([`bits`]), so that nothing depends on decimal round-tripping; generators as their stream
+//! positions ([`crate::SerdeRng`]); the env as whatever its own `Serialize` writes.
+
+use std::path::Path;
+
+use excavo_nn::layers::Mlp;
+use excavo_nn::optim::{Adam, AdamConfig};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::{Error, Result, params};
+
+/// Serde helpers storing `f32` vectors as `u32` bit patterns.
+pub mod bits {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    /// Serialises `v` as bit patterns.
+    pub fn serialize<S: Serializer>(v: &[f32], s: S) -> Result<S::Ok, S::Error> {
+        v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>().serialize(s)
+    }
+
+    /// Reads bit patterns back.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f32>, D::Error> {
+        Ok(Vec::<u32>::deserialize(d)?.into_iter().map(f32::from_bits).collect())
+    }
+}
+
+/// A flat f32 vector stored as bit patterns.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Floats(#[serde(with = "bits")] pub Vec<f32>);
+
+/// Adam's state (the config travels with the trainer's config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AdamState {
+    /// Steps taken.
+    pub step: u64,
+    /// First moments per parameter.
+    pub m: Vec<Floats>,
+    /// Second moments per parameter.
+    pub v: Vec<Floats>,
+}
+
+impl AdamState {
+    /// Captures `adam`.
+    pub fn of(adam: &Adam) -> Self {
+        Self {
+            step: adam.step,
+            m: adam.m.iter().cloned().map(Floats).collect(),
+            v: adam.v.iter().cloned().map(Floats).collect(),
+        }
+    }
+
+    /// Rebuilds an optimiser with `config`.
+    pub fn restore(self, config: AdamConfig) -> Adam {
+        let mut adam = Adam::new(config);
+        adam.step = self.step;
+        adam.m = self.m.into_iter().map(|f| f.0).collect();
+        adam.v = self.v.into_iter().map(|f| f.0).collect();
+        adam
+    }
+}
+
+/// Loads flat `values` into `mlp`, checking the count (a checkpoint from another architecture
+/// is an error, not a panic).
+pub(crate) fn restore_mlp(mlp: &mut Mlp, values: &Floats, path: &Path, what: &str) -> Result<()> {
+    let n = params::values(mlp).len();
+    if values.0.len() != n {
+        return Err(Error::BadCheckpoint {
+            path: path.to_path_buf(),
+            reason: format!("{what} has {} parameters, the config's network {n}", values.0.len()),
+        });
+    }
+    params::set_values(mlp, &values.0);
+    Ok(())
+}
+
+/// Writes `state` as JSON to `path`, atomically.
+pub fn save_json<T: Serialize>(path: &Path, state: &T) -> Result<()> {
+    let text = serde_json::to_vec(state).map_err(|e| Error::BadCheckpoint {
+        path: path.to_path_buf(),
+        reason: format!("cannot serialise: {e}"),
+    })?;
+    crate::log::write_atomic(path, &text)
+}
+
+/// Reads a JSON checkpoint; a truncated or foreign file is [`Error::BadCheckpoint`] with the
+/// line and column where parsing stopped.
+pub fn load_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    let bytes =
+        std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+    serde_json::from_slice(&bytes)
+        .map_err(|e| Error::BadCheckpoint { path: path.to_path_buf(), reason: e.to_string() })
+}

@@ -1,1 +1,478 @@
-//! todo
+//! DQN (Mnih et al. 2015) as stable-baselines3 runs it: a replay memory, an online Q-network
+//! trained on `r + gamma (1 - terminated) max_a' Q_target(s', a')` with Huber (or MSE) loss,
+//! Adam and gradient clipping, a target network updated by Polyak averaging every
+//! `target_update_interval` steps, and epsilon-greedy exploration decaying linearly over the
+//! first `exploration_fraction` of training (random actions before `learning_starts`).
+
+use std::path::Path;
+
+use excavo_nn::layers::{Mlp, MlpConfig};
+use excavo_nn::optim::{Adam, AdamConfig, clip_grad_norm};
+use excavo_nn::{Module, Tensor, loss};
+use rand::RngExt;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint::{AdamState, Floats, load_json, restore_mlp, save_json};
+use crate::log::{EpisodeRecord, Progress, TrainingLog, UpdateRecord};
+use crate::replay::{Batch, ReplayBuffer};
+use crate::{Env, Error, Result, SerdeRng, Space, params};
+
+/// The regression loss on the TD target.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QLoss {
+    /// Smooth L1 with delta 1 (stable-baselines3's default).
+    Huber,
+    /// Squared error.
+    Mse,
+}
+
+/// DQN's hyper-parameters (stable-baselines3's names and meanings).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DqnConfig {
+    /// Env steps to train for.
+    pub total_steps: u64,
+    /// Adam's learning rate.
+    pub learning_rate: f32,
+    /// Replay capacity.
+    pub buffer_size: usize,
+    /// Steps of random actions before learning starts.
+    pub learning_starts: u64,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Polyak coefficient (1 = hard copy).
+    pub tau: f32,
+    /// Discount.
+    pub gamma: f32,
+    /// Train every this many env steps ...
+    pub train_freq: u64,
+    /// ... with this many gradient steps.
+    pub gradient_steps: usize,
+    /// Update the target network every this many env steps.
+    pub target_update_interval: u64,
+    /// Fraction of `total_steps` over which epsilon decays.
+    pub exploration_fraction: f64,
+    /// Epsilon at the start.
+    pub exploration_initial_eps: f64,
+    /// Epsilon after the decay.
+    pub exploration_final_eps: f64,
+    /// Gradient clipping by global norm.
+    pub max_grad_norm: f32,
+    /// Hidden widths of the ReLU Q-network.
+    pub hidden: Vec<usize>,
+    /// TD loss.
+    pub loss: QLoss,
+    /// Evaluate the greedy policy every this many steps (0 = never).
+    pub eval_every: u64,
+    /// Episodes per evaluation.
+    pub eval_episodes: u64,
+    /// Seed of initialisation, exploration, sampling and env resets.
+    pub seed: u64,
+}
+
+impl DqnConfig {
+    /// The RL Baselines3 Zoo's tuned CartPole-v1 settings (256 x 256, updates in bursts).
+    pub fn cartpole_zoo() -> Self {
+        Self {
+            total_steps: 50_000,
+            learning_rate: 2.3e-3,
+            buffer_size: 100_000,
+            learning_starts: 1_000,
+            batch_size: 64,
+            tau: 1.0,
+            gamma: 0.99,
+            train_freq: 256,
+            gradient_steps: 128,
+            target_update_interval: 10,
+            exploration_fraction: 0.16,
+            exploration_initial_eps: 1.0,
+            exploration_final_eps: 0.04,
+            max_grad_norm: 10.0,
+            hidden: vec![256, 256],
+            loss: QLoss::Huber,
+            eval_every: 5_000,
+            eval_episodes: 10,
+            seed: 0,
+        }
+    }
+
+    /// cloud-rassor's Table 2: lr 2.7e-4, epsilon 0.1, gamma 0.99, tau 0.01, buffer 50,000,
+    /// 2 x 64; the rest stable-baselines3's defaults with an update every step (the paper names
+    /// no other values; epsilon 0.1 is read as the final exploration rate).
+    pub fn cloud_rassor() -> Self {
+        Self {
+            total_steps: 189_000,
+            learning_rate: 2.7e-4,
+            buffer_size: 50_000,
+            learning_starts: 100,
+            batch_size: 32,
+            tau: 0.01,
+            gamma: 0.99,
+            train_freq: 1,
+            gradient_steps: 1,
+            target_update_interval: 1,
+            exploration_fraction: 0.1,
+            exploration_initial_eps: 1.0,
+            exploration_final_eps: 0.1,
+            max_grad_norm: 10.0,
+            hidden: vec![64, 64],
+            loss: QLoss::Huber,
+            eval_every: 10_000,
+            eval_episodes: 10,
+            seed: 0,
+        }
+    }
+
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, reason: &str| {
+            Err(Error::InvalidConfig { field: field.into(), reason: reason.into() })
+        };
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate", "must be finite and > 0");
+        }
+        if self.buffer_size == 0 || self.batch_size == 0 || self.train_freq == 0 {
+            return bad("buffer_size/batch_size/train_freq", "must be > 0");
+        }
+        if self.target_update_interval == 0 {
+            return bad("target_update_interval", "must be > 0");
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad("tau", "must be in (0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return bad("gamma", "must be in [0, 1]");
+        }
+        for (field, eps) in [
+            ("exploration_initial_eps", self.exploration_initial_eps),
+            ("exploration_final_eps", self.exploration_final_eps),
+            ("exploration_fraction", self.exploration_fraction),
+        ] {
+            if !(0.0..=1.0).contains(&eps) {
+                return bad(field, "must be in [0, 1]");
+            }
+        }
+        if !(self.max_grad_norm > 0.0) {
+            return bad("max_grad_norm", "must be > 0");
+        }
+        if self.hidden.contains(&0) {
+            return bad("hidden", "widths must be > 0");
+        }
+        Ok(())
+    }
+
+    /// Epsilon after `step` env steps.
+    pub fn epsilon(&self, step: u64) -> f64 {
+        let ramp = self.exploration_fraction * self.total_steps as f64;
+        let progress = if ramp <= 0.0 { 1.0 } else { (step as f64 / ramp).min(1.0) };
+        self.exploration_initial_eps
+            + (self.exploration_final_eps - self.exploration_initial_eps) * progress
+    }
+}
+
+/// A DQN run over env `E` (discrete actions, box or finite observations).
+pub struct Dqn<E> {
+    config: DqnConfig,
+    env: E,
+    eval_env: E,
+    q: Mlp,
+    target: Mlp,
+    adam: Adam,
+    replay: ReplayBuffer,
+    rng: SerdeRng,
+    step: u64,
+    obs: Vec<f32>,
+    episode_return: f64,
+    episode_length: u64,
+    log: TrainingLog,
+    batch: Batch,
+}
+
+/// [`Dqn`]'s state in a checkpoint.
+#[derive(Serialize, Deserialize)]
+struct DqnState<E> {
+    config: DqnConfig,
+    env: E,
+    eval_env: E,
+    q: Floats,
+    target: Floats,
+    adam: AdamState,
+    replay: ReplayBuffer,
+    rng: SerdeRng,
+    step: u64,
+    obs: Floats,
+    episode_return: f64,
+    episode_length: u64,
+    log: TrainingLog,
+}
+
+fn n_actions(space: &Space) -> Result<usize> {
+    match space {
+        Space::Discrete { n } => Ok(*n),
+        other => Err(Error::UnsupportedSpace {
+            algorithm: "DQN",
+            needs: "a discrete action space",
+            found: other.describe(),
+        }),
+    }
+}
+
+impl<E: Env<Action = usize>> Dqn<E> {
+    /// A fresh run: networks initialised from the seed, `env` reset with it; `eval_env` is used
+    /// for the periodic greedy evaluations.
+    pub fn new(config: DqnConfig, mut env: E, eval_env: E) -> Result<Self> {
+        config.validate()?;
+        let actions = n_actions(&env.action_space())?;
+        let obs_dim = env.observation_space().dim();
+        let mut rng = SerdeRng::from_seed(config.seed);
+        let net = MlpConfig::relu(obs_dim, &config.hidden, actions);
+        let q = net.init(&mut rng.0)?;
+        let target = q.clone();
+        let (obs, _) = env.reset(Some(config.seed))?;
+        Ok(Self {
+            adam: Adam::new(AdamConfig::new(config.learning_rate)),
+            replay: ReplayBuffer::new(config.buffer_size, obs_dim),
+            config,
+            env,
+            eval_env,
+            q,
+            target,
+            rng,
+            step: 0,
+            obs,
+            episode_return: 0.0,
+            episode_length: 0,
+            log: TrainingLog::default(),
+            batch: Batch::default(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DqnConfig {
+        &self.config
+    }
+
+    /// Env steps taken.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// The training log.
+    pub fn log(&self) -> &TrainingLog {
+        &self.log
+    }
+
+    /// The online Q-network.
+    pub fn q_network(&mut self) -> &mut Mlp {
+        &mut self.q
+    }
+
+    /// The greedy action for `obs` (first of equal maxima).
+    pub fn act_greedy(&self, obs: &[f32]) -> Result<usize> {
+        let x = Tensor::from_vec(&[1, obs.len()], obs.to_vec())?;
+        let q = self.q.forward(&x)?;
+        Ok(argmax(q.data()))
+    }
+
+    /// Trains until `min(until, total_steps)` env steps have been taken.
+    pub fn train(&mut self, until: u64, progress: &mut dyn FnMut(Progress)) -> Result<()> {
+        let until = until.min(self.config.total_steps);
+        let n = n_actions(&self.env.action_space())?;
+        while self.step < until {
+            let action = if self.step < self.config.learning_starts
+                || self.rng.0.random::<f64>() < self.config.epsilon(self.step)
+            {
+                self.rng.0.random_range(0..n)
+            } else {
+                self.act_greedy(&self.obs)?
+            };
+            let step = self.env.step(&action)?;
+            if step.obs.iter().any(|v| !v.is_finite()) || !step.reward.is_finite() {
+                return Err(Error::NonFinite { what: "observation or reward", step: self.step });
+            }
+            self.replay.push(&self.obs, action, step.reward as f32, &step.obs, step.terminated);
+            self.episode_return += step.reward;
+            self.episode_length += 1;
+            self.step += 1;
+            if step.done() {
+                self.log.episodes.push(EpisodeRecord {
+                    step: self.step,
+                    ret: self.episode_return,
+                    length: self.episode_length,
+                });
+                self.episode_return = 0.0;
+                self.episode_length = 0;
+                self.obs = self.env.reset(None)?.0;
+                progress(self.progress());
+            } else {
+                self.obs = step.obs;
+            }
+            if self.step > self.config.learning_starts && self.step % self.config.train_freq == 0
+            {
+                let loss = self.gradient_steps()?;
+                self.log.updates.push(UpdateRecord {
+                    step: self.step,
+                    values: vec![("loss".into(), f64::from(loss))],
+                });
+            }
+            if self.step % self.config.target_update_interval == 0 {
+                params::polyak(&mut self.target, &mut self.q, self.config.tau);
+            }
+            if self.config.eval_every > 0 && self.step % self.config.eval_every == 0 {
+                let ret = self.evaluate(self.config.eval_episodes)?;
+                self.log.updates.push(UpdateRecord {
+                    step: self.step,
+                    values: vec![("eval_return".into(), ret)],
+                });
+                progress(self.progress());
+            }
+        }
+        Ok(())
+    }
+
+    fn progress(&self) -> Progress {
+        Progress {
+            step: self.step,
+            total: self.config.total_steps,
+            episodes: self.log.episodes.len(),
+            recent_return: self.log.recent_return(100),
+        }
+    }
+
+    /// `gradient_steps` minibatch updates; returns the mean loss.
+    fn gradient_steps(&mut self) -> Result<f32> {
+        let (b, gamma) = (self.config.batch_size, self.config.gamma);
+        let obs_dim = self.obs.len();
+        let mut total = 0.0;
+        for _ in 0..self.config.gradient_steps {
+            self.replay.sample_into(b, &mut self.rng.0, &mut self.batch);
+            let next = Tensor::from_vec(&[b, obs_dim], self.batch.next_obs.clone())?;
+            let next_q = self.target.forward(&next)?;
+            let a = next_q.cols();
+            let targets: Vec<f32> = (0..b)
+                .map(|i| {
+                    let max = next_q.row(i).iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let not_done = if self.batch.terminated[i] { 0.0 } else { 1.0 };
+                    self.batch.rewards[i] + not_done * gamma * max
+                })
+                .collect();
+            let target = Tensor::from_vec(&[b, 1], targets)?;
+            let obs = Tensor::from_vec(&[b, obs_dim], std::mem::take(&mut self.batch.obs))?;
+            let actions = &self.batch.actions;
+            let kind = self.config.loss;
+            self.q.zero_grad();
+            let value = self.q.train_step(&obs, &mut |pred| {
+                let chosen: Vec<f32> = (0..b).map(|i| pred.row(i)[actions[i] as usize]).collect();
+                let chosen = Tensor::from_vec(&[b, 1], chosen)?;
+                let (value, g) = match kind {
+                    QLoss::Huber => loss::huber(&chosen, &target, 1.0)?,
+                    QLoss::Mse => loss::mse(&chosen, &target)?,
+                };
+                let mut grad = Tensor::zeros(&[b, a]);
+                for i in 0..b {
+                    grad.data_mut()[i * a + actions[i] as usize] = g.data()[i];
+                }
+                Ok((value, grad))
+            })?;
+            self.batch.obs = obs.into_vec();
+            if !value.is_finite() {
+                return Err(Error::NonFinite { what: "loss", step: self.step });
+            }
+            let norm = clip_grad_norm(&mut self.q, self.config.max_grad_norm);
+            if !norm.is_finite() {
+                return Err(Error::NonFinite { what: "gradient", step: self.step });
+            }
+            self.adam.step(&mut self.q);
+            total += value;
+        }
+        Ok(total / self.config.gradient_steps.max(1) as f32)
+    }
+
+    /// Mean return of `episodes` greedy episodes of the eval env, reset from seeds
+    /// `seed + 10^6 + i` (the same episodes at every evaluation).
+    pub fn evaluate(&mut self, episodes: u64) -> Result<f64> {
+        let mut total = 0.0;
+        for i in 0..episodes {
+            let seed = self.config.seed.wrapping_add(1_000_000 + i);
+            let (mut obs, _) = self.eval_env.reset(Some(seed))?;
+            loop {
+                let step = self.eval_env.step(&self.act_greedy(&obs)?)?;
+                total += step.reward;
+                let done = step.done();
+                obs = step.obs;
+                if done {
+                    break;
+                }
+            }
+        }
+        Ok(total / episodes.max(1) as f64)
+    }
+
+    /// Writes the whole run to `path` (JSON, atomically).
+    pub fn save_checkpoint(&mut self, path: &Path) -> Result<()>
+    where
+        E: Serialize + Clone,
+    {
+        let state = DqnState {
+            config: self.config.clone(),
+            env: self.env.clone(),
+            eval_env: self.eval_env.clone(),
+            q: Floats(params::values(&mut self.q)),
+            target: Floats(params::values(&mut self.target)),
+            adam: AdamState::of(&self.adam),
+            replay: self.replay.clone(),
+            rng: self.rng.clone(),
+            step: self.step,
+            obs: Floats(self.obs.clone()),
+            episode_return: self.episode_return,
+            episode_length: self.episode_length,
+            log: self.log.clone(),
+        };
+        save_json(path, &state)
+    }
+
+    /// Resumes a run from [`Dqn::save_checkpoint`]'s file.
+    pub fn load_checkpoint(path: &Path) -> Result<Self>
+    where
+        E: DeserializeOwned,
+    {
+        let state: DqnState<E> = load_json(path)?;
+        state.config.validate()?;
+        let actions = n_actions(&state.env.action_space())?;
+        let obs_dim = state.env.observation_space().dim();
+        let net = MlpConfig::relu(obs_dim, &state.config.hidden, actions);
+        let mut q = net.init(&mut crate::rng_from_seed(0))?;
+        let mut target = q.clone();
+        restore_mlp(&mut q, &state.q, path, "q")?;
+        restore_mlp(&mut target, &state.target, path, "target")?;
+        Ok(Self {
+            adam: state.adam.restore(AdamConfig::new(state.config.learning_rate)),
+            config: state.config,
+            env: state.env,
+            eval_env: state.eval_env,
+            q,
+            target,
+            replay: state.replay,
+            rng: state.rng,
+            step: state.step,
+            obs: state.obs.0,
+            episode_return: state.episode_return,
+            episode_length: state.episode_length,
+            log: state.log,
+            batch: Batch::default(),
+        })
+    }
+}
+
+/// Index of the first maximum.
+pub(crate) fn argmax(values: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &v) in values.iter().enumerate() {
+        if v > values[best] {
+            best = i;
+        }
+    }
+    best
+}

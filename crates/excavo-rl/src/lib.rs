@@ -25,6 +25,7 @@ pub mod envs;
 mod error;
 pub mod gae;
 pub mod log;
+pub mod params;
 pub mod policy;
 pub mod replay;
 mod rng;

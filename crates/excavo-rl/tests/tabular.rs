@@ -1,0 +1,119 @@
+//! Tabular Q-learning on FrozenLake 4x4: the optimal policy on deterministic ice, and on slippery
+//! ice a policy whose exact success probability (computed by dynamic programming over the env's
+//! own transition table and 100-step limit) is near the optimum's.
+
+use excavo_rl::envs::{FrozenLake, frozen_lake_4x4};
+use excavo_rl::schedule::Schedule;
+use excavo_rl::tabular::{QLearner, QLearningConfig};
+
+const HORIZON: usize = 100;
+
+/// Probability of reaching the goal within `HORIZON` steps following `policy` from the start.
+fn success_probability(lake: &FrozenLake, policy: &[usize]) -> f64 {
+    let n = lake.n_states();
+    let mut value = vec![0.0; n];
+    for _ in 0..HORIZON {
+        let mut next = vec![0.0; n];
+        for (s, v) in next.iter_mut().enumerate() {
+            *v = lake
+                .transitions(s, policy[s])
+                .iter()
+                .map(|t| t.prob * if t.terminated { t.reward } else { value[t.next] })
+                .sum();
+        }
+        value = next;
+    }
+    value[0]
+}
+
+/// The best stationary policy for reaching the goal (value iteration, undiscounted, long
+/// horizon), and the best success probability within `HORIZON` steps (non-stationary optimum).
+fn optimum(lake: &FrozenLake) -> (Vec<usize>, f64) {
+    let n = lake.n_states();
+    let q = |value: &[f64], s: usize, a: usize| -> f64 {
+        lake.transitions(s, a)
+            .iter()
+            .map(|t| t.prob * if t.terminated { t.reward } else { value[t.next] })
+            .sum()
+    };
+    let mut value = vec![0.0; n];
+    let mut finite = 0.0;
+    for k in 0..10_000 {
+        value = (0..n).map(|s| (0..4).map(|a| q(&value, s, a)).fold(0.0, f64::max)).collect();
+        if k + 1 == HORIZON {
+            finite = value[0];
+        }
+    }
+    let policy = (0..n)
+        .map(|s| (0..4).max_by(|&a, &b| q(&value, s, a).total_cmp(&q(&value, s, b))).unwrap())
+        .collect();
+    (policy, finite)
+}
+
+fn learner(episodes_to_decay: f64, alpha: f64, seed: u64, slippery: bool) -> QLearner {
+    let env = frozen_lake_4x4(slippery);
+    let config = QLearningConfig {
+        alpha,
+        gamma: 0.99,
+        epsilon: Schedule::Linear { start: 1.0, end: 0.05, duration: episodes_to_decay },
+        seed,
+    };
+    QLearner::new(config, &env).unwrap()
+}
+
+#[test]
+fn deterministic_lake_reaches_the_goal_optimally() {
+    let mut env = frozen_lake_4x4(false);
+    let mut q = learner(500.0, 0.5, 3, false);
+    q.train(&mut env, 1_000, &mut |_| {}).unwrap();
+    assert_eq!(q.evaluate(&mut env, 5, 0).unwrap(), 1.0);
+    // Optimal: the 6-step path; a greedy episode takes exactly 6 steps.
+    let lake = FrozenLake::four_by_four(false);
+    assert_eq!(success_probability(&lake, &q.policy()), 1.0);
+    let mut state = 0;
+    for _ in 0..6 {
+        state = lake.transitions(state, q.policy()[state])[0].next;
+    }
+    assert_eq!(state, 15);
+}
+
+#[test]
+fn slippery_lake_success_is_near_the_optimum() {
+    let lake = FrozenLake::four_by_four(true);
+    let (best_policy, best_finite) = optimum(&lake);
+    let best = success_probability(&lake, &best_policy);
+    assert!(best > 0.7 && best <= best_finite + 1e-12, "optimum {best} / {best_finite}");
+    let mut env = frozen_lake_4x4(true);
+    let mut q = learner(20_000.0, 0.05, 7, true);
+    q.train(&mut env, 40_000, &mut |_| {}).unwrap();
+    let learned = success_probability(&lake, &q.policy());
+    assert!(learned >= 0.95 * best, "learned {learned:.4}, optimum {best:.4}");
+}
+
+#[test]
+fn training_is_deterministic_and_resumes_exactly() {
+    let mut env = frozen_lake_4x4(true);
+    let mut whole = learner(500.0, 0.1, 5, true);
+    whole.train(&mut env, 1_000, &mut |_| {}).unwrap();
+    let mut first = learner(500.0, 0.1, 5, true);
+    first.train(&mut env, 400, &mut |_| {}).unwrap();
+    let json = serde_json::to_string(&first).unwrap();
+    let mut resumed: QLearner = serde_json::from_str(&json).unwrap();
+    resumed.train(&mut env, 600, &mut |_| {}).unwrap();
+    assert_eq!(resumed, whole);
+}
+
+#[test]
+fn bad_config_and_spaces_are_typed_errors() {
+    let env = frozen_lake_4x4(true);
+    let bad = QLearningConfig {
+        alpha: 1.5,
+        gamma: 0.9,
+        epsilon: Schedule::Constant { value: 0.1 },
+        seed: 0,
+    };
+    assert!(matches!(QLearner::new(bad, &env), Err(excavo_rl::Error::InvalidConfig { .. })));
+    let good = QLearningConfig { alpha: 0.1, ..learner(1.0, 0.1, 0, true).config };
+    let cart = excavo_rl::envs::cartpole_v1();
+    assert!(matches!(QLearner::new(good, &cart), Err(excavo_rl::Error::UnsupportedSpace { .. })));
+}
