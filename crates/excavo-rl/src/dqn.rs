@@ -64,7 +64,7 @@ pub struct DqnConfig {
     pub hidden: Vec<usize>,
     /// TD loss.
     pub loss: QLoss,
-    /// Evaluate the greedy policy every this many steps (0 = never).
+    /// Evaluate the greedy policy every this many steps and at the end (0 = never).
     pub eval_every: u64,
     /// Episodes per evaluation.
     pub eval_episodes: u64,
@@ -73,10 +73,12 @@ pub struct DqnConfig {
 }
 
 impl DqnConfig {
-    /// The RL Baselines3 Zoo's tuned CartPole-v1 settings (256 x 256, updates in bursts).
+    /// The RL Baselines3 Zoo's tuned CartPole-v1 settings (256 x 256, updates in bursts) over a
+    /// 100,000-step budget, keeping the zoo's 8,000-step epsilon decay (its fraction 0.16 of
+    /// 50,000 steps).
     pub fn cartpole_zoo() -> Self {
         Self {
-            total_steps: 50_000,
+            total_steps: 100_000,
             learning_rate: 2.3e-3,
             buffer_size: 100_000,
             learning_starts: 1_000,
@@ -86,7 +88,7 @@ impl DqnConfig {
             train_freq: 256,
             gradient_steps: 128,
             target_update_interval: 10,
-            exploration_fraction: 0.16,
+            exploration_fraction: 0.08,
             exploration_initial_eps: 1.0,
             exploration_final_eps: 0.04,
             max_grad_norm: 10.0,
@@ -154,7 +156,7 @@ impl DqnConfig {
                 return bad(field, "must be in [0, 1]");
             }
         }
-        if !(self.max_grad_norm > 0.0) {
+        if self.max_grad_norm.is_nan() || self.max_grad_norm <= 0.0 {
             return bad("max_grad_norm", "must be > 0");
         }
         if self.hidden.contains(&0) {
@@ -309,18 +311,18 @@ impl<E: Env<Action = usize>> Dqn<E> {
             } else {
                 self.obs = step.obs;
             }
-            if self.step > self.config.learning_starts && self.step % self.config.train_freq == 0
-            {
+            if self.step > self.config.learning_starts && self.step.is_multiple_of(self.config.train_freq) {
                 let loss = self.gradient_steps()?;
                 self.log.updates.push(UpdateRecord {
                     step: self.step,
                     values: vec![("loss".into(), f64::from(loss))],
                 });
             }
-            if self.step % self.config.target_update_interval == 0 {
+            if self.step.is_multiple_of(self.config.target_update_interval) {
                 params::polyak(&mut self.target, &mut self.q, self.config.tau);
             }
-            if self.config.eval_every > 0 && self.step % self.config.eval_every == 0 {
+            let last = self.step == self.config.total_steps;
+            if self.config.eval_every > 0 && (self.step.is_multiple_of(self.config.eval_every) || last) {
                 let ret = self.evaluate(self.config.eval_episodes)?;
                 self.log.updates.push(UpdateRecord {
                     step: self.step,
@@ -371,8 +373,8 @@ impl<E: Env<Action = usize>> Dqn<E> {
                     QLoss::Mse => loss::mse(&chosen, &target)?,
                 };
                 let mut grad = Tensor::zeros(&[b, a]);
-                for i in 0..b {
-                    grad.data_mut()[i * a + actions[i] as usize] = g.data()[i];
+                for ((row, &action), g) in grad.data_mut().chunks_mut(a).zip(actions).zip(g.data()) {
+                    row[action as usize] = *g;
                 }
                 Ok((value, grad))
             })?;

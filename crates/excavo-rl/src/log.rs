@@ -76,10 +76,8 @@ impl TrainingLog {
 
     /// Writes the whole log as JSON to `path`, atomically.
     pub fn write_json(&self, path: &Path) -> Result<()> {
-        let text = serde_json::to_string(self).map_err(|e| Error::InvalidConfig {
-            field: "log".into(),
-            reason: e.to_string(),
-        })?;
+        let text = serde_json::to_string(self)
+            .map_err(|e| Error::InvalidConfig { field: "log".into(), reason: e.to_string() })?;
         write_atomic(path, text.as_bytes())
     }
 }

@@ -56,8 +56,9 @@ pub fn orthogonal_init(layer: &mut Linear, gain: f32, rng: &mut ChaCha8Rng) {
         if rows <= cols { (rows, cols, cols, 1) } else { (cols, rows, 1, cols) };
     for i in 0..n_vec {
         for j in 0..i {
-            let dot: f64 =
-                (0..len).map(|k| w[i * stride_vec + k * stride_el] * w[j * stride_vec + k * stride_el]).sum();
+            let dot: f64 = (0..len)
+                .map(|k| w[i * stride_vec + k * stride_el] * w[j * stride_vec + k * stride_el])
+                .sum();
             for k in 0..len {
                 w[i * stride_vec + k * stride_el] -= dot * w[j * stride_vec + k * stride_el];
             }
@@ -103,7 +104,13 @@ mod tests {
             for a in 0..n {
                 for b in 0..n {
                     let dot: f32 = (0..m)
-                        .map(|k| if o <= i { w[a * i + k] * w[b * i + k] } else { w[k * i + a] * w[k * i + b] })
+                        .map(|k| {
+                            if o <= i {
+                                w[a * i + k] * w[b * i + k]
+                            } else {
+                                w[k * i + a] * w[k * i + b]
+                            }
+                        })
                         .sum();
                     let want = if a == b { 4.0 } else { 0.0 };
                     assert!((dot - want).abs() < 1e-4, "{o}x{i} ({a},{b}): {dot}");

@@ -30,8 +30,9 @@ impl Activation {
             Self::LeakyRelu(slope) => {
                 x.iter_mut().for_each(|v| *v *= if *v < 0.0 { slope } else { 1.0 })
             }
-            Self::Tanh => x.iter_mut().for_each(|v| *v = v.tanh()),
-            Self::Sigmoid => x.iter_mut().for_each(|v| *v = sigmoid(*v)),
+            // The vectorisable forms: libm's tanhf was two thirds of a TRPO run's time.
+            Self::Tanh => x.iter_mut().for_each(|v| *v = crate::fastmath::tanh(*v)),
+            Self::Sigmoid => x.iter_mut().for_each(|v| *v = crate::fastmath::sigmoid(*v)),
             Self::Identity => {}
         }
     }

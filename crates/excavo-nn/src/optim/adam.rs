@@ -63,14 +63,23 @@ impl Adam {
             }
             let (m, v) = (&mut m_all[idx], &mut v_all[idx]);
             let grad = p.grad.data();
-            for (i, w) in p.value.data_mut().iter_mut().enumerate() {
-                let g = grad[i] + c.weight_decay * *w;
-                m[i] += (1.0 - c.beta1) * (g - m[i]);
-                v[i] = v[i] * c.beta2 + (1.0 - c.beta2) * g * g;
-                let denom = v[i].sqrt() / bias2_sqrt + c.eps;
-                *w -= step_size * m[i] / denom;
+            for (((w, g), m), v) in p.value.data_mut().iter_mut().zip(grad).zip(m).zip(v) {
+                let g = g + c.weight_decay * *w;
+                *m = flush_subnormal(*m + (1.0 - c.beta1) * (g - *m));
+                *v = flush_subnormal(*v * c.beta2 + (1.0 - c.beta2) * g * g);
+                let denom = v.sqrt() / bias2_sqrt + c.eps;
+                *w -= step_size * *m / denom;
             }
             idx += 1;
         });
     }
+}
+
+/// Moments of parameters whose gradient stays zero (dead ReLU units) decay geometrically into
+/// the subnormal range, where every arithmetic operation on them costs ~100x (measured: Adam took
+/// 85 % of a DQN run on CartPole). Flushing them to zero changes a step by less than
+/// `lr * 1e-38`.
+#[inline]
+fn flush_subnormal(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
 }

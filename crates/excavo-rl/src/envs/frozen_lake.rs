@@ -58,11 +58,11 @@ impl FrozenLake {
             }
         };
         let mut table = Vec::with_capacity(rows * cols);
-        for row in 0..rows {
-            for col in 0..cols {
+        for (row, letters) in grid.iter().enumerate() {
+            for (col, &letter) in letters.iter().enumerate() {
                 let s = row * cols + col;
                 table.push(std::array::from_fn(|a| {
-                    if matches!(grid[row][col], b'G' | b'H') {
+                    if matches!(letter, b'G' | b'H') {
                         vec![Transition { prob: 1.0, next: s, reward: 0.0, terminated: true }]
                     } else if slippery {
                         [(a + 3) % 4, a, (a + 1) % 4]
