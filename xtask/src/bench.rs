@@ -6,7 +6,7 @@
 //! Each program times its work in-process (PyTorch's import and set-up are not counted). Prints
 //! a table and writes `runs/bench-nn-<timestamp>/results.json`.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, bail};
@@ -38,16 +38,19 @@ struct Row {
 
 const SCENARIOS: &[&str] = &["planner", "actuator-step", "train-epoch"];
 
-fn torch_python() -> Option<String> {
+/// The Python that runs the baselines (`EXCAVO_TORCH_PYTHON`, else `python3`), if it can import
+/// `modules` (comma-separated).
+pub(crate) fn python_with(modules: &str) -> Option<String> {
     let python = std::env::var("EXCAVO_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
     let ok = Command::new(&python)
-        .args(["-c", "import torch"])
+        .args(["-c", &format!("import {modules}")])
         .output()
         .is_ok_and(|o| o.status.success());
     ok.then_some(python)
 }
 
-fn run_json(mut cmd: Command) -> anyhow::Result<Timing> {
+/// Runs `cmd` and parses the last line of its stdout that starts with `{` as JSON.
+pub(crate) fn run_json<T: serde::de::DeserializeOwned>(mut cmd: Command) -> anyhow::Result<T> {
     let out = cmd.output().with_context(|| format!("running {cmd:?}"))?;
     if !out.status.success() {
         bail!("{cmd:?} failed: {}", String::from_utf8_lossy(&out.stderr));
@@ -58,18 +61,23 @@ fn run_json(mut cmd: Command) -> anyhow::Result<Timing> {
     serde_json::from_str(line).with_context(|| format!("parsing {line}"))
 }
 
-/// Runs the comparison; `scenarios` empty means all, `quick` skips the training epoch.
-pub(crate) fn nn(root: &Path, runs: &Path, only: &[String], quick: bool) -> anyhow::Result<()> {
+/// Builds `package`'s example `example` in release and returns the executable's path.
+pub(crate) fn build_example(root: &Path, package: &str, example: &str) -> anyhow::Result<PathBuf> {
     let status = Command::new(crate::cargo())
         .current_dir(root)
-        .args(["build", "--release", "--locked", "-p", "excavo-nn", "--example", "nn_bench"])
+        .args(["build", "--release", "--locked", "-p", package, "--example", example])
         .status()
-        .context("building nn_bench")?;
+        .with_context(|| format!("building {example}"))?;
     if !status.success() {
-        bail!("building nn_bench failed");
+        bail!("building {example} failed");
     }
-    let exe = root.join("target/release/examples/nn_bench");
-    let python = torch_python();
+    Ok(root.join("target/release/examples").join(example))
+}
+
+/// Runs the comparison; `scenarios` empty means all, `quick` skips the training epoch.
+pub(crate) fn nn(root: &Path, runs: &Path, only: &[String], quick: bool) -> anyhow::Result<()> {
+    let exe = build_example(root, "excavo-nn", "nn_bench")?;
+    let python = python_with("torch");
     if python.is_none() {
         eprintln!("note: no Python with torch (set EXCAVO_TORCH_PYTHON); excavo numbers only");
     }
@@ -83,12 +91,12 @@ pub(crate) fn nn(root: &Path, runs: &Path, only: &[String], quick: bool) -> anyh
         for threads in [1usize, 2] {
             let mut cmd = Command::new(&exe);
             cmd.args([scenario, "--threads", &threads.to_string()]);
-            let ours = run_json(cmd)?;
+            let ours: Timing = run_json(cmd)?;
             let theirs = match &python {
                 Some(py) => {
                     let mut cmd = Command::new(py);
                     cmd.arg(&script).args([scenario, "--threads", &threads.to_string()]);
-                    Some(run_json(cmd)?)
+                    Some(run_json::<Timing>(cmd)?)
                 }
                 None => None,
             };

@@ -1,11 +1,13 @@
 //! `cargo xtask`: excavo's thin orchestrator.
 //!
 //! It parses arguments, calls library functions and shows results; no algorithm lives here. Today it
-//! provides `tidy` (the repository's own lint), `collect` (egli-m545 so far) and `bench nn`
-//! (excavo-nn against PyTorch); `train`, `eval` and `reproduce-paper` arrive with the issues that
+//! provides `tidy` (the repository's own lint), `collect` (egli-m545 so far), `bench nn`
+//! (excavo-nn against PyTorch) and `bench rl` (excavo-rl's proofs, and its speed against
+//! stable-baselines3); `train`, `eval` and `reproduce-paper` arrive with the issues that
 //! build their stages.
 
 mod bench;
+mod bench_rl;
 mod collect;
 mod layering;
 mod run_dir;
@@ -33,7 +35,8 @@ enum Command {
         #[arg(long)]
         no_clippy: bool,
     },
-    /// Benchmarks measured side by side with their baselines (`nn`: excavo-nn vs PyTorch).
+    /// Benchmarks measured side by side with their baselines (`nn`: excavo-nn vs PyTorch; `rl`:
+    /// excavo-rl vs stable-baselines3).
     Bench {
         /// What to benchmark.
         #[arg(value_enum)]
@@ -41,7 +44,7 @@ enum Command {
         /// Only these scenarios (default: all).
         #[arg(long)]
         scenario: Vec<String>,
-        /// Skip the slow scenarios (the nn training epoch).
+        /// Skip the slow scenarios (nn: the training epoch; rl: the proofs).
         #[arg(long)]
         quick: bool,
         /// Where the results folder goes.
@@ -73,6 +76,9 @@ enum Command {
 enum BenchSuite {
     /// excavo-nn against PyTorch (planner batch, actuator MLP step, seq2seq training epoch).
     Nn,
+    /// excavo-rl's proofs (DQN on CartPole, TRPO on Pendulum) and its speed against
+    /// stable-baselines3.
+    Rl,
 }
 
 /// The three reproduced papers.
@@ -102,6 +108,9 @@ fn main() -> ExitCode {
         }
         Command::Bench { suite: BenchSuite::Nn, scenario, quick, runs } => {
             bench::nn(&project_root(), &runs, &scenario, quick)
+        }
+        Command::Bench { suite: BenchSuite::Rl, quick, runs, .. } => {
+            bench_rl::rl(&project_root(), &runs, quick)
         }
         Command::Collect { paper, profile, seed, config, runs } => {
             run_collect(paper, &profile, seed, config.as_deref(), &runs)

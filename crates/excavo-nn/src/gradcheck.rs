@@ -427,6 +427,7 @@ fn mlp_param_jvp_matches_differences_and_backward() {
     // Adjoint identity <w, J d> = <J^T w, d>.
     let w = random_tensor(y.shape(), &mut rng);
     let (_, cache) = mlp.forward_train(&x).unwrap();
+    assert_eq!(mlp.param_jvp_cached(&cache, &dir).unwrap(), dy);
     mlp.zero_grad();
     mlp.backward(&cache, &w);
     let mut jt_w = Vec::new();

@@ -16,4 +16,4 @@ pub use conv2d::{Conv2d, Conv2dConfig, ImageEncoder, ImageEncoderConfig};
 pub use dense::{Dense, DenseConfig};
 pub use gru::{GruCell, GruCellConfig};
 pub use linear::{Linear, LinearConfig};
-pub use mlp::{Mlp, MlpConfig};
+pub use mlp::{Mlp, MlpCache, MlpConfig};

@@ -311,7 +311,9 @@ impl<E: Env<Action = usize>> Dqn<E> {
             } else {
                 self.obs = step.obs;
             }
-            if self.step > self.config.learning_starts && self.step.is_multiple_of(self.config.train_freq) {
+            if self.step > self.config.learning_starts
+                && self.step.is_multiple_of(self.config.train_freq)
+            {
                 let loss = self.gradient_steps()?;
                 self.log.updates.push(UpdateRecord {
                     step: self.step,
@@ -322,7 +324,9 @@ impl<E: Env<Action = usize>> Dqn<E> {
                 params::polyak(&mut self.target, &mut self.q, self.config.tau);
             }
             let last = self.step == self.config.total_steps;
-            if self.config.eval_every > 0 && (self.step.is_multiple_of(self.config.eval_every) || last) {
+            if self.config.eval_every > 0
+                && (self.step.is_multiple_of(self.config.eval_every) || last)
+            {
                 let ret = self.evaluate(self.config.eval_episodes)?;
                 self.log.updates.push(UpdateRecord {
                     step: self.step,
@@ -373,7 +377,8 @@ impl<E: Env<Action = usize>> Dqn<E> {
                     QLoss::Mse => loss::mse(&chosen, &target)?,
                 };
                 let mut grad = Tensor::zeros(&[b, a]);
-                for ((row, &action), g) in grad.data_mut().chunks_mut(a).zip(actions).zip(g.data()) {
+                for ((row, &action), g) in grad.data_mut().chunks_mut(a).zip(actions).zip(g.data())
+                {
                     row[action as usize] = *g;
                 }
                 Ok((value, grad))

@@ -5,7 +5,7 @@
 //! Flat parameter vectors are the mean network's parameters (in `visit_params` order) followed
 //! by the log standard deviations.
 
-use excavo_nn::layers::{Activation, Mlp, MlpConfig};
+use excavo_nn::layers::{Activation, Mlp, MlpCache, MlpConfig};
 use excavo_nn::{Module, Tensor};
 use rand_distr::{Distribution, StandardNormal};
 
@@ -125,25 +125,31 @@ impl GaussianPolicy {
         Ok((objective / n as f64, grad))
     }
 
+    /// The mean network's forward cache at `obs`, which [`GaussianPolicy::fisher_vector_product`]
+    /// reuses for every product at the same parameters.
+    pub fn fisher_cache(&mut self, obs: &Tensor) -> Result<MlpCache> {
+        Ok(self.mean.forward_train(obs)?.1)
+    }
+
     /// `(F + damping I) v`, with F the Hessian of the mean KL divergence from the current
-    /// policy, at the current policy: `mean_n J_n^T diag(1/sigma^2) J_n` for the mean network
-    /// (J_n the Jacobian of the mean at `s_n`) and 2 for each log standard deviation.
+    /// policy, at the current policy, over the observations of `cache`: `mean_n J_n^T
+    /// diag(1/sigma^2) J_n` for the mean network (J_n the Jacobian of the mean at `s_n`) and 2
+    /// for each log standard deviation.
     pub fn fisher_vector_product(
         &mut self,
-        obs: &Tensor,
+        cache: &MlpCache,
         v: &[f32],
         damping: f32,
     ) -> Result<Vec<f32>> {
-        let (n, d) = (obs.rows(), self.act_dim());
+        let d = self.act_dim();
         let n_mean = v.len() - d;
-        let (_, jv) = self.mean.param_jvp(obs, &v[..n_mean])?;
-        let mut weighted = jv;
+        let mut weighted = self.mean.param_jvp_cached(cache, &v[..n_mean])?;
+        let n = weighted.rows() as f32;
         for (k, x) in weighted.data_mut().iter_mut().enumerate() {
-            *x *= (-2.0 * self.log_std[k % d]).exp() / n as f32;
+            *x *= (-2.0 * self.log_std[k % d]).exp() / n;
         }
-        let (_, cache) = self.mean.forward_train(obs)?;
         self.mean.zero_grad();
-        self.mean.backward(&cache, &weighted);
+        self.mean.backward(cache, &weighted);
         let mut out = params::grads(&mut self.mean);
         out.extend(v[n_mean..].iter().map(|x| 2.0 * x));
         for (o, x) in out.iter_mut().zip(v) {
@@ -163,20 +169,15 @@ pub fn log_prob(mean: &[f32], log_std: &[f32], action: &[f32]) -> f64 {
     lp
 }
 
-/// `KL(old || new)` of two diagonal Gaussians, averaged over the rows of the means.
-pub fn mean_kl(
-    old_mean: &Tensor,
-    old_log_std: &[f32],
-    new_mean: &Tensor,
-    new_log_std: &[f32],
-) -> f64 {
-    let (n, d) = (old_mean.rows(), old_log_std.len());
+/// `KL(p || q)` of two diagonal Gaussians, averaged over the rows of the means.
+pub fn mean_kl(p_mean: &Tensor, p_log_std: &[f32], q_mean: &Tensor, q_log_std: &[f32]) -> f64 {
+    let (n, d) = (p_mean.rows(), p_log_std.len());
     let mut kl = 0.0f64;
     for i in 0..n {
         for j in 0..d {
-            let (lo, ln) = (f64::from(old_log_std[j]), f64::from(new_log_std[j]));
-            let dm = f64::from(old_mean.row(i)[j] - new_mean.row(i)[j]);
-            kl += ln - lo + ((2.0 * lo).exp() + dm * dm) / (2.0 * (2.0 * ln).exp()) - 0.5;
+            let (lp, lq) = (f64::from(p_log_std[j]), f64::from(q_log_std[j]));
+            let dm = f64::from(p_mean.row(i)[j] - q_mean.row(i)[j]);
+            kl += lq - lp + ((2.0 * lp).exp() + dm * dm) / (2.0 * (2.0 * lq).exp()) - 0.5;
         }
     }
     kl / n.max(1) as f64
@@ -247,7 +248,8 @@ mod tests {
         for col in 0..p {
             let mut e = vec![0.0f32; p];
             e[col] = 1.0;
-            let fv = policy.fisher_vector_product(&obs, &e, 0.0).unwrap();
+            let cache = policy.fisher_cache(&obs).unwrap();
+            let fv = policy.fisher_vector_product(&cache, &e, 0.0).unwrap();
             for row in 0..p {
                 let (got, want) = (f64::from(fv[row]), fisher[row][col]);
                 assert!((got - want).abs() < 2e-3 * scale, "F[{row}][{col}]: {got} vs {want}");

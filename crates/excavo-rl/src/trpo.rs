@@ -414,13 +414,14 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
         if grad.iter().any(|g| !g.is_finite()) {
             return Err(Error::NonFinite { what: "policy gradient", step: self.step });
         }
+        let cache = self.policy.fisher_cache(&obs)?;
         let policy = &mut self.policy;
         let direction = conjugate_gradient(
-            |v| policy.fisher_vector_product(&obs, v, c.cg_damping),
+            |v| policy.fisher_vector_product(&cache, v, c.cg_damping),
             &grad,
             c.cg_max_steps,
         )?;
-        let f_dir = self.policy.fisher_vector_product(&obs, &direction, c.cg_damping)?;
+        let f_dir = self.policy.fisher_vector_product(&cache, &direction, c.cg_damping)?;
         let shs: f64 =
             direction.iter().zip(&f_dir).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
         let step_size = (2.0 * c.target_kl / shs.max(1e-12)).sqrt();
@@ -435,7 +436,9 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
                 .collect();
             self.policy.set_flat(&candidate);
             let new_mean = self.policy.means(&obs)?;
-            kl = mean_kl(&old_mean, &old_log_std, &new_mean, &self.policy.log_std);
+            // KL(new || old), as sb3-contrib measures it (its Hessian at the old policy is the
+            // same Fisher matrix as KL(old || new)'s).
+            kl = mean_kl(&new_mean, &self.policy.log_std, &old_mean, &old_log_std);
             let d = old_log_std.len();
             new_objective = (0..n)
                 .map(|i| {

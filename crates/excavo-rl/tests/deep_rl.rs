@@ -90,8 +90,9 @@ fn trpo(config: TrpoConfig) -> Trpo<TimeLimit<Pendulum>> {
     Trpo::new(config, pendulum_v1(), pendulum_v1()).unwrap()
 }
 
-/// sb3-contrib's default settings swing the pendulum up and hold it (training return better
-/// than -200 over the last 10 episodes) within 200,000 steps.
+/// sb3-contrib's default settings swing the pendulum up and hold it (mean training return of
+/// the last 100 episodes, stable-baselines3's `ep_rew_mean`, better than -200) within 200,000
+/// steps.
 #[test]
 fn trpo_learns_pendulum() {
     let mut agent = trpo(TrpoConfig { total_steps: 200_000, seed: 0, ..TrpoConfig::sb3_default() });
@@ -100,7 +101,7 @@ fn trpo_learns_pendulum() {
     for (_, kl) in agent.log().series("kl") {
         kls.push(kl);
     }
-    let final_return = agent.log().recent_return(10).unwrap();
+    let final_return = agent.log().recent_return(100).unwrap();
     assert!(final_return > -200.0, "final return {final_return}");
     // The line search never accepts a step above the KL bound.
     assert!(

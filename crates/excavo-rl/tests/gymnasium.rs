@@ -17,10 +17,13 @@ struct Reference {
     frozen_lake: LakeTables,
 }
 
+/// `table[state][action]`: `(prob, next, reward, terminated)` outcomes.
+type LakeTable = Vec<Vec<Vec<(f64, usize, f64, bool)>>>;
+
 #[derive(Deserialize)]
 struct LakeTables {
-    slippery: Vec<Vec<Vec<(f64, usize, f64, bool)>>>,
-    deterministic: Vec<Vec<Vec<(f64, usize, f64, bool)>>>,
+    slippery: LakeTable,
+    deterministic: LakeTable,
 }
 
 #[derive(Deserialize)]

@@ -52,9 +52,9 @@ pub struct Dense {
 /// What [`Dense::backward`] needs from the forward pass.
 #[derive(Clone, Debug)]
 pub struct DenseCache {
-    x: Tensor,
+    pub(crate) x: Tensor,
     bn: Option<BatchNormCache>,
-    y: Tensor,
+    pub(crate) y: Tensor,
 }
 
 impl Dense {

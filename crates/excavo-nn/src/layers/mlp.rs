@@ -191,16 +191,48 @@ impl Mlp {
     /// derivative of the eval-mode output w.r.t. the parameters, applied to `direction` (a flat
     /// vector in [`Module::visit_params`] order). With [`Mlp::backward`] this gives exact
     /// Jacobian-transpose-Jacobian products without a tape (TRPO's Fisher-vector products).
-    /// MLPs with BatchNorm are rejected: their eval output is affine in other parameters too, and
-    /// no caller needs them.
+    /// MLPs with BatchNorm are rejected: no caller needs them.
     pub fn param_jvp(&self, x: &Tensor, direction: &[f32]) -> Result<(Tensor, Tensor)> {
+        self.check_jvp(x.rows(), x.cols(), direction)?;
+        let rows = x.rows();
+        let mut inputs: Vec<Vec<f32>> = vec![x.data().to_vec()];
+        let mut outputs: Vec<Vec<f32>> = Vec::new();
+        for layer in &self.layers {
+            let h = inputs.last().map_or(&[][..], |v| v.as_slice());
+            let mut y = vec![0.0f32; rows * layer.d_out()];
+            layer.linear.forward_into(h, rows, &mut y);
+            layer.activation.forward(&mut y);
+            outputs.push(y.clone());
+            inputs.push(y);
+        }
+        let last = inputs.last().map_or(&[][..], |v| v.as_slice());
+        let mut y = Tensor::zeros(&[rows, self.out.d_out()]);
+        self.out.forward_into(last, rows, y.data_mut());
+        let ins: Vec<&[f32]> = inputs.iter().map(|v| v.as_slice()).collect();
+        let outs: Vec<&[f32]> = outputs.iter().map(|v| v.as_slice()).collect();
+        Ok((y, self.jvp_through(&ins, &outs, rows, direction)?))
+    }
+
+    /// [`Mlp::param_jvp`]'s derivative from a training-mode forward pass's cache (same
+    /// parameters, no BatchNorm), without recomputing the activations.
+    pub fn param_jvp_cached(&self, cache: &MlpCache, direction: &[f32]) -> Result<Tensor> {
+        let rows = cache.last_hidden.rows();
+        let d_in = cache.layers.first().map_or(cache.last_hidden.cols(), |c| c.x.cols());
+        self.check_jvp(rows, d_in, direction)?;
+        let mut ins: Vec<&[f32]> = cache.layers.iter().map(|c| c.x.data()).collect();
+        ins.push(cache.last_hidden.data());
+        let outs: Vec<&[f32]> = cache.layers.iter().map(|c| c.y.data()).collect();
+        self.jvp_through(&ins, &outs, rows, direction)
+    }
+
+    fn check_jvp(&self, rows: usize, cols: usize, direction: &[f32]) -> Result<()> {
         if self.layers.iter().any(|l| l.bn.is_some()) {
             return Err(Error::InvalidConfig {
                 field: "mlp.batch_norm".into(),
                 reason: "param_jvp supports MLPs without BatchNorm".into(),
             });
         }
-        crate::error::check_shape("Mlp::param_jvp", &[x.rows(), self.d_in()], x.shape())?;
+        crate::error::check_shape("Mlp::param_jvp", &[rows, self.d_in()], &[rows, cols])?;
         let n_params: usize = self
             .layers
             .iter()
@@ -208,13 +240,22 @@ impl Mlp {
             .chain([&self.out])
             .map(|l| l.weight.value.numel() + l.bias.as_ref().map_or(0, |b| b.value.numel()))
             .sum();
-        crate::error::check_shape("Mlp::param_jvp direction", &[n_params], &[direction.len()])?;
-        let rows = x.rows();
-        let mut h = x.data().to_vec();
-        let mut dh = vec![0.0f32; h.len()];
+        crate::error::check_shape("Mlp::param_jvp direction", &[n_params], &[direction.len()])
+    }
+
+    /// Tangent propagation `dh' = act'(.) (dh W^T + h dW^T + db)` given every layer's input
+    /// (`inputs`, one more than hidden layers: the last is the output layer's) and every hidden
+    /// layer's activated output.
+    fn jvp_through(
+        &self,
+        inputs: &[&[f32]],
+        outputs: &[&[f32]],
+        rows: usize,
+        direction: &[f32],
+    ) -> Result<Tensor> {
+        let mut dh = vec![0.0f32; inputs[0].len()];
         let mut offset = 0;
-        let n_layers = self.layers.len() + 1;
-        for i in 0..n_layers {
+        for (i, h) in inputs.iter().enumerate() {
             let (linear, activation) = match self.layers.get(i) {
                 Some(layer) => (&layer.linear, layer.activation),
                 None => (&self.out, Activation::Identity),
@@ -222,33 +263,20 @@ impl Mlp {
             let (d_in, d_out) = (linear.d_in(), linear.d_out());
             let dw = &direction[offset..offset + d_in * d_out];
             offset += d_in * d_out;
-            let mut y = vec![0.0f32; rows * d_out];
-            linear.forward_into(&h, rows, &mut y);
-            // dy = dh W^T + h dW^T + db
             let mut dy = vec![0.0f32; rows * d_out];
-            crate::ops::gemm(
-                &mut dy,
-                &dh,
-                linear.weight.value.data(),
-                rows,
-                d_in,
-                d_out,
-                false,
-                true,
-                false,
-            );
-            crate::ops::gemm(&mut dy, &h, dw, rows, d_in, d_out, false, true, true);
+            let w = linear.weight.value.data();
+            crate::ops::gemm(&mut dy, &dh, w, rows, d_in, d_out, false, true, false);
+            crate::ops::gemm(&mut dy, h, dw, rows, d_in, d_out, false, true, true);
             if linear.bias.is_some() {
                 crate::ops::add_row_bias(&mut dy, &direction[offset..offset + d_out]);
                 offset += d_out;
             }
-            activation.forward(&mut y);
-            activation.backward(&y, &mut dy);
-            h = y;
+            if let Some(y) = outputs.get(i) {
+                activation.backward(y, &mut dy);
+            }
             dh = dy;
         }
-        let d_out = self.out.d_out();
-        Ok((Tensor::from_vec(&[rows, d_out], h)?, Tensor::from_vec(&[rows, d_out], dh)?))
+        Tensor::from_vec(&[rows, self.out.d_out()], dh)
     }
 
     /// Accumulates gradients; returns the input gradient.

@@ -1,0 +1,79 @@
+//! The excavo side of `cargo xtask bench rl`: one training run, timed in-process, reported as
+//! one JSON line (the same fields as `benches/sb3_bench.py` prints).
+//!
+//! `rl_bench dqn-cartpole --preset zoo|cloud-rassor --seed S --steps N`
+//! `rl_bench trpo-pendulum --seed S --steps N`
+#![allow(clippy::print_stdout)]
+
+use std::time::Instant;
+
+use excavo_rl::dqn::{Dqn, DqnConfig};
+use excavo_rl::envs::{cartpole_v1, pendulum_v1};
+use excavo_rl::log::TrainingLog;
+use excavo_rl::trpo::{Trpo, TrpoConfig};
+
+fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn main() -> excavo_rl::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let scenario = args.first().cloned().unwrap_or_else(|| "dqn-cartpole".into());
+    let seed: u64 = arg(&args, "--seed", 0);
+    let preset: String = arg(&args, "--preset", "zoo".to_string());
+    let start = Instant::now();
+    let (log, steps): (TrainingLog, u64) = match scenario.as_str() {
+        "dqn-cartpole" => {
+            let base = match preset.as_str() {
+                "cloud-rassor" => DqnConfig::cloud_rassor(),
+                _ => DqnConfig::cartpole_zoo(),
+            };
+            let steps = arg(&args, "--steps", base.total_steps);
+            // Keep the preset's epsilon decay in steps whatever the budget.
+            let decay_steps = base.exploration_fraction * base.total_steps as f64;
+            let config = DqnConfig {
+                total_steps: steps,
+                exploration_fraction: (decay_steps / steps as f64).min(1.0),
+                seed,
+                ..base
+            };
+            let mut agent = Dqn::new(config, cartpole_v1(), cartpole_v1())?;
+            agent.train(u64::MAX, &mut |_| {})?;
+            (agent.log().clone(), steps)
+        }
+        "trpo-pendulum" => {
+            let steps = arg(&args, "--steps", 200_000);
+            let config = TrpoConfig { total_steps: steps, seed, ..TrpoConfig::sb3_default() };
+            let mut agent = Trpo::new(config, pendulum_v1(), pendulum_v1())?;
+            agent.train(u64::MAX, &mut |_, _| {}, &mut |_| {})?;
+            (agent.log().clone(), agent.steps())
+        }
+        other => {
+            return Err(excavo_rl::Error::InvalidConfig {
+                field: "scenario".into(),
+                reason: format!("unknown scenario {other}"),
+            });
+        }
+    };
+    let wall = start.elapsed().as_secs_f64();
+    let evals = log.series("eval_return");
+    let best_eval = evals.iter().map(|e| e.1).reduce(f64::max);
+    let line = serde_json::json!({
+        "impl": "excavo",
+        "scenario": scenario,
+        "preset": preset,
+        "seed": seed,
+        "steps": steps,
+        "wall_s": wall,
+        "steps_per_s": steps as f64 / wall,
+        "final_return": log.recent_return(100),
+        "best_eval": best_eval,
+        "final_eval": evals.last().map(|e| e.1),
+    });
+    println!("{line}");
+    Ok(())
+}
