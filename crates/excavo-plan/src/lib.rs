@@ -1,13 +1,38 @@
-//! excavo-plan: discrete model-predictive search for zhu-rocks' bucket path tracking.
+//! excavo-plan: discrete model-predictive search for zhu-rocks' bucket path tracking, fast
+//! enough that the paper's expensive settings run in real time on a CPU.
 //!
-//! It will hold the batched `Model` trait (predict the next k bucket poses and contact forces for a
-//! batch of action sequences, or for a whole prefix tree of them), reference paths in the x-z
-//! plane, the paper's cost J = w1 g_prog + w2 g_track + w3 g_col, the planners (brute force over
-//! the prefix tree, random shooting, MCTS), the scripted baselines (Follow, Closed-loop,
-//! Open-loop) and an MPC loop generic over a plant.
+//! - [`model`]: the batched [`DynamicsModel`] trait — predict the next k bucket states for a
+//!   batch of primitive sequences, or for the whole prefix tree of `9^k` sequences — and the
+//!   [`History`] it conditions on. Implementations: [`learned::Seq2SeqModel`] (excavo-nn's
+//!   multimodal GRU through its prefix-tree inference), [`learned::FeedForwardModel`] (the FF
+//!   baseline) and [`analytic::AnalyticModel`] (nominal kinematics and a depth-dependent force).
+//! - [`path`]: reference paths in the x-z plane with dig, drag and close phases, closest-point
+//!   queries, and shallow / medium / deep generators.
+//! - [`cost`]: the paper's objective `J = w1 g_prog + w2 g_track + w3 g_col`, maximised.
+//! - Planners ([`Planner`]): [`BruteForce`] through the prefix tree, [`RandomShooting`], [`Mcts`]
+//!   (UCT with batched random rollouts); each reports what it used ([`PlanStats`]).
+//! - [`baselines`]: Follow, Closed-loop, Open-loop and the stochastic Follow of data collection.
+//! - [`mpc`]: the MPC loop over any [`mpc::Plant`] (the rocks world, later the real arm).
 //!
-//! **Never depends on** excavo-rl or excavo-hw; it sees models only through its `Model` trait and
-//! the world only through a plant.
-//!
-//! **Entry points:** none yet. They arrive with the excavo-plan issue ("discrete MPC search");
-//! until then the crate exports nothing, by design.
+//! **Never depends on** excavo-rl or excavo-hw; it sees models only through [`DynamicsModel`] and
+//! the world only through a plant. Planners are seeded: the same seed gives the same decisions.
+
+pub mod analytic;
+pub mod baselines;
+mod brute_force;
+pub mod cost;
+mod error;
+pub mod learned;
+mod mcts;
+pub mod model;
+pub mod mpc;
+pub mod path;
+mod planner;
+mod random_shooting;
+
+pub use brute_force::BruteForce;
+pub use error::{Error, Result};
+pub use mcts::Mcts;
+pub use model::{DynamicsModel, History, TreeStates};
+pub use planner::{Plan, PlanContext, PlanStats, Planner};
+pub use random_shooting::RandomShooting;

@@ -86,6 +86,16 @@ pub struct FeedForwardCache {
 }
 
 impl FeedForwardDynamics {
+    /// History length `l`.
+    pub fn history(&self) -> usize {
+        self.history
+    }
+
+    /// Horizon `k` (the model predicts exactly `k` states).
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
     fn assemble(&self, z: &Tensor, a: &Tensor, batch: usize) -> Result<Tensor> {
         let z = z.clone().reshape(&[batch, self.history * z.cols()])?;
         let a = a.clone().reshape(&[batch, self.horizon * a.cols()])?;

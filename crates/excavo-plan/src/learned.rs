@@ -1,0 +1,220 @@
+//! The learned models as planner models: zhu-rocks' `Seq2SeqDynamics` through excavo-nn's
+//! prefix-tree inference, and the feed-forward baseline.
+//!
+//! Both read normalised frames and predict normalised states; [`StateScaling`] holds the
+//! statistics the model was trained with (per dimension of `[x, y, z, pitch, Fx, Fy, Fz]`).
+
+use excavo_nn::Tensor;
+use excavo_nn::infer::Seq2SeqInference;
+use excavo_nn::models::{DynamicsBatch, FeedForwardDynamics, Frames, Seq2SeqDynamics};
+use excavo_sim::rocks::{BucketPose, BucketState, Primitive};
+use serde::{Deserialize, Serialize};
+
+use crate::model::{DynamicsModel, History, TreeStates, check_predictions};
+use crate::{Error, Result};
+
+/// Mean and standard deviation of each state dimension `[x, y, z, pitch, Fx, Fy, Fz]`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StateScaling {
+    /// Means.
+    pub mean: [f64; 7],
+    /// Standard deviations (> 0).
+    pub std: [f64; 7],
+}
+
+impl StateScaling {
+    /// No scaling.
+    pub fn identity() -> Self {
+        Self { mean: [0.0; 7], std: [1.0; 7] }
+    }
+
+    /// Checks the deviations are positive and everything finite.
+    pub fn validate(&self) -> Result<()> {
+        if self.mean.iter().chain(&self.std).any(|v| !v.is_finite())
+            || self.std.iter().any(|s| *s <= 0.0)
+        {
+            return Err(Error::InvalidConfig {
+                field: "scaling".into(),
+                reason: "finite, std > 0".into(),
+            });
+        }
+        Ok(())
+    }
+
+    fn normalise(&self, s: &BucketState) -> [f32; 7] {
+        let raw = state_array(s);
+        std::array::from_fn(|i| ((raw[i] - self.mean[i]) / self.std[i]) as f32)
+    }
+
+    fn denormalise(&self, row: &[f32]) -> BucketState {
+        let v: [f64; 7] = std::array::from_fn(|i| f64::from(row[i]) * self.std[i] + self.mean[i]);
+        BucketState {
+            pose: BucketPose::from_array([v[0], v[1], v[2], v[3]]),
+            force: [v[4], v[5], v[6]],
+        }
+    }
+
+    /// The frames of `history`, normalised, with its images when `images` (the model uses them).
+    fn frames(&self, history: &History, images: bool) -> Result<Frames> {
+        let l = history.states.len();
+        let mut poses = Vec::with_capacity(l * 4);
+        let mut wrenches = Vec::with_capacity(l * 3);
+        for s in &history.states {
+            let n = self.normalise(s);
+            poses.extend_from_slice(&n[..4]);
+            wrenches.extend_from_slice(&n[4..]);
+        }
+        let images = if images {
+            let ims = history
+                .images
+                .as_ref()
+                .ok_or_else(|| Error::InvalidHistory("the model needs camera images".into()))?;
+            let len = ims.first().map_or(0, Vec::len);
+            let side = ((len / 3) as f64).sqrt() as usize;
+            if side * side * 3 != len || ims.iter().any(|im| im.len() != len) {
+                return Err(Error::InvalidHistory(format!(
+                    "images must be [3, S, S], got {len} values"
+                )));
+            }
+            Some(Tensor::from_vec(&[l, 3, side, side], ims.concat())?)
+        } else {
+            None
+        };
+        Ok(Frames {
+            images,
+            poses: Tensor::from_vec(&[l, 4], poses)?,
+            wrenches: Tensor::from_vec(&[l, 3], wrenches)?,
+        })
+    }
+}
+
+fn state_array(s: &BucketState) -> [f64; 7] {
+    let p = s.pose.to_array();
+    [p[0], p[1], p[2], p[3], s.force[0], s.force[1], s.force[2]]
+}
+
+/// zhu-rocks' multimodal GRU seq2seq model, evaluated through the prefix tree.
+pub struct Seq2SeqModel {
+    model: Seq2SeqDynamics,
+    inference: Seq2SeqInference,
+    scaling: StateScaling,
+}
+
+impl Seq2SeqModel {
+    /// Prepares `model` (eval mode, BatchNorm folded) with its training statistics.
+    pub fn new(model: Seq2SeqDynamics, scaling: StateScaling) -> Result<Self> {
+        scaling.validate()?;
+        let inference = Seq2SeqInference::new(&model)?;
+        Ok(Self { model, inference, scaling })
+    }
+
+    fn rows(&self, t: &Tensor) -> Vec<BucketState> {
+        (0..t.rows()).map(|i| self.scaling.denormalise(t.row(i))).collect()
+    }
+}
+
+impl DynamicsModel for Seq2SeqModel {
+    fn name(&self) -> &'static str {
+        "seq2seq"
+    }
+
+    fn history_len(&self) -> usize {
+        self.model.history()
+    }
+
+    fn predict(
+        &mut self,
+        history: &History,
+        sequences: &[Primitive],
+        k: usize,
+    ) -> Result<Vec<BucketState>> {
+        let frames = self.scaling.frames(history, self.model.frame.image.is_some())?;
+        let ctx = self.inference.context(&self.model, &frames)?;
+        let actions: Vec<usize> = sequences.iter().map(|p| p.index()).collect();
+        let pred = self.inference.evaluate_sequences(&ctx, &actions, k)?;
+        let states = self.rows(&pred);
+        check_predictions(self.name(), &states, sequences.len())?;
+        Ok(states)
+    }
+
+    fn predict_tree(&mut self, history: &History, depth: usize) -> Result<TreeStates> {
+        let frames = self.scaling.frames(history, self.model.frame.image.is_some())?;
+        let ctx = self.inference.context(&self.model, &frames)?;
+        let all: Vec<usize> = (0..9).collect();
+        let tree = self.inference.evaluate_tree(&ctx, &all, depth)?;
+        let levels: Vec<Vec<BucketState>> = tree.levels.iter().map(|t| self.rows(t)).collect();
+        for (d, level) in levels.iter().enumerate() {
+            check_predictions(self.name(), level, 9usize.pow(d as u32 + 1))?;
+        }
+        Ok(TreeStates { levels })
+    }
+}
+
+/// The paper's feed-forward baseline (predicts all `k` states at once; `k` is fixed by the
+/// model). Sequences are evaluated in chunks of `chunk` windows that share the history.
+pub struct FeedForwardModel {
+    model: FeedForwardDynamics,
+    scaling: StateScaling,
+    /// Windows per forward pass.
+    pub chunk: usize,
+}
+
+impl FeedForwardModel {
+    /// Wraps `model` with its training statistics.
+    pub fn new(model: FeedForwardDynamics, scaling: StateScaling) -> Result<Self> {
+        scaling.validate()?;
+        Ok(Self { model, scaling, chunk: 1024 })
+    }
+}
+
+impl DynamicsModel for FeedForwardModel {
+    fn name(&self) -> &'static str {
+        "feed-forward"
+    }
+
+    fn history_len(&self) -> usize {
+        self.model.history()
+    }
+
+    fn predict(
+        &mut self,
+        history: &History,
+        sequences: &[Primitive],
+        k: usize,
+    ) -> Result<Vec<BucketState>> {
+        if k != self.model.horizon() {
+            return Err(Error::InvalidConfig {
+                field: "horizon".into(),
+                reason: format!(
+                    "the feed-forward model predicts {} steps, asked for {k}",
+                    self.model.horizon()
+                ),
+            });
+        }
+        let one = self.scaling.frames(history, self.model.frame.image.is_some())?;
+        let mut out = Vec::with_capacity(sequences.len());
+        for chunk in sequences.chunks(self.chunk.max(1) * k) {
+            let b = chunk.len() / k;
+            let repeat = |t: &Tensor| -> Result<Tensor> {
+                let mut shape = t.shape().to_vec();
+                shape[0] *= b;
+                Ok(Tensor::from_vec(&shape, t.data().repeat(b))?)
+            };
+            let frames = Frames {
+                images: one.images.as_ref().map(repeat).transpose()?,
+                poses: repeat(&one.poses)?,
+                wrenches: repeat(&one.wrenches)?,
+            };
+            let batch = DynamicsBatch {
+                batch: b,
+                frames,
+                actions: chunk.iter().map(|p| p.index()).collect(),
+            };
+            let pred = self.model.forward(&batch)?;
+            out.extend((0..pred.rows()).map(|i| self.scaling.denormalise(pred.row(i))));
+        }
+        check_predictions(self.name(), &out, sequences.len())?;
+        Ok(out)
+    }
+}

@@ -1,0 +1,13 @@
+//! The fragmented-rock digging world of zhu-rocks: a Franka Panda with a bucket digging a pile of
+//! irregular rocks.
+//!
+//! Today this module holds the world's vocabulary that planners and learners share: the bucket
+//! pose restricted to x, y, z and pitch ([`BucketPose`]), the observed state ([`BucketState`]) and
+//! the paper's nine motion primitives plus the null action ([`Primitive`]). The rapier world itself
+//! (bin, rocks, impedance-driven bucket, camera, jam detection) builds on these.
+
+mod primitive;
+
+pub use primitive::{
+    BucketPose, BucketState, N_ACTION_SLOTS, NULL_ACTION, Primitive, PrimitiveParams,
+};
