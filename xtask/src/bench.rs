@@ -1,10 +1,11 @@
-//! `cargo xtask bench nn`: excavo-nn against PyTorch, side by side on this machine.
+//! `cargo xtask bench nn` and `bench plan`: excavo against PyTorch, side by side on this machine.
 //!
-//! Builds `excavo-nn`'s `nn_bench` example in release, runs every scenario at 1 and 2 threads,
-//! and, when a Python with PyTorch is available (`EXCAVO_TORCH_PYTHON`, else `python3`), runs
-//! `crates/excavo-nn/benches/pytorch_bench.py` on the same scenarios right after each excavo run.
-//! Each program times its work in-process (PyTorch's import and set-up are not counted). Prints
-//! a table and writes `runs/bench-nn-<timestamp>/results.json`.
+//! Builds the suite's example in release (`excavo-nn`'s `nn_bench`, `excavo-plan`'s
+//! `plan_bench`), runs every scenario at 1 and 2 threads, and, when a Python with PyTorch is
+//! available (`EXCAVO_TORCH_PYTHON`, else `python3`), runs the matching scenario of
+//! `crates/excavo-nn/benches/pytorch_bench.py` right after each excavo run. Each program times
+//! its work in-process (PyTorch's import and set-up are not counted). Prints a table and writes
+//! `runs/bench-<suite>-<profile>-<timestamp>/results.json`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -36,7 +37,43 @@ struct Row {
     speedup: Option<f64>,
 }
 
-const SCENARIOS: &[&str] = &["planner", "actuator-step", "train-epoch"];
+/// A suite: which example runs it, and each scenario with the PyTorch scenario it is timed
+/// against.
+pub(crate) struct Suite {
+    name: &'static str,
+    package: &'static str,
+    example: &'static str,
+    scenarios: &'static [(&'static str, &'static str)],
+    /// Scenarios `--quick` skips.
+    slow: &'static [&'static str],
+}
+
+/// excavo-nn: the planner batch, a full-batch actuator-MLP step, a seq2seq training epoch.
+pub(crate) const NN: Suite = Suite {
+    name: "nn",
+    package: "excavo-nn",
+    example: "nn_bench",
+    scenarios: &[
+        ("planner", "planner"),
+        ("actuator-step", "actuator-step"),
+        ("train-epoch", "train-epoch"),
+    ],
+    slow: &["train-epoch"],
+};
+
+/// excavo-plan: whole decisions (history encoding, search, cost) against PyTorch evaluating
+/// the same number of sequences as one batch.
+pub(crate) const PLAN: Suite = Suite {
+    name: "plan",
+    package: "excavo-plan",
+    example: "plan_bench",
+    scenarios: &[
+        ("brute-force-k5", "planner"),
+        ("random-shooting-k7", "planner-k7"),
+        ("mcts-k7", "planner-k7"),
+    ],
+    slow: &[],
+};
 
 /// The Python that runs the baselines (`EXCAVO_TORCH_PYTHON`, else `python3`), if it can import
 /// `modules` (comma-separated).
@@ -74,9 +111,15 @@ pub(crate) fn build_example(root: &Path, package: &str, example: &str) -> anyhow
     Ok(root.join("target/release/examples").join(example))
 }
 
-/// Runs the comparison; `scenarios` empty means all, `quick` skips the training epoch.
-pub(crate) fn nn(root: &Path, runs: &Path, only: &[String], quick: bool) -> anyhow::Result<()> {
-    let exe = build_example(root, "excavo-nn", "nn_bench")?;
+/// Runs `suite`; `only` empty means every scenario, `quick` skips the slow ones.
+pub(crate) fn compare(
+    root: &Path,
+    runs: &Path,
+    suite: &Suite,
+    only: &[String],
+    quick: bool,
+) -> anyhow::Result<()> {
+    let exe = build_example(root, suite.package, suite.example)?;
     let python = python_with("torch");
     if python.is_none() {
         eprintln!("note: no Python with torch (set EXCAVO_TORCH_PYTHON); excavo numbers only");
@@ -84,8 +127,10 @@ pub(crate) fn nn(root: &Path, runs: &Path, only: &[String], quick: bool) -> anyh
     let script = root.join("crates/excavo-nn/benches/pytorch_bench.py");
     let mut rows = Vec::new();
     let mut timings = Vec::new();
-    for scenario in SCENARIOS.iter().filter(|s| only.is_empty() || only.iter().any(|o| o == *s)) {
-        if quick && *scenario == "train-epoch" {
+    let chosen =
+        suite.scenarios.iter().filter(|(s, _)| only.is_empty() || only.iter().any(|o| o == s));
+    for (scenario, baseline) in chosen {
+        if quick && suite.slow.contains(scenario) {
             continue;
         }
         for threads in [1usize, 2] {
@@ -95,7 +140,7 @@ pub(crate) fn nn(root: &Path, runs: &Path, only: &[String], quick: bool) -> anyh
             let theirs = match &python {
                 Some(py) => {
                     let mut cmd = Command::new(py);
-                    cmd.arg(&script).args([scenario, "--threads", &threads.to_string()]);
+                    cmd.arg(&script).args([baseline, "--threads", &threads.to_string()]);
                     Some(run_json::<Timing>(cmd)?)
                 }
                 None => None,
@@ -113,13 +158,13 @@ pub(crate) fn nn(root: &Path, runs: &Path, only: &[String], quick: bool) -> anyh
         }
     }
     println!(
-        "{:<14} {:>7} {:>12} {:>12} {:>9}",
+        "{:<18} {:>7} {:>12} {:>12} {:>9}",
         "scenario", "threads", "excavo (s)", "PyTorch (s)", "speedup"
     );
     for r in &rows {
         let fmt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |v| format!("{v:.p$}"));
         println!(
-            "{:<14} {:>7} {:>12.4} {:>12} {:>9}",
+            "{:<18} {:>7} {:>12.4} {:>12} {:>9}",
             r.scenario,
             r.threads,
             r.excavo_s,
@@ -127,7 +172,8 @@ pub(crate) fn nn(root: &Path, runs: &Path, only: &[String], quick: bool) -> anyh
             fmt(r.speedup, 2)
         );
     }
-    let run = RunDir::create(runs, "bench-nn", if quick { "quick" } else { "full" })?;
+    let name = format!("bench-{}", suite.name);
+    let run = RunDir::create(runs, &name, if quick { "quick" } else { "full" })?;
     let json =
         serde_json::to_string_pretty(&serde_json::json!({ "rows": rows, "timings": timings }))?;
     let path = run.write_atomic("results.json", &json)?;

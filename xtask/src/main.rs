@@ -2,7 +2,7 @@
 //!
 //! It parses arguments, calls library functions and shows results; no algorithm lives here. Today it
 //! provides `tidy` (the repository's own lint), `collect` (egli-m545 so far), `bench nn`
-//! (excavo-nn against PyTorch) and `bench rl` (excavo-rl's proofs, and its speed against
+//! (excavo-nn against PyTorch), `bench plan` (planner decisions against PyTorch) and `bench rl` (excavo-rl's proofs, and its speed against
 //! stable-baselines3); `train`, `eval` and `reproduce-paper` arrive with the issues that
 //! build their stages.
 
@@ -35,8 +35,8 @@ enum Command {
         #[arg(long)]
         no_clippy: bool,
     },
-    /// Benchmarks measured side by side with their baselines (`nn`: excavo-nn vs PyTorch; `rl`:
-    /// excavo-rl vs stable-baselines3).
+    /// Benchmarks measured side by side with their baselines (`nn`, `plan`: vs PyTorch; `rl`:
+    /// vs stable-baselines3).
     Bench {
         /// What to benchmark.
         #[arg(value_enum)]
@@ -76,6 +76,9 @@ enum Command {
 enum BenchSuite {
     /// excavo-nn against PyTorch (planner batch, actuator MLP step, seq2seq training epoch).
     Nn,
+    /// excavo-plan's decisions (brute force k = 5, random shooting and MCTS at k = 7) against
+    /// PyTorch evaluating as many sequences in one batch.
+    Plan,
     /// excavo-rl's proofs (DQN on CartPole, TRPO on Pendulum) and its speed against
     /// stable-baselines3.
     Rl,
@@ -107,7 +110,10 @@ fn main() -> ExitCode {
             tidy::run(&project_root(), tidy::Options { clippy: !no_clippy })
         }
         Command::Bench { suite: BenchSuite::Nn, scenario, quick, runs } => {
-            bench::nn(&project_root(), &runs, &scenario, quick)
+            bench::compare(&project_root(), &runs, &bench::NN, &scenario, quick)
+        }
+        Command::Bench { suite: BenchSuite::Plan, scenario, quick, runs } => {
+            bench::compare(&project_root(), &runs, &bench::PLAN, &scenario, quick)
         }
         Command::Bench { suite: BenchSuite::Rl, quick, runs, .. } => {
             bench_rl::rl(&project_root(), &runs, quick)

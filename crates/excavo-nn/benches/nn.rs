@@ -16,20 +16,7 @@ fn random(shape: &[usize], rng: &mut excavo_nn::ChaCha8Rng) -> Tensor {
 }
 
 fn planner(c: &mut Criterion) {
-    let cfg = Seq2SeqConfig {
-        history: 7,
-        horizon: 5,
-        frame: FrameEncoderConfig {
-            image: None,
-            pose_feature: Some(32),
-            wrench_feature: Some(32),
-            latent: 128,
-        },
-        hidden: 128,
-        action_feature: 32,
-        attn_dim: 64,
-        head_hidden: 64,
-    };
+    let cfg = Seq2SeqConfig::zhu_rocks(5, false);
     let mut rng = rng_from_seed(1);
     let m = cfg.init(&mut rng).unwrap();
     let frames = Frames {

@@ -32,11 +32,13 @@ def seq2seq(k, images):
     return Seq2Seq(7, k, frame, 128, 32, 64, 64)
 
 
-def planner(reps):
-    m = seq2seq(5, False).eval()
+def planner(reps, k=5, actions=None):
+    """Evaluates action sequences `[n, k]` (default: all 9^5) as one batch from one history."""
+    m = seq2seq(k, False).eval()
     poses, wrenches = torch.randn(7, 4), torch.randn(7, 3)
-    n = 9 ** 5
-    actions = torch.cartesian_prod(*[torch.arange(9)] * 5)  # [59049, 5]
+    if actions is None:
+        actions = torch.cartesian_prod(*[torch.arange(9)] * k)  # [9^k, k]
+    n = actions.shape[0]
     out = []
     with torch.no_grad():
         for _ in range(reps):
@@ -48,10 +50,10 @@ def planner(reps):
                 h = m.encoder(z[:, i], h)
                 enc.append(h)
             enc = torch.stack(enc, 1).expand(n, 7, 128)
-            a = m.action(F.one_hot(actions.reshape(-1), 10).float()).view(n, 5, -1)
+            a = m.action(F.one_hot(actions.reshape(-1), 10).float()).view(n, k, -1)
             s = h.expand(n, 128)
             preds = []
-            for j in range(5):
+            for j in range(k):
                 ctx = m.attention(enc, s)
                 s = m.decoder(torch.cat([a[:, j], ctx], 1), s)
                 preds.append(torch.cat([m.pose_head(s), m.force_head(s)], 1))
@@ -109,7 +111,13 @@ def main():
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    fn, reps = {"planner": (planner, 5), "train-epoch": (train_epoch, 1), "actuator-step": (actuator_step, 3)}[a.scenario]
+    fn, reps = {
+        "planner": (planner, 5),
+        # Random shooting / MCTS scale: 20,000 sequences of length 7 as one batch.
+        "planner-k7": (lambda r: planner(r, 7, torch.randint(0, 9, (20_000, 7))), 5),
+        "train-epoch": (train_epoch, 1),
+        "actuator-step": (actuator_step, 3),
+    }[a.scenario]
     seconds = fn(a.reps or reps)
     print(json.dumps({"impl": "pytorch", "scenario": a.scenario, "threads": a.threads, "seconds": seconds,
                       "median_s": sorted(seconds)[len(seconds) // 2]}))

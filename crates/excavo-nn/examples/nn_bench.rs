@@ -15,7 +15,7 @@
 use std::time::Instant;
 
 use excavo_nn::infer::Seq2SeqInference;
-use excavo_nn::layers::{ImageEncoderConfig, MlpConfig};
+use excavo_nn::layers::MlpConfig;
 use excavo_nn::models::*;
 use excavo_nn::optim::{Adam, AdamConfig};
 use excavo_nn::train::{Dataset, DynamicsTrainBatch, FitConfig, RegressionBatch, Trainable, fit};
@@ -28,21 +28,7 @@ fn random(shape: &[usize], rng: &mut excavo_nn::ChaCha8Rng) -> Tensor {
 }
 
 fn seq2seq(horizon: usize, images: bool) -> Seq2SeqDynamics {
-    let cfg = Seq2SeqConfig {
-        history: 7,
-        horizon,
-        frame: FrameEncoderConfig {
-            image: images.then(|| ImageEncoderConfig::small(64, 64)),
-            pose_feature: Some(32),
-            wrench_feature: Some(32),
-            latent: 128,
-        },
-        hidden: 128,
-        action_feature: 32,
-        attn_dim: 64,
-        head_hidden: 64,
-    };
-    cfg.init(&mut rng_from_seed(1)).unwrap()
+    Seq2SeqConfig::zhu_rocks(horizon, images).init(&mut rng_from_seed(1)).unwrap()
 }
 
 fn planner(reps: usize) -> Vec<f64> {

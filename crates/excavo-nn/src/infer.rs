@@ -315,7 +315,9 @@ impl Seq2SeqInference {
     }
 
     /// Predictions `[N * k, 7]` (rows `s * k + j`) for `N` explicit sequences of length `k`,
-    /// given flat as `sequences[s * k + j]` (random shooting, MCTS rollouts).
+    /// given flat as `sequences[s * k + j]` (random shooting, MCTS rollouts). Sequences that share
+    /// a prefix share its evaluation: each level steps only the distinct prefixes (20,000 random
+    /// sequences of length 7 have about 65,000 distinct prefixes, not 140,000).
     pub fn evaluate_sequences(
         &mut self,
         ctx: &HistoryContext,
@@ -330,18 +332,32 @@ impl Seq2SeqInference {
                 got: vec![sequences.len()],
             });
         }
-        let (h, n) = (self.hidden, sequences.len() / k);
+        let n = sequences.len() / k;
         let mut scratch = std::mem::take(&mut self.scratch);
         scratch.states.clear();
-        scratch.states.extend(ctx.last.iter().copied().cycle().take(n * h));
+        scratch.states.extend_from_slice(&ctx.last);
         let mut out = Tensor::zeros(&[n * k, STATE_DIM]);
+        // The prefix-trie node of every sequence at the previous level (the root first).
+        let mut node = vec![0usize; n];
+        let mut parents = 1usize;
         for j in 0..k {
-            let pairs: Vec<(usize, usize)> = (0..n).map(|s| (s, sequences[s * k + j])).collect();
-            let pred = self.step(ctx, n, &pairs, &mut scratch);
-            for s in 0..n {
-                out.data_mut()[(s * k + j) * STATE_DIM..(s * k + j + 1) * STATE_DIM]
-                    .copy_from_slice(pred.row(s));
+            let mut slot = vec![usize::MAX; parents * N_ACTIONS];
+            let mut pairs: Vec<(usize, usize)> = Vec::new();
+            for (s, node) in node.iter_mut().enumerate() {
+                let a = sequences[s * k + j];
+                let key = *node * N_ACTIONS + a;
+                if slot[key] == usize::MAX {
+                    slot[key] = pairs.len();
+                    pairs.push((*node, a));
+                }
+                *node = slot[key];
             }
+            let pred = self.step(ctx, parents, &pairs, &mut scratch);
+            for (s, &child) in node.iter().enumerate() {
+                out.data_mut()[(s * k + j) * STATE_DIM..(s * k + j + 1) * STATE_DIM]
+                    .copy_from_slice(pred.row(child));
+            }
+            parents = pairs.len();
         }
         self.scratch = scratch;
         Ok(out)

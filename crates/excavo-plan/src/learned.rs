@@ -5,7 +5,7 @@
 //! statistics the model was trained with (per dimension of `[x, y, z, pitch, Fx, Fy, Fz]`).
 
 use excavo_nn::Tensor;
-use excavo_nn::infer::Seq2SeqInference;
+use excavo_nn::infer::{HistoryContext, Seq2SeqInference};
 use excavo_nn::models::{DynamicsBatch, FeedForwardDynamics, Frames, Seq2SeqDynamics};
 use excavo_sim::rocks::{BucketPose, BucketState, Primitive};
 use serde::{Deserialize, Serialize};
@@ -99,6 +99,8 @@ pub struct Seq2SeqModel {
     model: Seq2SeqDynamics,
     inference: Seq2SeqInference,
     scaling: StateScaling,
+    /// The last history and its encoding: MCTS asks about one history a thousand times.
+    encoded: Option<(History, HistoryContext)>,
 }
 
 impl Seq2SeqModel {
@@ -106,7 +108,20 @@ impl Seq2SeqModel {
     pub fn new(model: Seq2SeqDynamics, scaling: StateScaling) -> Result<Self> {
         scaling.validate()?;
         let inference = Seq2SeqInference::new(&model)?;
-        Ok(Self { model, inference, scaling })
+        Ok(Self { model, inference, scaling, encoded: None })
+    }
+
+    /// The encoding of `history`, computed once per distinct history.
+    fn context(&mut self, history: &History) -> Result<HistoryContext> {
+        if let Some((h, ctx)) = &self.encoded
+            && h == history
+        {
+            return Ok(ctx.clone());
+        }
+        let frames = self.scaling.frames(history, self.model.frame.image.is_some())?;
+        let ctx = self.inference.context(&self.model, &frames)?;
+        self.encoded = Some((history.clone(), ctx.clone()));
+        Ok(ctx)
     }
 
     fn rows(&self, t: &Tensor) -> Vec<BucketState> {
@@ -129,8 +144,7 @@ impl DynamicsModel for Seq2SeqModel {
         sequences: &[Primitive],
         k: usize,
     ) -> Result<Vec<BucketState>> {
-        let frames = self.scaling.frames(history, self.model.frame.image.is_some())?;
-        let ctx = self.inference.context(&self.model, &frames)?;
+        let ctx = self.context(history)?;
         let actions: Vec<usize> = sequences.iter().map(|p| p.index()).collect();
         let pred = self.inference.evaluate_sequences(&ctx, &actions, k)?;
         let states = self.rows(&pred);
@@ -139,8 +153,7 @@ impl DynamicsModel for Seq2SeqModel {
     }
 
     fn predict_tree(&mut self, history: &History, depth: usize) -> Result<TreeStates> {
-        let frames = self.scaling.frames(history, self.model.frame.image.is_some())?;
-        let ctx = self.inference.context(&self.model, &frames)?;
+        let ctx = self.context(history)?;
         let all: Vec<usize> = (0..9).collect();
         let tree = self.inference.evaluate_tree(&ctx, &all, depth)?;
         let levels: Vec<Vec<BucketState>> = tree.levels.iter().map(|t| self.rows(t)).collect();

@@ -42,6 +42,26 @@ pub struct Seq2SeqConfig {
 }
 
 impl Seq2SeqConfig {
+    /// excavo's zhu-rocks configuration (history 7, hidden 128: the benchmark shapes;
+    /// docs/papers.md lists the sizes) with `horizon` decoder steps, with or without the 64x64
+    /// camera encoder.
+    pub fn zhu_rocks(horizon: usize, images: bool) -> Self {
+        Self {
+            history: 7,
+            horizon,
+            frame: super::FrameEncoderConfig {
+                image: images.then(|| crate::layers::ImageEncoderConfig::small(64, 64)),
+                pose_feature: Some(32),
+                wrench_feature: Some(32),
+                latent: 128,
+            },
+            hidden: 128,
+            action_feature: 32,
+            attn_dim: 64,
+            head_hidden: 64,
+        }
+    }
+
     /// Initialises the model (PyTorch defaults for every layer).
     pub fn init(&self, rng: &mut ChaCha8Rng) -> Result<Seq2SeqDynamics> {
         if self.history == 0 || self.horizon == 0 || self.hidden == 0 {
