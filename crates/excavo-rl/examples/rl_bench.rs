@@ -1,6 +1,11 @@
 //! The excavo side of `cargo xtask bench rl`: one training run, timed in-process, reported as
 //! one JSON line (the same fields as `benches/sb3_bench.py` prints).
 //!
+//! The periodic evaluations run between training chunks and are timed apart (`eval_s`), so that
+//! `wall_s` is training alone, as on the stable-baselines3 side; they use their own env and the
+//! greedy / mean action, so the training run is the same as with the trainers' built-in
+//! evaluation.
+//!
 //! `rl_bench dqn-cartpole --preset zoo|cloud-rassor --seed S --steps N`
 //! `rl_bench trpo-pendulum --seed S --steps N`
 #![allow(clippy::print_stdout)]
@@ -25,7 +30,9 @@ fn main() -> excavo_rl::Result<()> {
     let scenario = args.first().cloned().unwrap_or_else(|| "dqn-cartpole".into());
     let seed: u64 = arg(&args, "--seed", 0);
     let preset: String = arg(&args, "--preset", "zoo".to_string());
-    let start = Instant::now();
+    let mut eval_s = 0.0;
+    let mut evals: Vec<(u64, f64)> = Vec::new();
+    let mut train_s = 0.0;
     let (log, steps): (TrainingLog, u64) = match scenario.as_str() {
         "dqn-cartpole" => {
             let base = match preset.as_str() {
@@ -35,21 +42,41 @@ fn main() -> excavo_rl::Result<()> {
             let steps = arg(&args, "--steps", base.total_steps);
             // Keep the preset's epsilon decay in steps whatever the budget.
             let decay_steps = base.exploration_fraction * base.total_steps as f64;
+            let every = base.eval_every;
             let config = DqnConfig {
                 total_steps: steps,
                 exploration_fraction: (decay_steps / steps as f64).min(1.0),
                 seed,
+                eval_every: 0,
                 ..base
             };
+            let episodes = config.eval_episodes;
             let mut agent = Dqn::new(config, cartpole_v1(), cartpole_v1())?;
-            agent.train(u64::MAX, &mut |_| {})?;
+            while agent.steps() < steps {
+                let t = Instant::now();
+                agent.train((agent.steps() / every + 1) * every, &mut |_| {})?;
+                train_s += t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                evals.push((agent.steps(), agent.evaluate(episodes)?));
+                eval_s += t.elapsed().as_secs_f64();
+            }
             (agent.log().clone(), steps)
         }
         "trpo-pendulum" => {
             let steps = arg(&args, "--steps", 200_000);
-            let config = TrpoConfig { total_steps: steps, seed, ..TrpoConfig::sb3_default() };
+            let base = TrpoConfig::sb3_default();
+            let every = base.eval_every;
+            let episodes = base.eval_episodes;
+            let config = TrpoConfig { total_steps: steps, seed, eval_every: 0, ..base };
             let mut agent = Trpo::new(config, pendulum_v1(), pendulum_v1())?;
-            agent.train(u64::MAX, &mut |_, _| {}, &mut |_| {})?;
+            while agent.steps() < steps {
+                let t = Instant::now();
+                agent.train((agent.steps() / every + 1) * every, &mut |_, _| {}, &mut |_| {})?;
+                train_s += t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                evals.push((agent.steps(), agent.evaluate(episodes)?));
+                eval_s += t.elapsed().as_secs_f64();
+            }
             (agent.log().clone(), agent.steps())
         }
         other => {
@@ -59,8 +86,7 @@ fn main() -> excavo_rl::Result<()> {
             });
         }
     };
-    let wall = start.elapsed().as_secs_f64();
-    let evals = log.series("eval_return");
+    let wall = train_s;
     let best_eval = evals.iter().map(|e| e.1).reduce(f64::max);
     let line = serde_json::json!({
         "impl": "excavo",
@@ -69,6 +95,7 @@ fn main() -> excavo_rl::Result<()> {
         "seed": seed,
         "steps": steps,
         "wall_s": wall,
+        "eval_s": eval_s,
         "steps_per_s": steps as f64 / wall,
         "final_return": log.recent_return(100),
         "best_eval": best_eval,
