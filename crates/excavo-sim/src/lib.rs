@@ -12,6 +12,8 @@
 //!   a ground-truth pilot-valve hydraulic model stepped at 100 Hz ([`hydraulic::M545`]), machine
 //!   variation ([`hydraulic::M545Config::sample_variant`]) and the paper's data-collection
 //!   excitation ([`hydraulic::collect`]) recorded to MCAP ([`hydraulic::write_log`]).
+//! - [`regolith`]: cloud-rassor's RASSOR — its power model and battery, and the fast 2D
+//!   line-terrain simulator ([`regolith::Rassor2d`]).
 //! - [`rocks`]: zhu-rocks' vocabulary — the bucket pose and state, the nine motion primitives
 //!   and their parameters.
 //! - [`mcap_log`]: JSON-over-MCAP logs (Foxglove opens them) written atomically, and a reader that
@@ -21,6 +23,7 @@
 pub mod error;
 pub mod hydraulic;
 pub mod mcap_log;
+pub mod regolith;
 pub mod rocks;
 
 pub use error::{Error, Result};
