@@ -5,6 +5,7 @@
 use std::process::Command;
 
 use excavo_sim::hydraulic::{self, M545, M545Config, MachineRecord, OperatingConditions};
+use excavo_sim::regolith::{self, Action2d, Config2d, Rassor2d, Rassor2dLogWriter, SimRecord2d};
 use excavo_tests::workspace_root;
 
 fn python_with_mcap() -> Option<String> {
@@ -49,4 +50,47 @@ fn m545_log_is_readable_by_the_official_mcap_package() {
     assert_eq!(report["metadata"][0], hydraulic::MACHINE_METADATA);
     let first = &report["first"][hydraulic::STATE_TOPIC];
     assert_eq!(first["valve_cmd"][0].as_f64().unwrap(), samples[0].valve_cmd[0]);
+}
+
+#[test]
+fn rassor2d_log_is_readable_by_the_official_mcap_package() {
+    let Some(python) = python_with_mcap() else {
+        eprintln!("skipped: no Python with the `mcap` package (set EXCAVO_PYTHON)");
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("excavo-mcap-rassor-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("rassor2d.mcap");
+    let config = Config2d::default();
+    let mut sim = Rassor2d::new(config.clone(), 1).unwrap();
+    let mut log = Rassor2dLogWriter::create(&path, &SimRecord2d { config, seed: 1 }).unwrap();
+    let mut first_power = 0.0;
+    for k in 0..50 {
+        let readings = sim.step(Action2d::LowerFront);
+        if k == 0 {
+            first_power = readings.power;
+        }
+        let sample = regolith::Sample2d {
+            time_s: 0.1 * (k + 1) as f64,
+            action: Action2d::LowerFront,
+            readings,
+        };
+        log.write_step(&sample).unwrap();
+    }
+    log.write_terrain(5.0, sim.terrain()).unwrap();
+    log.finish().unwrap();
+    let out = Command::new(python)
+        .arg(workspace_root().join("scripts/mcap_check.py"))
+        .arg(&path)
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["topics"][regolith::STATE_TOPIC_2D], 50);
+    assert_eq!(report["topics"][regolith::TERRAIN_TOPIC_2D], 1);
+    assert_eq!(report["metadata"][0], regolith::CONFIG_METADATA_2D);
+    let first = &report["first"][regolith::STATE_TOPIC_2D];
+    assert_eq!(first["action"], "LowerFront");
+    assert_eq!(first["readings"]["power"].as_f64().unwrap(), first_power);
 }

@@ -5,17 +5,22 @@
 //! ([`perlin_1d`]), and the paper's fast 2D simulator ([`Rassor2d`]): a line terrain with a
 //! configurable scoop depth and wall sloping, the chassis riding the surface, arm angles changed
 //! by increments, drums carving the terrain into their bins up to capacity, pseudo time-of-flight
-//! sensors and dig-site bounds. The 3D deformable-heightfield simulator builds on the same
+//! sensors and dig-site bounds, recorded to MCAP ([`Rassor2dLogWriter`]). The 3D deformable-heightfield simulator builds on the same
 //! robot and power model.
 
 mod config;
 mod noise;
 mod power;
+mod record;
 mod sim2d;
 mod terrain2d;
 
 pub use config::RassorConfig;
 pub use noise::perlin_1d;
 pub use power::{Battery, ExcavationCurrent, PowerConfig};
+pub use record::{
+    CONFIG_METADATA_2D, Rassor2dLog, Rassor2dLogWriter, STATE_TOPIC_2D, Sample2d, SimRecord2d,
+    TERRAIN_TOPIC_2D, TerrainProfile, read_log_2d,
+};
 pub use sim2d::{Action2d, Config2d, Rassor2d, Readings2d};
 pub use terrain2d::{LineTerrain, TerrainConfig2d};

@@ -1,0 +1,190 @@
+//! 2D RASSOR logs: every step (action and readings) and periodic terrain profiles as MCAP, with
+//! the simulator's config as metadata.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::sim2d::{Action2d, Config2d, Readings2d};
+use super::terrain2d::LineTerrain;
+use crate::mcap_log::{self, JsonMcapWriter, TopicId};
+use crate::{Error, Result};
+
+/// The topic of the per-step samples.
+pub const STATE_TOPIC_2D: &str = "/rassor2d/state";
+/// The topic of terrain profile snapshots.
+pub const TERRAIN_TOPIC_2D: &str = "/rassor2d/terrain";
+/// The metadata record holding the config (JSON) and the terrain seed.
+pub const CONFIG_METADATA_2D: &str = "excavo.rassor2d.config";
+
+/// One step: the action applied and the readings after it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sample2d {
+    /// Time at the end of the step (s).
+    pub time_s: f64,
+    /// The action.
+    pub action: Action2d,
+    /// The readings.
+    pub readings: Readings2d,
+}
+
+/// The surface heights at one time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainProfile {
+    /// Time (s).
+    pub time_s: f64,
+    /// Grid spacing (m); heights are at `x = i * dx`.
+    pub dx: f64,
+    /// Heights (m).
+    pub heights: Vec<f64>,
+}
+
+const NUMBERS: &str = r#"{"type": "array", "items": {"type": "number"}}"#;
+
+fn sample_schema() -> String {
+    format!(
+        r#"{{
+  "title": "excavo.rassor2d.Sample",
+  "description": "One step of the 2D RASSOR simulator: the action and the readings after it (pairs are front, rear).",
+  "type": "object",
+  "properties": {{
+    "time_s": {{"type": "number"}},
+    "action": {{"type": "string", "enum": ["Idle", "Forward", "Backward", "RaiseFront", "LowerFront", "RaiseRear", "LowerRear"]}},
+    "readings": {{"type": "object", "properties": {{
+      "x": {{"type": "number"}}, "arms": {n}, "pitch": {{"type": "number"}}, "drum_heights": {n},
+      "chassis_height": {{"type": "number"}}, "removed": {n}, "fill": {n}, "drum_currents": {n},
+      "arm_currents": {n}, "wheel_power": {{"type": "number"}}, "power": {{"type": "number"}},
+      "used_ah": {{"type": "number"}}, "out_of_bounds": {{"type": "boolean"}}, "stuck": {{"type": "boolean"}},
+      "limit": {{"type": "boolean"}}, "full": {{"type": "boolean"}}}}}}
+  }},
+  "required": ["time_s", "action", "readings"]
+}}"#,
+        n = NUMBERS
+    )
+}
+
+fn terrain_schema() -> String {
+    format!(
+        r#"{{"title": "excavo.rassor2d.TerrainProfile", "type": "object", "properties": {{"time_s": {{"type": "number"}}, "dx": {{"type": "number"}}, "heights": {NUMBERS}}}, "required": ["time_s", "dx", "heights"]}}"#
+    )
+}
+
+/// The simulator description stored beside the samples.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimRecord2d {
+    /// The config.
+    pub config: Config2d,
+    /// The terrain seed.
+    pub seed: u64,
+}
+
+/// Streams a 2D run into an MCAP file (atomically; see [`JsonMcapWriter`]).
+pub struct Rassor2dLogWriter {
+    writer: JsonMcapWriter,
+    state: TopicId,
+    terrain: TopicId,
+}
+
+fn ns(time_s: f64) -> u64 {
+    (time_s * 1e9).round().max(0.0) as u64
+}
+
+impl Rassor2dLogWriter {
+    /// Starts a log at `path` describing the run.
+    pub fn create(path: &Path, sim: &SimRecord2d) -> Result<Self> {
+        let mut writer = JsonMcapWriter::create(path)?;
+        let state = writer.add_topic(STATE_TOPIC_2D, "excavo.rassor2d.Sample", &sample_schema())?;
+        let terrain = writer.add_topic(
+            TERRAIN_TOPIC_2D,
+            "excavo.rassor2d.TerrainProfile",
+            &terrain_schema(),
+        )?;
+        let json = serde_json::to_string(sim).map_err(|source| Error::BadMessage {
+            topic: CONFIG_METADATA_2D.into(),
+            index: 0,
+            source,
+        })?;
+        writer.write_metadata(CONFIG_METADATA_2D, BTreeMap::from([("json".to_string(), json)]))?;
+        Ok(Self { writer, state, terrain })
+    }
+
+    /// Appends one step.
+    pub fn write_step(&mut self, sample: &Sample2d) -> Result<()> {
+        self.writer.write(self.state, ns(sample.time_s), sample)
+    }
+
+    /// Appends the terrain profile at `time_s`.
+    pub fn write_terrain(&mut self, time_s: f64, terrain: &LineTerrain) -> Result<()> {
+        let profile =
+            TerrainProfile { time_s, dx: terrain.dx(), heights: terrain.heights().to_vec() };
+        self.writer.write(self.terrain, ns(time_s), &profile)
+    }
+
+    /// Finishes the file and moves it into place.
+    pub fn finish(self) -> Result<()> {
+        self.writer.finish()
+    }
+}
+
+/// A 2D log read back.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rassor2dLog {
+    /// The steps, in order.
+    pub samples: Vec<Sample2d>,
+    /// The terrain profiles, in order.
+    pub terrain: Vec<TerrainProfile>,
+}
+
+/// Reads a log, returning everything before any damage, and the damage.
+pub fn read_log_2d(bytes: &[u8]) -> Result<(Rassor2dLog, Option<Error>)> {
+    let states = mcap_log::read_topic::<Sample2d>(bytes, STATE_TOPIC_2D)?;
+    let terrain = mcap_log::read_topic::<TerrainProfile>(bytes, TERRAIN_TOPIC_2D)?;
+    let log = Rassor2dLog {
+        samples: states.messages.into_iter().map(|(_, s)| s).collect(),
+        terrain: terrain.messages.into_iter().map(|(_, t)| t).collect(),
+    };
+    Ok((log, states.damage.or(terrain.damage)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::regolith::Rassor2d;
+
+    #[test]
+    fn round_trip_and_damage() {
+        let dir = std::env::temp_dir().join(format!("excavo-rassor2d-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("run.mcap");
+        let config = Config2d::default();
+        let mut sim = Rassor2d::new(config.clone(), 4).unwrap();
+        let mut writer =
+            Rassor2dLogWriter::create(&path, &SimRecord2d { config, seed: 4 }).unwrap();
+        let mut written = Vec::new();
+        for k in 0..300 {
+            let action = Action2d::ALL[k % 7];
+            let readings = sim.step(action);
+            let sample = Sample2d { time_s: 0.1 * (k + 1) as f64, action, readings };
+            writer.write_step(&sample).unwrap();
+            written.push(sample);
+            if k % 100 == 99 {
+                writer.write_terrain(sample.time_s, sim.terrain()).unwrap();
+            }
+        }
+        writer.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let (log, damage) = read_log_2d(&bytes).unwrap();
+        assert!(damage.is_none());
+        assert_eq!(log.samples, written);
+        assert_eq!(log.terrain.len(), 3);
+        assert_eq!(log.terrain[2].heights, sim.terrain().heights());
+        let (cut, damage) = read_log_2d(&bytes[..bytes.len() * 2 / 3]).unwrap();
+        assert!(damage.is_some(), "a truncated log says so");
+        assert!(cut.samples.len() <= written.len());
+        assert_eq!(cut.samples[..], written[..cut.samples.len()]);
+    }
+}
