@@ -1,8 +1,9 @@
-//! Steps per second of the 2D RASSOR simulator (target: at least 10^6 on one core; the paper
-//! reports about 10^5), digging with a scripted cycle so that the terrain deforms.
+//! Steps per second of the RASSOR simulators, digging so that the terrain deforms: the 2D one
+//! (target: at least 10^6 on one core; the paper reports about 10^5) and the 3D one (target: at
+//! least 20x real time at its 60 Hz physics rate, i.e. 1,200 steps/s).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use excavo_sim::regolith::{Action2d, Config2d, Rassor2d};
+use excavo_sim::regolith::{Action2d, Command3d, Config2d, Config3d, Rassor2d, Rassor3d};
 
 fn steps(c: &mut Criterion) {
     let mut group = c.benchmark_group("regolith2d");
@@ -33,5 +34,25 @@ fn steps(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, steps);
+fn steps_3d(c: &mut Criterion) {
+    let mut group = c.benchmark_group("regolith3d");
+    let n = 600u64; // 10 s of simulated time
+    group.throughput(Throughput::Elements(n));
+    group.sample_size(10);
+    group.bench_function("digging_while_driving_10s", |b| {
+        b.iter(|| {
+            let mut sim = Rassor3d::new(Config3d::default(), 3).unwrap();
+            let cmd = Command3d { wheel_speed: 0.5, arm_targets: [0.55, 0.55], drum_speed: 3.0 };
+            let mut total = 0.0;
+            for _ in 0..n {
+                let r = sim.step(&cmd);
+                total += r.removed[0] + r.power;
+            }
+            total
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, steps, steps_3d);
 criterion_main!(benches);

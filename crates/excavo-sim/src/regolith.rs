@@ -13,14 +13,18 @@ mod noise;
 mod power;
 mod record;
 mod sim2d;
+mod sim3d;
 mod terrain2d;
+mod terrain3d;
 
 pub use config::RassorConfig;
-pub use noise::perlin_1d;
+pub use noise::{perlin_1d, perlin_2d};
 pub use power::{Battery, ExcavationCurrent, PowerConfig};
 pub use record::{
     CONFIG_METADATA_2D, Rassor2dLog, Rassor2dLogWriter, STATE_TOPIC_2D, Sample2d, SimRecord2d,
     TERRAIN_TOPIC_2D, TerrainProfile, read_log_2d,
 };
 pub use sim2d::{Action2d, Config2d, Rassor2d, Readings2d};
+pub use sim3d::{Command3d, Config3d, Rassor3d, Readings3d};
 pub use terrain2d::{LineTerrain, TerrainConfig2d};
+pub use terrain3d::{HeightTerrain, TerrainConfig3d};

@@ -1,0 +1,639 @@
+//! The 3D simulator (cloud-rassor Sec. IV): RASSOR as rapier rigid bodies — chassis, four
+//! wheels, two arms, two drum pairs — joined by motorised revolute joints (PD position drives on
+//! the arms, velocity drives on wheels and drums, as the ESCs in speed mode), under lunar gravity
+//! on the deformable heightfield. The wheels are the only parts that touch the ground; the drums
+//! meet the soil through rays from their centre to the tooth tips (the overlap area), take that
+//! area times the drum length at the scoops' rate into their bins (whose mass the drum bodies
+//! carry), and the terrain is depressed by the volume taken. Physics at 60 Hz.
+
+use rapier3d::parry::utils::Array2;
+use rapier3d::prelude::*;
+
+use super::config::RassorConfig;
+use super::power::{Battery, PowerConfig};
+use super::terrain3d::{HeightTerrain, TerrainConfig3d};
+use crate::{Error, Result};
+
+/// Everything the 3D simulator needs.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config3d {
+    /// The robot.
+    pub robot: RassorConfig,
+    /// Currents and power.
+    pub power: PowerConfig,
+    /// The terrain.
+    pub terrain: TerrainConfig3d,
+    /// Gravity (m/s^2): the Moon's 1.62.
+    pub gravity: f64,
+    /// Physics step (s): 1/60.
+    pub dt: f64,
+    /// Wheel radius (m): 0.2 (ours).
+    pub wheel_radius: f64,
+    /// Track width, wheel centre to wheel centre (m): 0.6 (ours).
+    pub track: f64,
+    /// Rays per drum for the overlap area: 48.
+    pub rays: usize,
+    /// Fraction of the engaged cross-section the scoops take per radian of drum rotation: 1/3
+    /// (ours: four scoops per drum, each filling about half).
+    pub scoop_rate: f64,
+    /// Arm PD gains (N m / rad, N m s / rad): 3,000, 300 (ours: about 0.1 rad of sag with full
+    /// drums under lunar gravity).
+    pub arm_gains: [f64; 2],
+    /// Start of the chassis centre (x, z) (m).
+    pub start: [f64; 2],
+    /// Arm angles below the chassis axis (rad) the drives hold from the start: front, rear (the
+    /// bodies are built level and the drives move them there in the first steps).
+    pub start_arms: [f64; 2],
+}
+
+impl Default for Config3d {
+    fn default() -> Self {
+        Self {
+            robot: RassorConfig::default(),
+            power: PowerConfig::default(),
+            terrain: TerrainConfig3d::default(),
+            gravity: 1.62,
+            dt: 1.0 / 60.0,
+            wheel_radius: 0.2,
+            track: 0.6,
+            rays: 48,
+            scoop_rate: 1.0 / 3.0,
+            arm_gains: [3000.0, 300.0],
+            start: [2.0, 2.0],
+            start_arms: [0.0, 0.0],
+        }
+    }
+}
+
+impl Config3d {
+    /// Checks every part.
+    pub fn validate(&self) -> Result<()> {
+        self.robot.validate()?;
+        self.power.validate()?;
+        self.terrain.validate()?;
+        let positive = [
+            self.gravity,
+            self.dt,
+            self.wheel_radius,
+            self.track,
+            self.scoop_rate,
+            self.arm_gains[0],
+            self.arm_gains[1],
+        ];
+        let (lx, lz) = (self.terrain.length, self.terrain.width);
+        let margin = self.robot.wheelbase + self.robot.arm_length + self.robot.drum_radius;
+        let [sx, sz] = self.start;
+        let limits = self.robot.arm_limits;
+        let arms_ok =
+            self.start_arms.iter().all(|a| a.is_finite() && *a >= limits[0] && *a <= limits[1]);
+        let inside = sx > margin && sx < lx - margin && sz > self.track && sz < lz - self.track;
+        let ok = positive.iter().all(|v| v.is_finite() && *v > 0.0)
+            && arms_ok
+            && self.rays >= 8
+            && inside;
+        if !ok {
+            return Err(Error::InvalidConfig {
+                field: "regolith3d".into(),
+                reason: "gravity, dt, sizes, rates and gains > 0; >= 8 rays; the robot starts inside the terrain".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Setpoints of the motor controllers for one physics step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Command3d {
+    /// Wheel speed (rad/s), positive drives +x.
+    pub wheel_speed: f64,
+    /// Arm angles below the chassis axis (rad): front, rear.
+    pub arm_targets: [f64; 2],
+    /// Drum speed (rad/s).
+    pub drum_speed: f64,
+}
+
+/// What a step reports.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Readings3d {
+    /// Time (s).
+    pub time_s: f64,
+    /// Chassis centre (x, y, z) (m).
+    pub position: [f64; 3],
+    /// IMU Euler angles (roll about x, pitch nose-up, yaw) (rad).
+    pub euler: [f64; 3],
+    /// Wheel-encoder odometry along the chassis axis (m).
+    pub odometry: f64,
+    /// Arm angles below the chassis axis (rad): front, rear.
+    pub arms: [f64; 2],
+    /// Pseudo time-of-flight: each drum's lowest point above the surface (m).
+    pub drum_heights: [f64; 2],
+    /// Regolith taken this step (m^3): front, rear.
+    pub removed: [f64; 2],
+    /// Regolith in each arm's drums (kg).
+    pub fill: [f64; 2],
+    /// Currents (A): front drums, rear drums, front arm, rear arm.
+    pub currents: [f64; 4],
+    /// Wheel power (W).
+    pub wheel_power: f64,
+    /// Total power at the bus (W).
+    pub power: f64,
+    /// Charge drawn (Ah).
+    pub used_ah: f64,
+    /// The chassis tilt (max of |roll|, |pitch|) (rad).
+    pub tilt: f64,
+}
+
+struct Handles {
+    chassis: RigidBodyHandle,
+    wheels: [RigidBodyHandle; 4],
+    wheel_joints: [ImpulseJointHandle; 4],
+    arms: [RigidBodyHandle; 2],
+    arm_joints: [ImpulseJointHandle; 2],
+    drums: [RigidBodyHandle; 2],
+    drum_joints: [ImpulseJointHandle; 2],
+    tiles: Vec<ColliderHandle>,
+}
+
+/// The 3D simulator.
+pub struct Rassor3d {
+    config: Config3d,
+    world: PhysicsWorld,
+    terrain: HeightTerrain,
+    handles: Handles,
+    fill: [f64; 2],
+    battery: Battery,
+    odometry: f64,
+    time: f64,
+}
+
+/// Speed-mode ESC gains (N m s / rad): torque = gain * (target - speed), up to the motor limit.
+const WHEEL_DAMPING: f32 = 200.0;
+const DRUM_DAMPING: f32 = 20.0;
+
+const GROUND: Group = Group::GROUP_1;
+const ROLLING: Group = Group::GROUP_2;
+const FREE: Group = Group::GROUP_3;
+
+fn v3(x: f64, y: f64, z: f64) -> Vector {
+    Vector::new(x as f32, y as f32, z as f32)
+}
+
+impl Rassor3d {
+    /// A robot resting at the start on a fresh terrain from `seed`.
+    pub fn new(config: Config3d, seed: u64) -> Result<Self> {
+        config.validate()?;
+        let mut terrain = HeightTerrain::generate(&config.terrain, seed)?;
+        let mut world = PhysicsWorld::new();
+        world.gravity = v3(0.0, -config.gravity, 0.0);
+        world.integration_parameters.dt = config.dt as f32;
+        // Ground tiles.
+        let mut tiles = Vec::new();
+        let (tx, tz) = {
+            let (nx, nz) = terrain.dims();
+            ((nx - 1) / config.terrain.tile_cells, (nz - 1) / config.terrain.tile_cells)
+        };
+        let side = config.terrain.tile_cells as f64 * terrain.cell();
+        for b in 0..tz {
+            for a in 0..tx {
+                let (heights, (cx, cz)) = terrain.tile(a, b);
+                let n = config.terrain.tile_cells + 1;
+                let collider =
+                    ColliderBuilder::heightfield(Array2::new(n, n, heights), v3(side, 1.0, side))
+                        .translation(v3(cx, 0.0, cz))
+                        .friction(0.9)
+                        .collision_groups(InteractionGroups::new(
+                            GROUND,
+                            ROLLING,
+                            InteractionTestMode::And,
+                        ));
+                tiles.push(world.insert_collider(collider, None));
+            }
+        }
+        terrain.take_dirty();
+        let r = &config.robot;
+        let [sx, sz] = config.start;
+        let ground = terrain.height_at(sx, sz);
+        let wheel_r = config.wheel_radius;
+        let chassis_y = ground + wheel_r + 0.02;
+        // Masses: wheels 2 kg each, arms and drums from the config, the chassis the rest of 66 kg.
+        let wheel_mass = 2.0;
+        let chassis_mass = r.mass - 4.0 * wheel_mass - 2.0 * (r.arm_mass + r.drum_mass);
+        let rolling = InteractionGroups::new(ROLLING, GROUND, InteractionTestMode::And);
+        let free = InteractionGroups::new(FREE, Group::NONE, InteractionTestMode::And);
+        let chassis = world.insert_body(
+            RigidBodyBuilder::dynamic().translation(v3(sx, chassis_y, sz)).can_sleep(false),
+        );
+        world.insert_collider(
+            ColliderBuilder::cuboid(
+                0.5 * r.wheelbase as f32,
+                0.08,
+                0.5 * (config.track - 0.15) as f32,
+            )
+            .mass(chassis_mass as f32)
+            .collision_groups(rolling),
+            Some(chassis),
+        );
+        let mut wheels = Vec::new();
+        let mut wheel_joints = Vec::new();
+        for (dx, dz) in [(0.5, 0.5), (0.5, -0.5), (-0.5, 0.5), (-0.5, -0.5)] {
+            let offset = v3(dx * r.wheelbase, 0.0, dz * config.track);
+            let w = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(v3(sx, chassis_y, sz) + offset)
+                    .can_sleep(false),
+            );
+            world.insert_collider(
+                ColliderBuilder::ball(wheel_r as f32)
+                    .mass(wheel_mass as f32)
+                    .friction(0.9)
+                    .collision_groups(rolling),
+                Some(w),
+            );
+            let joint = RevoluteJointBuilder::new(Vector::Z)
+                .local_anchor1(offset)
+                .local_anchor2(Vector::ZERO)
+                .contacts_enabled(false)
+                .motor_model(MotorModel::ForceBased)
+                .motor_velocity(0.0, WHEEL_DAMPING)
+                .motor_max_force(40.0);
+            wheel_joints.push(world.insert_impulse_joint(chassis, w, joint));
+            wheels.push(w);
+        }
+        let mut arms = Vec::new();
+        let mut arm_joints = Vec::new();
+        let mut drums = Vec::new();
+        let mut drum_joints = Vec::new();
+        for (k, sign) in [1.0f64, -1.0].into_iter().enumerate() {
+            let pivot = v3(sign * 0.5 * r.wheelbase, r.pivot_height - wheel_r, 0.0);
+            let angle = config.start_arms[k];
+            // The arm body's origin is its pivot; it points along +-x, lowered by `angle`.
+            let arm = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(v3(sx, chassis_y, sz) + pivot)
+                    .can_sleep(false),
+            );
+            world.insert_collider(
+                ColliderBuilder::cuboid(0.5 * r.arm_length as f32, 0.03, 0.03)
+                    .translation(v3(sign * 0.5 * r.arm_length, 0.0, 0.0))
+                    .mass(r.arm_mass as f32)
+                    .collision_groups(free),
+                Some(arm),
+            );
+            let (kp, kd) = (config.arm_gains[0] as f32, config.arm_gains[1] as f32);
+            // Lowering a front arm is a negative rotation about z; a rear arm's, positive.
+            let joint = RevoluteJointBuilder::new(Vector::Z)
+                .local_anchor1(pivot)
+                .local_anchor2(Vector::ZERO)
+                .contacts_enabled(false)
+                .motor_model(MotorModel::ForceBased)
+                .motor_position((-sign * angle) as f32, kp, kd)
+                .motor_max_force(400.0);
+            arm_joints.push(world.insert_impulse_joint(chassis, arm, joint));
+            let tip = v3(sign * r.arm_length, 0.0, 0.0);
+            let drum = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(v3(sx, chassis_y, sz) + pivot + tip)
+                    .can_sleep(false),
+            );
+            world.insert_collider(
+                ColliderBuilder::ball(r.drum_radius as f32)
+                    .mass(r.drum_mass as f32)
+                    .collision_groups(free),
+                Some(drum),
+            );
+            let joint = RevoluteJointBuilder::new(Vector::Z)
+                .local_anchor1(tip)
+                .local_anchor2(Vector::ZERO)
+                .contacts_enabled(false)
+                .motor_model(MotorModel::ForceBased)
+                .motor_velocity(0.0, DRUM_DAMPING)
+                .motor_max_force(60.0);
+            drum_joints.push(world.insert_impulse_joint(arm, drum, joint));
+            arms.push(arm);
+            drums.push(drum);
+        }
+        let handles = Handles {
+            chassis,
+            wheels: [wheels[0], wheels[1], wheels[2], wheels[3]],
+            wheel_joints: [wheel_joints[0], wheel_joints[1], wheel_joints[2], wheel_joints[3]],
+            arms: [arms[0], arms[1]],
+            arm_joints: [arm_joints[0], arm_joints[1]],
+            drums: [drums[0], drums[1]],
+            drum_joints: [drum_joints[0], drum_joints[1]],
+            tiles,
+        };
+        let battery = Battery::new(&config.power);
+        Ok(Self {
+            config,
+            world,
+            terrain,
+            handles,
+            fill: [0.0; 2],
+            battery,
+            odometry: 0.0,
+            time: 0.0,
+        })
+    }
+
+    /// The terrain.
+    pub fn terrain(&self) -> &HeightTerrain {
+        &self.terrain
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config3d {
+        &self.config
+    }
+
+    /// Changes the terrain before the robot digs (a pre-cut trench, a ridge): `edit(terrain)`,
+    /// then the touched tiles are rebuilt.
+    pub fn edit_terrain(&mut self, edit: impl FnOnce(&mut HeightTerrain)) {
+        edit(&mut self.terrain);
+        self.rebuild_tiles();
+    }
+
+    fn rebuild_tiles(&mut self) {
+        let t = self.config.terrain.tile_cells;
+        let (nx, _) = self.terrain.dims();
+        let tx = (nx - 1) / t;
+        let side = t as f64 * self.terrain.cell();
+        for (a, b) in self.terrain.take_dirty() {
+            let (heights, _) = self.terrain.tile(a, b);
+            let shape =
+                SharedShape::heightfield(Array2::new(t + 1, t + 1, heights), v3(side, 1.0, side));
+            if let Some(c) = self.world.colliders.get_mut(self.handles.tiles[b * tx + a]) {
+                c.set_shape(shape);
+            }
+        }
+    }
+
+    fn body(&self, h: RigidBodyHandle) -> &RigidBody {
+        &self.world.bodies[h]
+    }
+
+    /// Arm angles below the chassis axis from the bodies' orientations.
+    fn arm_angles(&self) -> [f64; 2] {
+        let chassis = *self.body(self.handles.chassis).rotation();
+        std::array::from_fn(|k| {
+            let rel = chassis.inverse() * *self.body(self.handles.arms[k]).rotation();
+            let (axis, angle) = rel.to_axis_angle();
+            let about_z = f64::from(angle) * f64::from(axis.z).signum();
+            if k == 0 { -about_z } else { about_z }
+        })
+    }
+
+    /// Roll, pitch, yaw of the chassis.
+    fn euler(&self) -> [f64; 3] {
+        let rot = *self.body(self.handles.chassis).rotation();
+        let f = rot * Vector::X;
+        let l = rot * Vector::Z;
+        let pitch = f64::from(f.y).clamp(-1.0, 1.0).asin();
+        let roll = -f64::from(l.y).clamp(-1.0, 1.0).asin();
+        let yaw = f64::from(-f.z).atan2(f64::from(f.x));
+        [roll, pitch, yaw]
+    }
+
+    /// The overlap area of drum `k` with the soil, by rays from its centre to the tooth tips.
+    fn overlap(&self, k: usize) -> (f64, (f64, f64, f64)) {
+        let c = self.body(self.handles.drums[k]).translation();
+        let (cx, cy, cz) = (f64::from(c.x), f64::from(c.y), f64::from(c.z));
+        let r = self.config.robot.drum_radius;
+        let n = self.config.rays;
+        let samples = 8;
+        let dtheta = std::f64::consts::TAU / n as f64;
+        let ds = r / samples as f64;
+        let mut area = 0.0;
+        for i in 0..n {
+            let (s, co) = (i as f64 * dtheta).sin_cos();
+            for j in 0..samples {
+                let dist = (j as f64 + 0.5) * ds;
+                let (px, py) = (cx + dist * co, cy + dist * s);
+                if py < self.terrain.height_at(px, cz) {
+                    area += dist * ds * dtheta;
+                }
+            }
+        }
+        (area, (cx, cy, cz))
+    }
+
+    /// One physics step with the motor setpoints of `command`.
+    pub fn step(&mut self, command: &Command3d) -> Readings3d {
+        let c = self.config.clone();
+        let r = &c.robot;
+        for &j in &self.handles.wheel_joints {
+            if let Some(joint) = self.world.impulse_joints.get_mut(j, true) {
+                // The wheels spin about +z; rolling in +x is a negative rotation.
+                joint.data.set_motor_velocity(
+                    JointAxis::AngX,
+                    -command.wheel_speed as f32,
+                    WHEEL_DAMPING,
+                );
+            }
+        }
+        for (k, sign) in [1.0f64, -1.0].into_iter().enumerate() {
+            let target = command.arm_targets[k].clamp(r.arm_limits[0], r.arm_limits[1]);
+            if let Some(joint) = self.world.impulse_joints.get_mut(self.handles.arm_joints[k], true)
+            {
+                joint.data.set_motor_position(
+                    JointAxis::AngX,
+                    (-sign * target) as f32,
+                    c.arm_gains[0] as f32,
+                    c.arm_gains[1] as f32,
+                );
+            }
+            if let Some(joint) =
+                self.world.impulse_joints.get_mut(self.handles.drum_joints[k], true)
+            {
+                joint.data.set_motor_velocity(
+                    JointAxis::AngX,
+                    (sign * command.drum_speed) as f32,
+                    DRUM_DAMPING,
+                );
+            }
+        }
+        let arms_before = self.arm_angles();
+        self.world.step();
+        self.time += c.dt;
+        // Drum-soil interaction.
+        let mut removed = [0.0; 2];
+        let mut engaged = [0.0; 2];
+        for k in 0..2 {
+            let (area, centre) = self.overlap(k);
+            engaged[k] = area;
+            let free = (r.arm_capacity() - self.fill[k]).max(0.0) / r.regolith_density;
+            let want =
+                (area * r.drum_length * c.scoop_rate * command.drum_speed.abs() * c.dt).min(free);
+            let took = self.terrain.depress(centre, r.drum_radius, r.drum_length, want);
+            removed[k] = took;
+            self.fill[k] = (self.fill[k] + took * r.regolith_density).min(r.arm_capacity());
+            if took > 0.0
+                && let Some(drum) = self.world.bodies.get_mut(self.handles.drums[k])
+            {
+                // The drum body carries its regolith.
+                drum.set_additional_mass(self.fill[k] as f32, true);
+            }
+        }
+        self.rebuild_tiles();
+        // Odometry from the wheel spin (relative to the chassis), currents, power.
+        let chassis = self.body(self.handles.chassis);
+        let chassis_rot = *chassis.rotation();
+        let chassis_w = chassis.angvel();
+        let spin: f64 = self
+            .handles
+            .wheels
+            .iter()
+            .map(|&w| f64::from((chassis_rot.inverse() * (self.body(w).angvel() - chassis_w)).z))
+            .sum::<f64>()
+            / 4.0;
+        let speed = -spin * c.wheel_radius;
+        self.odometry += speed * c.dt;
+        let arms = self.arm_angles();
+        let euler = self.euler();
+        let p = &c.power;
+        let mut currents = [0.0; 4];
+        for k in 0..2 {
+            currents[k] = p.drum_current(command.drum_speed, r.drum_mass, self.fill[k], engaged[k]);
+            let w = (arms[k] - arms_before[k]) / c.dt;
+            let inertia = r.arm_mass * r.arm_length.powi(2) / 3.0
+                + (r.drum_mass + self.fill[k]) * r.arm_length.powi(2);
+            let from_horizontal = if k == 0 { euler[1] - arms[0] } else { euler[1] + arms[1] };
+            currents[2 + k] =
+                p.arm_current(if w.abs() > 1e-3 { w } else { 0.0 }, inertia, from_horizontal);
+        }
+        let wheel_power = p.wheel_power(speed);
+        let power = p.voltage * currents.iter().sum::<f64>() + wheel_power + p.hotel_w;
+        self.battery.draw(power, c.dt);
+        let pos = self.body(self.handles.chassis).translation();
+        let drum_heights = std::array::from_fn(|k| {
+            let d = self.body(self.handles.drums[k]).translation();
+            f64::from(d.y) - r.drum_radius - self.terrain.height_at(f64::from(d.x), f64::from(d.z))
+        });
+        Readings3d {
+            time_s: self.time,
+            position: [f64::from(pos.x), f64::from(pos.y), f64::from(pos.z)],
+            euler,
+            odometry: self.odometry,
+            arms,
+            drum_heights,
+            removed,
+            fill: self.fill,
+            currents,
+            wheel_power,
+            power,
+            used_ah: self.battery.used_ah,
+            tilt: euler[0].abs().max(euler[1].abs()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flat(slope: f64) -> Config3d {
+        Config3d {
+            terrain: TerrainConfig3d { amplitude: 0.0, slope, ..TerrainConfig3d::default() },
+            ..Config3d::default()
+        }
+    }
+
+    fn run(sim: &mut Rassor3d, command: Command3d, seconds: f64) -> Vec<Readings3d> {
+        let n = (seconds / sim.config().dt).round() as usize;
+        (0..n).map(|_| sim.step(&command)).collect()
+    }
+
+    #[test]
+    fn at_rest_on_flat_ground_it_stays_level() {
+        let mut sim = Rassor3d::new(flat(0.0), 0).unwrap();
+        let last = *run(&mut sim, Command3d::default(), 3.0).last().unwrap();
+        assert!(last.tilt < 0.005, "{last:?}");
+        assert!((last.position[0] - 2.0).abs() < 0.01 && (last.position[2] - 2.0).abs() < 0.01);
+        assert_eq!(last.removed, [0.0, 0.0]);
+    }
+
+    #[test]
+    fn on_a_slope_it_tilts_by_the_slope() {
+        let mut sim = Rassor3d::new(flat(0.1), 0).unwrap();
+        let last = *run(&mut sim, Command3d::default(), 3.0).last().unwrap();
+        assert!((last.euler[1] - 0.1).abs() < 0.01, "pitch {}", last.euler[1]);
+        assert!(last.euler[0].abs() < 0.005);
+    }
+
+    #[test]
+    fn driving_over_a_trench_pitches_the_chassis() {
+        let mut sim = Rassor3d::new(flat(0.0), 0).unwrap();
+        sim.edit_terrain(|t| {
+            let (nx, nz) = t.dims();
+            for iz in 0..nz {
+                for ix in 0..nx {
+                    // 10 cm deep, walls at the repose angle (35 deg), 20 cm flat bottom.
+                    let x = ix as f64 * t.cell();
+                    let inside = (x - 2.75).min(3.25 - x);
+                    if inside > 0.0 {
+                        t.set(ix, iz, -(inside * 0.7).min(0.1));
+                    }
+                }
+            }
+        });
+        let drive = run(&mut sim, Command3d { wheel_speed: 1.5, ..Command3d::default() }, 5.0);
+        let max_pitch = drive.iter().map(|r| r.euler[1].abs()).fold(0.0, f64::max);
+        assert!(max_pitch > 0.05, "max pitch {max_pitch}");
+        assert!(drive.last().unwrap().position[0] > 3.3, "it crossed");
+    }
+
+    #[test]
+    fn regolith_is_conserved_between_terrain_and_drums() {
+        let mut sim = Rassor3d::new(Config3d::default(), 5).unwrap();
+        let before = sim.terrain().volume();
+        let dig = run(
+            &mut sim,
+            Command3d { arm_targets: [0.6, 0.6], drum_speed: 3.0, ..Command3d::default() },
+            3.0,
+        );
+        let taken: f64 = dig.iter().map(|r| r.removed[0] + r.removed[1]).sum();
+        assert!(taken > 1e-3, "dug {taken} m^3");
+        assert!(
+            (before - sim.terrain().volume() - taken).abs() < 1e-9,
+            "terrain lost what the drums took"
+        );
+        let last = dig.last().unwrap();
+        let kg = last.fill[0] + last.fill[1];
+        assert!((kg - taken * sim.config().robot.regolith_density).abs() < 1e-6);
+    }
+
+    #[test]
+    fn raised_drums_spin_free_and_deeper_drums_draw_more() {
+        let first_engaged = |angle: f64| {
+            let mut sim = Rassor3d::new(flat(0.0), 0).unwrap();
+            let cmd =
+                Command3d { arm_targets: [angle, angle], drum_speed: 3.0, ..Command3d::default() };
+            *run(&mut sim, cmd, 2.0).last().unwrap()
+        };
+        let raised = first_engaged(-0.3);
+        assert_eq!(raised.removed, [0.0, 0.0]);
+        let p = PowerConfig::default();
+        let free = p.drum_b * 3.0 + p.drum_c * RassorConfig::default().drum_mass;
+        assert!((raised.currents[0] - free).abs() < 1e-9, "{:?}", raised.currents);
+        let (shallow, deep) = (first_engaged(0.45), first_engaged(0.6));
+        assert!(shallow.drum_heights[0] < 0.0 && deep.drum_heights[0] < shallow.drum_heights[0]);
+        assert!(
+            deep.currents[0] > shallow.currents[0],
+            "{:?} vs {:?}",
+            shallow.currents,
+            deep.currents
+        );
+    }
+
+    #[test]
+    fn deterministic_for_a_seed_and_bad_config_is_an_error() {
+        let go = || {
+            let mut sim = Rassor3d::new(Config3d::default(), 9).unwrap();
+            let cmd = Command3d { wheel_speed: 1.0, arm_targets: [0.5, 0.3], drum_speed: 3.0 };
+            run(&mut sim, cmd, 1.0)
+        };
+        assert_eq!(go(), go());
+        let bad = Config3d { start: [0.1, 2.0], ..Config3d::default() };
+        assert!(matches!(Rassor3d::new(bad, 0), Err(Error::InvalidConfig { .. })));
+    }
+}
