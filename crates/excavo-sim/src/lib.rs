@@ -12,8 +12,9 @@
 //!   a ground-truth pilot-valve hydraulic model stepped at 100 Hz ([`hydraulic::M545`]), machine
 //!   variation ([`hydraulic::M545Config::sample_variant`]) and the paper's data-collection
 //!   excitation ([`hydraulic::collect`]) recorded to MCAP ([`hydraulic::write_log`]).
-//! - [`regolith`]: cloud-rassor's RASSOR — its power model and battery, and the fast 2D
-//!   line-terrain simulator ([`regolith::Rassor2d`]).
+//! - [`regolith`]: cloud-rassor's RASSOR — its power model and battery, the fast 2D
+//!   line-terrain simulator ([`regolith::Rassor2d`]) and the 3D deformable-heightfield simulator
+//!   on rapier ([`regolith::Rassor3d`]), both recorded to MCAP.
 //! - [`rocks`]: zhu-rocks' vocabulary — the bucket pose and state, the nine motion primitives
 //!   and their parameters.
 //! - [`mcap_log`]: JSON-over-MCAP logs (Foxglove opens them) written atomically, and a reader that

@@ -1,12 +1,17 @@
-//! cloud-rassor's lunar excavator: NASA's RASSOR 2.0 digging regolith.
+//! cloud-rassor's lunar excavator: NASA's RASSOR 2.0 digging regolith, in the paper's two
+//! simulators.
 //!
-//! Today: the robot's parameters ([`RassorConfig`]), its current and power model with a
-//! constant-voltage battery ([`PowerConfig`], [`Battery`]), seeded Perlin topography
-//! ([`perlin_1d`]), and the paper's fast 2D simulator ([`Rassor2d`]): a line terrain with a
-//! configurable scoop depth and wall sloping, the chassis riding the surface, arm angles changed
-//! by increments, drums carving the terrain into their bins up to capacity, pseudo time-of-flight
-//! sensors and dig-site bounds, recorded to MCAP ([`Rassor2dLogWriter`]). The 3D deformable-heightfield simulator builds on the same
-//! robot and power model.
+//! - The robot's parameters ([`RassorConfig`]) and its current and power model with a
+//!   constant-voltage battery ([`PowerConfig`], [`Battery`]), shared by both simulators.
+//! - The fast 2D simulator ([`Rassor2d`], over 10^6 steps/s): a line terrain with Perlin
+//!   topography, a configurable scoop depth and wall sloping ([`LineTerrain`]), the chassis riding
+//!   the surface, arm and drive increments, drums carving into their bins up to capacity, pseudo
+//!   time-of-flight sensors and dig-site bounds.
+//! - The 3D simulator ([`Rassor3d`], rapier at 60 Hz under lunar gravity): a tiled deformable
+//!   heightfield ([`HeightTerrain`]), the robot as rigid bodies on motorised joints, drum-soil
+//!   overlap by rays, the terrain depressed by the volume taken, IMU, odometry and currents.
+//! - MCAP logs of both ([`Rassor2dLogWriter`], [`Rassor3dLogWriter`]) with readers that keep
+//!   what came before any damage.
 
 mod config;
 mod noise;
@@ -21,8 +26,10 @@ pub use config::RassorConfig;
 pub use noise::{perlin_1d, perlin_2d};
 pub use power::{Battery, ExcavationCurrent, PowerConfig};
 pub use record::{
-    CONFIG_METADATA_2D, Rassor2dLog, Rassor2dLogWriter, STATE_TOPIC_2D, Sample2d, SimRecord2d,
-    TERRAIN_TOPIC_2D, TerrainProfile, read_log_2d,
+    CONFIG_METADATA_2D, CONFIG_METADATA_3D, Rassor2dLog, Rassor2dLogWriter, Rassor3dLog,
+    Rassor3dLogWriter, STATE_TOPIC_2D, STATE_TOPIC_3D, Sample2d, Sample3d, SimRecord2d,
+    SimRecord3d, TERRAIN_TOPIC_2D, TERRAIN_TOPIC_3D, TerrainGrid, TerrainProfile, read_log_2d,
+    read_log_3d,
 };
 pub use sim2d::{Action2d, Config2d, Rassor2d, Readings2d};
 pub use sim3d::{Command3d, Config3d, Rassor3d, Readings3d};
