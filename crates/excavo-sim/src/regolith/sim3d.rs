@@ -42,6 +42,8 @@ pub struct Config3d {
     pub arm_gains: [f64; 2],
     /// Start of the chassis centre (x, z) (m).
     pub start: [f64; 2],
+    /// The dig site along x (m); the robot may leave it, and is told so.
+    pub dig_site: [f64; 2],
     /// Arm angles below the chassis axis (rad) the drives hold from the start: front, rear (the
     /// bodies are built level and the drives move them there in the first steps).
     pub start_arms: [f64; 2],
@@ -61,6 +63,7 @@ impl Default for Config3d {
             scoop_rate: 1.0 / 3.0,
             arm_gains: [3000.0, 300.0],
             start: [2.0, 2.0],
+            dig_site: [1.5, 6.5],
             start_arms: [0.0, 0.0],
         }
     }
@@ -88,6 +91,8 @@ impl Config3d {
         let arms_ok =
             self.start_arms.iter().all(|a| a.is_finite() && *a >= limits[0] && *a <= limits[1]);
         let inside = sx > margin && sx < lx - margin && sz > self.track && sz < lz - self.track;
+        let [d0, d1] = self.dig_site;
+        let inside = inside && d0.is_finite() && d1.is_finite() && d0 < d1;
         let ok = positive.iter().all(|v| v.is_finite() && *v > 0.0)
             && arms_ok
             && self.rays >= 8
@@ -142,6 +147,8 @@ pub struct Readings3d {
     pub used_ah: f64,
     /// The chassis tilt (max of |roll|, |pitch|) (rad).
     pub tilt: f64,
+    /// The chassis is outside the dig site.
+    pub out_of_bounds: bool,
 }
 
 struct Handles {
@@ -523,6 +530,7 @@ impl Rassor3d {
             power,
             used_ah: self.battery.used_ah,
             tilt: euler[0].abs().max(euler[1].abs()),
+            out_of_bounds: f64::from(pos.x) < c.dig_site[0] || f64::from(pos.x) > c.dig_site[1],
         }
     }
 }
@@ -580,6 +588,7 @@ mod tests {
         let max_pitch = drive.iter().map(|r| r.euler[1].abs()).fold(0.0, f64::max);
         assert!(max_pitch > 0.05, "max pitch {max_pitch}");
         assert!(drive.last().unwrap().position[0] > 3.3, "it crossed");
+        assert!(!drive.last().unwrap().out_of_bounds);
     }
 
     #[test]
