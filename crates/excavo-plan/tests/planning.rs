@@ -241,3 +241,51 @@ fn bad_input_is_a_typed_error() {
             .is_err()
     );
 }
+
+#[test]
+fn feed_forward_model_predicts_what_the_network_does() {
+    use excavo_nn::models::{DynamicsBatch, FeedForwardConfig, Frames};
+    use excavo_plan::learned::FeedForwardModel;
+    let config = FeedForwardConfig {
+        history: 2,
+        horizon: 3,
+        frame: FrameEncoderConfig {
+            image: None,
+            pose_feature: Some(8),
+            wrench_feature: Some(8),
+            latent: 8,
+        },
+        action_feature: 4,
+        width_unit: 8,
+    };
+    let net = config.init(&mut excavo_nn::rng_from_seed(5)).unwrap();
+    let scaling = StateScaling::identity();
+    let mut model = FeedForwardModel::new(net.clone(), scaling).unwrap();
+    model.chunk = 7; // several chunks, one partial
+    let states = [
+        start(),
+        BucketState { pose: BucketPose { x: 0.59, ..start().pose }, force: [1.0, 0.0, 2.0] },
+    ];
+    let h = History::padded(&states, None, 2).unwrap();
+    let sequences: Vec<Primitive> = (0..20).flat_map(|leaf| leaf_sequence(leaf * 31, 3)).collect();
+    let ours = model.predict(&h, &sequences, 3).unwrap();
+    // Directly through the network, one window per sequence.
+    let poses: Vec<f32> = states.iter().flat_map(|s| s.pose.to_array().map(|v| v as f32)).collect();
+    let wrenches: Vec<f32> = states.iter().flat_map(|s| s.force.map(|v| v as f32)).collect();
+    let frames = Frames {
+        images: None,
+        poses: excavo_nn::Tensor::from_vec(&[40, 4], poses.repeat(20)).unwrap(),
+        wrenches: excavo_nn::Tensor::from_vec(&[40, 3], wrenches.repeat(20)).unwrap(),
+    };
+    let batch =
+        DynamicsBatch { batch: 20, frames, actions: sequences.iter().map(|p| p.index()).collect() };
+    let direct = net.forward(&batch).unwrap();
+    for (i, s) in ours.iter().enumerate() {
+        let row = direct.row(i);
+        let got = [s.pose.x, s.pose.y, s.pose.z, s.pose.pitch, s.force[0], s.force[1], s.force[2]];
+        for (g, d) in got.iter().zip(row) {
+            assert!((g - f64::from(*d)).abs() < 1e-5, "row {i}: {g} vs {d}");
+        }
+    }
+    assert!(model.predict(&h, &sequences[..10], 5).is_err(), "the FF model's horizon is fixed");
+}

@@ -117,3 +117,21 @@ fn bad_config_and_spaces_are_typed_errors() {
     let cart = excavo_rl::envs::cartpole_v1();
     assert!(matches!(QLearner::new(good, &cart), Err(excavo_rl::Error::UnsupportedSpace { .. })));
 }
+
+#[test]
+fn training_logs_write_as_csv_and_json() {
+    let mut env = frozen_lake_4x4(false);
+    let mut q = learner(50.0, 0.5, 1, false);
+    q.train(&mut env, 20, &mut |_| {}).unwrap();
+    let dir = std::env::temp_dir().join(format!("excavo-rl-log-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    q.log.write_episodes_csv(&dir.join("episodes.csv")).unwrap();
+    q.log.write_json(&dir.join("log.json")).unwrap();
+    let csv = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 21);
+    assert!(csv.starts_with("step,return,length\n"));
+    let back: excavo_rl::log::TrainingLog =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("log.json")).unwrap()).unwrap();
+    assert_eq!(back, q.log);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
