@@ -172,6 +172,9 @@ pub struct Rassor3d {
     battery: Battery,
     odometry: f64,
     time: f64,
+    /// The last arm targets applied (a non-finite target keeps these).
+    arm_targets: [f64; 2],
+    rejected_commands: u64,
 }
 
 /// Speed-mode ESC gains (N m s / rad): torque = gain * (target - speed), up to the motor limit.
@@ -331,6 +334,7 @@ impl Rassor3d {
             tiles,
         };
         let battery = Battery::new(&config.power);
+        let arm_targets = config.start_arms;
         Ok(Self {
             config,
             world,
@@ -340,6 +344,8 @@ impl Rassor3d {
             battery,
             odometry: 0.0,
             time: 0.0,
+            arm_targets,
+            rejected_commands: 0,
         })
     }
 
@@ -351,6 +357,30 @@ impl Rassor3d {
     /// The configuration.
     pub fn config(&self) -> &Config3d {
         &self.config
+    }
+
+    /// Setpoints that were not finite and were replaced (speeds by 0, arm targets by the last
+    /// valid ones).
+    pub fn rejected_commands(&self) -> u64 {
+        self.rejected_commands
+    }
+
+    /// `command` with non-finite setpoints replaced, counting them.
+    fn sanitise(&mut self, command: &Command3d) -> Command3d {
+        let mut out = *command;
+        let fix = |v: &mut f64, neutral: f64, rejected: &mut u64| {
+            if !v.is_finite() {
+                *v = neutral;
+                *rejected += 1;
+            }
+        };
+        fix(&mut out.wheel_speed, 0.0, &mut self.rejected_commands);
+        fix(&mut out.drum_speed, 0.0, &mut self.rejected_commands);
+        for k in 0..2 {
+            fix(&mut out.arm_targets[k], self.arm_targets[k], &mut self.rejected_commands);
+        }
+        self.arm_targets = out.arm_targets;
+        out
     }
 
     /// Changes the terrain before the robot digs (a pre-cut trench, a ridge): `edit(terrain)`,
@@ -424,8 +454,11 @@ impl Rassor3d {
         (area, (cx, cy, cz))
     }
 
-    /// One physics step with the motor setpoints of `command`.
+    /// One physics step with the motor setpoints of `command`. Never fails: a non-finite
+    /// setpoint is replaced (see [`Rassor3d::rejected_commands`]); arm targets are clamped to
+    /// the joint limits, and the drives' torque limits bound the speeds reached.
     pub fn step(&mut self, command: &Command3d) -> Readings3d {
+        let command = &self.sanitise(command);
         let c = self.config.clone();
         let r = &c.robot;
         for &j in &self.handles.wheel_joints {
@@ -642,6 +675,16 @@ mod tests {
             run(&mut sim, cmd, 1.0)
         };
         assert_eq!(go(), go());
+        let mut sim = Rassor3d::new(Config3d::default(), 9).unwrap();
+        let nan = Command3d {
+            wheel_speed: f64::NAN,
+            arm_targets: [f64::INFINITY, 0.2],
+            drum_speed: f64::NAN,
+        };
+        let r = run(&mut sim, nan, 0.5);
+        assert_eq!(sim.rejected_commands(), 3 * r.len() as u64);
+        let last = r.last().unwrap();
+        assert!(last.position.iter().chain(&last.euler).all(|v| v.is_finite()));
         let bad = Config3d { start: [0.1, 2.0], ..Config3d::default() };
         assert!(matches!(Rassor3d::new(bad, 0), Err(Error::InvalidConfig { .. })));
     }
