@@ -17,6 +17,17 @@ fn python_with_mcap() -> Option<String> {
     ok.then_some(python)
 }
 
+/// What `scripts/mcap_check.py` reports of the log at `path`.
+fn mcap_report(python: &str, path: &std::path::Path) -> serde_json::Value {
+    let out = Command::new(python)
+        .arg(workspace_root().join("scripts/mcap_check.py"))
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 #[test]
 fn m545_log_is_readable_by_the_official_mcap_package() {
     let Some(python) = python_with_mcap() else {
@@ -37,14 +48,8 @@ fn m545_log_is_readable_by_the_official_mcap_package() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("m545.mcap");
     hydraulic::write_log(&path, &MachineRecord { config, conditions }, &samples).unwrap();
-    let out = Command::new(python)
-        .arg(workspace_root().join("scripts/mcap_check.py"))
-        .arg(&path)
-        .output()
-        .unwrap();
+    let report = mcap_report(&python, &path);
     std::fs::remove_dir_all(&dir).unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["topics"][hydraulic::STATE_TOPIC], 500);
     assert_eq!(report["message_count"], 500);
     assert_eq!(report["metadata"][0], hydraulic::MACHINE_METADATA);
@@ -79,14 +84,8 @@ fn rassor2d_log_is_readable_by_the_official_mcap_package() {
     }
     log.write_terrain(5.0, sim.terrain()).unwrap();
     log.finish().unwrap();
-    let out = Command::new(python)
-        .arg(workspace_root().join("scripts/mcap_check.py"))
-        .arg(&path)
-        .output()
-        .unwrap();
+    let report = mcap_report(&python, &path);
     std::fs::remove_dir_all(&dir).unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["topics"][regolith::STATE_TOPIC_2D], 50);
     assert_eq!(report["topics"][regolith::TERRAIN_TOPIC_2D], 1);
     assert_eq!(report["metadata"][0], regolith::CONFIG_METADATA_2D);

@@ -14,6 +14,7 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{AdamState, Floats, load_json, restore_mlp, save_json};
+use crate::env::mean_return;
 use crate::log::{EpisodeRecord, Progress, TrainingLog, UpdateRecord};
 use crate::replay::{Batch, ReplayBuffer};
 use crate::{Env, Error, Result, SerdeRng, Space, params};
@@ -273,9 +274,7 @@ impl<E: Env<Action = usize>> Dqn<E> {
 
     /// The greedy action for `obs` (first of equal maxima).
     pub fn act_greedy(&self, obs: &[f32]) -> Result<usize> {
-        let x = Tensor::from_vec(&[1, obs.len()], obs.to_vec())?;
-        let q = self.q.forward(&x)?;
-        Ok(argmax(q.data()))
+        greedy(&self.q, obs)
     }
 
     /// Trains until `min(until, total_steps)` env steps have been taken.
@@ -354,8 +353,9 @@ impl<E: Env<Action = usize>> Dqn<E> {
         let mut total = 0.0;
         for _ in 0..self.config.gradient_steps {
             self.replay.sample_into(b, &mut self.rng.0, &mut self.batch);
-            let next = Tensor::from_vec(&[b, obs_dim], self.batch.next_obs.clone())?;
+            let next = Tensor::from_vec(&[b, obs_dim], std::mem::take(&mut self.batch.next_obs))?;
             let next_q = self.target.forward(&next)?;
+            self.batch.next_obs = next.into_vec();
             let a = next_q.cols();
             let targets: Vec<f32> = (0..b)
                 .map(|i| {
@@ -400,21 +400,9 @@ impl<E: Env<Action = usize>> Dqn<E> {
     /// Mean return of `episodes` greedy episodes of the eval env, reset from seeds
     /// `seed + 10^6 + i` (the same episodes at every evaluation).
     pub fn evaluate(&mut self, episodes: u64) -> Result<f64> {
-        let mut total = 0.0;
-        for i in 0..episodes {
-            let seed = self.config.seed.wrapping_add(1_000_000 + i);
-            let (mut obs, _) = self.eval_env.reset(Some(seed))?;
-            loop {
-                let step = self.eval_env.step(&self.act_greedy(&obs)?)?;
-                total += step.reward;
-                let done = step.done();
-                obs = step.obs;
-                if done {
-                    break;
-                }
-            }
-        }
-        Ok(total / episodes.max(1) as f64)
+        let q = &self.q;
+        let seed = self.config.seed.wrapping_add(1_000_000);
+        mean_return(&mut self.eval_env, episodes, seed, |obs| greedy(q, obs))
     }
 
     /// Writes the whole run to `path` (JSON, atomically).
@@ -471,6 +459,12 @@ impl<E: Env<Action = usize>> Dqn<E> {
             batch: Batch::default(),
         })
     }
+}
+
+/// The action of largest `q(obs)` (first of equal maxima).
+fn greedy(q: &Mlp, obs: &[f32]) -> Result<usize> {
+    let x = Tensor::from_vec(&[1, obs.len()], obs.to_vec())?;
+    Ok(argmax(q.forward(&x)?.data()))
 }
 
 /// Index of the first maximum.

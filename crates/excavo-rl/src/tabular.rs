@@ -5,6 +5,7 @@
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
+use crate::env::mean_return;
 use crate::log::{EpisodeRecord, Progress, TrainingLog};
 use crate::schedule::Schedule;
 use crate::{Env, Error, Result, SerdeRng, Space};
@@ -199,19 +200,6 @@ impl QLearner {
         episodes: u64,
         seed: u64,
     ) -> Result<f64> {
-        let mut total = 0.0;
-        for i in 0..episodes {
-            let (mut obs, _) = env.reset(Some(seed.wrapping_add(i)))?;
-            loop {
-                let step = env.step(&self.table.greedy(self.state_index(&obs)?))?;
-                total += step.reward;
-                let done = step.done();
-                obs = step.obs;
-                if done {
-                    break;
-                }
-            }
-        }
-        Ok(total / episodes.max(1) as f64)
+        mean_return(env, episodes, seed, |obs| Ok(self.table.greedy(self.state_index(obs)?)))
     }
 }

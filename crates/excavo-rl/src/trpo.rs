@@ -17,6 +17,7 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{AdamState, Floats, load_json, restore_mlp, save_json};
+use crate::env::mean_return;
 use crate::gae::gae;
 use crate::log::{EpisodeRecord, Progress, TrainingLog, UpdateRecord};
 use crate::policy::{GaussianPolicy, log_prob, mean_kl};
@@ -499,23 +500,13 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
     /// seeds `seed + 10^6 + i`.
     pub fn evaluate(&mut self, episodes: u64) -> Result<f64> {
         let space = self.eval_env.action_space();
-        let mut total = 0.0;
-        for i in 0..episodes {
-            let (mut obs, _) =
-                self.eval_env.reset(Some(self.config.seed.wrapping_add(1_000_000 + i)))?;
-            loop {
-                let mut action = self.policy.mean_action(&obs)?;
-                space.clip(&mut action);
-                let step = self.eval_env.step(&action)?;
-                total += step.reward;
-                let done = step.done();
-                obs = step.obs;
-                if done {
-                    break;
-                }
-            }
-        }
-        Ok(total / episodes.max(1) as f64)
+        let policy = &self.policy;
+        let seed = self.config.seed.wrapping_add(1_000_000);
+        mean_return(&mut self.eval_env, episodes, seed, |obs| {
+            let mut action = policy.mean_action(obs)?;
+            space.clip(&mut action);
+            Ok(action)
+        })
     }
 
     /// Writes the whole run to `path` (JSON, atomically); call between iterations.
