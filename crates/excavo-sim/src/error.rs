@@ -49,6 +49,25 @@ pub enum Error {
         /// The underlying error.
         source: serde_json::Error,
     },
+    /// A robot description could not be used.
+    #[error("invalid URDF ({origin}): {reason}")]
+    InvalidUrdf {
+        /// The file (or a name for embedded text).
+        origin: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A commanded pose has no joint solution within the joint limits.
+    #[error("unreachable pose {pose}: {reason}")]
+    Unreachable {
+        /// The pose.
+        pose: String,
+        /// Why the inverse kinematics gave up.
+        reason: String,
+    },
+    /// The arm halted on a jam; nothing moves until the world is reset.
+    #[error("the arm has halted on a jam; reset the world before moving it again")]
+    Halted,
     /// A topic expected in a log is not there.
     #[error("topic `{topic}` not found in the log")]
     MissingTopic {

@@ -6,8 +6,16 @@
 //! the paper's nine motion primitives plus the null action ([`Primitive`]). The rapier world itself
 //! (bin, rocks, impedance-driven bucket, camera, jam detection) builds on these.
 
+pub mod camera;
+mod config;
+pub mod franka;
 mod primitive;
+pub mod scene;
+mod world;
 
+pub use camera::{Camera, HeightMap, RgbImage};
+pub use config::{BinConfig, BucketConfig, CameraConfig, LiftConfig, RockConfig, RocksConfig};
+pub use world::{Execution, Lift, Rock, RocksWorld, StreamSample};
 pub use primitive::{
     BucketPose, BucketState, N_ACTION_SLOTS, NULL_ACTION, Primitive, PrimitiveParams,
 };

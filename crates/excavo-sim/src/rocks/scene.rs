@@ -1,0 +1,235 @@
+//! The geometry of the rock world: random rock hulls, the bin's plates and the bucket's plates
+//! and teeth. Each piece is kept both as a collision shape and as a ray-castable one for the
+//! camera: boxes as exact cuboids, hulls as triangle meshes (parry's f32 ray casts against
+//! `ConvexPolyhedron` mis-hit near silhouettes; against the same hull as a `TriMesh` they do not).
+
+use rand::RngExt;
+use rapier3d::parry::query::{Ray, RayCast};
+use rapier3d::parry::shape::{Cuboid, TriMesh};
+use rapier3d::prelude::*;
+
+use super::config::{BinConfig, BucketConfig, RockConfig};
+use crate::ChaCha8Rng;
+
+/// A convex piece of a body, in the body's frame.
+#[derive(Clone, Debug)]
+pub struct Part {
+    /// Pose in the body frame.
+    pub local: Pose,
+    /// Its shape.
+    pub shape: PartShape,
+    /// Albedo (RGB in [0, 1]).
+    pub color: [f32; 3],
+}
+
+/// The shape of a [`Part`].
+#[derive(Clone, Debug)]
+pub enum PartShape {
+    /// A box (exact ray casts).
+    Cuboid(Cuboid),
+    /// A convex hull, as its points (for the collider) and its triangle mesh (for rays).
+    Hull {
+        /// Hull points.
+        points: Vec<Vector>,
+        /// The hull's surface.
+        mesh: TriMesh,
+    },
+}
+
+impl Part {
+    /// The collision shape.
+    pub fn collider_shape(&self) -> SharedShape {
+        match &self.shape {
+            PartShape::Cuboid(c) => SharedShape::cuboid(c.half_extents.x, c.half_extents.y, c.half_extents.z),
+            PartShape::Hull { points, .. } => SharedShape::convex_hull(points)
+                .unwrap_or_else(|| unreachable!("hull points come from a hull")),
+        }
+    }
+
+    /// The first hit of `ray` (world frame) with this part on a body at `body`: time of impact
+    /// and world normal.
+    pub fn cast(&self, body: &Pose, ray: &Ray, max_toi: f32) -> Option<(f32, Vector)> {
+        let pose = *body * self.local;
+        let hit = match &self.shape {
+            PartShape::Cuboid(c) => c.cast_ray_and_get_normal(&pose, ray, max_toi, true),
+            PartShape::Hull { mesh, .. } => mesh.cast_ray_and_get_normal(&pose, ray, max_toi, true),
+        }?;
+        Some((hit.time_of_impact, hit.normal))
+    }
+
+    /// World bounding box on a body at `body`.
+    pub fn aabb(&self, body: &Pose) -> rapier3d::parry::bounding_volume::Aabb {
+        let pose = *body * self.local;
+        match &self.shape {
+            PartShape::Cuboid(c) => c.compute_aabb(&pose),
+            PartShape::Hull { mesh, .. } => mesh.compute_aabb(&pose),
+        }
+    }
+}
+
+fn hull_part(points: Vec<Vector>, local: Pose, color: [f32; 3]) -> Option<Part> {
+    let hull = SharedShape::convex_hull(&points)?;
+    let poly = hull.as_convex_polyhedron()?;
+    let (vertices, indices) = poly.to_trimesh();
+    let mesh = TriMesh::new(vertices.clone(), indices).ok()?;
+    Some(Part { local, shape: PartShape::Hull { points: vertices, mesh }, color })
+}
+
+/// Wooden-block colours the rocks are painted in (the paper's blocks are coloured).
+const PALETTE: [[f32; 3]; 6] = [
+    [0.80, 0.15, 0.12],
+    [0.15, 0.55, 0.20],
+    [0.15, 0.30, 0.75],
+    [0.90, 0.75, 0.15],
+    [0.90, 0.45, 0.10],
+    [0.75, 0.58, 0.38],
+];
+
+/// One random rock: a hull of `vertices` points on an ellipsoid whose longest extent is drawn
+/// from `size` and whose other two are `aspect` times it, each point pushed in radially by up to
+/// `jitter`. Also returns the hull volume (m^3).
+pub fn random_rock(config: &RockConfig, rng: &mut ChaCha8Rng) -> (Part, f64) {
+    loop {
+        let extent = rng.random_range(config.size[0]..=config.size[1]);
+        let semi = [
+            0.5 * extent,
+            0.5 * extent * rng.random_range(config.aspect[0]..=config.aspect[1]),
+            0.5 * extent * rng.random_range(config.aspect[0]..=config.aspect[1]),
+        ];
+        let points: Vec<Vector> = (0..config.vertices)
+            .map(|_| {
+                // A uniform direction from three normals (Box-Muller on the rng).
+                let mut d = [0.0f64; 3];
+                for v in &mut d {
+                    let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random());
+                    *v = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                }
+                let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-12);
+                let r = 1.0 - config.jitter * rng.random::<f64>();
+                Vector::new(
+                    (semi[0] * r * d[0] / n) as f32,
+                    (semi[1] * r * d[1] / n) as f32,
+                    (semi[2] * r * d[2] / n) as f32,
+                )
+            })
+            .collect();
+        let color = PALETTE[rng.random_range(0..PALETTE.len())];
+        if let Some(part) = hull_part(points, Pose::IDENTITY, color) {
+            let volume = match &part.shape {
+                PartShape::Hull { mesh, .. } => mesh_volume(mesh),
+                PartShape::Cuboid(_) => 0.0,
+            };
+            // A degenerate (flat) draw has next to no volume; draw again.
+            if volume > 0.05 * semi[0] * semi[1] * semi[2] {
+                return (part, volume);
+            }
+        }
+    }
+}
+
+/// Volume enclosed by a closed, outward-oriented triangle mesh.
+fn mesh_volume(mesh: &TriMesh) -> f64 {
+    let v = mesh.vertices();
+    mesh.indices()
+        .iter()
+        .map(|t| {
+            let (a, b, c) = (v[t[0] as usize], v[t[1] as usize], v[t[2] as usize]);
+            f64::from(a.dot(b.cross(c))) / 6.0
+        })
+        .sum::<f64>()
+        .abs()
+}
+
+fn cuboid(center: [f64; 3], half: [f64; 3], color: [f32; 3]) -> Part {
+    Part {
+        local: Pose::from_translation(Vector::new(center[0] as f32, center[1] as f32, center[2] as f32)),
+        shape: PartShape::Cuboid(Cuboid::new(Vector::new(half[0] as f32, half[1] as f32, half[2] as f32))),
+        color,
+    }
+}
+
+/// The bin: a table top (its upper face is the floor, z = 0) and four walls.
+pub fn bin_parts(bin: &BinConfig) -> Vec<Part> {
+    let [cx, cy] = bin.center;
+    let [lx, ly] = bin.inner;
+    let (h, t) = (bin.wall_height, bin.wall_thickness);
+    let floor = [0.55, 0.55, 0.55];
+    let wall = [0.35, 0.35, 0.38];
+    vec![
+        cuboid([cx, cy, -0.025], [0.5 * lx + 0.2, 0.5 * ly + 0.2, 0.025], floor),
+        cuboid([cx + 0.5 * (lx + t), cy, 0.5 * h], [0.5 * t, 0.5 * ly + t, 0.5 * h], wall),
+        cuboid([cx - 0.5 * (lx + t), cy, 0.5 * h], [0.5 * t, 0.5 * ly + t, 0.5 * h], wall),
+        cuboid([cx, cy + 0.5 * (ly + t), 0.5 * h], [0.5 * lx, 0.5 * t, 0.5 * h], wall),
+        cuboid([cx, cy - 0.5 * (ly + t), 0.5 * h], [0.5 * lx, 0.5 * t, 0.5 * h], wall),
+    ]
+}
+
+/// The bucket in its frame (origin at the middle of the lip, +x back into the bucket, +z up):
+/// floor, back, two sides and wedge-shaped teeth reaching ahead of the lip.
+pub fn bucket_parts(b: &BucketConfig) -> Vec<Part> {
+    let (w, l, h, t) = (b.width, b.length, b.height, b.thickness);
+    let steel = [0.62, 0.64, 0.68];
+    let mut parts = vec![
+        cuboid([0.5 * l, 0.0, 0.5 * t], [0.5 * l, 0.5 * w, 0.5 * t], steel),
+        cuboid([l - 0.5 * t, 0.0, 0.5 * h], [0.5 * t, 0.5 * w, 0.5 * h], steel),
+        cuboid([0.5 * l, 0.5 * (w - t), 0.5 * h], [0.5 * l, 0.5 * t, 0.5 * h], steel),
+        cuboid([0.5 * l, -0.5 * (w - t), 0.5 * h], [0.5 * l, 0.5 * t, 0.5 * h], steel),
+    ];
+    let n = b.teeth;
+    let pitch = w / n as f64;
+    let half = 0.25 * pitch;
+    for i in 0..n {
+        let yc = -0.5 * w + (i as f64 + 0.5) * pitch;
+        let (x0, x1, tip) = (0.0, 0.01_f64.min(0.5 * l), -b.tooth_length);
+        let p = |x: f64, y: f64, z: f64| Vector::new(x as f32, y as f32, z as f32);
+        let points = vec![
+            p(x1, yc - half, 0.0),
+            p(x1, yc + half, 0.0),
+            p(x1, yc - half, t),
+            p(x1, yc + half, t),
+            p(x0, yc - half, 0.0),
+            p(x0, yc + half, 0.0),
+            p(tip, yc - 0.3 * half, 0.2 * t),
+            p(tip, yc + 0.3 * half, 0.2 * t),
+        ];
+        if let Some(part) = hull_part(points, Pose::IDENTITY, steel) {
+            parts.push(part);
+        }
+    }
+    parts
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng_from_seed;
+
+    #[test]
+    fn rocks_are_solid_hulls_of_the_configured_size() {
+        let config = RockConfig::default();
+        let mut rng = rng_from_seed(3);
+        for _ in 0..50 {
+            let (part, volume) = random_rock(&config, &mut rng);
+            let aabb = part.aabb(&Pose::IDENTITY);
+            let ext = aabb.maxs - aabb.mins;
+            assert!(ext.max_element() <= config.size[1] as f32 + 1e-4);
+            assert!(volume > 0.0 && volume < config.size[1].powi(3));
+            // The mesh and the hull agree: a ray down the middle hits the top face.
+            let ray = Ray::new(Vector::new(0.0, 0.0, 1.0), Vector::new(0.0, 0.0, -1.0));
+            let (toi, n) = part.cast(&Pose::IDENTITY, &ray, 2.0).unwrap();
+            assert!(toi > 0.9 && toi < 1.0 && n.z > 0.0);
+        }
+    }
+
+    #[test]
+    fn bucket_has_plates_and_teeth() {
+        let b = BucketConfig::default();
+        let parts = bucket_parts(&b);
+        assert_eq!(parts.len(), 4 + b.teeth);
+        let mut lo = f32::INFINITY;
+        for p in &parts {
+            lo = lo.min(p.aabb(&Pose::IDENTITY).mins.x);
+        }
+        assert!((lo + b.tooth_length as f32).abs() < 1e-6);
+    }
+}
