@@ -9,9 +9,9 @@
   page. Each joint rotates about its own z axis.
 
   `bucket` is the bucket frame used everywhere in excavo: its origin is the centre of the cutting
-  edge, +x points back into the bucket (away from the direction of digging), +z up out of its floor.
-  The bucket hangs below the flange: the flange sits 9 cm above the lip, over the middle of the
-  7 cm long floor, flange z pointing down.
+  edge, +x points back into the bucket (away from the direction of digging), +z up. The bucket
+  hangs below the flange: the flange sits 11 cm above the lip and 3.7 cm behind it (over the
+  middle of the bucket), flange z pointing down.
 -->
 <robot name="panda_bucket">
   <link name="panda_link0"/>
@@ -82,6 +82,6 @@
   <joint name="bucket_mount" type="fixed">
     <parent link="panda_link8"/>
     <child link="bucket"/>
-    <origin xyz="-0.035 0 0.09" rpy="3.141592653589793 0 0"/>
+    <origin xyz="-0.037 0 0.11" rpy="3.141592653589793 0 0"/>
   </joint>
 </robot>

@@ -10,11 +10,16 @@ pub mod camera;
 mod config;
 pub mod franka;
 mod primitive;
+mod record;
 pub mod scene;
 mod world;
 
 pub use camera::{Camera, HeightMap, RgbImage};
 pub use config::{BinConfig, BucketConfig, CameraConfig, LiftConfig, RockConfig, RocksConfig};
+pub use record::{
+    CONFIG_METADATA, FORCE_TOPIC, IMAGE_TOPIC, OUTCOME_TOPIC, POSE_TOPIC, RocksLog, RocksLogWriter, STEP_TOPIC,
+    Trajectory, TrajectoryStep, read_log, read_log_file,
+};
 pub use world::{Execution, Lift, Rock, RocksWorld, StreamSample};
 pub use primitive::{
     BucketPose, BucketState, N_ACTION_SLOTS, NULL_ACTION, Primitive, PrimitiveParams,

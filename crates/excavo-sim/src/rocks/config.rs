@@ -86,9 +86,12 @@ impl Default for RockConfig {
 pub struct BucketConfig {
     /// Inner width along y (m): 0.09.
     pub width: f64,
-    /// Floor length along x, lip to back (m): 0.08.
+    /// Floor length, lip to back plate, along the floor (m): 0.08.
     pub length: f64,
-    /// Height of back and sides (m): 0.06.
+    /// Rise of the floor from the lip towards the back (rad): 0.4, so the teeth lead into the
+    /// pile at pitch 0.
+    pub floor_angle: f64,
+    /// Height of the rim above the lip (m): 0.07.
     pub height: f64,
     /// Plate thickness (m): 0.004.
     pub thickness: f64,
@@ -118,7 +121,8 @@ impl Default for BucketConfig {
         Self {
             width: 0.09,
             length: 0.08,
-            height: 0.06,
+            floor_angle: 0.4,
+            height: 0.07,
             thickness: 0.004,
             teeth: 3,
             tooth_length: 0.012,
@@ -126,9 +130,9 @@ impl Default for BucketConfig {
             effective_mass: 2.5,
             effective_inertia: 0.18,
             joint_stiffness: 100.0,
-            damping_ratio: 1.0,
+            damping_ratio: 0.7,
             jam_force: 30.0,
-            force_window: 0.1,
+            force_window: 0.2,
         }
     }
 }
@@ -286,10 +290,14 @@ impl RocksConfig {
                 k.force_window,
             ],
         )?;
-        if k.teeth == 0 || 2.0 * k.thickness >= k.width.min(k.length) {
+        if k.teeth == 0
+            || 2.0 * k.thickness >= k.width.min(k.length)
+            || !(0.0..1.2).contains(&k.floor_angle)
+            || k.length * k.floor_angle.sin() + k.thickness >= k.height
+        {
             return Err(Error::invalid_config(
                 "bucket",
-                "at least one tooth, and plates thinner than half the bucket",
+                "at least one tooth, plates thinner than half the bucket, a floor angle in [0, 1.2) rad and a back plate above the floor",
             ));
         }
         let c = &self.camera;

@@ -401,11 +401,11 @@ mod tests {
     #[test]
     fn ready_pose_flange_matches_franka() {
         // Up to the flange, the ready pose puts it at (0.307, 0, 0.590) pointing down (Franka's
-        // documented value); the bucket lip hangs 9 cm below and 3.5 cm behind it.
+        // documented value); the bucket lip hangs 11 cm below and 3.7 cm ahead of it.
         let arm = Arm::panda_bucket();
         assert_eq!(arm.dof(), 7);
         let tool = arm.fk(&PANDA_READY).unwrap();
-        let flange = tool * Isometry3::translation(0.035, 0.0, 0.09);
+        let flange = tool * Isometry3::translation(0.037, 0.0, 0.11);
         let p = flange.translation.vector;
         assert!((p - Vector3::new(0.307, 0.0, 0.590)).norm() < 2e-3, "{p}");
         // Bucket z is up.

@@ -164,39 +164,78 @@ pub fn bin_parts(bin: &BinConfig) -> Vec<Part> {
     ]
 }
 
+/// The bucket's side profile in its x-z plane: lip, back of the floor, top of the back plate,
+/// top of the opening. The floor rises from the lip at `floor_angle`, so at pitch 0 the teeth lead
+/// into the pile like an excavator bucket's.
+pub fn bucket_profile(b: &BucketConfig) -> [[f64; 2]; 4] {
+    let (a, rise) = (b.length * b.floor_angle.cos(), b.length * b.floor_angle.sin());
+    [[0.0, 0.0], [a, rise], [a, b.height], [0.0, b.height]]
+}
+
 /// The bucket in its frame (origin at the middle of the lip, +x back into the bucket, +z up):
-/// floor, back, two sides and wedge-shaped teeth reaching ahead of the lip.
+/// an inclined floor, a back plate, two side plates and wedge-shaped teeth reaching ahead of the
+/// lip.
 pub fn bucket_parts(b: &BucketConfig) -> Vec<Part> {
-    let (w, l, h, t) = (b.width, b.length, b.height, b.thickness);
+    let (w, t) = (b.width, b.thickness);
     let steel = [0.62, 0.64, 0.68];
-    let mut parts = vec![
-        cuboid([0.5 * l, 0.0, 0.5 * t], [0.5 * l, 0.5 * w, 0.5 * t], steel),
-        cuboid([l - 0.5 * t, 0.0, 0.5 * h], [0.5 * t, 0.5 * w, 0.5 * h], steel),
-        cuboid([0.5 * l, 0.5 * (w - t), 0.5 * h], [0.5 * l, 0.5 * t, 0.5 * h], steel),
-        cuboid([0.5 * l, -0.5 * (w - t), 0.5 * h], [0.5 * l, 0.5 * t, 0.5 * h], steel),
-    ];
+    let p = |x: f64, y: f64, z: f64| Vector::new(x as f32, y as f32, z as f32);
+    let [_, [a, rise], _, _] = bucket_profile(b);
+    let (s, c) = b.floor_angle.sin_cos();
+    // Plates as prisms: the floor follows the incline (thickness below it), the back plate
+    // stands at x = a, the sides close the profile.
+    let prism = |corners: &[[f64; 2]], y0: f64, y1: f64| -> Option<Part> {
+        let mut points = Vec::new();
+        for [x, z] in corners {
+            points.push(p(*x, y0, *z));
+            points.push(p(*x, y1, *z));
+        }
+        hull_part(points, Pose::IDENTITY, steel)
+    };
+    let floor = [[0.0, 0.0], [a, rise], [a + t * s, rise - t * c], [t * s, -t * c]];
+    let back = [[a - t, rise], [a, rise], [a, b.height], [a - t, b.height]];
+    let profile = bucket_profile(b);
+    let mut parts: Vec<Part> = [
+        prism(&floor, -0.5 * w, 0.5 * w),
+        prism(&back, -0.5 * w, 0.5 * w),
+        prism(&profile, 0.5 * w - t, 0.5 * w),
+        prism(&profile, -0.5 * w, -0.5 * w + t),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
     let n = b.teeth;
-    let pitch = w / n as f64;
-    let half = 0.25 * pitch;
+    let spacing = w / n as f64;
+    let half = 0.25 * spacing;
     for i in 0..n {
-        let yc = -0.5 * w + (i as f64 + 0.5) * pitch;
-        let (x0, x1, tip) = (0.0, 0.01_f64.min(0.5 * l), -b.tooth_length);
-        let p = |x: f64, y: f64, z: f64| Vector::new(x as f32, y as f32, z as f32);
+        let yc = -0.5 * w + (i as f64 + 0.5) * spacing;
+        // A wedge from the lip along the floor's direction, ahead by `tooth_length`.
+        let (dx, dz) = (-b.tooth_length * c, -b.tooth_length * s);
         let points = vec![
-            p(x1, yc - half, 0.0),
-            p(x1, yc + half, 0.0),
-            p(x1, yc - half, t),
-            p(x1, yc + half, t),
-            p(x0, yc - half, 0.0),
-            p(x0, yc + half, 0.0),
-            p(tip, yc - 0.3 * half, 0.2 * t),
-            p(tip, yc + 0.3 * half, 0.2 * t),
+            p(0.01 * c, yc - half, 0.01 * s),
+            p(0.01 * c, yc + half, 0.01 * s),
+            p(0.01 * c + t * s, yc - half, 0.01 * s - t * c),
+            p(0.01 * c + t * s, yc + half, 0.01 * s - t * c),
+            p(0.0, yc - half, 0.0),
+            p(0.0, yc + half, 0.0),
+            p(dx, yc - 0.3 * half, dz),
+            p(dx, yc + 0.3 * half, dz),
         ];
         if let Some(part) = hull_part(points, Pose::IDENTITY, steel) {
             parts.push(part);
         }
     }
     parts
+}
+
+/// Whether a point in the bucket frame is inside the bucket (between the side plates, above the
+/// floor, before the back plate), up to `heap` above its rim.
+pub fn inside_bucket(b: &BucketConfig, x: f64, y: f64, z: f64, heap: f64) -> bool {
+    let [_, [a, _], _, _] = bucket_profile(b);
+    y.abs() < 0.5 * b.width - b.thickness
+        && x > -b.tooth_length
+        && x < a - b.thickness
+        && z > x.max(0.0) * b.floor_angle.tan()
+        && z < b.height + heap
 }
 
 #[cfg(test)]
@@ -230,6 +269,11 @@ mod tests {
         for p in &parts {
             lo = lo.min(p.aabb(&Pose::IDENTITY).mins.x);
         }
-        assert!((lo + b.tooth_length as f32).abs() < 1e-6);
+        let reach = b.tooth_length * b.floor_angle.cos();
+        assert!((f64::from(lo) + reach).abs() < 1e-6, "{lo} {reach}");
+        // A point in the middle of the bucket is inside, one below the floor is not.
+        assert!(inside_bucket(&b, 0.04, 0.0, 0.04, 0.0));
+        assert!(!inside_bucket(&b, 0.06, 0.0, 0.01, 0.0));
+        assert!(!inside_bucket(&b, 0.04, 0.05, 0.04, 0.0));
     }
 }

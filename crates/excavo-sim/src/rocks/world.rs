@@ -20,7 +20,7 @@ use super::camera::{Camera, HeightMap, Object, RayScene, RgbImage};
 use super::config::RocksConfig;
 use super::franka::{Arm, PANDA_READY, bucket_isometry};
 use super::primitive::{BucketPose, BucketState, Primitive};
-use super::scene::{Part, bin_parts, bucket_parts, random_rock};
+use super::scene::{Part, bin_parts, bucket_parts, inside_bucket, random_rock};
 use crate::{Error, Result, rng_from_seed};
 
 /// One rock of the pile.
@@ -258,7 +258,7 @@ impl RocksWorld {
             .can_sleep(false)
             .enabled_rotations(false, true, false)
             .additional_mass_properties(MassProperties::new(
-                v3(0.5 * b.length, 0.0, 0.5 * b.height),
+                v3(0.5 * b.length, 0.0, 0.5 * b.height), // about the middle of the profile
                 b.effective_mass as f32,
                 Vector::splat(inertia),
             ));
@@ -436,7 +436,8 @@ impl RocksWorld {
         body.add_force_at_point(force, lip, true);
         body.add_torque(v3(0.0, drive[3], 0.0), true);
         let before = body.linvel();
-        let mass = f(body.mass());
+        // The configured mass, not the body's: rapier folds the additional mass in at the first step.
+        let mass = self.config.bucket.effective_mass;
         self.world.step();
         let after = self.world.bodies[self.bucket].linvel();
         let dt = self.config.dt;
@@ -624,12 +625,7 @@ impl RocksWorld {
         for r in &self.rocks {
             let local = pose.inverse_transform_point(self.world.bodies[r.body].center_of_mass());
             let (x, y, z) = (f(local.x), f(local.y), f(local.z));
-            let inside = x > -b.tooth_length
-                && x < b.length - b.thickness
-                && y.abs() < 0.5 * b.width - b.thickness
-                && z > b.thickness
-                && z < b.height + 0.5 * self.config.rocks.size[1];
-            if inside {
+            if inside_bucket(b, x, y, z, 0.5 * self.config.rocks.size[1]) {
                 count += 1;
                 mass += r.mass;
             }

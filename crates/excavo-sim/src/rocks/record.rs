@@ -1,0 +1,378 @@
+//! Rock-digging trajectories as MCAP: per step the bucket pose (`foxglove.PoseInFrame`), the
+//! overhead image (`foxglove.RawImage`, rgb8), the contact force, and the step record that the
+//! reader rebuilds trajectories from (action, jam flag, pose, force); per trajectory its outcome
+//! (jammed, excavated mass). The config is stored as metadata. Log times run on across
+//! trajectories (each starts one second after the previous one ended), so Foxglove plays a
+//! whole dataset as one timeline and every image is matched to its step by its log time.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as BASE64;
+use serde::{Deserialize, Serialize};
+
+use super::camera::RgbImage;
+use super::config::RocksConfig;
+use super::primitive::{BucketState, Primitive};
+use crate::mcap_log::{self, JsonMcapWriter, TopicId};
+use crate::{Error, Result};
+
+/// Topic of the step records.
+pub const STEP_TOPIC: &str = "/rocks/step";
+/// Topic of the bucket poses (`foxglove.PoseInFrame`).
+pub const POSE_TOPIC: &str = "/rocks/bucket_pose";
+/// Topic of the contact forces.
+pub const FORCE_TOPIC: &str = "/rocks/contact_force";
+/// Topic of the camera images (`foxglove.RawImage`).
+pub const IMAGE_TOPIC: &str = "/rocks/camera";
+/// Topic of the trajectory outcomes.
+pub const OUTCOME_TOPIC: &str = "/rocks/outcome";
+/// Metadata record holding the world config as JSON.
+pub const CONFIG_METADATA: &str = "excavo.rocks.config";
+
+/// One recorded state: the first of a trajectory, or the one a primitive led to.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrajectoryStep {
+    /// World time (s).
+    pub time: f64,
+    /// The action that led here (`None` for the first state).
+    pub action: Option<Primitive>,
+    /// That action ended in a halt.
+    pub jammed: bool,
+    /// Pose and contact force.
+    pub state: BucketState,
+    /// The overhead image, if recorded.
+    pub image: Option<RgbImage>,
+}
+
+/// One trajectory: its states in order and its outcome.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectory {
+    /// Index in the dataset.
+    pub id: u32,
+    /// Seed of the pile.
+    pub seed: u64,
+    /// What chose the actions (e.g. `random`, `follow`).
+    pub policy: String,
+    /// The states.
+    pub steps: Vec<TrajectoryStep>,
+    /// Whether it ended in a jam.
+    pub jammed: bool,
+    /// Excavated mass after the lift (kg; 0 if jammed or not lifted).
+    pub mass: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StepMessage {
+    trajectory: u32,
+    index: u32,
+    time: f64,
+    action: Option<Primitive>,
+    jammed: bool,
+    pose: [f64; 4],
+    force: [f64; 3],
+    has_image: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OutcomeMessage {
+    trajectory: u32,
+    seed: u64,
+    policy: String,
+    steps: u32,
+    jammed: bool,
+    mass_kg: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Timestamp {
+    sec: u64,
+    nsec: u32,
+}
+
+fn timestamp(ns: u64) -> Timestamp {
+    Timestamp { sec: ns / 1_000_000_000, nsec: (ns % 1_000_000_000) as u32 }
+}
+
+#[derive(Serialize, Deserialize)]
+struct Xyz {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+#[derive(Serialize)]
+struct Quaternion {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+#[derive(Serialize)]
+struct FoxglovePose {
+    position: Xyz,
+    orientation: Quaternion,
+}
+
+#[derive(Serialize)]
+struct PoseInFrame {
+    timestamp: Timestamp,
+    frame_id: &'static str,
+    pose: FoxglovePose,
+}
+
+#[derive(Serialize)]
+struct ForceMessage {
+    timestamp: Timestamp,
+    frame_id: &'static str,
+    force: Xyz,
+}
+
+#[derive(Serialize, Deserialize)]
+struct RawImage {
+    timestamp: Timestamp,
+    frame_id: String,
+    width: u32,
+    height: u32,
+    encoding: String,
+    step: u32,
+    data: String,
+}
+
+const TIME_SCHEMA: &str = r#"{"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}}}"#;
+const XYZ_SCHEMA: &str = r#"{"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}}"#;
+
+fn pose_schema() -> String {
+    format!(
+        r#"{{"title": "foxglove.PoseInFrame", "description": "A timestamped pose for an object or reference frame in 3D space", "type": "object", "properties": {{"timestamp": {TIME_SCHEMA}, "frame_id": {{"type": "string"}}, "pose": {{"type": "object", "properties": {{"position": {XYZ_SCHEMA}, "orientation": {{"type": "object", "properties": {{"x": {{"type": "number"}}, "y": {{"type": "number"}}, "z": {{"type": "number"}}, "w": {{"type": "number"}}}}}}}}}}}}}}"#
+    )
+}
+
+fn image_schema() -> String {
+    format!(
+        r#"{{"title": "foxglove.RawImage", "description": "A raw image", "type": "object", "properties": {{"timestamp": {TIME_SCHEMA}, "frame_id": {{"type": "string"}}, "width": {{"type": "integer", "minimum": 0}}, "height": {{"type": "integer", "minimum": 0}}, "encoding": {{"type": "string"}}, "step": {{"type": "integer", "minimum": 0}}, "data": {{"type": "string", "contentEncoding": "base64"}}}}}}"#
+    )
+}
+
+fn force_schema() -> String {
+    format!(
+        r#"{{"title": "excavo.rocks.ContactForce", "description": "Contact force on the bucket, world frame (N)", "type": "object", "properties": {{"timestamp": {TIME_SCHEMA}, "frame_id": {{"type": "string"}}, "force": {XYZ_SCHEMA}}}}}"#
+    )
+}
+
+const STEP_SCHEMA: &str = r#"{"title": "excavo.rocks.Step", "description": "One state of a trajectory: the primitive that led to it (null first), whether it jammed, pose [x, y, z, pitch] and contact force [Fx, Fy, Fz]", "type": "object", "properties": {"trajectory": {"type": "integer"}, "index": {"type": "integer"}, "time": {"type": "number"}, "action": {"type": ["string", "null"]}, "jammed": {"type": "boolean"}, "pose": {"type": "array", "items": {"type": "number"}}, "force": {"type": "array", "items": {"type": "number"}}, "has_image": {"type": "boolean"}}, "required": ["trajectory", "index", "time", "action", "jammed", "pose", "force", "has_image"]}"#;
+
+const OUTCOME_SCHEMA: &str = r#"{"title": "excavo.rocks.Outcome", "description": "How a trajectory ended: jammed, and the excavated mass after the lift (kg)", "type": "object", "properties": {"trajectory": {"type": "integer"}, "seed": {"type": "integer"}, "policy": {"type": "string"}, "steps": {"type": "integer"}, "jammed": {"type": "boolean"}, "mass_kg": {"type": "number"}}, "required": ["trajectory", "seed", "policy", "steps", "jammed", "mass_kg"]}"#;
+
+fn ns(time_s: f64) -> u64 {
+    (time_s * 1e9).round().max(0.0) as u64
+}
+
+/// Writes trajectories into one MCAP file, atomically (see [`JsonMcapWriter`]).
+pub struct RocksLogWriter {
+    writer: JsonMcapWriter,
+    topics: [TopicId; 5],
+    clock: f64,
+}
+
+impl RocksLogWriter {
+    /// Starts a log at `path` for a world built from `config`.
+    pub fn create(path: &Path, config: &RocksConfig) -> Result<Self> {
+        let mut writer = JsonMcapWriter::create(path)?;
+        let topics = [
+            writer.add_topic(STEP_TOPIC, "excavo.rocks.Step", STEP_SCHEMA)?,
+            writer.add_topic(POSE_TOPIC, "foxglove.PoseInFrame", &pose_schema())?,
+            writer.add_topic(FORCE_TOPIC, "excavo.rocks.ContactForce", &force_schema())?,
+            writer.add_topic(IMAGE_TOPIC, "foxglove.RawImage", &image_schema())?,
+            writer.add_topic(OUTCOME_TOPIC, "excavo.rocks.Outcome", OUTCOME_SCHEMA)?,
+        ];
+        let json = serde_json::to_string(config).map_err(|source| Error::BadMessage {
+            topic: CONFIG_METADATA.into(),
+            index: 0,
+            source,
+        })?;
+        writer.write_metadata(CONFIG_METADATA, BTreeMap::from([("json".to_string(), json)]))?;
+        Ok(Self { writer, topics, clock: 0.0 })
+    }
+
+    /// Appends one whole trajectory.
+    pub fn write_trajectory(&mut self, t: &Trajectory) -> Result<()> {
+        let [step_topic, pose_topic, force_topic, image_topic, outcome_topic] = self.topics;
+        let start = t.steps.first().map_or(0.0, |s| s.time);
+        let offset = self.clock - start;
+        let mut last = self.clock;
+        for (index, s) in t.steps.iter().enumerate() {
+            let time = ns(s.time + offset);
+            last = s.time + offset;
+            let p = s.state.pose;
+            let message = StepMessage {
+                trajectory: t.id,
+                index: index as u32,
+                time: s.time,
+                action: s.action,
+                jammed: s.jammed,
+                pose: p.to_array(),
+                force: s.state.force,
+                has_image: s.image.is_some(),
+            };
+            self.writer.write(step_topic, time, &message)?;
+            let half = 0.5 * p.pitch;
+            let pose = PoseInFrame {
+                timestamp: timestamp(time),
+                frame_id: "world",
+                pose: FoxglovePose {
+                    position: Xyz { x: p.x, y: p.y, z: p.z },
+                    orientation: Quaternion { x: 0.0, y: half.sin(), z: 0.0, w: half.cos() },
+                },
+            };
+            self.writer.write(pose_topic, time, &pose)?;
+            let [fx, fy, fz] = s.state.force;
+            let force = ForceMessage {
+                timestamp: timestamp(time),
+                frame_id: "world",
+                force: Xyz { x: fx, y: fy, z: fz },
+            };
+            self.writer.write(force_topic, time, &force)?;
+            if let Some(image) = &s.image {
+                let raw = RawImage {
+                    timestamp: timestamp(time),
+                    frame_id: "camera".into(),
+                    width: image.width as u32,
+                    height: image.height as u32,
+                    encoding: "rgb8".into(),
+                    step: 3 * image.width as u32,
+                    data: BASE64.encode(&image.data),
+                };
+                self.writer.write(image_topic, time, &raw)?;
+            }
+        }
+        let outcome = OutcomeMessage {
+            trajectory: t.id,
+            seed: t.seed,
+            policy: t.policy.clone(),
+            steps: t.steps.len() as u32,
+            jammed: t.jammed,
+            mass_kg: t.mass,
+        };
+        self.writer.write(outcome_topic, ns(last), &outcome)?;
+        self.clock = last + 1.0;
+        Ok(())
+    }
+
+    /// Finishes the file and moves it into place.
+    pub fn finish(self) -> Result<()> {
+        self.writer.finish()
+    }
+}
+
+/// The trajectories read back from a log.
+#[derive(Debug)]
+pub struct RocksLog {
+    /// The world config stored with the log (`None` if the summary is lost to damage).
+    pub config: Option<RocksConfig>,
+    /// Every complete trajectory (its outcome was written) before any damage, in order.
+    pub trajectories: Vec<Trajectory>,
+    /// The damage that stopped reading ([`Error::DamagedLog`]), if any.
+    pub damage: Option<Error>,
+}
+
+/// Reads a log back into trajectories, keeping every complete one before any damage.
+pub fn read_log(bytes: &[u8]) -> Result<RocksLog> {
+    let steps = mcap_log::read_topic::<StepMessage>(bytes, STEP_TOPIC)?;
+    if steps.messages.is_empty()
+        && let Some(damage) = steps.damage
+    {
+        // Nothing readable at all (not an MCAP file, or damaged from the start).
+        return Err(damage);
+    }
+    let outcomes = match mcap_log::read_topic::<OutcomeMessage>(bytes, OUTCOME_TOPIC) {
+        Ok(o) => o.messages,
+        // Damage before the first outcome: nothing is complete.
+        Err(Error::MissingTopic { .. }) if steps.damage.is_some() => Vec::new(),
+        Err(e) => return Err(e),
+    };
+    let images = match mcap_log::read_topic::<RawImage>(bytes, IMAGE_TOPIC) {
+        Ok(i) => i.messages,
+        Err(Error::MissingTopic { .. }) => Vec::new(),
+        Err(e) => return Err(e),
+    };
+    let mut by_time: HashMap<u64, RgbImage> = HashMap::with_capacity(images.len());
+    for (index, (time, raw)) in images.into_iter().enumerate() {
+        let data = BASE64.decode(raw.data.as_bytes()).map_err(|e| Error::BadMessage {
+            topic: IMAGE_TOPIC.into(),
+            index,
+            source: serde::de::Error::custom(format!("image data is not base64: {e}")),
+        })?;
+        let (w, h) = (raw.width as usize, raw.height as usize);
+        if raw.encoding != "rgb8" || data.len() != 3 * w * h {
+            return Err(Error::BadMessage {
+                topic: IMAGE_TOPIC.into(),
+                index,
+                source: serde::de::Error::custom(format!(
+                    "expected rgb8 with {} bytes, got {} with {}",
+                    3 * w * h,
+                    raw.encoding,
+                    data.len()
+                )),
+            });
+        }
+        by_time.insert(time, RgbImage { width: w, height: h, data });
+    }
+    // Per trajectory: its steps, and whether an image it announced is missing (lost to damage).
+    let mut pending: BTreeMap<u32, (Vec<TrajectoryStep>, bool)> = BTreeMap::new();
+    for (time, m) in steps.messages {
+        let image = if m.has_image { by_time.remove(&time) } else { None };
+        let missing = m.has_image && image.is_none();
+        let step = TrajectoryStep {
+            time: m.time,
+            action: m.action,
+            jammed: m.jammed,
+            state: BucketState {
+                pose: super::primitive::BucketPose::from_array(m.pose),
+                force: m.force,
+            },
+            image,
+        };
+        let entry = pending.entry(m.trajectory).or_default();
+        entry.0.push(step);
+        entry.1 |= missing;
+    }
+    let mut trajectories = Vec::new();
+    for (_, o) in outcomes {
+        let Some((steps, missing)) = pending.remove(&o.trajectory) else { continue };
+        if missing || steps.len() != o.steps as usize {
+            continue;
+        }
+        trajectories.push(Trajectory {
+            id: o.trajectory,
+            seed: o.seed,
+            policy: o.policy,
+            steps,
+            jammed: o.jammed,
+            mass: o.mass_kg,
+        });
+    }
+    let config = match steps.damage {
+        Some(_) => None,
+        None => mcap_log::read_metadata(bytes, CONFIG_METADATA)?
+            .and_then(|m| m.get("json").cloned())
+            .map(|json| {
+                serde_json::from_str::<RocksConfig>(&json).map_err(|source| Error::BadMessage {
+                    topic: CONFIG_METADATA.into(),
+                    index: 0,
+                    source,
+                })
+            })
+            .transpose()?,
+    };
+    Ok(RocksLog { config, trajectories, damage: steps.damage })
+}
+
+/// Reads a log file; see [`read_log`].
+pub fn read_log_file(path: &Path) -> Result<RocksLog> {
+    read_log(&mcap_log::read_file(path)?)
+}

@@ -1,0 +1,308 @@
+//! The rock world's physics, primitives, determinism and recording, on small seeded piles.
+
+use excavo_sim::Error;
+use excavo_sim::rocks::{
+    BucketPose, Primitive, PrimitiveParams, RocksConfig, RocksLogWriter, RocksWorld, Trajectory,
+    TrajectoryStep, read_log,
+};
+
+fn world(seed: u64) -> RocksWorld {
+    RocksWorld::new(RocksConfig::default(), seed).unwrap()
+}
+
+/// The pile surface under the bucket's path (mean over the bucket's width, smoothed 4 cm).
+fn surface(w: &RocksWorld, x: f64) -> f64 {
+    let map = w.height_map(0.01);
+    let half = 0.5 * w.config().bucket.width;
+    map.band_profile(0.0, half, 0.04)(x)
+}
+
+/// Lowers the bucket onto the pile at x = 0.6 and pushes it down with -z primitives until its
+/// command is `depth` below the surface; returns the executions' jam flag.
+fn push_down(w: &mut RocksWorld, depth: f64) -> bool {
+    let top = surface(w, 0.6);
+    let approach = w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, false);
+    assert!(!approach.unwrap().jammed);
+    while w.command().z > top - depth + 1e-9 {
+        if w.execute(Primitive::ZMinus, false).unwrap().jammed {
+            return true;
+        }
+    }
+    false
+}
+
+/// A scripted dig like the paper's Follow baseline on a path `depth` below the surface: down to
+/// depth at x = 0.6, drag to x = 0.45 keeping the depth, curl. Returns (jammed, peak force).
+fn scripted_dig(w: &mut RocksWorld, depth: f64) -> (bool, f64) {
+    let map = w.height_map(0.01);
+    let profile = map.band_profile(0.0, 0.5 * w.config().bucket.width, 0.04);
+    let top = profile(0.6);
+    w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, false).unwrap();
+    let mut peak: f64 = 0.0;
+    for _ in 0..40 {
+        let c = w.command();
+        let p = if c.x > 0.45 {
+            if c.z > profile(c.x) - depth + 0.0075 { Primitive::ZMinus } else { Primitive::XMinus }
+        } else if c.pitch < 0.55 {
+            Primitive::PitchPlus
+        } else {
+            break;
+        };
+        let e = w.execute(p, false).unwrap();
+        peak = peak.max(e.peak_force);
+        if e.jammed {
+            return (true, peak);
+        }
+    }
+    (false, peak)
+}
+
+#[test]
+fn a_settled_pile_stays_at_rest() {
+    // Every rock simulated (none held fixed), the bucket far above: nothing moves.
+    let mut config = RocksConfig::default();
+    config.rocks.active_margin = 10.0;
+    let mut w = RocksWorld::new(config, 4).unwrap();
+    assert!(w.rocks().len() >= config.rocks.count * 9 / 10, "{} rocks stayed in the bin", w.rocks().len());
+    let before = w.height_map(0.01);
+    w.hold(2.0, false).unwrap();
+    let after = w.height_map(0.01);
+    let moved = before
+        .heights
+        .iter()
+        .zip(&after.heights)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(moved < 2e-3, "the surface moved by {moved} m");
+    assert!(w.state().force_norm() < 1e-6);
+    // The pile is as deep as the deep path needs.
+    let mean = after.heights.iter().sum::<f64>() / after.heights.len() as f64;
+    assert!(mean > 0.06 && mean < 0.11, "mean pile height {mean}");
+}
+
+#[test]
+fn every_primitive_moves_by_its_nominal_displacement_in_free_space() {
+    let mut w = world(1);
+    let params = PrimitiveParams::default();
+    for p in Primitive::ALL {
+        let start = w.pose();
+        let commanded = w.command();
+        let e = w.execute(p, false).unwrap();
+        assert!(!e.jammed);
+        assert!((e.duration - params.duration(p)).abs() < 1e-9);
+        // Let the spring-damper come to rest, then compare with the nominal displacement.
+        w.hold(0.5, false).unwrap();
+        let end = w.pose();
+        let expect = params.displacement(p);
+        let moved = [end.x - start.x, end.y - start.y, end.z - start.z, end.pitch - start.pitch];
+        let drift = [
+            start.x - commanded.x,
+            start.y - commanded.y,
+            start.z - commanded.z,
+            start.pitch - commanded.pitch,
+        ];
+        for k in 0..3 {
+            assert!((moved[k] - expect[k] + drift[k]).abs() < 5e-4, "{p:?} axis {k}: {moved:?} vs {expect:?}");
+        }
+        assert!((moved[3] - expect[3] + drift[3]).abs() < 5e-3, "{p:?} pitch: {moved:?}");
+        // Nothing touches the bucket up here.
+        assert!(e.peak_force < 0.05, "{p:?} felt {} N in free space", e.peak_force);
+    }
+}
+
+#[test]
+fn pushing_into_the_pile_meets_a_force_that_opposes_the_motion() {
+    let mut w = world(2);
+    assert!(!push_down(&mut w, 0.03));
+    let down = w.state();
+    assert!(down.force[2] > 3.0, "pushing down: {:?}", down.force);
+    let e = w.execute(Primitive::XMinus, false).unwrap();
+    assert!(!e.jammed);
+    assert!(e.after.force[0] > 0.5, "dragging in -x: {:?}", e.after.force);
+}
+
+#[test]
+fn a_deep_dig_jams_and_a_shallow_one_does_not() {
+    let mut deep_jams = 0;
+    for seed in 0..3 {
+        let (jammed, peak) = scripted_dig(&mut world(seed), 0.03);
+        assert!(!jammed, "seed {seed}: the shallow dig jammed (peak {peak} N)");
+        assert!(peak > 3.0, "seed {seed}: the shallow dig felt only {peak} N");
+        let (jammed, _) = scripted_dig(&mut world(seed), 0.09);
+        deep_jams += usize::from(jammed);
+    }
+    assert!(deep_jams >= 2, "only {deep_jams} of 3 deep digs jammed");
+}
+
+#[test]
+fn a_wiggle_lowers_the_force_of_the_following_drag() {
+    // The paper's premise: wiggling loosens the rocks around a loaded bucket. Same pile, same
+    // depth: drag -x twice, with or without a wiggle first. A wiggle that itself jams counts
+    // against the premise.
+    let (mut straight, mut wiggled, mut wiggle_jams) = (0.0, 0.0, 0);
+    let seeds = 0..6u64;
+    let n = seeds.clone().count();
+    for seed in seeds {
+        let drag = |w: &mut RocksWorld| {
+            let mut peak: f64 = 0.0;
+            for _ in 0..2 {
+                let e = w.execute(Primitive::XMinus, false).unwrap();
+                peak = peak.max(e.peak_force);
+            }
+            peak
+        };
+        let mut a = world(seed);
+        assert!(!push_down(&mut a, 0.04));
+        let plain = drag(&mut a);
+        let mut b = world(seed);
+        assert!(!push_down(&mut b, 0.04));
+        if b.execute(Primitive::Wiggle, false).unwrap().jammed {
+            wiggle_jams += 1;
+            continue;
+        }
+        straight += plain;
+        wiggled += drag(&mut b);
+    }
+    assert!(wiggle_jams <= n / 3, "{wiggle_jams} of {n} wiggles jammed");
+    let kept = (n - wiggle_jams) as f64;
+    let (straight, wiggled) = (straight / kept, wiggled / kept);
+    assert!(wiggled < 0.9 * straight, "mean drag peak {wiggled:.1} N after a wiggle vs {straight:.1} N without");
+}
+
+#[test]
+fn same_seed_and_actions_give_a_bitwise_identical_world() {
+    let run = |seed: u64| {
+        let mut w = world(seed);
+        let mut digests = vec![w.digest()];
+        push_down(&mut w, 0.02);
+        for p in [Primitive::XMinus, Primitive::Wiggle, Primitive::PitchPlus] {
+            let e = w.execute(p, true).unwrap();
+            digests.push(w.digest());
+            digests.push(e.stream.iter().map(|s| s.state.force[2].to_bits()).fold(0, |a, b| a ^ b));
+        }
+        (digests, w.image())
+    };
+    let (a, image_a) = run(7);
+    let (b, image_b) = run(7);
+    assert_eq!(a, b);
+    assert_eq!(image_a, image_b);
+    let (c, _) = run(8);
+    assert_ne!(a[0], c[0]);
+}
+
+#[test]
+fn unreachable_poses_are_errors_and_nothing_moves() {
+    let mut w = world(3);
+    let digest = w.digest();
+    let err = w.move_to(BucketPose { x: 1.4, y: 0.0, z: 0.1, pitch: 0.0 }, 0.05, false).unwrap_err();
+    assert!(matches!(err, Error::Unreachable { .. }), "{err}");
+    assert_eq!(w.digest(), digest);
+    let err = w.move_to(BucketPose { x: f64::NAN, ..w.command() }, 0.05, false).unwrap_err();
+    assert!(matches!(err, Error::InvalidConfig { .. }), "{err}");
+}
+
+#[test]
+fn a_jam_halts_the_arm_until_reset() {
+    let mut w = world(1);
+    // Straight down through the pile into the floor.
+    let floor = BucketPose { x: 0.5, y: 0.0, z: -0.25, pitch: 0.0 };
+    let e = w.move_to(floor, 0.05, false).unwrap();
+    assert!(e.jammed);
+    assert!(e.after.force_norm() > w.config().bucket.jam_force);
+    assert!(e.after.force[2] > 0.0, "the floor pushes up: {:?}", e.after.force);
+    assert!(w.halted());
+    assert!(matches!(w.execute(Primitive::ZPlus, false), Err(Error::Halted)));
+    assert_eq!(w.lift_and_weigh().unwrap().mass, 0.0);
+    w.reset(1).unwrap();
+    assert!(!w.halted());
+    assert!(!w.execute(Primitive::ZPlus, false).unwrap().jammed);
+}
+
+#[test]
+fn the_camera_sees_the_rocks_and_the_bucket() {
+    let w = world(5);
+    let image = w.image();
+    let [width, height] = w.config().camera.resolution;
+    assert_eq!((image.width, image.height, image.data.len()), (width, height, width * height * 3));
+    // The middle of the image is the pile: coloured, lit pixels.
+    let centre = image.pixel(width / 2, height / 2);
+    assert!(centre.iter().any(|c| *c > 40), "{centre:?}");
+    let distinct: std::collections::BTreeSet<[u8; 3]> =
+        (0..width).map(|u| image.pixel(u, height / 2)).collect();
+    assert!(distinct.len() > 10, "only {} colours across the middle row", distinct.len());
+    let chw = image.to_chw();
+    assert_eq!(chw.len(), 3 * width * height);
+    assert!(chw.iter().all(|v| (0.0..=1.0).contains(v)));
+}
+
+#[test]
+fn trajectories_round_trip_through_mcap_and_damage_keeps_complete_ones() {
+    let dir = std::env::temp_dir().join(format!("excavo-rocks-log-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("rocks.mcap");
+    let config = RocksConfig::default();
+    let mut trajectories = Vec::new();
+    for id in 0..3u32 {
+        let mut w = RocksWorld::new(config, u64::from(id)).unwrap();
+        let mut steps = vec![TrajectoryStep {
+            time: w.time(),
+            action: None,
+            jammed: false,
+            state: w.state(),
+            image: Some(w.image()),
+        }];
+        for p in [Primitive::ZMinus, Primitive::XMinus, Primitive::Wiggle] {
+            let e = w.execute(p, false).unwrap();
+            steps.push(TrajectoryStep {
+                time: w.time(),
+                action: Some(p),
+                jammed: e.jammed,
+                state: e.after,
+                image: Some(w.image()),
+            });
+        }
+        let lift = w.lift_and_weigh().unwrap();
+        trajectories.push(Trajectory {
+            id,
+            seed: u64::from(id),
+            policy: "scripted".into(),
+            steps,
+            jammed: lift.jammed,
+            mass: lift.mass,
+        });
+    }
+    let mut writer = RocksLogWriter::create(&path, &config).unwrap();
+    for t in &trajectories {
+        writer.write_trajectory(t).unwrap();
+    }
+    writer.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let log = read_log(&bytes).unwrap();
+    assert!(log.damage.is_none());
+    assert_eq!(log.config, Some(config));
+    assert_eq!(log.trajectories, trajectories);
+
+    // Cut at every tenth of the file: never a panic; whatever is returned is whole and in order.
+    let mut salvaged = 0;
+    for cut in 1..10 {
+        let part = &bytes[..bytes.len() * cut / 10];
+        match read_log(part) {
+            Ok(log) => {
+                assert!(log.damage.is_some());
+                for (got, want) in log.trajectories.iter().zip(&trajectories) {
+                    assert_eq!(got, want);
+                }
+                salvaged = salvaged.max(log.trajectories.len());
+            }
+            Err(e) => assert!(matches!(e, Error::DamagedLog { .. }), "{e}"),
+        }
+    }
+    assert!(salvaged >= 1, "a file cut at 90 % kept no trajectory");
+    // Garbage is an error, not a panic.
+    assert!(read_log(b"not an mcap file at all").is_err());
+    let mut flipped = bytes.clone();
+    let mid = flipped.len() / 2;
+    flipped[mid] ^= 0xff;
+    let _ = read_log(&flipped);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
