@@ -59,7 +59,7 @@ pub struct RockConfig {
     pub settle_time: f64,
     /// Rocks farther than this from the bucket's bounding box (m) that are at rest are held
     /// fixed until the bucket comes near, so that the solver only works on the pile around the
-    /// bucket: 0.08 (about 1.5 rock sizes). A value above the bin's size disables it.
+    /// bucket: 0.08 (about 1.5 rock sizes; at 0.05 the held rocks stiffen the pile measurably). A value above the bin's size disables it.
     pub active_margin: f64,
 }
 
