@@ -93,3 +93,50 @@ fn rassor2d_log_is_readable_by_the_official_mcap_package() {
     assert_eq!(first["action"], "LowerFront");
     assert_eq!(first["readings"]["power"].as_f64().unwrap(), first_power);
 }
+
+#[test]
+fn rocks_log_is_readable_by_the_official_mcap_package() {
+    use excavo_sim::rocks::{self, Primitive, RocksConfig, RocksLogWriter, RocksWorld};
+    let Some(python) = python_with_mcap() else {
+        eprintln!("skipped: no Python with the `mcap` package (set EXCAVO_PYTHON)");
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("excavo-mcap-rocks-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("rocks.mcap");
+    let config = RocksConfig::default();
+    let mut world = RocksWorld::new(config, 1).unwrap();
+    let snapshot = |w: &RocksWorld, action, jammed| rocks::TrajectoryStep {
+        time: w.time(),
+        action,
+        jammed,
+        state: w.state(),
+        image: Some(w.image()),
+    };
+    let mut steps = vec![snapshot(&world, None, false)];
+    let e = world.execute(Primitive::XMinus, false).unwrap();
+    steps.push(snapshot(&world, Some(Primitive::XMinus), e.jammed));
+    let first_x = steps[0].state.pose.x;
+    let image = steps[0].image.clone().unwrap();
+    let trajectory =
+        rocks::Trajectory { id: 0, seed: 1, policy: "test".into(), steps, jammed: false, mass: 0.0 };
+    let mut log = RocksLogWriter::create(&path, &config).unwrap();
+    log.write_trajectory(&trajectory).unwrap();
+    log.finish().unwrap();
+    let report = mcap_report(&python, &path);
+    std::fs::remove_dir_all(&dir).unwrap();
+    for topic in [rocks::STEP_TOPIC, rocks::POSE_TOPIC, rocks::FORCE_TOPIC, rocks::IMAGE_TOPIC] {
+        assert_eq!(report["topics"][topic], 2, "{topic}");
+    }
+    assert_eq!(report["topics"][rocks::OUTCOME_TOPIC], 1);
+    assert_eq!(report["metadata"][0], rocks::CONFIG_METADATA);
+    let schemas: Vec<&str> =
+        report["schemas"].as_array().unwrap().iter().map(|s| s[0].as_str().unwrap()).collect();
+    assert!(schemas.contains(&"foxglove.PoseInFrame") && schemas.contains(&"foxglove.RawImage"));
+    let pose = &report["first"][rocks::POSE_TOPIC];
+    assert_eq!(pose["pose"]["position"]["x"].as_f64().unwrap(), first_x);
+    let raw = &report["first"][rocks::IMAGE_TOPIC];
+    assert_eq!(raw["encoding"], "rgb8");
+    assert_eq!(raw["width"].as_u64().unwrap() as usize, image.width);
+    assert_eq!(raw["step"].as_u64().unwrap() as usize, 3 * image.width);
+}

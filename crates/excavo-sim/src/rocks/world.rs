@@ -372,7 +372,15 @@ impl RocksWorld {
     }
 
     fn objects(&self, with_bucket: bool) -> Vec<Object<'_>> {
-        let mut objects = vec![Object { pose: Pose::IDENTITY, parts: &self.bin }];
+        self.objects_beyond(with_bucket, f64::NEG_INFINITY)
+    }
+
+    /// The scene's objects, leaving out the rocks whose centres lie at `y < cut` (and the bin's
+    /// -y wall when the cut is finite).
+    fn objects_beyond(&self, with_bucket: bool, cut: f64) -> Vec<Object<'_>> {
+        // bin_parts: table, +x wall, -x wall, +y wall, -y wall.
+        let bin = if cut.is_finite() { &self.bin[..4] } else { &self.bin[..] };
+        let mut objects = vec![Object { pose: Pose::IDENTITY, parts: bin }];
         if with_bucket {
             objects.push(Object {
                 pose: *self.world.bodies[self.bucket].position(),
@@ -380,6 +388,9 @@ impl RocksWorld {
             });
         }
         for r in &self.rocks {
+            if f(self.world.bodies[r.body].translation().y) < cut {
+                continue;
+            }
             objects.push(Object {
                 pose: *self.world.bodies[r.body].position(),
                 parts: std::slice::from_ref(&r.part),
@@ -396,6 +407,13 @@ impl RocksWorld {
     /// The scene, bucket included, through any camera (e.g. a side view for figures).
     pub fn render(&self, camera: &Camera) -> RgbImage {
         camera.render(&RayScene::new(&self.objects(true)))
+    }
+
+    /// A cross-section for figures: the scene with the rocks in front of the plane `y = cut`
+    /// (and the bin's -y wall) removed, so that a camera on the -y side sees the bucket in the
+    /// pile.
+    pub fn render_section(&self, camera: &Camera, cut: f64) -> RgbImage {
+        camera.render(&RayScene::new(&self.objects_beyond(true, cut)))
     }
 
     /// The pile's surface (rocks and floor, not the bucket) over the bin, every `spacing` metres.
