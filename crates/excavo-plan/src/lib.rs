@@ -29,6 +29,7 @@ pub mod mpc;
 pub mod path;
 mod planner;
 mod random_shooting;
+pub mod rocks_plant;
 
 pub use brute_force::BruteForce;
 pub use error::{Error, Result};

@@ -15,7 +15,9 @@ pub mod scene;
 mod world;
 
 pub use camera::{Camera, HeightMap, RgbImage};
-pub use config::{BinConfig, BucketConfig, CameraConfig, LiftConfig, RockConfig, RocksConfig};
+pub use config::{
+    BinConfig, BucketConfig, CameraConfig, CommandAnchor, LiftConfig, RockConfig, RocksConfig,
+};
 pub use record::{
     CONFIG_METADATA, FORCE_TOPIC, IMAGE_TOPIC, OUTCOME_TOPIC, POSE_TOPIC, RocksLog, RocksLogWriter, STEP_TOPIC,
     Trajectory, TrajectoryStep, read_log, read_log_file,

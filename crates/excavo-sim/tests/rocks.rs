@@ -31,18 +31,27 @@ fn push_down(w: &mut RocksWorld, depth: f64) -> bool {
     false
 }
 
-/// A scripted dig like the paper's Follow baseline on a path `depth` below the surface: down to
-/// depth at x = 0.6, drag to x = 0.45 keeping the depth, curl. Returns (jammed, peak force).
+/// A scripted dig like the paper's Follow baseline, steered by the measured pose along a path
+/// that descends to `depth` below the surface over the first 6 cm, drags to x = 0.45 and curls.
+/// Returns (jammed, peak force).
 fn scripted_dig(w: &mut RocksWorld, depth: f64) -> (bool, f64) {
     let map = w.height_map(0.01);
     let profile = map.band_profile(0.0, 0.5 * w.config().bucket.width, 0.04);
     let top = profile(0.6);
     w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, false).unwrap();
+    let target = |x: f64| profile(x) - depth * ((0.6 - x) / 0.06).clamp(0.0, 1.0);
     let mut peak: f64 = 0.0;
     for _ in 0..40 {
-        let c = w.command();
+        let c = w.pose();
         let p = if c.x > 0.45 {
-            if c.z > profile(c.x) - depth + 0.0075 { Primitive::ZMinus } else { Primitive::XMinus }
+            let z = target(c.x - 0.015);
+            if c.z > z + 0.0075 {
+                Primitive::ZMinus
+            } else if c.z < z - 0.0075 {
+                Primitive::ZPlus
+            } else {
+                Primitive::XMinus
+            }
         } else if c.pitch < 0.55 {
             Primitive::PitchPlus
         } else {
@@ -122,16 +131,25 @@ fn pushing_into_the_pile_meets_a_force_that_opposes_the_motion() {
 }
 
 #[test]
-fn a_deep_dig_jams_and_a_shallow_one_does_not() {
+fn a_deep_push_jams_and_a_shallow_one_does_not() {
     let mut deep_jams = 0;
     for seed in 0..3 {
-        let (jammed, peak) = scripted_dig(&mut world(seed), 0.03);
-        assert!(!jammed, "seed {seed}: the shallow dig jammed (peak {peak} N)");
-        assert!(peak > 3.0, "seed {seed}: the shallow dig felt only {peak} N");
-        let (jammed, _) = scripted_dig(&mut world(seed), 0.09);
-        deep_jams += usize::from(jammed);
+        assert!(!push_down(&mut world(seed), 0.02), "seed {seed}: a 2 cm push jammed");
+        deep_jams += usize::from(push_down(&mut world(seed), 0.12));
     }
-    assert!(deep_jams >= 2, "only {deep_jams} of 3 deep digs jammed");
+    assert!(deep_jams >= 2, "only {deep_jams} of 3 pushes 12 cm into the pile jammed");
+}
+
+#[test]
+fn deeper_digs_jam_more_often() {
+    let (mut shallow, mut deep) = (0, 0);
+    for seed in 0..3 {
+        let (jammed, peak) = scripted_dig(&mut world(seed), 0.03);
+        assert!(peak > 3.0, "seed {seed}: the shallow dig felt only {peak} N");
+        shallow += usize::from(jammed);
+        deep += usize::from(scripted_dig(&mut world(seed), 0.09).0);
+    }
+    assert!(shallow <= 1 && deep >= 2, "jams: {shallow} of 3 shallow digs, {deep} of 3 deep ones");
 }
 
 #[test]

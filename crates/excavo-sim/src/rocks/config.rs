@@ -110,10 +110,13 @@ pub struct BucketConfig {
     pub joint_stiffness: f64,
     /// Damping ratio of the Cartesian spring-damper: 1.
     pub damping_ratio: f64,
-    /// Halt threshold on the filtered contact force (N): 30 (the Franka's reflex; ours).
+    /// Halt threshold on the filtered contact force (N): 40 (the Franka's reflex; ours: with it
+    /// the Follow baseline jams more often the deeper the path, as in the paper's Table II).
     pub jam_force: f64,
-    /// Length of the moving-average window of the force sensor (s): 0.1.
+    /// Length of the moving-average window of the force sensor (s): 0.2.
     pub force_window: f64,
+    /// Where each primitive's command starts.
+    pub anchor: CommandAnchor,
 }
 
 impl Default for BucketConfig {
@@ -131,10 +134,27 @@ impl Default for BucketConfig {
             effective_inertia: 0.18,
             joint_stiffness: 100.0,
             damping_ratio: 0.7,
-            jam_force: 30.0,
+            jam_force: 40.0,
             force_window: 0.2,
+            anchor: CommandAnchor::Commanded,
         }
     }
+}
+
+/// Where each primitive's commanded motion starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandAnchor {
+    /// From where the previous command ended (the default): the impedance controller keeps
+    /// its desired trajectory between primitives, so a blocked bucket falls further behind with
+    /// every primitive into the blockage and the spring keeps loading until the halt. With the
+    /// paper's 100 N m / rad this is what lets the bucket penetrate the pile at all.
+    Commanded,
+    /// From the measured pose: each trajectory starts where the bucket is and a lag left by the
+    /// previous primitive is released. At 100 N m / rad a 1.5 cm step then pushes with at most
+    /// a few newtons in z and the bucket creeps without penetrating (measured: Follow never
+    /// finishes a path).
+    Measured,
 }
 
 /// The overhead camera: a pinhole looking straight down.

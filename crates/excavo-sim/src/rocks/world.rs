@@ -7,9 +7,10 @@
 //! paper's 100 N m / rad on every joint) and `D` critically damps each axis. Gravity on the bucket
 //! is compensated, as the Franka's controller does. The contact force is what the rocks, floor and
 //! walls did to the bucket over the step, from its momentum change less the drive's force, and
-//! the sensor reports its moving average. A primitive moves the command from where the previous
-//! one left it (not from the measured pose), so a blocked bucket falls behind, the spring loads
-//! and the force grows, until the halt threshold stops the arm: the jam.
+//! the sensor reports its moving average. By default a primitive moves the command from where the
+//! previous one left it (not from the measured pose; see [`CommandAnchor`]), so a blocked bucket
+//! falls behind, the spring loads and the force grows, until the halt threshold stops the arm:
+//! the jam.
 
 use nalgebra::Matrix4;
 use rand::RngExt;
@@ -17,7 +18,7 @@ use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::camera::{Camera, HeightMap, Object, RayScene, RgbImage};
-use super::config::RocksConfig;
+use super::config::{CommandAnchor, RocksConfig};
 use super::franka::{Arm, PANDA_READY, bucket_isometry};
 use super::primitive::{BucketPose, BucketState, Primitive};
 use super::scene::{Part, bin_parts, bucket_parts, inside_bucket, random_rock};
@@ -564,7 +565,10 @@ impl RocksWorld {
             return Err(Error::Halted);
         }
         let params = self.config.primitives;
-        let start = self.command;
+        let start = match self.config.bucket.anchor {
+            CommandAnchor::Measured => self.pose(),
+            CommandAnchor::Commanded => self.command,
+        };
         let end = start.offset(params.displacement(p));
         if p == Primitive::Wiggle {
             let a = params.wiggle_amplitude;
