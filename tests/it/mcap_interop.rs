@@ -118,8 +118,14 @@ fn rocks_log_is_readable_by_the_official_mcap_package() {
     steps.push(snapshot(&world, Some(Primitive::XMinus), e.jammed));
     let first_x = steps[0].state.pose.x;
     let image = steps[0].image.clone().unwrap();
-    let trajectory =
-        rocks::Trajectory { id: 0, seed: 1, policy: "test".into(), steps, jammed: false, mass: 0.0 };
+    let trajectory = rocks::Trajectory {
+        id: 0,
+        seed: 1,
+        policy: "test".into(),
+        steps,
+        jammed: false,
+        mass: 0.0,
+    };
     let mut log = RocksLogWriter::create(&path, &config).unwrap();
     log.write_trajectory(&trajectory).unwrap();
     log.finish().unwrap();

@@ -37,7 +37,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ambient: 0.35,
     };
     let camera = Camera::look_at(side, [pose.x + 0.03, pose.y, pose.z + 0.01], [0.0, 0.0, 1.0]);
-    world.render_section(&camera, pose.y - 0.5 * config.bucket.width).write_png(&out.join("rocks_jam_side.png"))?;
+    world
+        .render_section(&camera, pose.y - 0.5 * config.bucket.width)
+        .write_png(&out.join("rocks_jam_side.png"))?;
     tracing_free_report(&out, &after);
     Ok(())
 }

@@ -15,8 +15,10 @@
 //! - [`regolith`]: cloud-rassor's RASSOR — its power model and battery, the fast 2D
 //!   line-terrain simulator ([`regolith::Rassor2d`]) and the 3D deformable-heightfield simulator
 //!   on rapier ([`regolith::Rassor3d`]), both recorded to MCAP.
-//! - [`rocks`]: zhu-rocks' vocabulary — the bucket pose and state, the nine motion primitives
-//!   and their parameters.
+//! - [`rocks`]: zhu-rocks' world — a Franka Panda ([`rocks::franka::Arm`], URDF + IK) digging a
+//!   settled pile of rock hulls through its joint impedance ([`rocks::RocksWorld`]), with the
+//!   bucket pose and contact force, the nine primitives, jam halts, the lift and weighing, an
+//!   overhead camera and MCAP trajectories.
 //! - [`mcap_log`]: JSON-over-MCAP logs (Foxglove opens them) written atomically, and a reader that
 //!   keeps what came before any damage.
 //! - [`ChaCha8Rng`] and [`rng_from_seed`]: the one seeded generator every simulator draws from.

@@ -72,16 +72,16 @@ fn a_settled_pile_stays_at_rest() {
     let mut config = RocksConfig::default();
     config.rocks.active_margin = 10.0;
     let mut w = RocksWorld::new(config, 4).unwrap();
-    assert!(w.rocks().len() >= config.rocks.count * 9 / 10, "{} rocks stayed in the bin", w.rocks().len());
+    assert!(
+        w.rocks().len() >= config.rocks.count * 9 / 10,
+        "{} rocks stayed in the bin",
+        w.rocks().len()
+    );
     let before = w.height_map(0.01);
     w.hold(2.0, false).unwrap();
     let after = w.height_map(0.01);
-    let moved = before
-        .heights
-        .iter()
-        .zip(&after.heights)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
+    let moved =
+        before.heights.iter().zip(&after.heights).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     assert!(moved < 2e-3, "the surface moved by {moved} m");
     assert!(w.state().force_norm() < 1e-6);
     // The pile is as deep as the deep path needs.
@@ -111,7 +111,10 @@ fn every_primitive_moves_by_its_nominal_displacement_in_free_space() {
             start.pitch - commanded.pitch,
         ];
         for k in 0..3 {
-            assert!((moved[k] - expect[k] + drift[k]).abs() < 5e-4, "{p:?} axis {k}: {moved:?} vs {expect:?}");
+            assert!(
+                (moved[k] - expect[k] + drift[k]).abs() < 5e-4,
+                "{p:?} axis {k}: {moved:?} vs {expect:?}"
+            );
         }
         assert!((moved[3] - expect[3] + drift[3]).abs() < 5e-3, "{p:?} pitch: {moved:?}");
         // Nothing touches the bucket up here.
@@ -184,7 +187,10 @@ fn a_wiggle_lowers_the_force_of_the_following_drag() {
     assert!(wiggle_jams <= n / 3, "{wiggle_jams} of {n} wiggles jammed");
     let kept = (n - wiggle_jams) as f64;
     let (straight, wiggled) = (straight / kept, wiggled / kept);
-    assert!(wiggled < 0.9 * straight, "mean drag peak {wiggled:.1} N after a wiggle vs {straight:.1} N without");
+    assert!(
+        wiggled < 0.9 * straight,
+        "mean drag peak {wiggled:.1} N after a wiggle vs {straight:.1} N without"
+    );
 }
 
 #[test]
@@ -212,7 +218,8 @@ fn same_seed_and_actions_give_a_bitwise_identical_world() {
 fn unreachable_poses_are_errors_and_nothing_moves() {
     let mut w = world(3);
     let digest = w.digest();
-    let err = w.move_to(BucketPose { x: 1.4, y: 0.0, z: 0.1, pitch: 0.0 }, 0.05, false).unwrap_err();
+    let err =
+        w.move_to(BucketPose { x: 1.4, y: 0.0, z: 0.1, pitch: 0.0 }, 0.05, false).unwrap_err();
     assert!(matches!(err, Error::Unreachable { .. }), "{err}");
     assert_eq!(w.digest(), digest);
     let err = w.move_to(BucketPose { x: f64::NAN, ..w.command() }, 0.05, false).unwrap_err();

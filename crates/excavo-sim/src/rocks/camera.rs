@@ -71,9 +71,8 @@ impl RgbImage {
             let mut encoder = png::Encoder::new(&mut writer, self.width as u32, self.height as u32);
             encoder.set_color(png::ColorType::Rgb);
             encoder.set_depth(png::BitDepth::Eight);
-            let mut w = encoder
-                .write_header()
-                .map_err(|e| io(std::io::Error::other(e.to_string())))?;
+            let mut w =
+                encoder.write_header().map_err(|e| io(std::io::Error::other(e.to_string())))?;
             w.write_image_data(&self.data).map_err(|e| io(std::io::Error::other(e.to_string())))?;
         }
         writer.flush().map_err(io)?;
@@ -166,7 +165,8 @@ impl Camera {
         let tan_y = tan_x * h as f64 / w as f64;
         let dx = ((u as f64 + 0.5) / w as f64 - 0.5) * 2.0 * tan_x;
         let dy = -((v as f64 + 0.5) / h as f64 - 0.5) * 2.0 * tan_y;
-        let d: [f64; 3] = std::array::from_fn(|k| self.forward[k] + dx * self.right[k] + dy * self.up[k]);
+        let d: [f64; 3] =
+            std::array::from_fn(|k| self.forward[k] + dx * self.right[k] + dy * self.up[k]);
         let d = normalized(d);
         let [x, y, z] = self.config.position;
         Ray::new(
@@ -219,7 +219,14 @@ pub struct HeightMap {
 impl HeightMap {
     /// Casts a vertical ray at every grid point of `[x0, x0 + (nx-1) s] x [y0, y0 + (ny-1) s]`
     /// from `top` down; a miss reads 0.
-    pub fn sample(scene: &RayScene<'_>, origin: [f64; 2], spacing: f64, nx: usize, ny: usize, top: f64) -> Self {
+    pub fn sample(
+        scene: &RayScene<'_>,
+        origin: [f64; 2],
+        spacing: f64,
+        nx: usize,
+        ny: usize,
+        top: f64,
+    ) -> Self {
         let mut heights = Vec::with_capacity(nx * ny);
         for j in 0..ny {
             for i in 0..nx {
@@ -228,7 +235,9 @@ impl HeightMap {
                     Vector::new(x as f32, y as f32, top as f32),
                     Vector::new(0.0, 0.0, -1.0),
                 );
-                let h = scene.cast(&ray, (top + 1.0) as f32).map_or(0.0, |(toi, _, _)| top - f64::from(toi));
+                let h = scene
+                    .cast(&ray, (top + 1.0) as f32)
+                    .map_or(0.0, |(toi, _, _)| top - f64::from(toi));
                 heights.push(h);
             }
         }
@@ -274,7 +283,8 @@ mod tests {
 
     #[test]
     fn a_flat_top_face_under_the_camera_has_its_shaded_colour() {
-        let config = CameraConfig { light: [0.0, 0.0, 1.0], ambient: 0.25, ..CameraConfig::default() };
+        let config =
+            CameraConfig { light: [0.0, 0.0, 1.0], ambient: 0.25, ..CameraConfig::default() };
         let camera = Camera::new(config);
         let block = Part {
             local: Pose::from_translation(Vector::new(0.52, 0.0, 0.05)),

@@ -344,7 +344,10 @@ impl RocksConfig {
             return Err(Error::invalid_config("solver_iterations", "must be in 1..=64"));
         }
         if self.dt > 0.02 {
-            return Err(Error::invalid_config("dt", "at most 0.02 s: the rocks tunnel at larger steps"));
+            return Err(Error::invalid_config(
+                "dt",
+                "at most 0.02 s: the rocks tunnel at larger steps",
+            ));
         }
         Ok(())
     }

@@ -98,10 +98,7 @@ pub struct Arm {
 fn urdf_pose(pose: &urdf_rs::Pose) -> Isometry3<f64> {
     let [x, y, z] = pose.xyz.0;
     let [r, p, yaw] = pose.rpy.0;
-    Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(r, p, yaw),
-    )
+    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, p, yaw))
 }
 
 impl Arm {
@@ -322,11 +319,12 @@ impl Arm {
             let p = dense_to_csc_upper(&p);
             let cones = [NonnegativeConeT(2 * n)];
             let mut solver =
-                DefaultSolver::new(&p, lin.as_slice(), &a, &b, &cones, settings.clone())
-                    .map_err(|e| Error::Unreachable {
+                DefaultSolver::new(&p, lin.as_slice(), &a, &b, &cones, settings.clone()).map_err(
+                    |e| Error::Unreachable {
                         pose: format!("{target}"),
                         reason: format!("the IK QP could not be set up: {e:?}"),
-                    })?;
+                    },
+                )?;
             solver.solve();
             if !matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved)
             {
@@ -455,8 +453,10 @@ mod tests {
 
     #[test]
     fn invalid_urdf_is_a_typed_error() {
-        let missing_limit = PANDA_BUCKET_URDF
-            .replace(r#"<limit lower="-1.7628" upper="1.7628" velocity="2.1750" effort="87"/>"#, "");
+        let missing_limit = PANDA_BUCKET_URDF.replace(
+            r#"<limit lower="-1.7628" upper="1.7628" velocity="2.1750" effort="87"/>"#,
+            "",
+        );
         for (text, tool) in [
             ("<robot name='x'><link name='a'/>", "a"),
             (PANDA_BUCKET_URDF, "gripper"),

@@ -32,7 +32,7 @@ pub enum PartShape {
         /// Hull points.
         points: Vec<Vector>,
         /// The hull's surface.
-        mesh: TriMesh,
+        mesh: Box<TriMesh>,
     },
 }
 
@@ -40,7 +40,9 @@ impl Part {
     /// The collision shape.
     pub fn collider_shape(&self) -> SharedShape {
         match &self.shape {
-            PartShape::Cuboid(c) => SharedShape::cuboid(c.half_extents.x, c.half_extents.y, c.half_extents.z),
+            PartShape::Cuboid(c) => {
+                SharedShape::cuboid(c.half_extents.x, c.half_extents.y, c.half_extents.z)
+            }
             PartShape::Hull { points, .. } => SharedShape::convex_hull(points)
                 .unwrap_or_else(|| unreachable!("hull points come from a hull")),
         }
@@ -72,7 +74,7 @@ fn hull_part(points: Vec<Vector>, local: Pose, color: [f32; 3]) -> Option<Part> 
     let poly = hull.as_convex_polyhedron()?;
     let (vertices, indices) = poly.to_trimesh();
     let mesh = TriMesh::new(vertices.clone(), indices).ok()?;
-    Some(Part { local, shape: PartShape::Hull { points: vertices, mesh }, color })
+    Some(Part { local, shape: PartShape::Hull { points: vertices, mesh: Box::new(mesh) }, color })
 }
 
 /// Wooden-block colours the rocks are painted in (the paper's blocks are coloured).
@@ -142,8 +144,16 @@ fn mesh_volume(mesh: &TriMesh) -> f64 {
 
 fn cuboid(center: [f64; 3], half: [f64; 3], color: [f32; 3]) -> Part {
     Part {
-        local: Pose::from_translation(Vector::new(center[0] as f32, center[1] as f32, center[2] as f32)),
-        shape: PartShape::Cuboid(Cuboid::new(Vector::new(half[0] as f32, half[1] as f32, half[2] as f32))),
+        local: Pose::from_translation(Vector::new(
+            center[0] as f32,
+            center[1] as f32,
+            center[2] as f32,
+        )),
+        shape: PartShape::Cuboid(Cuboid::new(Vector::new(
+            half[0] as f32,
+            half[1] as f32,
+            half[2] as f32,
+        ))),
         color,
     }
 }

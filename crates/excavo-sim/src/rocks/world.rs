@@ -213,12 +213,19 @@ impl RocksWorld {
             let (layer, k) = (i / (nx * ny), i % (nx * ny));
             let (a, b) = (k % nx, k / nx);
             let jitter = 0.1 * cell;
-            let x = cx - 0.5 * lx + (a as f64 + 0.5) * lx / nx as f64 + rng.random_range(-jitter..=jitter);
-            let y = cy - 0.5 * ly + (b as f64 + 0.5) * ly / ny as f64 + rng.random_range(-jitter..=jitter);
+            let x = cx - 0.5 * lx
+                + (a as f64 + 0.5) * lx / nx as f64
+                + rng.random_range(-jitter..=jitter);
+            let y = cy - 0.5 * ly
+                + (b as f64 + 0.5) * ly / ny as f64
+                + rng.random_range(-jitter..=jitter);
             let z = 0.5 * cell + 0.005 + layer as f64 * cell;
-            let axis: [f64; 3] = std::array::from_fn(|_| rng.random_range(-std::f64::consts::PI..std::f64::consts::PI));
+            let axis: [f64; 3] = std::array::from_fn(|_| {
+                rng.random_range(-std::f64::consts::PI..std::f64::consts::PI)
+            });
             let body = world.insert_body(
-                RigidBodyBuilder::dynamic().pose(Pose::new(v3(x, y, z), v3(axis[0], axis[1], axis[2]))),
+                RigidBodyBuilder::dynamic()
+                    .pose(Pose::new(v3(x, y, z), v3(axis[0], axis[1], axis[2]))),
             );
             world.insert_collider(
                 ColliderBuilder::new(part.collider_shape())
@@ -241,7 +248,9 @@ impl RocksWorld {
         world.integration_parameters.dt = c.dt as f32;
         // A rock that bounced out of the bin is taken away.
         let inside = |p: Vector| {
-            (f(p.x) - cx).abs() < 0.5 * lx && (f(p.y) - cy).abs() < 0.5 * ly && f(p.z) < c.bin.wall_height
+            (f(p.x) - cx).abs() < 0.5 * lx
+                && (f(p.y) - cy).abs() < 0.5 * ly
+                && f(p.z) < c.bin.wall_height
         };
         rocks.retain(|r| {
             let keep = inside(world.bodies[r.body].translation());
@@ -295,7 +304,11 @@ impl RocksWorld {
         let masses = [b.effective_mass, b.effective_mass, b.effective_mass, b.effective_inertia];
         self.stiffness = k;
         self.damping = Matrix4::from_fn(|r, c| {
-            if r == c { 2.0 * b.damping_ratio * (k[(r, r)].max(0.0) * masses[r]).sqrt() } else { 0.0 }
+            if r == c {
+                2.0 * b.damping_ratio * (k[(r, r)].max(0.0) * masses[r]).sqrt()
+            } else {
+                0.0
+            }
         });
         Ok(())
     }
@@ -363,7 +376,8 @@ impl RocksWorld {
         let r = body.rotation();
         // Only pitch is free: the rotation is about y.
         let pitch = 2.0 * f(r.y).atan2(f(r.w));
-        let pitch = if pitch > std::f64::consts::PI { pitch - std::f64::consts::TAU } else { pitch };
+        let pitch =
+            if pitch > std::f64::consts::PI { pitch - std::f64::consts::TAU } else { pitch };
         BucketPose { x: f(t.x), y: f(t.y), z: f(t.z), pitch }
     }
 
@@ -468,7 +482,7 @@ impl RocksWorld {
         self.force.push(contact);
         self.time += dt;
         self.steps += 1;
-        if self.steps % ACTIVITY_INTERVAL == 0 {
+        if self.steps.is_multiple_of(ACTIVITY_INTERVAL) {
             self.update_activity();
         }
         contact
@@ -492,7 +506,11 @@ impl RocksWorld {
             let fixed = body.body_type() == RigidBodyType::Fixed;
             if near && fixed {
                 self.world.bodies[r.body].set_body_type(RigidBodyType::Dynamic, true);
-            } else if !near && !fixed && body.linvel().length() < 0.02 && body.angvel().length() < 0.2 {
+            } else if !near
+                && !fixed
+                && body.linvel().length() < 0.02
+                && body.angvel().length() < 0.2
+            {
                 let body = &mut self.world.bodies[r.body];
                 body.set_linvel(Vector::ZERO, false);
                 body.set_angvel(Vector::ZERO, false);
