@@ -1,7 +1,7 @@
 //! `cargo xtask collect`: record a paper's dataset from its simulator into a run folder.
 //!
-//! Today: egli-m545 (the M545 excitation of Sec. III-B). The rock-pile (zhu-rocks) and regolith
-//! (cloud-rassor) collections arrive with their simulators.
+//! egli-m545 here (the M545 excitation of Sec. III-B); zhu-rocks in `collect_rocks.rs`. The
+//! regolith (cloud-rassor) collection arrives with its task environments.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -132,13 +132,16 @@ pub(crate) fn egli_m545(
 /// Loads a config file (TOML, unknown keys rejected) or the profile's built-in config.
 pub(crate) fn load_config(path: Option<&Path>, profile: &str) -> anyhow::Result<EgliCollectConfig> {
     match path {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))
-        }
+        Some(path) => load_toml(path),
         None => EgliCollectConfig::profile(profile),
     }
+}
+
+/// Reads a TOML config file; the types' `deny_unknown_fields` reject unknown keys.
+pub(crate) fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))
 }
 
 #[cfg(test)]

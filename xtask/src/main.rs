@@ -1,7 +1,7 @@
 //! `cargo xtask`: excavo's thin orchestrator.
 //!
 //! It parses arguments, calls library functions and shows results; no algorithm lives here. Today it
-//! provides `tidy` (the repository's own lint), `collect` (egli-m545 so far), `bench nn`
+//! provides `tidy` (the repository's own lint), `collect` (egli-m545, zhu-rocks), `bench nn`
 //! (excavo-nn against PyTorch), `bench plan` (planner decisions against PyTorch) and `bench rl` (excavo-rl's proofs, and its speed against
 //! stable-baselines3); `train`, `eval` and `reproduce-paper` arrive with the issues that
 //! build their stages.
@@ -9,6 +9,7 @@
 mod bench;
 mod bench_rl;
 mod collect;
+mod collect_rocks;
 mod layering;
 mod run_dir;
 mod tidy;
@@ -148,8 +149,20 @@ fn run_collect(
             println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(())
         }
-        Paper::ZhuRocks | Paper::CloudRassor => anyhow::bail!(
-            "collection for {paper:?} arrives with its simulator (excavo-sim `rocks` / `regolith` issues)"
+        Paper::ZhuRocks => {
+            let mut config = match config {
+                Some(path) => collect::load_toml(path)?,
+                None => collect_rocks::ZhuCollectConfig::profile(profile)?,
+            };
+            if let Some(seed) = seed {
+                config.seed = seed;
+            }
+            let report = collect_rocks::zhu_rocks(runs, profile, config)?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            Ok(())
+        }
+        Paper::CloudRassor => anyhow::bail!(
+            "collection for {paper:?} arrives with its pipeline (the regolith task environments)"
         ),
     }
 }

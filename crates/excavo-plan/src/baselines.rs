@@ -1,5 +1,5 @@
 //! zhu-rocks' scripted baselines (Sec. VI-A): Follow, Closed-loop, Open-loop, and the
-//! stochastic Follow used for data collection.
+//! stochastic Follow and bounded random policies used for data collection.
 //!
 //! Follow chases a reference point on the path: once the bucket is within 4 cm of it in x, the
 //! point advances 2 cm along the path (but not beyond 2 cm past the bucket's closest path point:
@@ -210,5 +210,96 @@ impl Controller for StochasticFollow {
         } else {
             Primitive::ALL[self.rng.random_range(0..9)]
         }))
+    }
+}
+
+/// A box of bucket poses: `[min, max]` for x, y, z and pitch.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseBounds {
+    /// Lower corner `[x, y, z, pitch]`.
+    pub min: [f64; 4],
+    /// Upper corner `[x, y, z, pitch]`.
+    pub max: [f64; 4],
+}
+
+impl PoseBounds {
+    /// Whether `pose` lies inside.
+    pub fn contains(&self, pose: &BucketPose) -> bool {
+        let p = pose.to_array();
+        (0..4).all(|k| p[k] >= self.min[k] && p[k] <= self.max[k])
+    }
+}
+
+/// The paper's random data-collection policy: each of the nine primitives with equal probability
+/// among those whose nominal result stays inside safety bounds on the pose (all nine if none
+/// does, so that a bucket pushed outside can come back).
+#[derive(Debug)]
+pub struct BoundedRandom {
+    /// The primitives' parameters (for the nominal results).
+    pub primitives: PrimitiveParams,
+    /// The safety bounds.
+    pub bounds: PoseBounds,
+    rng: ChaCha8Rng,
+}
+
+impl BoundedRandom {
+    /// A random policy drawing from `seed`.
+    pub fn new(primitives: PrimitiveParams, bounds: PoseBounds, seed: u64) -> Self {
+        Self { primitives, bounds, rng: rng_from_seed(seed) }
+    }
+}
+
+impl Controller for BoundedRandom {
+    fn name(&self) -> String {
+        "random".into()
+    }
+
+    fn history_len(&self) -> usize {
+        1
+    }
+
+    fn decide(&mut self, history: &History, _path: &ReferencePath) -> Result<Option<Primitive>> {
+        let pose = history.current().pose;
+        let allowed: Vec<Primitive> = Primitive::ALL
+            .into_iter()
+            .filter(|p| self.bounds.contains(&pose.offset(self.primitives.displacement(*p))))
+            .collect();
+        let choices = if allowed.is_empty() { &Primitive::ALL[..] } else { &allowed[..] };
+        Ok(Some(choices[self.rng.random_range(0..choices.len())]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::path::{Depth, PathShape, dig_path};
+
+    #[test]
+    fn bounded_random_stays_inside_its_bounds_and_is_seeded() {
+        let bounds = PoseBounds { min: [0.4, -0.02, 0.0, -0.2], max: [0.6, 0.02, 0.1, 0.2] };
+        let path = dig_path(&PathShape::default(), Depth::Shallow, 0.0, &|_| 0.05).unwrap();
+        let params = PrimitiveParams::default();
+        let run = |seed| {
+            let mut policy = BoundedRandom::new(params, bounds, seed);
+            let mut state = BucketState {
+                pose: BucketPose { x: 0.41, y: 0.015, z: 0.005, pitch: 0.15 },
+                force: [0.0; 3],
+            };
+            let mut chosen = Vec::new();
+            for _ in 0..200 {
+                let history = History::padded(&[state], None, 1).unwrap();
+                let p = policy.decide(&history, &path).unwrap().unwrap();
+                state.pose = state.pose.offset(params.displacement(p));
+                assert!(bounds.contains(&state.pose), "{p:?} left the bounds: {:?}", state.pose);
+                chosen.push(p);
+            }
+            chosen
+        };
+        let a = run(3);
+        assert_eq!(a, run(3));
+        assert_ne!(a, run(4));
+        // All nine occur.
+        assert!(Primitive::ALL.iter().all(|p| a.contains(p)));
     }
 }
