@@ -102,6 +102,14 @@ impl JsonMcapWriter {
             .map_err(|source| Error::Mcap { context: format!("writing metadata `{name}`"), source })
     }
 
+    /// Writes `value` as JSON under the key `json` of metadata record `name` (how every excavo
+    /// log stores the config it was recorded with); [`read_json_metadata`] reads it back.
+    pub fn write_json_metadata<T: Serialize>(&mut self, name: &str, value: &T) -> Result<()> {
+        let json = serde_json::to_string(value)
+            .map_err(|source| Error::BadMessage { topic: name.into(), index: 0, source })?;
+        self.write_metadata(name, BTreeMap::from([("json".to_string(), json)]))
+    }
+
     /// Writes the summary, flushes, and renames the finished file into place.
     pub fn finish(mut self) -> Result<()> {
         self.writer
@@ -179,6 +187,16 @@ pub fn read_metadata(bytes: &[u8], name: &str) -> Result<Option<BTreeMap<String,
         }
     }
     Ok(None)
+}
+
+/// Reads the JSON written by [`JsonMcapWriter::write_json_metadata`] under `name`; `None` if the
+/// record (or its `json` key) is missing.
+pub fn read_json_metadata<T: DeserializeOwned>(bytes: &[u8], name: &str) -> Result<Option<T>> {
+    let Some(entries) = read_metadata(bytes, name)? else { return Ok(None) };
+    let Some(json) = entries.get("json") else { return Ok(None) };
+    serde_json::from_str(json)
+        .map(Some)
+        .map_err(|source| Error::BadMessage { topic: name.into(), index: 0, source })
 }
 
 /// Reads a whole file into memory, mapping the I/O error to [`Error::Io`] with the path.

@@ -1,6 +1,5 @@
 //! M545 logs: the samples of a data collection as MCAP, with the machine config as metadata.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -83,12 +82,7 @@ impl M545LogWriter {
     pub fn create(path: &Path, machine: &MachineRecord) -> Result<Self> {
         let mut writer = JsonMcapWriter::create(path)?;
         let topic = writer.add_topic(STATE_TOPIC, "excavo.m545.Sample", SAMPLE_SCHEMA)?;
-        let json = serde_json::to_string(machine).map_err(|source| Error::BadMessage {
-            topic: MACHINE_METADATA.into(),
-            index: 0,
-            source,
-        })?;
-        writer.write_metadata(MACHINE_METADATA, BTreeMap::from([("json".to_string(), json)]))?;
+        writer.write_json_metadata(MACHINE_METADATA, machine)?;
         Ok(Self { writer, topic })
     }
 
@@ -137,15 +131,7 @@ pub fn read_log(bytes: &[u8]) -> Result<M545Log> {
 pub fn read_log_salvage(bytes: &[u8]) -> Result<(M545Log, Option<Error>)> {
     let read = mcap_log::read_topic::<M545Sample>(bytes, STATE_TOPIC)?;
     let machine = if read.damage.is_none() {
-        match mcap_log::read_metadata(bytes, MACHINE_METADATA)? {
-            Some(entries) => match entries.get("json") {
-                Some(json) => Some(serde_json::from_str(json).map_err(|source| {
-                    Error::BadMessage { topic: MACHINE_METADATA.into(), index: 0, source }
-                })?),
-                None => None,
-            },
-            None => None,
-        }
+        mcap_log::read_json_metadata(bytes, MACHINE_METADATA)?
     } else {
         None
     };

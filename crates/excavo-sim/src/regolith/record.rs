@@ -1,7 +1,6 @@
 //! RASSOR logs: every step (command and readings) and periodic terrain snapshots as MCAP, with
 //! the simulator's config as metadata, for the 2D and the 3D simulator alike.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -103,12 +102,7 @@ impl Channels {
         let state = writer.add_topic(state_topic, &schema_name(state_topic), state_schema)?;
         let terrain =
             writer.add_topic(terrain_topic, &schema_name(terrain_topic), terrain_schema)?;
-        let json = serde_json::to_string(metadata).map_err(|source| Error::BadMessage {
-            topic: metadata_name.into(),
-            index: 0,
-            source,
-        })?;
-        writer.write_metadata(metadata_name, BTreeMap::from([("json".to_string(), json)]))?;
+        writer.write_json_metadata(metadata_name, metadata)?;
         Ok(Self { writer, state, terrain })
     }
 }

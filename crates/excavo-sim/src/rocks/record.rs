@@ -190,12 +190,7 @@ impl RocksLogWriter {
             writer.add_topic(IMAGE_TOPIC, "foxglove.RawImage", &image_schema())?,
             writer.add_topic(OUTCOME_TOPIC, "excavo.rocks.Outcome", OUTCOME_SCHEMA)?,
         ];
-        let json = serde_json::to_string(config).map_err(|source| Error::BadMessage {
-            topic: CONFIG_METADATA.into(),
-            index: 0,
-            source,
-        })?;
-        writer.write_metadata(CONFIG_METADATA, BTreeMap::from([("json".to_string(), json)]))?;
+        writer.write_json_metadata(CONFIG_METADATA, config)?;
         Ok(Self { writer, topics, clock: 0.0 })
     }
 
@@ -358,16 +353,7 @@ pub fn read_log(bytes: &[u8]) -> Result<RocksLog> {
     }
     let config = match steps.damage {
         Some(_) => None,
-        None => mcap_log::read_metadata(bytes, CONFIG_METADATA)?
-            .and_then(|m| m.get("json").cloned())
-            .map(|json| {
-                serde_json::from_str::<RocksConfig>(&json).map_err(|source| Error::BadMessage {
-                    topic: CONFIG_METADATA.into(),
-                    index: 0,
-                    source,
-                })
-            })
-            .transpose()?,
+        None => mcap_log::read_json_metadata(bytes, CONFIG_METADATA)?,
     };
     Ok(RocksLog { config, trajectories, damage: steps.damage })
 }
