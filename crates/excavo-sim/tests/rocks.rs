@@ -138,9 +138,10 @@ fn a_deep_push_jams_and_a_shallow_one_does_not() {
     let mut deep_jams = 0;
     for seed in 0..3 {
         assert!(!push_down(&mut world(seed), 0.02), "seed {seed}: a 2 cm push jammed");
-        deep_jams += usize::from(push_down(&mut world(seed), 0.12));
+        // The pile is about 8 cm deep: this command reaches 12 cm into the floor.
+        deep_jams += usize::from(push_down(&mut world(seed), 0.2));
     }
-    assert!(deep_jams >= 2, "only {deep_jams} of 3 pushes 12 cm into the pile jammed");
+    assert_eq!(deep_jams, 3, "only {deep_jams} of 3 pushes through the pile jammed");
 }
 
 #[test]

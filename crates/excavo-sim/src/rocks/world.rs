@@ -130,6 +130,9 @@ pub struct RocksWorld {
     halted: bool,
 }
 
+/// rapier's length unit (m): a typical object is a tenth of a metre.
+const LENGTH_UNIT: f32 = 0.1;
+
 /// Physics steps per world step while the dropped pile settles.
 const SETTLE_SUBSTEPS: f64 = 4.0;
 
@@ -192,6 +195,9 @@ impl RocksWorld {
         world.gravity = v3(0.0, 0.0, -c.gravity);
         world.integration_parameters.dt = c.dt as f32;
         world.integration_parameters.num_solver_iterations = c.solver_iterations;
+        // rapier scales its contact tolerances (2 cm prediction distance, 5 mm allowed
+        // penetration at 1 m) by this; the rocks are centimetres.
+        world.integration_parameters.length_unit = LENGTH_UNIT;
         for part in &self.bin {
             world.insert_collider(
                 ColliderBuilder::new(part.collider_shape())
