@@ -105,8 +105,11 @@ impl JsonMcapWriter {
     /// Writes `value` as JSON under the key `json` of metadata record `name` (how every excavo
     /// log stores the config it was recorded with); [`read_json_metadata`] reads it back.
     pub fn write_json_metadata<T: Serialize>(&mut self, name: &str, value: &T) -> Result<()> {
-        let json = serde_json::to_string(value)
-            .map_err(|source| Error::BadMessage { topic: name.into(), index: 0, source })?;
+        let json = serde_json::to_string(value).map_err(|source| Error::BadMessage {
+            topic: name.into(),
+            index: 0,
+            source,
+        })?;
         self.write_metadata(name, BTreeMap::from([("json".to_string(), json)]))
     }
 
@@ -194,9 +197,11 @@ pub fn read_metadata(bytes: &[u8], name: &str) -> Result<Option<BTreeMap<String,
 pub fn read_json_metadata<T: DeserializeOwned>(bytes: &[u8], name: &str) -> Result<Option<T>> {
     let Some(entries) = read_metadata(bytes, name)? else { return Ok(None) };
     let Some(json) = entries.get("json") else { return Ok(None) };
-    serde_json::from_str(json)
-        .map(Some)
-        .map_err(|source| Error::BadMessage { topic: name.into(), index: 0, source })
+    serde_json::from_str(json).map(Some).map_err(|source| Error::BadMessage {
+        topic: name.into(),
+        index: 0,
+        source,
+    })
 }
 
 /// Reads a whole file into memory, mapping the I/O error to [`Error::Io`] with the path.
