@@ -225,6 +225,11 @@ fn unreachable_poses_are_errors_and_nothing_moves() {
     assert_eq!(w.digest(), digest);
     let err = w.move_to(BucketPose { x: f64::NAN, ..w.command() }, 0.05, false).unwrap_err();
     assert!(matches!(err, Error::InvalidConfig { .. }), "{err}");
+    // A home the arm cannot reach is refused before any pile is built.
+    let mut config = RocksConfig::default();
+    config.home.x = 1.5;
+    let err = RocksWorld::new(config, 0).err().unwrap();
+    assert!(matches!(err, Error::Unreachable { .. }), "{err}");
 }
 
 #[test]

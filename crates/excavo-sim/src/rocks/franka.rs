@@ -469,6 +469,19 @@ mod tests {
     }
 
     #[test]
+    fn urdf_files_load_and_a_missing_one_is_an_io_error() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../assets/franka/panda_bucket.urdf");
+        assert_eq!(Arm::from_urdf_file(&path, "bucket").unwrap(), Arm::panda_bucket());
+        let err = Arm::from_urdf_file(&path.with_extension("missing"), "bucket").unwrap_err();
+        assert!(matches!(err, Error::Io { .. }), "{err}");
+        // Joint positions of the wrong length or not finite are typed errors too.
+        let arm = Arm::panda_bucket();
+        assert!(arm.fk(&[0.0; 6]).is_err());
+        assert!(arm.jacobian(&[f64::NAN; 7]).is_err());
+    }
+
+    #[test]
     fn joint_impedance_gives_a_symmetric_positive_cartesian_stiffness() {
         let arm = Arm::panda_bucket();
         let target = bucket_isometry(&BucketPose { x: 0.5, y: 0.0, z: 0.1, pitch: 0.0 });
