@@ -85,6 +85,7 @@ macro_rules! impl_dynamics_trainable {
                 let (pred, cache) = self.forward_train(&batch.input)?;
                 let (value, grad) = loss::weighted_mse(&pred, &batch.target, &batch.weights)?;
                 self.backward(&cache, &grad)?;
+                self.recycle(cache);
                 Ok(value)
             }
 

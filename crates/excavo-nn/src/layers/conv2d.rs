@@ -182,31 +182,44 @@ impl Conv2d {
 
     /// `[B, C, H, W]` -> `[B, O, OH, OW]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.forward_cols(x, false)?.0)
+        Ok(self.forward_cols(x, None)?.0)
     }
 
-    /// Forward, keeping every image's columns when `keep` (for a backward pass without redoing
-    /// the unfolding).
-    fn forward_cols(&self, x: &Tensor, keep: bool) -> Result<(Tensor, Vec<Vec<f32>>)> {
+    /// Forward; with `keep`, every image's columns are unfolded into buffers taken from that
+    /// pool and returned (in image order) for a backward pass without redoing the unfolding.
+    fn forward_cols(
+        &self,
+        x: &Tensor,
+        keep: Option<&mut Vec<Vec<f32>>>,
+    ) -> Result<(Tensor, Vec<Vec<f32>>)> {
         let (b, h, w) = self.check(x)?;
         let c = self.config;
         let Sizes { oh, ow, k, per_col, per_in, per_out } = self.sizes(h, w);
         let mut out = Tensor::zeros(&[b, c.out_channels, oh, ow]);
+        // Kept columns reuse the pool's buffers (a training step unfolds the same shapes every
+        // time: fresh buffers would be mapped and page-faulted on every step). Without keeping,
+        // one buffer per group of images.
+        let keeping = keep.is_some();
+        let mut kept: Vec<Vec<f32>> = match keep {
+            Some(pool) => (0..b).map(|_| pool.pop().unwrap_or_default()).collect(),
+            None => Vec::new(),
+        };
         // Images are independent: groups of them run on the configured threads, each image's
-        // product sequentially, so the result does not depend on the thread count. One column
-        // buffer per image: each stays below the allocator's mmap threshold, so buffers are
-        // recycled from the heap instead of being mapped and page-faulted on every step.
+        // product sequentially, so the result does not depend on the thread count.
         let group = b.div_ceil(crate::num_threads().min(b).max(1)).max(1);
-        let run = |(o, img): (&mut [f32], &[f32])| -> Vec<Vec<f32>> {
-            let mut kept = Vec::new();
-            let mut cols = Vec::with_capacity(per_col);
-            for (o, img) in o.chunks_exact_mut(per_out).zip(img.chunks_exact(per_in)) {
+        let run = |(o, img, bufs): (&mut [f32], &[f32], &mut [Vec<f32>])| {
+            let mut own = Vec::new();
+            for (j, (o, img)) in
+                o.chunks_exact_mut(per_out).zip(img.chunks_exact(per_in)).enumerate()
+            {
+                let cols = if keeping { &mut bufs[j] } else { &mut own };
                 cols.clear();
-                self.im2col(img, h, w, &mut cols);
+                cols.reserve(per_col);
+                self.im2col(img, h, w, cols);
                 gemm(
                     o,
                     self.weight.value.data(),
-                    &cols,
+                    cols,
                     c.out_channels,
                     k,
                     oh * ow,
@@ -218,22 +231,28 @@ impl Conv2d {
                     let bias = self.bias.value.data()[oc];
                     chunk.iter_mut().for_each(|v| *v += bias);
                 }
-                if keep {
-                    kept.push(std::mem::replace(&mut cols, Vec::with_capacity(per_col)));
-                }
             }
-            kept
         };
-        let chunks =
-            out.data_mut().chunks_mut(group * per_out).zip(x.data().chunks(group * per_in));
-        let kept: Vec<Vec<Vec<f32>>> = if group < b {
-            use rayon::prelude::*;
-            let work: Vec<_> = chunks.collect();
-            work.into_par_iter().map(run).collect()
+        let mut no_bufs: Vec<Vec<f32>> = vec![Vec::new(); b.div_ceil(group)];
+        let bufs: Vec<&mut [Vec<f32>]> = if keeping {
+            kept.chunks_mut(group).collect()
         } else {
-            chunks.map(run).collect()
+            no_bufs.chunks_mut(1).collect()
         };
-        Ok((out, kept.into_iter().flatten().collect()))
+        let work: Vec<_> = out
+            .data_mut()
+            .chunks_mut(group * per_out)
+            .zip(x.data().chunks(group * per_in))
+            .zip(bufs)
+            .map(|((o, img), bufs)| (o, img, bufs))
+            .collect();
+        if group < b {
+            use rayon::prelude::*;
+            work.into_par_iter().for_each(run);
+        } else {
+            work.into_iter().for_each(run);
+        }
+        Ok((out, kept))
     }
 
     /// Accumulates gradients for input `x` and output gradient `dy`; returns `dx`.
@@ -432,6 +451,7 @@ impl ImageEncoderConfig {
         Ok(ImageEncoder {
             convs: self.convs.iter().map(|c| c.init(rng)).collect(),
             fc: DenseConfig::bn_leaky(flat, self.feature_dim).init(rng),
+            pool: ColumnPool::default(),
         })
     }
 }
@@ -443,6 +463,25 @@ pub struct ImageEncoder {
     pub convs: Vec<Conv2d>,
     /// The final Dense block.
     pub fc: Dense,
+    pool: ColumnPool,
+}
+
+/// Column buffers handed back by [`ImageEncoder::recycle`] for the next training step, one list
+/// per convolution (their sizes differ). Scratch
+/// memory, not part of the model: a clone starts empty and any two pools compare equal.
+#[derive(Debug, Default)]
+struct ColumnPool(Vec<Vec<Vec<f32>>>);
+
+impl Clone for ColumnPool {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl PartialEq for ColumnPool {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 /// What [`ImageEncoder::backward`] needs.
@@ -486,8 +525,9 @@ impl ImageEncoder {
         let mut h = x.clone();
         let (mut inputs, mut activated, mut pool_idx, mut cols) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for conv in &self.convs {
-            let (mut y, c) = conv.forward_cols(&h, true)?;
+        self.pool.0.resize_with(self.convs.len(), Vec::new);
+        for (conv, pool) in self.convs.iter().zip(&mut self.pool.0) {
+            let (mut y, c) = conv.forward_cols(&h, Some(pool))?;
             cols.push(c);
             CONV_ACT.forward(y.data_mut());
             let (p, idx) = max_pool2(&y);
@@ -505,6 +545,14 @@ impl ImageEncoder {
     /// Accumulates gradients; returns the image gradient.
     pub fn backward(&mut self, cache: &ImageEncoderCache, dy: &Tensor) -> Tensor {
         self.backward_impl(cache, dy, true)
+    }
+
+    /// Hands a finished step's column buffers back for the next [`forward_train`](Self::forward_train).
+    pub fn recycle(&mut self, cache: ImageEncoderCache) {
+        self.pool.0.resize_with(self.convs.len(), Vec::new);
+        for (pool, cols) in self.pool.0.iter_mut().zip(cache.cols) {
+            pool.extend(cols);
+        }
     }
 
     /// Accumulates gradients only (the image needs no gradient when training the model).

@@ -124,6 +124,11 @@ impl FeedForwardDynamics {
         ))
     }
 
+    /// Hands a finished step's scratch buffers (the image columns) back for the next step.
+    pub fn recycle(&mut self, cache: FeedForwardCache) {
+        self.frame.recycle(cache.frame);
+    }
+
     /// Accumulates gradients from `d_out: [B * k, 7]`.
     pub fn backward(&mut self, cache: &FeedForwardCache, d_out: &Tensor) -> Result<()> {
         let b = cache.batch;

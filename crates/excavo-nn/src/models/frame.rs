@@ -146,6 +146,13 @@ impl FrameEncoder {
         Ok((z, FrameCache { image, pose, wrench, fuse, widths }))
     }
 
+    /// Hands a finished step's scratch buffers back for the next training step.
+    pub fn recycle(&mut self, cache: FrameCache) {
+        if let (Some(enc), Some(c)) = (&mut self.image, cache.image) {
+            enc.recycle(c);
+        }
+    }
+
     /// Accumulates gradients from `dz: [n, latent]` (input gradients are not needed).
     pub fn backward(&mut self, cache: &FrameCache, dz: &Tensor) {
         let d = self.fuse.backward(&cache.fuse, dz);

@@ -292,6 +292,11 @@ impl Seq2SeqDynamics {
         ))
     }
 
+    /// Hands a finished step's scratch buffers (the image columns) back for the next step.
+    pub fn recycle(&mut self, cache: Seq2SeqCache) {
+        self.frame.recycle(cache.frame);
+    }
+
     /// Accumulates every parameter's gradient from `d_out: [B * k, 7]` (backprop through time).
     pub fn backward(&mut self, cache: &Seq2SeqCache, d_out: &Tensor) -> Result<()> {
         let (b, l, k, hd) = (cache.batch, self.history, self.horizon, self.hidden());
