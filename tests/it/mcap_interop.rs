@@ -106,16 +106,9 @@ fn rocks_log_is_readable_by_the_official_mcap_package() {
     let path = dir.join("rocks.mcap");
     let config = RocksConfig::default();
     let mut world = RocksWorld::new(config, 1).unwrap();
-    let snapshot = |w: &RocksWorld, action, jammed| rocks::TrajectoryStep {
-        time: w.time(),
-        action,
-        jammed,
-        state: w.state(),
-        image: Some(w.image()),
-    };
-    let mut steps = vec![snapshot(&world, None, false)];
+    let mut steps = vec![world.record_step(None, false, true)];
     let e = world.execute(Primitive::XMinus, false).unwrap();
-    steps.push(snapshot(&world, Some(Primitive::XMinus), e.jammed));
+    steps.push(world.record_step(Some(Primitive::XMinus), e.jammed, true));
     let first_x = steps[0].state.pose.x;
     let image = steps[0].image.clone().unwrap();
     let trajectory = rocks::Trajectory {

@@ -36,6 +36,13 @@ pub(crate) struct PolicyMix {
     pub(crate) stochastic_follow: f64,
 }
 
+impl PolicyMix {
+    /// The shares in policy order (random, follow, closed-loop, open-loop, stochastic Follow).
+    fn shares(&self) -> [f64; 5] {
+        [self.random, self.follow, self.closed_loop, self.open_loop, self.stochastic_follow]
+    }
+}
+
 /// Everything a zhu-rocks collection depends on; written resolved to `config.toml`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -93,8 +100,7 @@ impl ZhuCollectConfig {
     }
 
     fn validate(&self) -> anyhow::Result<()> {
-        let m = self.mix;
-        let shares = [m.random, m.follow, m.closed_loop, m.open_loop, m.stochastic_follow];
+        let shares = self.mix.shares();
         if shares.iter().any(|s| !(s.is_finite() && *s >= 0.0)) || shares.iter().sum::<f64>() <= 0.0
         {
             bail!("mix: shares must be finite, >= 0 and not all 0: {shares:?}");
@@ -111,8 +117,7 @@ impl ZhuCollectConfig {
 
     /// The policy of trajectory `i`: the shares laid out over the dataset in order.
     fn policy(&self, i: usize) -> usize {
-        let m = self.mix;
-        let shares = [m.random, m.follow, m.closed_loop, m.open_loop, m.stochastic_follow];
+        let shares = self.mix.shares();
         let total: f64 = shares.iter().sum();
         let u = (i as f64 + 0.5) / self.trajectories as f64 * total;
         let mut acc = 0.0;
@@ -136,25 +141,18 @@ struct Recorder {
     steps: Vec<TrajectoryStep>,
 }
 
-impl Recorder {
-    fn record(&mut self, action: Option<Primitive>, jammed: bool, state: BucketState) {
-        let image = self.images.then(|| self.world.image());
-        self.steps.push(TrajectoryStep { time: self.world.time(), action, jammed, state, image });
-    }
-}
-
 impl Plant for Recorder {
     fn observe(&mut self) -> excavo_plan::Result<(BucketState, Option<Vec<f32>>)> {
         let state = self.world.state();
         if self.steps.is_empty() {
-            self.record(None, false, state);
+            self.steps.push(self.world.record_step(None, false, self.images));
         }
         Ok((state, None))
     }
 
     fn execute(&mut self, action: Primitive) -> excavo_plan::Result<Executed> {
         let e = self.world.execute(action, false)?;
-        self.record(Some(action), e.jammed, e.after);
+        self.steps.push(self.world.record_step(Some(action), e.jammed, self.images));
         Ok(Executed { state: e.after, image: None, jammed: e.jammed })
     }
 
@@ -167,9 +165,7 @@ impl Plant for Recorder {
 fn trajectory(config: &ZhuCollectConfig, i: usize) -> anyhow::Result<(Trajectory, f64)> {
     let seed = config.seed.wrapping_mul(1_000_003).wrapping_add(i as u64);
     let mut world = RocksWorld::new(config.world, seed)?;
-    let half_width = 0.5 * config.world.bucket.width;
-    let map = world.height_map(0.01);
-    let surface = map.band_profile(0.0, half_width, 0.04);
+    let surface = world.path_surface(0.0);
     let depth = [Depth::Shallow, Depth::Medium, Depth::Deep][i % 3];
     let path = dig_path(&config.path, depth, 0.0, &surface)?;
     let approach = world.move_to(path.at(0.0), 0.05, false)?;

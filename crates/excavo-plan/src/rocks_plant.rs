@@ -55,8 +55,7 @@ mod tests {
     #[test]
     fn follow_digs_a_shallow_path_in_the_rock_world() {
         let mut world = RocksWorld::new(RocksConfig::default(), 3).unwrap();
-        let map = world.height_map(0.01);
-        let surface = map.band_profile(0.0, 0.045, 0.04);
+        let surface = world.path_surface(0.0);
         let shape = PathShape::default();
         let path = dig_path(&shape, Depth::Shallow, 0.0, &surface).unwrap();
         let start = path.at(0.0);

@@ -13,7 +13,7 @@ fn ready(rocks: usize, seed: u64) -> RocksWorld {
     let mut config = RocksConfig::default();
     config.rocks.count = rocks;
     let mut w = RocksWorld::new(config, seed).unwrap();
-    let top = w.height_map(0.01).band_profile(0.0, 0.045, 0.04)(0.6);
+    let top = w.path_surface(0.0)(0.6);
     w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.005, pitch: 0.0 }, 0.05, false).unwrap();
     w
 }

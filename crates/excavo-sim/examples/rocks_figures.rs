@@ -13,7 +13,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(&out)?;
     let config = RocksConfig::default();
     let mut world = RocksWorld::new(config, 2)?;
-    let top = world.height_map(0.01).band_profile(0.0, 0.045, 0.04)(0.6);
+    let top = world.path_surface(0.0)(0.6);
     world.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, false)?;
     world.image().upscaled(4).write_png(&out.join("rocks_camera.png"))?;
     let large = CameraConfig { resolution: [384, 256], fov_deg: 42.0, ..config.camera };

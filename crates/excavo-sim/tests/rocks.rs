@@ -3,24 +3,17 @@
 use excavo_sim::Error;
 use excavo_sim::rocks::{
     BucketPose, Primitive, PrimitiveParams, RocksConfig, RocksLogWriter, RocksWorld, Trajectory,
-    TrajectoryStep, read_log,
+    read_log,
 };
 
 fn world(seed: u64) -> RocksWorld {
     RocksWorld::new(RocksConfig::default(), seed).unwrap()
 }
 
-/// The pile surface under the bucket's path (mean over the bucket's width, smoothed 4 cm).
-fn surface(w: &RocksWorld, x: f64) -> f64 {
-    let map = w.height_map(0.01);
-    let half = 0.5 * w.config().bucket.width;
-    map.band_profile(0.0, half, 0.04)(x)
-}
-
 /// Lowers the bucket onto the pile at x = 0.6 and pushes it down with -z primitives until its
 /// command is `depth` below the surface; returns the executions' jam flag.
 fn push_down(w: &mut RocksWorld, depth: f64) -> bool {
-    let top = surface(w, 0.6);
+    let top = w.path_surface(0.0)(0.6);
     let approach = w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, false);
     assert!(!approach.unwrap().jammed);
     while w.command().z > top - depth + 1e-9 {
@@ -35,8 +28,7 @@ fn push_down(w: &mut RocksWorld, depth: f64) -> bool {
 /// that descends to `depth` below the surface over the first 6 cm, drags to x = 0.45 and curls.
 /// Returns (jammed, peak force).
 fn scripted_dig(w: &mut RocksWorld, depth: f64) -> (bool, f64) {
-    let map = w.height_map(0.01);
-    let profile = map.band_profile(0.0, 0.5 * w.config().bucket.width, 0.04);
+    let profile = w.path_surface(0.0);
     let top = profile(0.6);
     w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, false).unwrap();
     let target = |x: f64| profile(x) - depth * ((0.6 - x) / 0.06).clamp(0.0, 1.0);
@@ -275,22 +267,10 @@ fn trajectories_round_trip_through_mcap_and_damage_keeps_complete_ones() {
     let mut trajectories = Vec::new();
     for id in 0..3u32 {
         let mut w = RocksWorld::new(config, u64::from(id)).unwrap();
-        let mut steps = vec![TrajectoryStep {
-            time: w.time(),
-            action: None,
-            jammed: false,
-            state: w.state(),
-            image: Some(w.image()),
-        }];
+        let mut steps = vec![w.record_step(None, false, true)];
         for p in [Primitive::ZMinus, Primitive::XMinus, Primitive::Wiggle] {
             let e = w.execute(p, false).unwrap();
-            steps.push(TrajectoryStep {
-                time: w.time(),
-                action: Some(p),
-                jammed: e.jammed,
-                state: e.after,
-                image: Some(w.image()),
-            });
+            steps.push(w.record_step(Some(p), e.jammed, true));
         }
         let lift = w.lift_and_weigh().unwrap();
         trajectories.push(Trajectory {

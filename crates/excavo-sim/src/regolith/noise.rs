@@ -4,6 +4,12 @@ use rand::RngExt;
 
 use crate::rng_from_seed;
 
+/// Perlin's quintic fade (2002): 0 and 1 at the lattice points with zero first and second
+/// derivatives.
+fn fade(t: f64) -> f64 {
+    t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+}
+
 /// `n` samples at spacing `dx` of fractal 1D Perlin noise: `octaves` octaves starting at
 /// wavelength `wavelength` (m), each half the wavelength and `persistence` times the amplitude
 /// of the one before, scaled so the first has amplitude `amplitude` (m).
@@ -27,10 +33,8 @@ pub fn perlin_1d(
             let c = u.floor() as usize;
             let t = u - c as f64;
             let (g0, g1) = (gradients[c], gradients[c + 1]);
-            // Quintic fade (Perlin 2002), gradients at the lattice points; 2x keeps the peak
-            // near the octave's amplitude.
-            let fade = t * t * t * (t * (t * 6.0 - 15.0) + 10.0);
-            *h += amp * 2.0 * (g0 * t + fade * (g1 * (t - 1.0) - g0 * t));
+            // Gradients at the lattice points; 2x keeps the peak near the octave's amplitude.
+            *h += amp * 2.0 * (g0 * t + fade(t) * (g1 * (t - 1.0) - g0 * t));
         }
         amp *= persistence;
         lambda /= 2.0;
@@ -52,7 +56,6 @@ pub fn perlin_2d(
     let mut rng = rng_from_seed(seed);
     let mut out = vec![0.0; nx * nz];
     let (mut amp, mut lambda) = (amplitude, wavelength);
-    let fade = |t: f64| t * t * t * (t * (t * 6.0 - 15.0) + 10.0);
     for _ in 0..octaves {
         let cx = ((nx as f64 * dx) / lambda).ceil() as usize + 2;
         let cz = ((nz as f64 * dx) / lambda).ceil() as usize + 2;

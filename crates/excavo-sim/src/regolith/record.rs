@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::sim2d::{Action2d, Config2d, Readings2d};
@@ -263,15 +264,28 @@ pub struct Rassor3dLog {
     pub terrain: Vec<TerrainGrid>,
 }
 
+/// A log's state and terrain messages (without their times), and the first damage found.
+type StatesAndTerrain<S, T> = (Vec<S>, Vec<T>, Option<Error>);
+
+fn read_states_and_terrain<S: DeserializeOwned, T: DeserializeOwned>(
+    bytes: &[u8],
+    state_topic: &str,
+    terrain_topic: &str,
+) -> Result<StatesAndTerrain<S, T>> {
+    let states = mcap_log::read_topic::<S>(bytes, state_topic)?;
+    let terrain = mcap_log::read_topic::<T>(bytes, terrain_topic)?;
+    Ok((
+        states.messages.into_iter().map(|(_, s)| s).collect(),
+        terrain.messages.into_iter().map(|(_, t)| t).collect(),
+        states.damage.or(terrain.damage),
+    ))
+}
+
 /// Reads a 3D log, returning everything before any damage, and the damage.
 pub fn read_log_3d(bytes: &[u8]) -> Result<(Rassor3dLog, Option<Error>)> {
-    let states = mcap_log::read_topic::<Sample3d>(bytes, STATE_TOPIC_3D)?;
-    let terrain = mcap_log::read_topic::<TerrainGrid>(bytes, TERRAIN_TOPIC_3D)?;
-    let log = Rassor3dLog {
-        samples: states.messages.into_iter().map(|(_, s)| s).collect(),
-        terrain: terrain.messages.into_iter().map(|(_, t)| t).collect(),
-    };
-    Ok((log, states.damage.or(terrain.damage)))
+    let (samples, terrain, damage) =
+        read_states_and_terrain(bytes, STATE_TOPIC_3D, TERRAIN_TOPIC_3D)?;
+    Ok((Rassor3dLog { samples, terrain }, damage))
 }
 
 /// A 2D log read back.
@@ -285,13 +299,9 @@ pub struct Rassor2dLog {
 
 /// Reads a log, returning everything before any damage, and the damage.
 pub fn read_log_2d(bytes: &[u8]) -> Result<(Rassor2dLog, Option<Error>)> {
-    let states = mcap_log::read_topic::<Sample2d>(bytes, STATE_TOPIC_2D)?;
-    let terrain = mcap_log::read_topic::<TerrainProfile>(bytes, TERRAIN_TOPIC_2D)?;
-    let log = Rassor2dLog {
-        samples: states.messages.into_iter().map(|(_, s)| s).collect(),
-        terrain: terrain.messages.into_iter().map(|(_, t)| t).collect(),
-    };
-    Ok((log, states.damage.or(terrain.damage)))
+    let (samples, terrain, damage) =
+        read_states_and_terrain(bytes, STATE_TOPIC_2D, TERRAIN_TOPIC_2D)?;
+    Ok((Rassor2dLog { samples, terrain }, damage))
 }
 
 #[cfg(test)]

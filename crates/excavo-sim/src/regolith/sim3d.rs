@@ -107,6 +107,18 @@ impl Config3d {
     }
 }
 
+/// A revolute joint about z at `anchor` on the parent with a force-based speed drive (an ESC in
+/// speed mode): damping gain `damping`, torque limit `max_torque`; the setpoint starts at rest.
+fn speed_drive(anchor: Vector, damping: f32, max_torque: f32) -> RevoluteJointBuilder {
+    RevoluteJointBuilder::new(Vector::Z)
+        .local_anchor1(anchor)
+        .local_anchor2(Vector::ZERO)
+        .contacts_enabled(false)
+        .motor_model(MotorModel::ForceBased)
+        .motor_velocity(0.0, damping)
+        .motor_max_force(max_torque)
+}
+
 /// Setpoints of the motor controllers for one physics step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Command3d {
@@ -260,13 +272,7 @@ impl Rassor3d {
                     .collision_groups(rolling),
                 Some(w),
             );
-            let joint = RevoluteJointBuilder::new(Vector::Z)
-                .local_anchor1(offset)
-                .local_anchor2(Vector::ZERO)
-                .contacts_enabled(false)
-                .motor_model(MotorModel::ForceBased)
-                .motor_velocity(0.0, WHEEL_DAMPING)
-                .motor_max_force(40.0);
+            let joint = speed_drive(offset, WHEEL_DAMPING, 40.0);
             wheel_joints.push(world.insert_impulse_joint(chassis, w, joint));
             wheels.push(w);
         }
@@ -312,13 +318,7 @@ impl Rassor3d {
                     .collision_groups(free),
                 Some(drum),
             );
-            let joint = RevoluteJointBuilder::new(Vector::Z)
-                .local_anchor1(tip)
-                .local_anchor2(Vector::ZERO)
-                .contacts_enabled(false)
-                .motor_model(MotorModel::ForceBased)
-                .motor_velocity(0.0, DRUM_DAMPING)
-                .motor_max_force(60.0);
+            let joint = speed_drive(tip, DRUM_DAMPING, 60.0);
             drum_joints.push(world.insert_impulse_joint(arm, drum, joint));
             arms.push(arm);
             drums.push(drum);

@@ -88,7 +88,8 @@ pub struct Object<'a> {
     pub parts: &'a [Part],
 }
 
-/// Casts rays against many parts, with a bounding-box test before each exact cast.
+/// Casts rays against many parts, each placed once (world pose and bounding box), with a
+/// bounding-box test before each exact cast.
 pub struct RayScene<'a> {
     items: Vec<(Aabb, Pose, &'a Part)>,
 }
@@ -99,7 +100,7 @@ impl<'a> RayScene<'a> {
         let mut items = Vec::new();
         for o in objects {
             for p in o.parts {
-                items.push((p.aabb(&o.pose), o.pose, p));
+                items.push((p.aabb(&o.pose), o.pose * p.local, p));
             }
         }
         Self { items }
@@ -113,7 +114,7 @@ impl<'a> RayScene<'a> {
             if aabb.cast_local_ray(ray, limit, true).is_none() {
                 continue;
             }
-            if let Some((toi, n)) = part.cast(pose, ray, limit)
+            if let Some((toi, n)) = part.cast_placed(pose, ray, limit)
                 && best.is_none_or(|b| toi < b.0)
             {
                 best = Some((toi, n, part.color));

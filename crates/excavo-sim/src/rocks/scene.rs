@@ -27,10 +27,10 @@ pub struct Part {
 pub enum PartShape {
     /// A box (exact ray casts).
     Cuboid(Cuboid),
-    /// A convex hull, as its points (for the collider) and its triangle mesh (for rays).
+    /// A convex hull, as its collision shape and its triangle mesh (for rays).
     Hull {
-        /// Hull points.
-        points: Vec<Vector>,
+        /// The hull (shared, cheap to clone).
+        shape: SharedShape,
         /// The hull's surface.
         mesh: Box<TriMesh>,
     },
@@ -43,18 +43,22 @@ impl Part {
             PartShape::Cuboid(c) => {
                 SharedShape::cuboid(c.half_extents.x, c.half_extents.y, c.half_extents.z)
             }
-            PartShape::Hull { points, .. } => SharedShape::convex_hull(points)
-                .unwrap_or_else(|| unreachable!("hull points come from a hull")),
+            PartShape::Hull { shape, .. } => shape.clone(),
         }
     }
 
     /// The first hit of `ray` (world frame) with this part on a body at `body`: time of impact
     /// and world normal.
     pub fn cast(&self, body: &Pose, ray: &Ray, max_toi: f32) -> Option<(f32, Vector)> {
-        let pose = *body * self.local;
+        self.cast_placed(&(*body * self.local), ray, max_toi)
+    }
+
+    /// As [`cast`](Self::cast) with the part's own world pose (body pose times `local`), for
+    /// callers that cast many rays against one placement.
+    pub fn cast_placed(&self, pose: &Pose, ray: &Ray, max_toi: f32) -> Option<(f32, Vector)> {
         let hit = match &self.shape {
-            PartShape::Cuboid(c) => c.cast_ray_and_get_normal(&pose, ray, max_toi, true),
-            PartShape::Hull { mesh, .. } => mesh.cast_ray_and_get_normal(&pose, ray, max_toi, true),
+            PartShape::Cuboid(c) => c.cast_ray_and_get_normal(pose, ray, max_toi, true),
+            PartShape::Hull { mesh, .. } => mesh.cast_ray_and_get_normal(pose, ray, max_toi, true),
         }?;
         Some((hit.time_of_impact, hit.normal))
     }
@@ -73,8 +77,8 @@ fn hull_part(points: Vec<Vector>, local: Pose, color: [f32; 3]) -> Option<Part> 
     let hull = SharedShape::convex_hull(&points)?;
     let poly = hull.as_convex_polyhedron()?;
     let (vertices, indices) = poly.to_trimesh();
-    let mesh = TriMesh::new(vertices.clone(), indices).ok()?;
-    Some(Part { local, shape: PartShape::Hull { points: vertices, mesh: Box::new(mesh) }, color })
+    let mesh = TriMesh::new(vertices, indices).ok()?;
+    Some(Part { local, shape: PartShape::Hull { shape: hull, mesh: Box::new(mesh) }, color })
 }
 
 /// Wooden-block colours the rocks are painted in (the paper's blocks are coloured).

@@ -21,6 +21,7 @@ use super::camera::{Camera, HeightMap, Object, RayScene, RgbImage};
 use super::config::{CommandAnchor, RocksConfig};
 use super::franka::{Arm, PANDA_READY, bucket_isometry};
 use super::primitive::{BucketPose, BucketState, Primitive};
+use super::record::TrajectoryStep;
 use super::scene::{Part, bin_parts, bucket_parts, inside_bucket, random_rock};
 use crate::{Error, Result, rng_from_seed};
 
@@ -156,7 +157,6 @@ impl RocksWorld {
     /// A world whose bucket is carried by `arm` (its tool frame is the bucket frame).
     pub fn with_arm(config: RocksConfig, arm: Arm, seed: u64) -> Result<Self> {
         config.validate()?;
-        let (q, _) = arm.ik(&bucket_isometry(&config.home), &PANDA_READY)?;
         let mut world = Self {
             camera: Camera::new(config.camera),
             bin: bin_parts(&config.bin),
@@ -167,7 +167,7 @@ impl RocksWorld {
             seed,
             bucket: RigidBodyHandle::invalid(),
             rocks: Vec::new(),
-            q,
+            q: Vec::new(), // set by `reset`, which also checks that home is reachable
             command: config.home,
             stiffness: Matrix4::zeros(),
             damping: Matrix4::zeros(),
@@ -446,6 +446,32 @@ impl RocksWorld {
         let origin = [cx - 0.5 * (nx - 1) as f64 * spacing, cy - 0.5 * (ny - 1) as f64 * spacing];
         let scene = RayScene::new(&self.objects(false));
         HeightMap::sample(&scene, origin, spacing, nx, ny, self.config.bin.wall_height + 0.3)
+    }
+
+    /// The pile surface under a bucket path at `y`: the mean height over the bucket's width,
+    /// smoothed over 4 cm along x, from a 1 cm height map of the pile now (what
+    /// reference paths are laid relative to).
+    pub fn path_surface(&self, y: f64) -> impl Fn(f64) -> f64 + use<> {
+        let map = self.height_map(0.01);
+        let half_width = 0.5 * self.config.bucket.width;
+        move |x| map.band_profile(y, half_width, 0.04)(x)
+    }
+
+    /// The recorded form of the current state: `action` led here, `jammed` if it halted, with
+    /// the camera image if `image`.
+    pub fn record_step(
+        &self,
+        action: Option<Primitive>,
+        jammed: bool,
+        image: bool,
+    ) -> TrajectoryStep {
+        TrajectoryStep {
+            time: self.time,
+            action,
+            jammed,
+            state: self.state(),
+            image: image.then(|| self.image()),
+        }
     }
 
     /// One physics step with the command at `command` moving at `velocity`; returns the contact
