@@ -269,6 +269,58 @@ fn conv2d_and_image_encoder() {
         m.backward(&c, &dy);
     };
     check_params(&mut enc, &loss, &grad, 20);
+    let (_, c) = enc.forward_train(&img).unwrap();
+    let dimg = enc.backward(&c, &dy);
+    let loss = |x: &Tensor| weighted_sum(&enc.clone().forward_train(x).unwrap().0, &w);
+    check_input(&img, &dimg, &loss, 30);
+}
+
+/// The unfolding's other paths: no padding, a stride without a special case, a non-square
+/// input, and pooling of odd sizes (a row and a column in no window).
+#[test]
+fn conv2d_and_image_encoder_odd_shapes() {
+    let mut rng = rng_from_seed(16);
+    let mut conv =
+        Conv2dConfig { in_channels: 2, out_channels: 3, kernel: 2, stride: 3, padding: 0 }
+            .init(&mut rng);
+    let x = random_tensor(&[2, 2, 10, 8], &mut rng);
+    let y = conv.forward(&x).unwrap();
+    assert_eq!(y.shape(), &[2, 3, 3, 3]);
+    let w = random_tensor(&[y.numel()], &mut rng).into_vec();
+    let dy = Tensor::from_vec(y.shape(), w.clone()).unwrap();
+    let loss = |m: &mut Conv2d| weighted_sum(&m.forward(&x).unwrap(), &w);
+    let grad = |m: &mut Conv2d| {
+        m.zero_grad();
+        m.backward(&x, &dy);
+    };
+    check_params(&mut conv, &loss, &grad, 20);
+    let dx = conv.backward(&x, &dy);
+    check_input(&x, &dx, &|x| weighted_sum(&conv.forward(x).unwrap(), &w), 30);
+
+    let cfg = ImageEncoderConfig {
+        image_size: 15,
+        in_channels: 2,
+        convs: vec![
+            Conv2dConfig { in_channels: 2, out_channels: 3, kernel: 3, stride: 1, padding: 0 },
+            Conv2dConfig { in_channels: 3, out_channels: 3, kernel: 2, stride: 1, padding: 1 },
+        ],
+        feature_dim: 4,
+    };
+    let mut enc = cfg.init(&mut rng).unwrap();
+    let img = random_tensor(&[3, 2, 15, 15], &mut rng);
+    let w = random_tensor(&[12], &mut rng).into_vec();
+    let dy = Tensor::from_vec(&[3, 4], w.clone()).unwrap();
+    let loss = |m: &mut ImageEncoder| weighted_sum(&m.forward_train(&img).unwrap().0, &w);
+    let grad = |m: &mut ImageEncoder| {
+        m.zero_grad();
+        let (_, c) = m.forward_train(&img).unwrap();
+        m.backward(&c, &dy);
+    };
+    check_params(&mut enc, &loss, &grad, 20);
+    let (_, c) = enc.forward_train(&img).unwrap();
+    let dimg = enc.backward(&c, &dy);
+    let loss = |x: &Tensor| weighted_sum(&enc.clone().forward_train(x).unwrap().0, &w);
+    check_input(&img, &dimg, &loss, 30);
 }
 
 #[test]

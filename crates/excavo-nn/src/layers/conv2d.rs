@@ -1,14 +1,10 @@
-//! 2-D convolution (im2col + matrix product), 2x2 max pooling, and the small CNN that encodes a
-//! camera image into a feature vector (zhu-rocks' visual encoder, small enough to train on 2
-//! cores instead of the paper's ResNet50).
+//! 2-D convolution as im2col + matrix product, image by image.
 //!
 //! Images are `[B, C, H, W]` row-major, as PyTorch's NCHW.
 
 use serde::{Deserialize, Serialize};
 
-use super::activation::Activation;
-use super::dense::{Dense, DenseCache, DenseConfig};
-use crate::module::{BufferMut, Module, Param, join};
+use crate::module::{Module, Param, join};
 use crate::ops::gemm;
 use crate::{ChaCha8Rng, Error, Result, Tensor, init};
 
@@ -52,13 +48,14 @@ impl Conv2dConfig {
 
 /// Sizes of a convolution on one input size: output height/width, column rows `k = C k^2`, and
 /// per-image element counts of the columns, the input and the output.
-struct Sizes {
-    oh: usize,
-    ow: usize,
-    k: usize,
-    per_col: usize,
-    per_in: usize,
-    per_out: usize,
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Sizes {
+    pub oh: usize,
+    pub ow: usize,
+    pub k: usize,
+    pub per_col: usize,
+    pub per_in: usize,
+    pub per_out: usize,
 }
 
 /// A convolution with bias; PyTorch names `weight` (`[O, C, k, k]`) and `bias`.
@@ -71,9 +68,76 @@ pub struct Conv2d {
     config: Conv2dConfig,
 }
 
+/// Images per thread for a batch of `b`: groups of images run on the configured threads, each
+/// image's products sequentially, so a result does not depend on how the groups are scheduled.
+pub(super) fn image_group(b: usize) -> usize {
+    b.div_ceil(crate::num_threads().min(b).max(1)).max(1)
+}
+
+/// `dst = src[..dst.len()]` for a short row: in blocks of 8 that compile to vector moves (a
+/// plain loop becomes a `memcpy` call, whose overhead is most of the cost at 8 to 32 values).
+#[inline]
+fn copy_row(dst: &mut [f32], src: &[f32]) {
+    let n = dst.len();
+    let whole = n / 8 * 8;
+    let (head, tail) = dst.split_at_mut(whole);
+    for (d, s) in head.chunks_exact_mut(8).zip(src.chunks_exact(8)) {
+        d.copy_from_slice(s);
+    }
+    tail.iter_mut().zip(&src[whole..n]).for_each(|(d, s)| *d = *s);
+}
+
+/// `dst[i] = src[i * S]`: whole strides of the source, then the last value (a constant stride
+/// so that the loop vectorises).
+#[inline]
+fn strided_copy<const S: usize>(dst: &mut [f32], src: &[f32]) {
+    if let Some((last, head)) = dst.split_last_mut() {
+        let n = head.len();
+        head.iter_mut().zip(src[..n * S].chunks_exact(S)).for_each(|(d, s)| *d = s[0]);
+        *last = src[n * S];
+    }
+}
+
+/// `dst[i * S] += src[i]`, the adjoint of [`strided_copy`].
+#[inline]
+fn strided_add<const S: usize>(dst: &mut [f32], src: &[f32]) {
+    if let Some((last, head)) = src.split_last() {
+        let n = head.len();
+        dst[..n * S].chunks_exact_mut(S).zip(head).for_each(|(d, s)| d[0] += s);
+        dst[n * S] += last;
+    }
+}
+
+/// Per-thread scratch of the unfolding: the padded image (or its gradient) and the column
+/// gradients.
+#[derive(Debug, Default)]
+pub(super) struct ConvScratch {
+    pad: Vec<f32>,
+    dcols: Vec<f32>,
+}
+
+/// Runs `f` on every work item (one per group of images): on the rayon pool when there are
+/// several, in order otherwise; the results come back in item order.
+pub(super) fn for_groups<T: Send, R: Send>(
+    work: Vec<T>,
+    f: impl Fn(T) -> R + Sync + Send,
+) -> Vec<R> {
+    if work.len() > 1 {
+        use rayon::prelude::*;
+        work.into_par_iter().map(f).collect()
+    } else {
+        work.into_iter().map(f).collect()
+    }
+}
+
 impl Conv2d {
+    /// The configuration.
+    pub fn config(&self) -> Conv2dConfig {
+        self.config
+    }
+
     /// The sizes of this convolution on an `h x w` input.
-    fn sizes(&self, h: usize, w: usize) -> Sizes {
+    pub(super) fn sizes(&self, h: usize, w: usize) -> Sizes {
         let c = self.config;
         let (oh, ow) = (c.out_size(h), c.out_size(w));
         let k = c.in_channels * c.kernel * c.kernel;
@@ -87,93 +151,132 @@ impl Conv2d {
         }
     }
 
-    /// The output columns `[lo, hi)` whose input column `ox * stride + k - padding` lies in
-    /// `[0, size)`.
-    fn valid_range(&self, k: usize, size: usize, out: usize) -> (usize, usize) {
-        let c = self.config;
-        let (s, p) = (c.stride, c.padding);
-        // ox * s + k >= p  and  ox * s + k < size + p
-        let lo = if k >= p { 0 } else { (p - k).div_ceil(s) };
-        let hi = if size + p > k { ((size + p - k).div_ceil(s)).min(out) } else { 0 };
-        (lo.min(hi), hi)
+    /// One image `[C, H, W]` with the zero padding around every plane, `[C, H + 2p, W + 2p]`,
+    /// written into `buf` (the image itself when there is no padding).
+    fn padded<'a>(&self, img: &'a [f32], h: usize, w: usize, buf: &'a mut Vec<f32>) -> &'a [f32] {
+        let p = self.config.padding;
+        if p == 0 {
+            return img;
+        }
+        let (hp, wp) = (h + 2 * p, w + 2 * p);
+        buf.clear();
+        buf.resize(self.config.in_channels * hp * wp, 0.0);
+        for (plane, src) in buf.chunks_exact_mut(hp * wp).zip(img.chunks_exact(h * w)) {
+            for (dst, src) in plane[p * wp..].chunks_exact_mut(wp).zip(src.chunks_exact(w)) {
+                dst[p..p + w].copy_from_slice(src);
+            }
+        }
+        buf
     }
 
-    /// Unfolds one image `[C, H, W]` into columns `[C k k, OH OW]`, appended to `cols` (no
-    /// pre-zeroed buffer: every value is written exactly once, in order).
-    fn im2col(&self, img: &[f32], h: usize, w: usize, cols: &mut Vec<f32>) {
+    /// Unfolds one image `[C, H, W]` into `cols: [C k k, OH OW]` (every value written once).
+    pub(super) fn im2col(
+        &self,
+        img: &[f32],
+        h: usize,
+        w: usize,
+        scratch: &mut ConvScratch,
+        cols: &mut [f32],
+    ) {
         let c = self.config;
-        let (oh, ow) = (c.out_size(h), c.out_size(w));
-        let zeros = |cols: &mut Vec<f32>, n: usize| cols.extend(std::iter::repeat_n(0.0f32, n));
-        for ch in 0..c.in_channels {
-            let plane = &img[ch * h * w..(ch + 1) * h * w];
-            for ky in 0..c.kernel {
-                let (oy0, oy1) = self.valid_range(ky, h, oh);
-                for kx in 0..c.kernel {
-                    let (ox0, ox1) = self.valid_range(kx, w, ow);
-                    zeros(cols, oy0 * ow);
-                    for oy in oy0..oy1 {
-                        let iy = oy * c.stride + ky - c.padding;
-                        let src = &plane[iy * w..(iy + 1) * w];
-                        let ix0 = ox0 * c.stride + kx - c.padding;
-                        zeros(cols, ox0);
-                        if c.stride == 1 {
-                            cols.extend_from_slice(&src[ix0..ix0 + (ox1 - ox0)]);
-                        } else {
-                            let (start, n) = (cols.len(), ox1 - ox0);
-                            cols.resize(start + n, 0.0);
-                            let (dst, src) = (&mut cols[start..], &src[ix0..]);
-                            for (i, d) in dst.iter_mut().enumerate() {
-                                *d = src[i * c.stride];
-                            }
-                        }
-                        zeros(cols, ow - ox1);
-                    }
-                    zeros(cols, (oh - oy1) * ow);
+        let (oh, ow, kk, s) = (c.out_size(h), c.out_size(w), c.kernel, c.stride);
+        let (hp, wp) = (h + 2 * c.padding, w + 2 * c.padding);
+        let src = self.padded(img, h, w, &mut scratch.pad);
+        for (r, row) in cols.chunks_exact_mut(oh * ow).enumerate() {
+            let (ch, ky, kx) = (r / (kk * kk), r / kk % kk, r % kk);
+            let plane = &src[ch * hp * wp..(ch + 1) * hp * wp];
+            for (oy, dst) in row.chunks_exact_mut(ow).enumerate() {
+                let line = &plane[(oy * s + ky) * wp + kx..];
+                match s {
+                    1 => copy_row(dst, line),
+                    2 => strided_copy::<2>(dst, line),
+                    _ => dst.iter_mut().zip(line.iter().step_by(s)).for_each(|(d, v)| *d = *v),
                 }
             }
         }
     }
 
-    /// Folds columns back into an image gradient (accumulating): the adjoint of `im2col`.
-    fn col2im(&self, cols: &[f32], h: usize, w: usize, img: &mut [f32]) {
+    /// Folds columns back into an image gradient, accumulating into `img`: the adjoint of
+    /// `im2col` (`pad` holds the padded gradient).
+    pub(super) fn col2im(
+        &self,
+        cols: &[f32],
+        h: usize,
+        w: usize,
+        pad: &mut Vec<f32>,
+        img: &mut [f32],
+    ) {
         let c = self.config;
-        let (oh, ow) = (c.out_size(h), c.out_size(w));
-        let mut r = 0;
-        for ch in 0..c.in_channels {
-            let plane = &mut img[ch * h * w..(ch + 1) * h * w];
-            for ky in 0..c.kernel {
-                let (oy0, oy1) = self.valid_range(ky, h, oh);
-                for kx in 0..c.kernel {
-                    let (ox0, ox1) = self.valid_range(kx, w, ow);
-                    let row = &cols[r * oh * ow..(r + 1) * oh * ow];
-                    for oy in oy0..oy1 {
-                        let src = &row[oy * ow + ox0..oy * ow + ox1];
-                        let iy = oy * c.stride + ky - c.padding;
-                        let ix0 = ox0 * c.stride + kx - c.padding;
-                        let dst = &mut plane[iy * w..(iy + 1) * w];
-                        if c.stride == 1 {
-                            dst[ix0..ix0 + src.len()]
-                                .iter_mut()
-                                .zip(src)
-                                .for_each(|(d, s)| *d += s);
-                        } else {
-                            for (d, s) in dst[ix0..].iter_mut().step_by(c.stride).zip(src) {
-                                *d += s;
-                            }
-                        }
-                    }
-                    r += 1;
+        let (oh, ow, kk, s, p) = (c.out_size(h), c.out_size(w), c.kernel, c.stride, c.padding);
+        let (hp, wp) = (h + 2 * p, w + 2 * p);
+        let dst: &mut [f32] = if p == 0 {
+            img
+        } else {
+            pad.clear();
+            pad.resize(c.in_channels * hp * wp, 0.0);
+            pad
+        };
+        for (r, row) in cols.chunks_exact(oh * ow).enumerate() {
+            let (ch, ky, kx) = (r / (kk * kk), r / kk % kk, r % kk);
+            let plane = &mut dst[ch * hp * wp..(ch + 1) * hp * wp];
+            for (oy, src) in row.chunks_exact(ow).enumerate() {
+                let line = &mut plane[(oy * s + ky) * wp + kx..];
+                match s {
+                    1 => line.iter_mut().zip(src).for_each(|(d, g)| *d += g),
+                    2 => strided_add::<2>(line, src),
+                    _ => line.iter_mut().step_by(s).zip(src).for_each(|(d, g)| *d += g),
                 }
             }
+        }
+        if p > 0 {
+            for (plane, out) in pad.chunks_exact(hp * wp).zip(img.chunks_exact_mut(h * w)) {
+                for (src, out) in plane[p * wp..].chunks_exact(wp).zip(out.chunks_exact_mut(w)) {
+                    out.iter_mut().zip(&src[p..p + w]).for_each(|(o, g)| *o += g);
+                }
+            }
+        }
+    }
+
+    /// `out: [O, OH OW] = W * cols` for one image's columns (the bias is left to the caller,
+    /// which may fold it into a later pass).
+    pub(super) fn product(&self, cols: &[f32], s: Sizes, out: &mut [f32]) {
+        let o = self.config.out_channels;
+        gemm(out, self.weight.value.data(), cols, o, s.k, s.oh * s.ow, false, false, false);
+    }
+
+    /// One image's backward from its columns and output gradient `dy: [O, OH OW]`: accumulates
+    /// the weight and bias gradients into `grads`, and, given `dx` (the input's gradient and
+    /// height and width), the input gradient into it.
+    pub(super) fn backward_image(
+        &self,
+        cols: &[f32],
+        dy: &[f32],
+        s: Sizes,
+        grads: (&mut [f32], &mut [f32]),
+        dx: Option<(&mut [f32], usize, usize)>,
+        scratch: &mut ConvScratch,
+    ) {
+        let o = self.config.out_channels;
+        let (wgrad, bgrad) = grads;
+        gemm(wgrad, dy, cols, o, s.oh * s.ow, s.k, false, true, true);
+        for (b, plane) in bgrad.iter_mut().zip(dy.chunks_exact(s.oh * s.ow)) {
+            *b += plane.iter().sum::<f32>();
+        }
+        if let Some((dx, h, w)) = dx {
+            let dcols = &mut scratch.dcols;
+            dcols.resize(s.per_col, 0.0);
+            gemm(dcols, self.weight.value.data(), dy, s.k, o, s.oh * s.ow, true, false, false);
+            self.col2im(dcols, h, w, &mut scratch.pad, dx);
         }
     }
 
     fn check(&self, x: &Tensor) -> Result<(usize, usize, usize)> {
         let s = x.shape();
-        if s.len() != 4 || s[1] != self.config.in_channels {
+        let (k, p) = (self.config.kernel, self.config.padding);
+        if s.len() != 4 || s[1] != self.config.in_channels || s[2] + 2 * p < k || s[3] + 2 * p < k {
             return Err(Error::Shape {
-                context: "Conv2d input [B, C, H, W]".into(),
-                expected: vec![x.rows(), self.config.in_channels, 0, 0],
+                context: "Conv2d input [B, C, H, W], padded at least as large as the kernel".into(),
+                expected: vec![x.rows(), self.config.in_channels, k, k],
                 got: s.to_vec(),
             });
         }
@@ -182,154 +285,57 @@ impl Conv2d {
 
     /// `[B, C, H, W]` -> `[B, O, OH, OW]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.forward_cols(x, None)?.0)
-    }
-
-    /// Forward; with `keep`, every image's columns are unfolded into buffers taken from that
-    /// pool and returned (in image order) for a backward pass without redoing the unfolding.
-    fn forward_cols(
-        &self,
-        x: &Tensor,
-        keep: Option<&mut Vec<Vec<f32>>>,
-    ) -> Result<(Tensor, Vec<Vec<f32>>)> {
         let (b, h, w) = self.check(x)?;
-        let c = self.config;
-        let Sizes { oh, ow, k, per_col, per_in, per_out } = self.sizes(h, w);
-        let mut out = Tensor::zeros(&[b, c.out_channels, oh, ow]);
-        // Kept columns reuse the pool's buffers (a training step unfolds the same shapes every
-        // time: fresh buffers would be mapped and page-faulted on every step). Without keeping,
-        // one buffer per group of images.
-        let keeping = keep.is_some();
-        let mut kept: Vec<Vec<f32>> = match keep {
-            Some(pool) => (0..b).map(|_| pool.pop().unwrap_or_default()).collect(),
-            None => Vec::new(),
-        };
-        // Images are independent: groups of them run on the configured threads, each image's
-        // product sequentially, so the result does not depend on the thread count.
-        let group = b.div_ceil(crate::num_threads().min(b).max(1)).max(1);
-        let run = |(o, img, bufs): (&mut [f32], &[f32], &mut [Vec<f32>])| {
-            let mut own = Vec::new();
-            for (j, (o, img)) in
-                o.chunks_exact_mut(per_out).zip(img.chunks_exact(per_in)).enumerate()
-            {
-                let cols = if keeping { &mut bufs[j] } else { &mut own };
-                cols.clear();
-                cols.reserve(per_col);
-                self.im2col(img, h, w, cols);
-                gemm(
-                    o,
-                    self.weight.value.data(),
-                    cols,
-                    c.out_channels,
-                    k,
-                    oh * ow,
-                    false,
-                    false,
-                    false,
-                );
-                for (oc, chunk) in o.chunks_exact_mut(oh * ow).enumerate() {
-                    let bias = self.bias.value.data()[oc];
-                    chunk.iter_mut().for_each(|v| *v += bias);
+        let s = self.sizes(h, w);
+        let mut out = Tensor::zeros(&[b, self.config.out_channels, s.oh, s.ow]);
+        let group = image_group(b);
+        let run = |(o, img): (&mut [f32], &[f32])| {
+            let (mut cols, mut scratch) = (vec![0.0f32; s.per_col], ConvScratch::default());
+            for (o, img) in o.chunks_exact_mut(s.per_out).zip(img.chunks_exact(s.per_in)) {
+                self.im2col(img, h, w, &mut scratch, &mut cols);
+                self.product(&cols, s, o);
+                for (plane, bias) in o.chunks_exact_mut(s.oh * s.ow).zip(self.bias.value.data()) {
+                    plane.iter_mut().for_each(|v| *v += bias);
                 }
             }
         };
-        let mut no_bufs: Vec<Vec<f32>> = vec![Vec::new(); b.div_ceil(group)];
-        let bufs: Vec<&mut [Vec<f32>]> = if keeping {
-            kept.chunks_mut(group).collect()
-        } else {
-            no_bufs.chunks_mut(1).collect()
-        };
-        let work: Vec<_> = out
-            .data_mut()
-            .chunks_mut(group * per_out)
-            .zip(x.data().chunks(group * per_in))
-            .zip(bufs)
-            .map(|((o, img), bufs)| (o, img, bufs))
-            .collect();
-        if group < b {
-            use rayon::prelude::*;
-            work.into_par_iter().for_each(run);
-        } else {
-            work.into_iter().for_each(run);
-        }
-        Ok((out, kept))
+        let work =
+            out.data_mut().chunks_mut(group * s.per_out).zip(x.data().chunks(group * s.per_in));
+        for_groups(work.collect(), run);
+        Ok(out)
     }
 
-    /// Accumulates gradients for input `x` and output gradient `dy`; returns `dx`.
+    /// Accumulates gradients for input `x` and output gradient `dy`; returns `dx`. With several
+    /// threads, groups of images accumulate partial weight gradients that are summed in group
+    /// order.
     pub fn backward(&mut self, x: &Tensor, dy: &Tensor) -> Tensor {
-        self.backward_cols(x, None, dy, true)
-    }
-
-    /// Backward with the forward pass's columns (`None`: recompute them), returning `dx` when
-    /// `input_grad` (an empty tensor otherwise). With several threads, groups of images
-    /// accumulate partial weight gradients that are summed in group order.
-    fn backward_cols(
-        &mut self,
-        x: &Tensor,
-        kept: Option<&[Vec<f32>]>,
-        dy: &Tensor,
-        input_grad: bool,
-    ) -> Tensor {
-        let s = x.shape();
-        let (b, h, w) = (s[0], s[2], s[3]);
-        let c = self.config;
-        let Sizes { oh, ow, k, per_col, per_in, per_out } = self.sizes(h, w);
-        let mut dx = Tensor::zeros(if input_grad { s } else { &[0] });
-        let group = b.div_ceil(crate::num_threads().min(b).max(1)).max(1);
-        let n_groups = b.div_ceil(group);
+        let shape = x.shape();
+        let (b, h, w) = (shape[0], shape[2], shape[3]);
+        let s = self.sizes(h, w);
+        let mut dx = Tensor::zeros(shape);
+        let group = image_group(b);
         let this = &*self;
-        let run = |g: usize, dx: &mut [f32]| -> (Vec<f32>, Vec<f32>) {
+        let run = |(g, dx): (usize, &mut [f32])| -> (Vec<f32>, Vec<f32>) {
             let mut wgrad = vec![0.0f32; this.weight.value.numel()];
-            let mut bgrad = vec![0.0f32; c.out_channels];
-            let mut cols = Vec::with_capacity(if kept.is_some() { 0 } else { per_col });
-            let mut dcols = vec![0.0f32; if input_grad { per_col } else { 0 }];
-            for bi in g * group..((g + 1) * group).min(b) {
-                let d = &dy.data()[bi * per_out..(bi + 1) * per_out];
-                let col: &[f32] = match kept {
-                    Some(all) => &all[bi],
-                    None => {
-                        cols.clear();
-                        this.im2col(&x.data()[bi * per_in..(bi + 1) * per_in], h, w, &mut cols);
-                        &cols
-                    }
-                };
-                gemm(&mut wgrad, d, col, c.out_channels, oh * ow, k, false, true, true);
-                for (oc, chunk) in d.chunks_exact(oh * ow).enumerate() {
-                    bgrad[oc] += chunk.iter().sum::<f32>();
-                }
-                if input_grad {
-                    gemm(
-                        &mut dcols,
-                        this.weight.value.data(),
-                        d,
-                        k,
-                        c.out_channels,
-                        oh * ow,
-                        true,
-                        false,
-                        false,
-                    );
-                    let local = bi - g * group;
-                    this.col2im(&dcols, h, w, &mut dx[local * per_in..(local + 1) * per_in]);
-                }
+            let mut bgrad = vec![0.0f32; this.config.out_channels];
+            let (mut cols, mut scratch) = (vec![0.0f32; s.per_col], ConvScratch::default());
+            for (j, dx) in dx.chunks_exact_mut(s.per_in).enumerate() {
+                let bi = g * group + j;
+                let img = &x.data()[bi * s.per_in..(bi + 1) * s.per_in];
+                this.im2col(img, h, w, &mut scratch, &mut cols);
+                this.backward_image(
+                    &cols,
+                    &dy.data()[bi * s.per_out..(bi + 1) * s.per_out],
+                    s,
+                    (&mut wgrad, &mut bgrad),
+                    Some((dx, h, w)),
+                    &mut scratch,
+                );
             }
             (wgrad, bgrad)
         };
-        let partial: Vec<(Vec<f32>, Vec<f32>)> = if input_grad {
-            let chunks: Vec<(usize, &mut [f32])> =
-                dx.data_mut().chunks_mut(group * per_in).enumerate().collect();
-            if n_groups > 1 {
-                use rayon::prelude::*;
-                chunks.into_par_iter().map(|(g, dx)| run(g, dx)).collect()
-            } else {
-                chunks.into_iter().map(|(g, dx)| run(g, dx)).collect()
-            }
-        } else if n_groups > 1 {
-            use rayon::prelude::*;
-            (0..n_groups).into_par_iter().map(|g| run(g, &mut [])).collect()
-        } else {
-            (0..n_groups).map(|g| run(g, &mut [])).collect()
-        };
+        let partial =
+            for_groups(dx.data_mut().chunks_mut(group * s.per_in).enumerate().collect(), run);
         for (wg, bg) in partial {
             self.weight.grad.data_mut().iter_mut().zip(&wg).for_each(|(a, b)| *a += b);
             self.bias.grad.data_mut().iter_mut().zip(&bg).for_each(|(a, b)| *a += b);
@@ -342,256 +348,5 @@ impl Module for Conv2d {
     fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
         f(&join(prefix, "weight"), &mut self.weight);
         f(&join(prefix, "bias"), &mut self.bias);
-    }
-}
-
-/// 2x2 max pooling with stride 2 (`nn.MaxPool2d(2)`); returns the output and argmax indices.
-pub fn max_pool2(x: &Tensor) -> (Tensor, Vec<usize>) {
-    let s = x.shape();
-    let (bc, h, w) = (s[0] * s[1], s[2], s[3]);
-    let (oh, ow) = (h / 2, w / 2);
-    let mut out = Tensor::zeros(&[s[0], s[1], oh, ow]);
-    let mut idx = vec![0usize; bc * oh * ow];
-    for p in 0..bc {
-        for oy in 0..oh {
-            for ox in 0..ow {
-                let mut best = (f32::NEG_INFINITY, 0);
-                for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
-                    let i = (p * h + 2 * oy + dy) * w + 2 * ox + dx;
-                    if x.data()[i] > best.0 {
-                        best = (x.data()[i], i);
-                    }
-                }
-                let o = (p * oh + oy) * ow + ox;
-                out.data_mut()[o] = best.0;
-                idx[o] = best.1;
-            }
-        }
-    }
-    (out, idx)
-}
-
-/// Backward of [`max_pool2`]: routes each output gradient to its argmax.
-pub fn max_pool2_backward(input_shape: &[usize], idx: &[usize], dy: &Tensor) -> Tensor {
-    let mut dx = Tensor::zeros(input_shape);
-    for (o, &i) in idx.iter().enumerate() {
-        dx.data_mut()[i] += dy.data()[o];
-    }
-    dx
-}
-
-/// The image encoder's architecture.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ImageEncoderConfig {
-    /// Image side (square images), e.g. 64.
-    pub image_size: usize,
-    /// Input channels (3 for RGB).
-    pub in_channels: usize,
-    /// Convolutions, each followed by LeakyReLU and 2x2 max pooling.
-    pub convs: Vec<Conv2dConfig>,
-    /// Size of the output feature (a Dense block with BatchNorm + LeakyReLU).
-    pub feature_dim: usize,
-}
-
-impl ImageEncoderConfig {
-    /// Our default for 64x64 RGB: conv 5x5/2 (16) -> pool -> conv 3x3 (32) -> pool -> conv 3x3
-    /// (32) -> pool -> 512 -> Dense -> `feature_dim`.
-    pub fn small(image_size: usize, feature_dim: usize) -> Self {
-        Self {
-            image_size,
-            in_channels: 3,
-            convs: vec![
-                Conv2dConfig { in_channels: 3, out_channels: 16, kernel: 5, stride: 2, padding: 2 },
-                Conv2dConfig {
-                    in_channels: 16,
-                    out_channels: 32,
-                    kernel: 3,
-                    stride: 1,
-                    padding: 1,
-                },
-                Conv2dConfig {
-                    in_channels: 32,
-                    out_channels: 32,
-                    kernel: 3,
-                    stride: 1,
-                    padding: 1,
-                },
-            ],
-            feature_dim,
-        }
-    }
-
-    /// Flattened size after the convolutions and pools.
-    pub fn flat_dim(&self) -> Result<usize> {
-        let mut size = self.image_size;
-        let mut ch = self.in_channels;
-        for (i, c) in self.convs.iter().enumerate() {
-            if c.in_channels != ch || c.kernel == 0 || c.stride == 0 {
-                return Err(Error::InvalidConfig {
-                    field: format!("convs[{i}]"),
-                    reason: "channels do not chain, or zero kernel/stride".into(),
-                });
-            }
-            size = c.out_size(size) / 2;
-            ch = c.out_channels;
-            if size == 0 {
-                return Err(Error::InvalidConfig {
-                    field: format!("convs[{i}]"),
-                    reason: "image shrinks to nothing".into(),
-                });
-            }
-        }
-        Ok(ch * size * size)
-    }
-
-    /// Initialises the encoder.
-    pub fn init(&self, rng: &mut ChaCha8Rng) -> Result<ImageEncoder> {
-        let flat = self.flat_dim()?;
-        Ok(ImageEncoder {
-            convs: self.convs.iter().map(|c| c.init(rng)).collect(),
-            fc: DenseConfig::bn_leaky(flat, self.feature_dim).init(rng),
-            pool: ColumnPool::default(),
-        })
-    }
-}
-
-/// CNN image encoder; PyTorch names `convs.{i}.*`, `fc.linear.*`, `fc.bn.*`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ImageEncoder {
-    /// The convolutions.
-    pub convs: Vec<Conv2d>,
-    /// The final Dense block.
-    pub fc: Dense,
-    pool: ColumnPool,
-}
-
-/// Column buffers handed back by [`ImageEncoder::recycle`] for the next training step, one list
-/// per convolution (their sizes differ). Scratch
-/// memory, not part of the model: a clone starts empty and any two pools compare equal.
-#[derive(Debug, Default)]
-struct ColumnPool(Vec<Vec<Vec<f32>>>);
-
-impl Clone for ColumnPool {
-    fn clone(&self) -> Self {
-        Self::default()
-    }
-}
-
-impl PartialEq for ColumnPool {
-    fn eq(&self, _: &Self) -> bool {
-        true
-    }
-}
-
-/// What [`ImageEncoder::backward`] needs.
-#[derive(Clone, Debug)]
-pub struct ImageEncoderCache {
-    inputs: Vec<Tensor>,
-    cols: Vec<Vec<Vec<f32>>>,
-    activated: Vec<Tensor>,
-    pool_idx: Vec<Vec<usize>>,
-    fc: DenseCache,
-    flat_shape: Vec<usize>,
-}
-
-const CONV_ACT: Activation = Activation::LEAKY_RELU;
-
-impl ImageEncoder {
-    /// Output feature size.
-    pub fn feature_dim(&self) -> usize {
-        self.fc.d_out()
-    }
-
-    fn convs_forward(&self, x: &Tensor) -> Result<Tensor> {
-        let mut h = x.clone();
-        for conv in &self.convs {
-            let mut y = conv.forward(&h)?;
-            CONV_ACT.forward(y.data_mut());
-            h = max_pool2(&y).0;
-        }
-        Ok(h)
-    }
-
-    /// Eval mode: `[B, C, H, W]` -> `[B, feature_dim]`.
-    pub fn forward_eval(&self, x: &Tensor) -> Result<Tensor> {
-        let h = self.convs_forward(x)?;
-        let (b, n) = (h.rows(), h.cols());
-        self.fc.forward_eval(&h.reshape(&[b, n])?)
-    }
-
-    /// Training mode.
-    pub fn forward_train(&mut self, x: &Tensor) -> Result<(Tensor, ImageEncoderCache)> {
-        let mut h = x.clone();
-        let (mut inputs, mut activated, mut pool_idx, mut cols) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        self.pool.0.resize_with(self.convs.len(), Vec::new);
-        for (conv, pool) in self.convs.iter().zip(&mut self.pool.0) {
-            let (mut y, c) = conv.forward_cols(&h, Some(pool))?;
-            cols.push(c);
-            CONV_ACT.forward(y.data_mut());
-            let (p, idx) = max_pool2(&y);
-            inputs.push(h);
-            activated.push(y);
-            pool_idx.push(idx);
-            h = p;
-        }
-        let flat_shape = h.shape().to_vec();
-        let (b, n) = (h.rows(), h.cols());
-        let (out, fc) = self.fc.forward_train(&h.reshape(&[b, n])?)?;
-        Ok((out, ImageEncoderCache { inputs, cols, activated, pool_idx, fc, flat_shape }))
-    }
-
-    /// Accumulates gradients; returns the image gradient.
-    pub fn backward(&mut self, cache: &ImageEncoderCache, dy: &Tensor) -> Tensor {
-        self.backward_impl(cache, dy, true)
-    }
-
-    /// Hands a finished step's column buffers back for the next [`forward_train`](Self::forward_train).
-    pub fn recycle(&mut self, cache: ImageEncoderCache) {
-        self.pool.0.resize_with(self.convs.len(), Vec::new);
-        for (pool, cols) in self.pool.0.iter_mut().zip(cache.cols) {
-            pool.extend(cols);
-        }
-    }
-
-    /// Accumulates gradients only (the image needs no gradient when training the model).
-    pub fn backward_params(&mut self, cache: &ImageEncoderCache, dy: &Tensor) {
-        self.backward_impl(cache, dy, false);
-    }
-
-    fn backward_impl(
-        &mut self,
-        cache: &ImageEncoderCache,
-        dy: &Tensor,
-        image_grad: bool,
-    ) -> Tensor {
-        let d = self.fc.backward(&cache.fc, dy);
-        let mut d = d.reshape(&cache.flat_shape).unwrap_or_default();
-        for (i, conv) in self.convs.iter_mut().enumerate().rev() {
-            let act = &cache.activated[i];
-            let mut da = max_pool2_backward(act.shape(), &cache.pool_idx[i], &d);
-            CONV_ACT.backward(act.data(), da.data_mut());
-            d = conv.backward_cols(
-                &cache.inputs[i],
-                Some(&cache.cols[i]),
-                &da,
-                i > 0 || image_grad,
-            );
-        }
-        d
-    }
-}
-
-impl Module for ImageEncoder {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        for (i, c) in self.convs.iter_mut().enumerate() {
-            c.visit_params(&join(prefix, &format!("convs.{i}")), f);
-        }
-        self.fc.visit_params(&join(prefix, "fc"), f);
-    }
-
-    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
-        self.fc.visit_buffers(&join(prefix, "fc"), f);
     }
 }

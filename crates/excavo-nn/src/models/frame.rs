@@ -4,8 +4,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::{POSE_DIM, WRENCH_DIM};
-use crate::layers::conv2d::ImageEncoderCache;
 use crate::layers::dense::DenseCache;
+use crate::layers::image_encoder::ImageEncoderCache;
 use crate::layers::{Dense, DenseConfig, ImageEncoder, ImageEncoderConfig};
 use crate::module::{BufferMut, Module, Param, join};
 use crate::{ChaCha8Rng, Error, Result, Tensor};
@@ -114,11 +114,11 @@ impl FrameEncoder {
 
     /// Training mode.
     pub fn forward_train(&mut self, frames: &Frames) -> Result<(Tensor, FrameCache)> {
-        let img_in = self.image_input(frames)?.cloned();
+        let img_in = self.image_input(frames)?;
         let mut parts = Vec::new();
         let image = match (&mut self.image, img_in) {
             (Some(enc), Some(img)) => {
-                let (y, c) = enc.forward_train(&img)?;
+                let (y, c) = enc.forward_train(img)?;
                 parts.push(y);
                 Some(c)
             }
