@@ -74,38 +74,19 @@ pub(super) fn image_group(b: usize) -> usize {
     b.div_ceil(crate::num_threads().min(b).max(1)).max(1)
 }
 
-/// `dst = src[..dst.len()]` for a short row: in blocks of 8 that compile to vector moves (a
-/// plain loop becomes a `memcpy` call, whose overhead is most of the cost at 8 to 32 values).
-#[inline]
-fn copy_row(dst: &mut [f32], src: &[f32]) {
-    let n = dst.len();
-    let whole = n / 8 * 8;
-    let (head, tail) = dst.split_at_mut(whole);
-    for (d, s) in head.chunks_exact_mut(8).zip(src.chunks_exact(8)) {
-        d.copy_from_slice(s);
-    }
-    tail.iter_mut().zip(&src[whole..n]).for_each(|(d, s)| *d = *s);
-}
-
-/// `dst[i] = src[i * S]`: whole strides of the source, then the last value (a constant stride
-/// so that the loop vectorises).
+/// `dst[i] = src[i * S]` (`src` holds at least `S * dst.len()` values; a constant stride, so
+/// that the loop vectorises).
 #[inline]
 fn strided_copy<const S: usize>(dst: &mut [f32], src: &[f32]) {
-    if let Some((last, head)) = dst.split_last_mut() {
-        let n = head.len();
-        head.iter_mut().zip(src[..n * S].chunks_exact(S)).for_each(|(d, s)| *d = s[0]);
-        *last = src[n * S];
-    }
+    let n = dst.len();
+    dst.iter_mut().zip(src[..n * S].chunks_exact(S)).for_each(|(d, s)| *d = s[0]);
 }
 
 /// `dst[i * S] += src[i]`, the adjoint of [`strided_copy`].
 #[inline]
 fn strided_add<const S: usize>(dst: &mut [f32], src: &[f32]) {
-    if let Some((last, head)) = src.split_last() {
-        let n = head.len();
-        dst[..n * S].chunks_exact_mut(S).zip(head).for_each(|(d, s)| d[0] += s);
-        dst[n * S] += last;
-    }
+    let n = src.len();
+    dst[..n * S].chunks_exact_mut(S).zip(src).for_each(|(d, s)| d[0] += s);
 }
 
 /// Per-thread scratch of the unfolding: the padded image (or its gradient) and the column
@@ -151,25 +132,16 @@ impl Conv2d {
         }
     }
 
-    /// One image `[C, H, W]` with the zero padding around every plane, `[C, H + 2p, W + 2p]`,
-    /// written into `buf` (the image itself when there is no padding).
-    fn padded<'a>(&self, img: &'a [f32], h: usize, w: usize, buf: &'a mut Vec<f32>) -> &'a [f32] {
-        let p = self.config.padding;
-        if p == 0 {
-            return img;
-        }
-        let (hp, wp) = (h + 2 * p, w + 2 * p);
-        buf.clear();
-        buf.resize(self.config.in_channels * hp * wp, 0.0);
-        for (plane, src) in buf.chunks_exact_mut(hp * wp).zip(img.chunks_exact(h * w)) {
-            for (dst, src) in plane[p * wp..].chunks_exact_mut(wp).zip(src.chunks_exact(w)) {
-                dst[p..p + w].copy_from_slice(src);
-            }
-        }
-        buf
+    /// The padded planes' height and width, and the padded buffer's length: `stride` values of
+    /// slack at the end let every strided row be read in whole strides.
+    fn padded_layout(&self, h: usize, w: usize) -> (usize, usize, usize) {
+        let c = self.config;
+        let (hp, wp) = (h + 2 * c.padding, w + 2 * c.padding);
+        (hp, wp, c.in_channels * hp * wp + c.stride)
     }
 
-    /// Unfolds one image `[C, H, W]` into `cols: [C k k, OH OW]` (every value written once).
+    /// Unfolds one image `[C, H, W]` into `cols: [C k k, OH OW]` (every value written once),
+    /// from a copy of the image with its zero padding.
     pub(super) fn im2col(
         &self,
         img: &[f32],
@@ -179,16 +151,22 @@ impl Conv2d {
         cols: &mut [f32],
     ) {
         let c = self.config;
-        let (oh, ow, kk, s) = (c.out_size(h), c.out_size(w), c.kernel, c.stride);
-        let (hp, wp) = (h + 2 * c.padding, w + 2 * c.padding);
-        let src = self.padded(img, h, w, &mut scratch.pad);
+        let (oh, ow, kk, s, p) = (c.out_size(h), c.out_size(w), c.kernel, c.stride, c.padding);
+        let (hp, wp, len) = self.padded_layout(h, w);
+        let buf = &mut scratch.pad;
+        buf.clear();
+        buf.resize(len, 0.0);
+        for (plane, src) in buf.chunks_exact_mut(hp * wp).zip(img.chunks_exact(h * w)) {
+            for (dst, src) in plane[p * wp..].chunks_exact_mut(wp).zip(src.chunks_exact(w)) {
+                dst[p..p + w].copy_from_slice(src);
+            }
+        }
         for (r, row) in cols.chunks_exact_mut(oh * ow).enumerate() {
             let (ch, ky, kx) = (r / (kk * kk), r / kk % kk, r % kk);
-            let plane = &src[ch * hp * wp..(ch + 1) * hp * wp];
             for (oy, dst) in row.chunks_exact_mut(ow).enumerate() {
-                let line = &plane[(oy * s + ky) * wp + kx..];
+                let line = &buf[(ch * hp + oy * s + ky) * wp + kx..];
                 match s {
-                    1 => copy_row(dst, line),
+                    1 => dst.copy_from_slice(&line[..dst.len()]),
                     2 => strided_copy::<2>(dst, line),
                     _ => dst.iter_mut().zip(line.iter().step_by(s)).for_each(|(d, v)| *d = *v),
                 }
@@ -197,7 +175,7 @@ impl Conv2d {
     }
 
     /// Folds columns back into an image gradient, accumulating into `img`: the adjoint of
-    /// `im2col` (`pad` holds the padded gradient).
+    /// `im2col`, through a padded gradient.
     pub(super) fn col2im(
         &self,
         cols: &[f32],
@@ -208,19 +186,14 @@ impl Conv2d {
     ) {
         let c = self.config;
         let (oh, ow, kk, s, p) = (c.out_size(h), c.out_size(w), c.kernel, c.stride, c.padding);
-        let (hp, wp) = (h + 2 * p, w + 2 * p);
-        let dst: &mut [f32] = if p == 0 {
-            img
-        } else {
-            pad.clear();
-            pad.resize(c.in_channels * hp * wp, 0.0);
-            pad
-        };
+        let (hp, wp, len) = self.padded_layout(h, w);
+        let buf = pad;
+        buf.clear();
+        buf.resize(len, 0.0);
         for (r, row) in cols.chunks_exact(oh * ow).enumerate() {
             let (ch, ky, kx) = (r / (kk * kk), r / kk % kk, r % kk);
-            let plane = &mut dst[ch * hp * wp..(ch + 1) * hp * wp];
             for (oy, src) in row.chunks_exact(ow).enumerate() {
-                let line = &mut plane[(oy * s + ky) * wp + kx..];
+                let line = &mut buf[(ch * hp + oy * s + ky) * wp + kx..];
                 match s {
                     1 => line.iter_mut().zip(src).for_each(|(d, g)| *d += g),
                     2 => strided_add::<2>(line, src),
@@ -228,11 +201,9 @@ impl Conv2d {
                 }
             }
         }
-        if p > 0 {
-            for (plane, out) in pad.chunks_exact(hp * wp).zip(img.chunks_exact_mut(h * w)) {
-                for (src, out) in plane[p * wp..].chunks_exact(wp).zip(out.chunks_exact_mut(w)) {
-                    out.iter_mut().zip(&src[p..p + w]).for_each(|(o, g)| *o += g);
-                }
+        for (plane, out) in buf.chunks_exact(hp * wp).zip(img.chunks_exact_mut(h * w)) {
+            for (src, out) in plane[p * wp..].chunks_exact(wp).zip(out.chunks_exact_mut(w)) {
+                out.iter_mut().zip(&src[p..p + w]).for_each(|(o, g)| *o += g);
             }
         }
     }
