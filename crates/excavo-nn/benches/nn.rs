@@ -3,7 +3,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use excavo_nn::infer::Seq2SeqInference;
-use excavo_nn::layers::MlpConfig;
+use excavo_nn::layers::{ImageEncoderConfig, MlpConfig};
 use excavo_nn::models::*;
 use excavo_nn::optim::{Adam, AdamConfig};
 use excavo_nn::train::{RegressionBatch, Trainable};
@@ -63,5 +63,29 @@ fn actuator_mlp(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, planner, actuator_mlp);
+/// One training step of the image encoder on a seq2seq batch's frames (16 windows x l = 7, 64x64
+/// RGB): most of a zhu-rocks training epoch.
+fn image_encoder(c: &mut Criterion) {
+    let mut rng = rng_from_seed(3);
+    let mut enc = ImageEncoderConfig::small(64, 64).init(&mut rng).unwrap();
+    let x = random(&[112, 3, 64, 64], &mut rng);
+    let dy = random(&[112, 64], &mut rng);
+    let mut group = c.benchmark_group("image_encoder");
+    group.sample_size(20);
+    for threads in [1usize, 2] {
+        group.bench_function(format!("train_step_112x64x64_threads{threads}"), |b| {
+            excavo_nn::set_num_threads(threads);
+            b.iter(|| {
+                let (y, cache) = enc.forward_train(&x).unwrap();
+                enc.backward_params(&cache, &dy);
+                enc.recycle(cache);
+                std::hint::black_box(y)
+            })
+        });
+    }
+    excavo_nn::set_num_threads(1);
+    group.finish();
+}
+
+criterion_group!(benches, planner, actuator_mlp, image_encoder);
 criterion_main!(benches);
