@@ -230,15 +230,12 @@ fn additive_attention() {
     check_input(&q, &dq, &|q| weighted_sum(&att.forward(&enc, q).unwrap().0, &w), 6);
 }
 
-#[test]
-fn conv2d_and_image_encoder() {
-    let mut rng = rng_from_seed(6);
-    let mut conv =
-        Conv2dConfig { in_channels: 2, out_channels: 3, kernel: 3, stride: 2, padding: 1 }
-            .init(&mut rng);
-    let x = random_tensor(&[2, 2, 7, 7], &mut rng);
+/// Checks a convolution's parameter and input gradients on a random `x_shape` input.
+fn check_conv(cfg: Conv2dConfig, x_shape: &[usize], rng: &mut ChaCha8Rng) {
+    let mut conv = cfg.init(rng);
+    let x = random_tensor(x_shape, rng);
     let y = conv.forward(&x).unwrap();
-    let w = random_tensor(&[y.numel()], &mut rng).into_vec();
+    let w = random_tensor(&[y.numel()], rng).into_vec();
     let dy = Tensor::from_vec(y.shape(), w.clone()).unwrap();
     let loss = |m: &mut Conv2d| weighted_sum(&m.forward(&x).unwrap(), &w);
     let grad = |m: &mut Conv2d| {
@@ -248,20 +245,14 @@ fn conv2d_and_image_encoder() {
     check_params(&mut conv, &loss, &grad, 20);
     let dx = conv.backward(&x, &dy);
     check_input(&x, &dx, &|x| weighted_sum(&conv.forward(x).unwrap(), &w), 30);
+}
 
-    let cfg = ImageEncoderConfig {
-        image_size: 16,
-        in_channels: 3,
-        convs: vec![
-            Conv2dConfig { in_channels: 3, out_channels: 4, kernel: 5, stride: 2, padding: 2 },
-            Conv2dConfig { in_channels: 4, out_channels: 4, kernel: 3, stride: 1, padding: 1 },
-        ],
-        feature_dim: 5,
-    };
-    let mut enc = cfg.init(&mut rng).unwrap();
-    let img = random_tensor(&[3, 3, 16, 16], &mut rng);
-    let w = random_tensor(&[15], &mut rng).into_vec();
-    let dy = Tensor::from_vec(&[3, 5], w.clone()).unwrap();
+/// Checks an image encoder's parameter and image gradients on `batch` random images.
+fn check_image_encoder(cfg: &ImageEncoderConfig, batch: usize, rng: &mut ChaCha8Rng) {
+    let mut enc = cfg.init(rng).unwrap();
+    let img = random_tensor(&[batch, cfg.in_channels, cfg.image_size, cfg.image_size], rng);
+    let w = random_tensor(&[batch * cfg.feature_dim], rng).into_vec();
+    let dy = Tensor::from_vec(&[batch, cfg.feature_dim], w.clone()).unwrap();
     let loss = |m: &mut ImageEncoder| weighted_sum(&m.forward_train(&img).unwrap().0, &w);
     let grad = |m: &mut ImageEncoder| {
         m.zero_grad();
@@ -275,52 +266,42 @@ fn conv2d_and_image_encoder() {
     check_input(&img, &dimg, &loss, 30);
 }
 
+fn conv(
+    in_channels: usize,
+    out_channels: usize,
+    kernel: usize,
+    stride: usize,
+    padding: usize,
+) -> Conv2dConfig {
+    Conv2dConfig { in_channels, out_channels, kernel, stride, padding }
+}
+
+#[test]
+fn conv2d_and_image_encoder() {
+    let mut rng = rng_from_seed(6);
+    check_conv(conv(2, 3, 3, 2, 1), &[2, 2, 7, 7], &mut rng);
+    let cfg = ImageEncoderConfig {
+        image_size: 16,
+        in_channels: 3,
+        convs: vec![conv(3, 4, 5, 2, 2), conv(4, 4, 3, 1, 1)],
+        feature_dim: 5,
+    };
+    check_image_encoder(&cfg, 3, &mut rng);
+}
+
 /// The unfolding's other paths: no padding, a stride without a special case, a non-square
 /// input, and pooling of odd sizes (a row and a column in no window).
 #[test]
 fn conv2d_and_image_encoder_odd_shapes() {
     let mut rng = rng_from_seed(16);
-    let mut conv =
-        Conv2dConfig { in_channels: 2, out_channels: 3, kernel: 2, stride: 3, padding: 0 }
-            .init(&mut rng);
-    let x = random_tensor(&[2, 2, 10, 8], &mut rng);
-    let y = conv.forward(&x).unwrap();
-    assert_eq!(y.shape(), &[2, 3, 3, 3]);
-    let w = random_tensor(&[y.numel()], &mut rng).into_vec();
-    let dy = Tensor::from_vec(y.shape(), w.clone()).unwrap();
-    let loss = |m: &mut Conv2d| weighted_sum(&m.forward(&x).unwrap(), &w);
-    let grad = |m: &mut Conv2d| {
-        m.zero_grad();
-        m.backward(&x, &dy);
-    };
-    check_params(&mut conv, &loss, &grad, 20);
-    let dx = conv.backward(&x, &dy);
-    check_input(&x, &dx, &|x| weighted_sum(&conv.forward(x).unwrap(), &w), 30);
-
+    check_conv(conv(2, 3, 2, 3, 0), &[2, 2, 10, 8], &mut rng);
     let cfg = ImageEncoderConfig {
         image_size: 15,
         in_channels: 2,
-        convs: vec![
-            Conv2dConfig { in_channels: 2, out_channels: 3, kernel: 3, stride: 1, padding: 0 },
-            Conv2dConfig { in_channels: 3, out_channels: 3, kernel: 2, stride: 1, padding: 1 },
-        ],
+        convs: vec![conv(2, 3, 3, 1, 0), conv(3, 3, 2, 1, 1)],
         feature_dim: 4,
     };
-    let mut enc = cfg.init(&mut rng).unwrap();
-    let img = random_tensor(&[3, 2, 15, 15], &mut rng);
-    let w = random_tensor(&[12], &mut rng).into_vec();
-    let dy = Tensor::from_vec(&[3, 4], w.clone()).unwrap();
-    let loss = |m: &mut ImageEncoder| weighted_sum(&m.forward_train(&img).unwrap().0, &w);
-    let grad = |m: &mut ImageEncoder| {
-        m.zero_grad();
-        let (_, c) = m.forward_train(&img).unwrap();
-        m.backward(&c, &dy);
-    };
-    check_params(&mut enc, &loss, &grad, 20);
-    let (_, c) = enc.forward_train(&img).unwrap();
-    let dimg = enc.backward(&c, &dy);
-    let loss = |x: &Tensor| weighted_sum(&enc.clone().forward_train(x).unwrap().0, &w);
-    check_input(&img, &dimg, &loss, 30);
+    check_image_encoder(&cfg, 3, &mut rng);
 }
 
 #[test]
