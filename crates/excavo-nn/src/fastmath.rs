@@ -1,4 +1,4 @@
-//! Vectorisable `exp`, `sigmoid` and `tanh` for the inference hot loops.
+//! Vectorisable `exp`, `sigmoid` and `tanh` for the hot loops (the GRU gates, attention scores).
 //!
 //! `libm`'s `expf` is a call per element that the compiler cannot vectorise; the planner evaluates
 //! tens of millions of gate activations per decision. This `exp` is Cephes' `expf` scheme (range

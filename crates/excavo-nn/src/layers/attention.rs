@@ -92,7 +92,7 @@ impl AdditiveAttention {
             let qrow = q.row(bi);
             for i in 0..len {
                 let row = &mut e[(bi * len + i) * a..(bi * len + i + 1) * a];
-                row.iter_mut().zip(qrow).for_each(|(x, qv)| *x = (*x + qv).tanh());
+                row.iter_mut().zip(qrow).for_each(|(x, qv)| *x = crate::fastmath::tanh(*x + qv));
             }
         }
         let v = self.v.weight.value.data();
