@@ -97,6 +97,23 @@ pub(super) struct ConvScratch {
     dcols: Vec<f32>,
 }
 
+/// One group of images' partial gradients of a convolution, added to its parameters in group
+/// order once every group is done.
+#[derive(Debug)]
+pub(super) struct ConvGrads {
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+impl ConvGrads {
+    pub(super) fn zeros(conv: &Conv2d) -> Self {
+        Self {
+            weight: vec![0.0; conv.weight.value.numel()],
+            bias: vec![0.0; conv.bias.value.numel()],
+        }
+    }
+}
+
 /// Runs `f` on every work item (one per group of images): on the rayon pool when there are
 /// several, in order otherwise; the results come back in item order.
 pub(super) fn for_groups<T: Send, R: Send>(
@@ -223,14 +240,13 @@ impl Conv2d {
         cols: &[f32],
         dy: &[f32],
         s: Sizes,
-        grads: (&mut [f32], &mut [f32]),
+        grads: &mut ConvGrads,
         dx: Option<(&mut [f32], usize, usize)>,
         scratch: &mut ConvScratch,
     ) {
         let o = self.config.out_channels;
-        let (wgrad, bgrad) = grads;
-        gemm(wgrad, dy, cols, o, s.oh * s.ow, s.k, false, true, true);
-        for (b, plane) in bgrad.iter_mut().zip(dy.chunks_exact(s.oh * s.ow)) {
+        gemm(&mut grads.weight, dy, cols, o, s.oh * s.ow, s.k, false, true, true);
+        for (b, plane) in grads.bias.iter_mut().zip(dy.chunks_exact(s.oh * s.ow)) {
             *b += plane.iter().sum::<f32>();
         }
         if let Some((dx, h, w)) = dx {
@@ -286,9 +302,8 @@ impl Conv2d {
         let mut dx = Tensor::zeros(shape);
         let group = image_group(b);
         let this = &*self;
-        let run = |(g, dx): (usize, &mut [f32])| -> (Vec<f32>, Vec<f32>) {
-            let mut wgrad = vec![0.0f32; this.weight.value.numel()];
-            let mut bgrad = vec![0.0f32; this.config.out_channels];
+        let run = |(g, dx): (usize, &mut [f32])| {
+            let mut grads = ConvGrads::zeros(this);
             let (mut cols, mut scratch) = (vec![0.0f32; s.per_col], ConvScratch::default());
             for (j, dx) in dx.chunks_exact_mut(s.per_in).enumerate() {
                 let bi = g * group + j;
@@ -298,20 +313,28 @@ impl Conv2d {
                     &cols,
                     &dy.data()[bi * s.per_out..(bi + 1) * s.per_out],
                     s,
-                    (&mut wgrad, &mut bgrad),
+                    &mut grads,
                     Some((dx, h, w)),
                     &mut scratch,
                 );
             }
-            (wgrad, bgrad)
+            grads
         };
         let partial =
             for_groups(dx.data_mut().chunks_mut(group * s.per_in).enumerate().collect(), run);
-        for (wg, bg) in partial {
-            self.weight.grad.data_mut().iter_mut().zip(&wg).for_each(|(a, b)| *a += b);
-            self.bias.grad.data_mut().iter_mut().zip(&bg).for_each(|(a, b)| *a += b);
+        for grads in &partial {
+            self.add_grads(grads);
         }
         dx
+    }
+
+    /// Adds one group's partial gradients to the parameters' gradients.
+    pub(super) fn add_grads(&mut self, grads: &ConvGrads) {
+        let add = |acc: &mut Tensor, g: &[f32]| {
+            acc.data_mut().iter_mut().zip(g).for_each(|(a, b)| *a += b);
+        };
+        add(&mut self.weight.grad, &grads.weight);
+        add(&mut self.bias.grad, &grads.bias);
     }
 }
 

@@ -11,7 +11,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::activation::Activation;
-use super::conv2d::{Conv2d, Conv2dConfig, ConvScratch, Sizes, for_groups, image_group};
+use super::conv2d::{Conv2d, Conv2dConfig, ConvGrads, ConvScratch, Sizes, for_groups, image_group};
 use super::dense::{Dense, DenseCache, DenseConfig};
 use crate::module::{BufferMut, Module, Param, join};
 use crate::{ChaCha8Rng, Error, Result, Tensor};
@@ -177,6 +177,7 @@ impl PartialEq for TracePool {
 #[derive(Clone, Debug)]
 pub struct ImageEncoderCache {
     traces: Vec<ImageTrace>,
+    stages: Vec<Stage>,
     input_shape: Vec<usize>,
     fc: DenseCache,
 }
@@ -359,7 +360,8 @@ impl ImageEncoder {
             (0..x.rows()).map(|_| self.pool.0.pop().unwrap_or_default()).collect();
         let flat = self.convs_forward(x, &stages, Some(&mut traces));
         let (out, fc) = self.fc.forward_train(&flat)?;
-        Ok((out, ImageEncoderCache { traces, input_shape: x.shape().to_vec(), fc }))
+        let input_shape = x.shape().to_vec();
+        Ok((out, ImageEncoderCache { traces, stages, input_shape, fc }))
     }
 
     /// Hands a finished step's traces back for the next [`forward_train`](Self::forward_train).
@@ -384,7 +386,7 @@ impl ImageEncoder {
         stages: &[Stage],
         trace: &ImageTrace,
         d_flat: &[f32],
-        grads: &mut [(Vec<f32>, Vec<f32>)],
+        grads: &mut [ConvGrads],
         scratch: &mut Scratch,
         mut dx: Option<&mut [f32]>,
     ) {
@@ -395,7 +397,6 @@ impl ImageEncoder {
             CONV_ACT.backward(&trace.pooled[i], &mut sc.d_pooled);
             sc.y.resize(st.s.per_out, 0.0);
             unpool(&sc.d_pooled, &trace.argmax[i], st, &mut sc.y);
-            let (wg, bg) = &mut grads[i];
             let d_input: Option<&mut [f32]> = if i > 0 {
                 sc.d_input.clear();
                 sc.d_input.resize(st.s.per_in, 0.0);
@@ -404,7 +405,7 @@ impl ImageEncoder {
                 dx.take()
             };
             let dx_args = d_input.map(|d| (d, st.h, st.w));
-            conv.backward_image(&trace.cols[i], &sc.y, st.s, (wg, bg), dx_args, &mut sc.conv);
+            conv.backward_image(&trace.cols[i], &sc.y, st.s, &mut grads[i], dx_args, &mut sc.conv);
             std::mem::swap(&mut sc.d_pooled, &mut sc.d_input);
         }
     }
@@ -418,9 +419,7 @@ impl ImageEncoder {
         image_grad: bool,
     ) -> Tensor {
         let d = self.fc.backward(&cache.fc, dy);
-        let Ok(stages) = self.stages(&cache.input_shape) else {
-            return Tensor::default();
-        };
+        let stages = &cache.stages;
         let b = cache.input_shape[0];
         let (per_in, flat) = (stages[0].s.per_in, stages[stages.len() - 1].pooled_len());
         let mut dx = Tensor::zeros(if image_grad { &cache.input_shape } else { &[0] });
@@ -437,22 +436,17 @@ impl ImageEncoder {
             .collect();
         let this = &*self;
         let partial = for_groups(work, |((mut dx, traces), d)| {
-            let mut grads: Vec<(Vec<f32>, Vec<f32>)> = this
-                .convs
-                .iter()
-                .map(|c| (vec![0.0; c.weight.value.numel()], vec![0.0; c.bias.value.numel()]))
-                .collect();
+            let mut grads: Vec<ConvGrads> = this.convs.iter().map(ConvGrads::zeros).collect();
             let mut scratch = Scratch::default();
             for (j, (trace, d)) in traces.iter().zip(d.chunks_exact(flat)).enumerate() {
                 let dxj = dx.as_deref_mut().map(|dx| &mut dx[j * per_in..(j + 1) * per_in]);
-                this.backward_image(&stages, trace, d, &mut grads, &mut scratch, dxj);
+                this.backward_image(stages, trace, d, &mut grads, &mut scratch, dxj);
             }
             grads
         });
-        for grads in partial {
-            for (conv, (wg, bg)) in self.convs.iter_mut().zip(grads) {
-                conv.weight.grad.data_mut().iter_mut().zip(&wg).for_each(|(a, b)| *a += b);
-                conv.bias.grad.data_mut().iter_mut().zip(&bg).for_each(|(a, b)| *a += b);
+        for grads in &partial {
+            for (conv, g) in self.convs.iter_mut().zip(grads) {
+                conv.add_grads(g);
             }
         }
         dx

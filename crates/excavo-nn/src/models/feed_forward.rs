@@ -124,7 +124,7 @@ impl FeedForwardDynamics {
         ))
     }
 
-    /// Hands a finished step's scratch buffers (the image columns) back for the next step.
+    /// Hands a finished step's scratch buffers (the image encoder's traces) back for the next step.
     pub fn recycle(&mut self, cache: FeedForwardCache) {
         self.frame.recycle(cache.frame);
     }

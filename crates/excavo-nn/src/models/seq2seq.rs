@@ -292,7 +292,7 @@ impl Seq2SeqDynamics {
         ))
     }
 
-    /// Hands a finished step's scratch buffers (the image columns) back for the next step.
+    /// Hands a finished step's scratch buffers (the image encoder's traces) back for the next step.
     pub fn recycle(&mut self, cache: Seq2SeqCache) {
         self.frame.recycle(cache.frame);
     }
