@@ -258,21 +258,19 @@ impl HeightMap {
         a + ty * (b - a)
     }
 
-    /// The mean height over the band `|y' - y| <= half_width` at each x, smoothed over
-    /// `window` metres along x: a surface profile a reference path can follow.
-    pub fn band_profile(&self, y: f64, half_width: f64, window: f64) -> impl Fn(f64) -> f64 + '_ {
-        move |x| {
-            let n = 7;
-            let mut sum = 0.0;
-            for a in 0..n {
-                for b in 0..n {
-                    let dx = (a as f64 / (n - 1) as f64 - 0.5) * window;
-                    let dy = (b as f64 / (n - 1) as f64 - 0.5) * 2.0 * half_width;
-                    sum += self.height_at(x + dx, y + dy);
-                }
+    /// The mean height over the band `|y' - y| <= half_width` at `x`, smoothed over `window`
+    /// metres along x: a point of the surface profile a reference path can follow.
+    pub fn band_mean(&self, x: f64, y: f64, half_width: f64, window: f64) -> f64 {
+        let n = 7;
+        let mut sum = 0.0;
+        for a in 0..n {
+            for b in 0..n {
+                let dx = (a as f64 / (n - 1) as f64 - 0.5) * window;
+                let dy = (b as f64 / (n - 1) as f64 - 0.5) * 2.0 * half_width;
+                sum += self.height_at(x + dx, y + dy);
             }
-            sum / (n * n) as f64
         }
+        sum / (n * n) as f64
     }
 }
 

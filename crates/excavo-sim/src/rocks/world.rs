@@ -454,7 +454,7 @@ impl RocksWorld {
     pub fn path_surface(&self, y: f64) -> impl Fn(f64) -> f64 + use<> {
         let map = self.height_map(0.01);
         let half_width = 0.5 * self.config.bucket.width;
-        move |x| map.band_profile(y, half_width, 0.04)(x)
+        move |x| map.band_mean(x, y, half_width, 0.04)
     }
 
     /// The recorded form of the current state: `action` led here, `jammed` if it halted, with
