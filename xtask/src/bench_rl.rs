@@ -13,7 +13,6 @@ use std::path::Path;
 use std::process::Command;
 
 use anyhow::bail;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use crate::bench::{build_example, python_with, run_json};
@@ -125,10 +124,7 @@ pub(crate) fn rl(root: &Path, runs: &Path, quick: bool) -> anyhow::Result<()> {
     }
     let script = root.join("crates/excavo-rl/benches/sb3_bench.py");
     let jobs = plan(quick);
-    let bar = ProgressBar::new(jobs.len() as u64).with_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = crate::progress_bar(jobs.len() as u64, "{bar:30} {pos}/{len} {msg}");
     let mut results = Vec::new();
     let mut failures = Vec::new();
     println!(

@@ -76,11 +76,8 @@ pub(crate) fn egli_m545(
         MachineRecord { config: config.machine.clone(), conditions: config.conditions.clone() };
     let mut writer = M545LogWriter::create(&log_path, &record)?;
     let n_steps = (config.excitation.duration_s / hydraulic::STEP_S).round() as u64;
-    let bar = indicatif::ProgressBar::new(n_steps).with_message("egli-m545: collecting");
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} samples ({eta})")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = crate::progress_bar(n_steps, "{msg} {bar:40} {pos}/{len} samples ({eta})")
+        .with_message("egli-m545: collecting");
     let (mut lo, mut hi) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
     let start = Instant::now();
     let mut rng = excavo_sim::rng_from_seed(config.seed);

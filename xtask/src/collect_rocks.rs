@@ -238,11 +238,8 @@ pub(crate) fn zhu_rocks(
     let log_path = run.data("rocks.mcap");
     let mut writer = RocksLogWriter::create(&log_path, &config.world)?;
     let n = config.trajectories;
-    let bar = indicatif::ProgressBar::new(n as u64).with_message("zhu-rocks: collecting");
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} trajectories ({eta})")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = crate::progress_bar(n as u64, "{msg} {bar:40} {pos}/{len} trajectories ({eta})")
+        .with_message("zhu-rocks: collecting");
     let start = Instant::now();
     let next = AtomicUsize::new(0);
     let mut policies: BTreeMap<String, PolicyStats> = BTreeMap::new();

@@ -180,3 +180,12 @@ pub(crate) fn project_root() -> PathBuf {
 pub(crate) fn cargo() -> String {
     std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string())
 }
+
+/// A progress bar over `len` items drawn with indicatif's `template` (its default style if the
+/// template does not parse).
+pub(crate) fn progress_bar(len: u64, template: &str) -> indicatif::ProgressBar {
+    indicatif::ProgressBar::new(len).with_style(
+        indicatif::ProgressStyle::with_template(template)
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    )
+}
