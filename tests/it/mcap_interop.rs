@@ -96,7 +96,9 @@ fn rassor2d_log_is_readable_by_the_official_mcap_package() {
 
 #[test]
 fn rocks_log_is_readable_by_the_official_mcap_package() {
-    use excavo_sim::rocks::{self, Primitive, RocksConfig, RocksLogWriter, RocksWorld};
+    use excavo_sim::rocks::{
+        self, Capture, Primitive, RocksConfig, RocksLogWriter, RocksWorld, Stream,
+    };
     let Some(python) = python_with_mcap() else {
         eprintln!("skipped: no Python with the `mcap` package (set EXCAVO_PYTHON)");
         return;
@@ -106,9 +108,9 @@ fn rocks_log_is_readable_by_the_official_mcap_package() {
     let path = dir.join("rocks.mcap");
     let config = RocksConfig::default();
     let mut world = RocksWorld::new(config, 1).unwrap();
-    let mut steps = vec![world.record_step(None, false, true)];
-    let e = world.execute(Primitive::XMinus, false).unwrap();
-    steps.push(world.record_step(Some(Primitive::XMinus), e.jammed, true));
+    let mut steps = vec![world.record_step(None, Capture::WithImage)];
+    let e = world.execute(Primitive::XMinus, Stream::Discard).unwrap();
+    steps.push(world.record_step(Some(&e), Capture::WithImage));
     let first_x = steps[0].state.pose.x;
     let image = steps[0].image.clone().unwrap();
     let trajectory = rocks::Trajectory {

@@ -62,12 +62,16 @@ pub fn to_bytes(
         .map_err(|source| Error::SafeTensors { path: "<memory>".into(), source })
 }
 
-/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
+/// Writes `bytes` to `path` atomically: a temporary file with a random name in the same folder,
+/// fsynced and renamed over `path`, then the folder fsynced (the `atomic-write-file` crate, the
+/// one helper behind every file excavo writes). A crash leaves the old file or the new one, never
+/// a mixture, and two writers never share a temporary file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let file_name = path.file_name().and_then(|n| n.to_str()).unwrap_or("weights");
-    let tmp = path.with_file_name(format!(".{file_name}.tmp"));
-    std::fs::write(&tmp, bytes).map_err(|source| Error::Io { path: tmp.clone(), source })?;
-    std::fs::rename(&tmp, path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
+    use std::io::Write as _;
+    let io = |source| Error::Io { path: path.to_path_buf(), source };
+    let mut file = atomic_write_file::AtomicWriteFile::open(path).map_err(io)?;
+    file.write_all(bytes).map_err(io)?;
+    file.commit().map_err(io)
 }
 
 /// Saves `model` to `path` (safetensors, PyTorch names), atomically.

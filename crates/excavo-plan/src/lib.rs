@@ -12,7 +12,10 @@
 //! - Planners ([`Planner`]): [`BruteForce`] through the prefix tree, [`RandomShooting`], [`Mcts`]
 //!   (UCT with batched random rollouts); each reports what it used ([`PlanStats`]).
 //! - [`baselines`]: Follow, Closed-loop, Open-loop and the stochastic Follow of data collection.
-//! - [`mpc`]: the MPC loop over any [`mpc::Plant`] (the rocks world, later the real arm).
+//! - [`mpc`]: the MPC loop over any [`mpc::Plant`] (the rocks world, [`rocks_plant::RocksPlant`],
+//!   later the real arm).
+//! - [`collection`]: the dataset-collection stage (the paper's policies in the rock world,
+//!   recorded to MCAP, shardable by trajectory).
 //!
 //! **Never depends on** excavo-rl or excavo-hw; it sees models only through [`DynamicsModel`] and
 //! the world only through a plant. Planners are seeded: the same seed gives the same decisions.
@@ -20,6 +23,7 @@
 pub mod analytic;
 pub mod baselines;
 mod brute_force;
+pub mod collection;
 pub mod cost;
 mod error;
 pub mod learned;

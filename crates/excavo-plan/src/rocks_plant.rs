@@ -1,8 +1,10 @@
 //! The simulated rock world as a [`Plant`]: primitives run on excavo-sim's [`RocksWorld`], the
-//! camera image (when asked for) is the overhead render as `[3, H, W]` floats in [0, 1], and
-//! `finish` is the world's open-loop lift and weighing.
+//! camera image (when the model asks for one) is the overhead render as `[3, H, W]` floats in
+//! [0, 1], `finish` is the world's open-loop lift and weighing, and, when recording, every state
+//! the plant reaches is kept as a [`TrajectoryStep`] (the data collection's recorder and the
+//! trials' logs are this one plant).
 
-use excavo_sim::rocks::{BucketState, Primitive, RocksWorld};
+use excavo_sim::rocks::{BucketState, Capture, Primitive, RocksWorld, Stream, TrajectoryStep};
 
 use crate::Result;
 use crate::mpc::{Executed, Plant};
@@ -11,30 +13,66 @@ use crate::mpc::{Executed, Plant};
 pub struct RocksPlant {
     /// The world.
     pub world: RocksWorld,
-    /// Whether to render the camera after every primitive (vision models need it; the render
-    /// costs a few milliseconds).
-    pub images: bool,
+    /// Whether the model gets the camera image with every state (vision models need it; the
+    /// render costs a few milliseconds).
+    pub model_images: Capture,
+    recording: Option<Capture>,
+    steps: Vec<TrajectoryStep>,
 }
 
 impl RocksPlant {
-    /// A plant over `world`, rendering images if `images`.
-    pub fn new(world: RocksWorld, images: bool) -> Self {
-        Self { world, images }
+    /// A plant over `world`, handing the model images if `model_images` asks for them.
+    pub fn new(world: RocksWorld, model_images: Capture) -> Self {
+        Self { world, model_images, recording: None, steps: Vec::new() }
     }
 
-    fn image(&self) -> Option<Vec<f32>> {
-        self.images.then(|| self.world.image().to_chw())
+    /// Records every state reached from now on (the first at the next `observe`), with images
+    /// if `capture` asks for them; [`RocksPlant::take_recording`] hands them over.
+    pub fn recording(mut self, capture: Capture) -> Self {
+        self.recording = Some(capture);
+        self
+    }
+
+    /// The states recorded so far (empty when not recording), leaving none behind: the recorded
+    /// trajectory ends, and the next `observe` starts a new one.
+    pub fn take_recording(&mut self) -> Vec<TrajectoryStep> {
+        std::mem::take(&mut self.steps)
+    }
+
+    /// Records the current state (if recording) and returns the model's image (if it takes one),
+    /// rendering the camera at most once for both.
+    fn capture(&mut self, led_here: Option<&excavo_sim::rocks::Execution>) -> Option<Vec<f32>> {
+        let model = self.model_images == Capture::WithImage;
+        match self.recording {
+            Some(capture) => {
+                let step = self.world.record_step(led_here, capture);
+                let image = match (&step.image, model) {
+                    (Some(image), true) => Some(image.to_chw()),
+                    (None, true) => Some(self.world.image().to_chw()),
+                    (_, false) => None,
+                };
+                self.steps.push(step);
+                image
+            }
+            None => model.then(|| self.world.image().to_chw()),
+        }
     }
 }
 
 impl Plant for RocksPlant {
     fn observe(&mut self) -> Result<(BucketState, Option<Vec<f32>>)> {
-        Ok((self.world.state(), self.image()))
+        let image = if self.recording.is_some() && self.steps.is_empty() {
+            self.capture(None)
+        } else {
+            (self.model_images == Capture::WithImage).then(|| self.world.image().to_chw())
+        };
+        Ok((self.world.state(), image))
     }
 
     fn execute(&mut self, action: Primitive) -> Result<Executed> {
-        let e = self.world.execute(action, false)?;
-        Ok(Executed { state: e.after, image: self.image(), jammed: e.jammed })
+        let e = self.world.execute(action, Stream::Discard)?;
+        let image = self.capture(Some(&e));
+        Ok(Executed { state: e.after, image, jammed: e.jammed })
     }
 
     fn finish(&mut self) -> Result<f64> {
@@ -53,21 +91,38 @@ mod tests {
     use crate::path::{Depth, PathShape, dig_path};
 
     #[test]
-    fn follow_digs_a_shallow_path_in_the_rock_world() {
+    fn follow_digs_a_shallow_path_in_the_rock_world_and_the_plant_records_it() {
         let mut world = RocksWorld::new(RocksConfig::default(), 3).unwrap();
         let surface = world.path_surface(0.0);
         let shape = PathShape::default();
         let path = dig_path(&shape, Depth::Shallow, 0.0, &surface).unwrap();
         let start = path.at(0.0);
-        world.move_to(start, 0.05, false).unwrap();
-        let mut plant = RocksPlant::new(world, false);
+        world.move_to(start, 0.05, Stream::Discard).unwrap();
+        let mut plant = RocksPlant::new(world, Capture::StateOnly).recording(Capture::StateOnly);
         let mut follow = Follow::new(PrimitiveParams::default(), CostConfig::default());
-        let episode =
-            run_episode(&mut plant, &mut follow, &path, &EpisodeConfig::default()).unwrap();
+        let config = EpisodeConfig { max_actions: 12, ..EpisodeConfig::default() };
+        let episode = run_episode(&mut plant, &mut follow, &path, &config).unwrap();
         assert!(!episode.actions.is_empty());
-        assert!(episode.jammed || episode.reached_end || episode.actions.len() >= 10);
+        let steps = plant.take_recording();
+        assert_eq!(steps.len(), episode.actions.len() + 1, "the first state and one per action");
+        assert!(steps[0].action.is_none() && steps.iter().all(|s| s.image.is_none()));
+        let actions: Vec<Primitive> = steps[1..].iter().filter_map(|s| s.action).collect();
+        assert_eq!(actions, episode.actions);
+        assert_eq!(steps.last().unwrap().jammed, episode.jammed);
         let (state, image) = plant.observe().unwrap();
         assert!(image.is_none());
         assert!(state.pose.x < start.x, "the bucket moved toward the robot: {:?}", state.pose);
+        assert_eq!(plant.take_recording().len(), 1, "after a take, observing starts anew");
+        plant.observe().unwrap();
+        assert!(plant.take_recording().len() == 1, "a second observe adds nothing");
+    }
+
+    #[test]
+    fn model_images_and_recorded_images_are_the_same_render() {
+        let world = RocksWorld::new(RocksConfig::default(), 4).unwrap();
+        let mut plant = RocksPlant::new(world, Capture::WithImage).recording(Capture::WithImage);
+        let (_, image) = plant.observe().unwrap();
+        let steps = plant.take_recording();
+        assert_eq!(image.unwrap(), steps[0].image.as_ref().unwrap().to_chw());
     }
 }

@@ -6,7 +6,7 @@
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use excavo_sim::rocks::{BucketPose, Primitive, RocksConfig, RocksWorld};
+use excavo_sim::rocks::{BucketPose, Primitive, RocksConfig, RocksWorld, Stream};
 
 /// A world with its bucket resting on the pile at x = 0.6, ready to dig.
 fn ready(rocks: usize, seed: u64) -> RocksWorld {
@@ -14,7 +14,7 @@ fn ready(rocks: usize, seed: u64) -> RocksWorld {
     config.rocks.count = rocks;
     let mut w = RocksWorld::new(config, seed).unwrap();
     let top = w.path_surface(0.0)(0.6);
-    w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.005, pitch: 0.0 }, 0.05, false).unwrap();
+    w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.005, pitch: 0.0 }, 0.05, Stream::Discard).unwrap();
     w
 }
 
@@ -43,7 +43,7 @@ fn primitive(c: &mut Criterion) {
                         w = ready(rocks, 3 + k as u64);
                     }
                     let start = Instant::now();
-                    let e = w.execute(script[k % script.len()], false).unwrap();
+                    let e = w.execute(script[k % script.len()], Stream::Discard).unwrap();
                     total += start.elapsed();
                     std::hint::black_box(e.peak_force);
                     k += 1;

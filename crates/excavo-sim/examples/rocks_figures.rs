@@ -6,7 +6,9 @@
 
 use std::path::PathBuf;
 
-use excavo_sim::rocks::{BucketPose, Camera, CameraConfig, Primitive, RocksConfig, RocksWorld};
+use excavo_sim::rocks::{
+    BucketPose, Camera, CameraConfig, Primitive, RocksConfig, RocksWorld, Stream,
+};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "docs".into()));
@@ -14,14 +16,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let config = RocksConfig::default();
     let mut world = RocksWorld::new(config, 2)?;
     let top = world.path_surface(0.0)(0.6);
-    world.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, false)?;
+    world.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, Stream::Discard)?;
     world.image().upscaled(4).write_png(&out.join("rocks_camera.png"))?;
     let large = CameraConfig { resolution: [384, 256], fov_deg: 42.0, ..config.camera };
     world.render(&Camera::new(large)).write_png(&out.join("rocks_overhead.png"))?;
     // Straight down until the arm halts.
     let mut jammed = None;
     for _ in 0..12 {
-        let e = world.execute(Primitive::ZMinus, false)?;
+        let e = world.execute(Primitive::ZMinus, Stream::Discard)?;
         if e.jammed {
             jammed = Some(e.after);
             break;

@@ -11,10 +11,12 @@
 //! - [`M545Config`]: the machine (nominal by [`Default`], variants by
 //!   [`M545Config::sample_variant`]); [`OperatingConditions`]: where a run starts.
 //! - [`M545`]: the machine; [`M545::step`] applies valve setpoints for 10 ms.
+//! - [`collect_dataset`]: the collection stage (excitation -> MCAP -> summary).
 //! - [`ArmKinematics`]: forward kinematics of the shovel contact point, Jacobian, gravity loads,
 //!   joint-limit / self-collision / ground-collision checks.
 
 mod config;
+mod dataset;
 mod excitation;
 mod kinematics;
 mod linkage;
@@ -28,6 +30,7 @@ pub use config::{
     LinkagesConfig, M545Config, OilConfig, OperatingConditions, PumpConfig, SensorConfig,
     VariationConfig,
 };
+pub use dataset::{COVERAGE_BINS, DatasetConfig, DatasetSummary, collect_dataset};
 pub use excitation::{CollectionSummary, ExcitationConfig, collect, modulated_sine};
 pub use kinematics::{ArmKinematics, ArmPoints, ArmViolation, GRAVITY_M_S2};
 pub use machine::{M545, M545Readings, STEP_S};

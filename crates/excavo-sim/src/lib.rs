@@ -21,6 +21,8 @@
 //!   overhead camera and MCAP trajectories.
 //! - [`mcap_log`]: JSON-over-MCAP logs (Foxglove opens them) written atomically, and a reader that
 //!   keeps what came before any damage.
+//! - [`stage`]: what every pipeline stage shares ([`stage::Progress`], [`stage::Shard`], atomic
+//!   writes).
 //! - [`ChaCha8Rng`] and [`rng_from_seed`]: the one seeded generator every simulator draws from.
 
 pub mod error;
@@ -28,6 +30,7 @@ pub mod hydraulic;
 pub mod mcap_log;
 pub mod regolith;
 pub mod rocks;
+pub mod stage;
 
 pub use error::{Error, Result};
 pub use rand::rngs::ChaCha8Rng;

@@ -1,16 +1,19 @@
 //! JSON-over-MCAP logs: what every simulator records, in a form Foxglove opens.
 //!
 //! Messages are JSON with a JSON Schema per channel (the encoding Foxglove's well-known schemas
-//! use), zstd-compressed in chunks. Writing is atomic: messages go to `<path>.partial`, and
-//! [`JsonMcapWriter::finish`] renames it over `<path>` only once the summary is written, so a crash
-//! never leaves a half-written file under the final name (and never destroys an older one). The
+//! use), zstd-compressed in chunks. Writing is atomic: messages go to a temporary file with a
+//! random name beside `<path>` ([`crate::stage::create_atomic`]), and [`JsonMcapWriter::finish`]
+//! fsyncs and renames it over `<path>` only once the summary is written, so a crash never leaves a
+//! half-written file under the final name (and never destroys an older one), and concurrent
+//! writers never mix. The
 //! reader returns every message before any damage together with the damage itself.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+
+use atomic_write_file::AtomicWriteFile;
 
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -23,8 +26,7 @@ pub struct TopicId(u16);
 
 /// Writes JSON messages to an MCAP file atomically (see the module docs).
 pub struct JsonMcapWriter {
-    writer: mcap::Writer<BufWriter<File>>,
-    partial_path: PathBuf,
+    writer: mcap::Writer<BufWriter<AtomicWriteFile>>,
     final_path: PathBuf,
     sequence: u32,
     buffer: Vec<u8>,
@@ -34,11 +36,7 @@ impl JsonMcapWriter {
     /// Starts a log that will appear at `path` when [`finish`](Self::finish) succeeds.
     pub fn create(path: &Path) -> Result<Self> {
         let final_path = path.to_path_buf();
-        let mut partial = final_path.clone().into_os_string();
-        partial.push(".partial");
-        let partial_path = PathBuf::from(partial);
-        let file = File::create(&partial_path)
-            .map_err(|source| Error::Io { path: partial_path.clone(), source })?;
+        let file = crate::stage::create_atomic(path)?;
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(256 * 1024))
@@ -47,7 +45,7 @@ impl JsonMcapWriter {
         let writer = options
             .create(BufWriter::new(file))
             .map_err(|source| Error::Mcap { context: "starting the log".into(), source })?;
-        Ok(Self { writer, partial_path, final_path, sequence: 0, buffer: Vec::with_capacity(512) })
+        Ok(Self { writer, final_path, sequence: 0, buffer: Vec::with_capacity(512) })
     }
 
     /// Adds a channel `topic` whose messages follow `json_schema` (a JSON Schema document).
@@ -118,15 +116,13 @@ impl JsonMcapWriter {
         self.writer
             .finish()
             .map_err(|source| Error::Mcap { context: "finishing the log".into(), source })?;
-        let partial = &self.partial_path;
+        let path = &self.final_path;
         let mut file = self.writer.into_inner();
-        file.flush().map_err(|source| Error::Io { path: partial.clone(), source })?;
+        file.flush().map_err(|source| Error::Io { path: path.clone(), source })?;
         let file = file
             .into_inner()
-            .map_err(|err| Error::Io { path: partial.clone(), source: err.into_error() })?;
-        file.sync_all().map_err(|source| Error::Io { path: partial.clone(), source })?;
-        std::fs::rename(partial, &self.final_path)
-            .map_err(|source| Error::Io { path: self.final_path.clone(), source })
+            .map_err(|err| Error::Io { path: path.clone(), source: err.into_error() })?;
+        file.commit().map_err(|source| Error::Io { path: path.clone(), source })
     }
 }
 

@@ -12,8 +12,11 @@
 //!   overlap by rays, the terrain depressed by the volume taken, IMU, odometry and currents.
 //! - MCAP logs of both ([`Rassor2dLogWriter`], [`Rassor3dLogWriter`]) with readers that keep
 //!   what came before any damage.
+//! - A scripted excavation cycle in either simulator ([`run_cycle_2d`], [`run_cycle_3d`]): the
+//!   simulator check stage of the cloud-rassor pipeline.
 
 mod config;
+mod cycle;
 mod noise;
 mod power;
 mod record;
@@ -23,6 +26,7 @@ mod terrain2d;
 mod terrain3d;
 
 pub use config::RassorConfig;
+pub use cycle::{CycleScript, CycleSummary, run_cycle_2d, run_cycle_3d};
 pub use noise::{perlin_1d, perlin_2d};
 pub use power::{Battery, ExcavationCurrent, PowerConfig};
 pub use record::{

@@ -10,9 +10,9 @@
 //! and MCAP recording of trajectories ([`RocksLogWriter`], [`read_log`]).
 //!
 //! ```no_run
-//! use excavo_sim::rocks::{Primitive, RocksConfig, RocksWorld};
+//! use excavo_sim::rocks::{Primitive, RocksConfig, RocksWorld, Stream};
 //! let mut world = RocksWorld::new(RocksConfig::default(), 7)?;
-//! let done = world.execute(Primitive::ZMinus, false)?;
+//! let done = world.execute(Primitive::ZMinus, Stream::Discard)?;
 //! println!("{:?} -> {:?}, jammed: {}", done.before.pose, done.after.pose, done.jammed);
 //! let image = world.image(); // 64 x 64 RGB from above
 //! # let _ = image;
@@ -38,4 +38,4 @@ pub use record::{
     CONFIG_METADATA, FORCE_TOPIC, IMAGE_TOPIC, OUTCOME_TOPIC, POSE_TOPIC, RocksLog, RocksLogWriter,
     STEP_TOPIC, Trajectory, TrajectoryStep, read_log, read_log_file,
 };
-pub use world::{Execution, Lift, Rock, RocksWorld, StreamSample};
+pub use world::{Capture, Execution, Lift, Rock, RocksWorld, Stream, StreamSample};

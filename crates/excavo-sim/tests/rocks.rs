@@ -2,8 +2,8 @@
 
 use excavo_sim::Error;
 use excavo_sim::rocks::{
-    BucketPose, Primitive, PrimitiveParams, RocksConfig, RocksLogWriter, RocksWorld, Trajectory,
-    read_log,
+    BucketPose, Capture, Primitive, PrimitiveParams, RocksConfig, RocksLogWriter, RocksWorld,
+    Stream, Trajectory, read_log,
 };
 
 fn world(seed: u64) -> RocksWorld {
@@ -14,10 +14,10 @@ fn world(seed: u64) -> RocksWorld {
 /// command is `depth` below the surface; returns the executions' jam flag.
 fn push_down(w: &mut RocksWorld, depth: f64) -> bool {
     let top = w.path_surface(0.0)(0.6);
-    let approach = w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, false);
+    let approach = w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, Stream::Discard);
     assert!(!approach.unwrap().jammed);
     while w.command().z > top - depth + 1e-9 {
-        if w.execute(Primitive::ZMinus, false).unwrap().jammed {
+        if w.execute(Primitive::ZMinus, Stream::Discard).unwrap().jammed {
             return true;
         }
     }
@@ -30,7 +30,7 @@ fn push_down(w: &mut RocksWorld, depth: f64) -> bool {
 fn scripted_dig(w: &mut RocksWorld, depth: f64) -> (bool, f64) {
     let profile = w.path_surface(0.0);
     let top = profile(0.6);
-    w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, false).unwrap();
+    w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, Stream::Discard).unwrap();
     let target = |x: f64| profile(x) - depth * ((0.6 - x) / 0.06).clamp(0.0, 1.0);
     let mut peak: f64 = 0.0;
     for _ in 0..40 {
@@ -49,7 +49,7 @@ fn scripted_dig(w: &mut RocksWorld, depth: f64) -> (bool, f64) {
         } else {
             break;
         };
-        let e = w.execute(p, false).unwrap();
+        let e = w.execute(p, Stream::Discard).unwrap();
         peak = peak.max(e.peak_force);
         if e.jammed {
             return (true, peak);
@@ -70,7 +70,7 @@ fn a_settled_pile_stays_at_rest() {
         w.rocks().len()
     );
     let before = w.height_map(0.01);
-    w.hold(2.0, false).unwrap();
+    w.hold(2.0, Stream::Discard).unwrap();
     let after = w.height_map(0.01);
     let moved =
         before.heights.iter().zip(&after.heights).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
@@ -88,11 +88,11 @@ fn every_primitive_moves_by_its_nominal_displacement_in_free_space() {
     for p in Primitive::ALL {
         let start = w.pose();
         let commanded = w.command();
-        let e = w.execute(p, false).unwrap();
+        let e = w.execute(p, Stream::Discard).unwrap();
         assert!(!e.jammed);
         assert!((e.duration - params.duration(p)).abs() < 1e-9);
         // Let the spring-damper come to rest, then compare with the nominal displacement.
-        w.hold(0.5, false).unwrap();
+        w.hold(0.5, Stream::Discard).unwrap();
         let end = w.pose();
         let expect = params.displacement(p);
         let moved = [end.x - start.x, end.y - start.y, end.z - start.z, end.pitch - start.pitch];
@@ -120,7 +120,7 @@ fn pushing_into_the_pile_meets_a_force_that_opposes_the_motion() {
     assert!(!push_down(&mut w, 0.03));
     let down = w.state();
     assert!(down.force[2] > 3.0, "pushing down: {:?}", down.force);
-    let e = w.execute(Primitive::XMinus, false).unwrap();
+    let e = w.execute(Primitive::XMinus, Stream::Discard).unwrap();
     assert!(!e.jammed);
     assert!(e.after.force[0] > 0.5, "dragging in -x: {:?}", e.after.force);
 }
@@ -160,7 +160,7 @@ fn a_wiggle_lowers_the_force_of_the_following_drag() {
         let drag = |w: &mut RocksWorld| {
             let mut peak: f64 = 0.0;
             for _ in 0..2 {
-                let e = w.execute(Primitive::XMinus, false).unwrap();
+                let e = w.execute(Primitive::XMinus, Stream::Discard).unwrap();
                 peak = peak.max(e.peak_force);
             }
             peak
@@ -170,7 +170,7 @@ fn a_wiggle_lowers_the_force_of_the_following_drag() {
         let plain = drag(&mut a);
         let mut b = world(seed);
         assert!(!push_down(&mut b, 0.04));
-        if b.execute(Primitive::Wiggle, false).unwrap().jammed {
+        if b.execute(Primitive::Wiggle, Stream::Discard).unwrap().jammed {
             wiggle_jams += 1;
             continue;
         }
@@ -193,7 +193,7 @@ fn same_seed_and_actions_give_a_bitwise_identical_world() {
         let mut digests = vec![w.digest()];
         push_down(&mut w, 0.02);
         for p in [Primitive::XMinus, Primitive::Wiggle, Primitive::PitchPlus] {
-            let e = w.execute(p, true).unwrap();
+            let e = w.execute(p, Stream::Keep).unwrap();
             digests.push(w.digest());
             digests.push(e.stream.iter().map(|s| s.state.force[2].to_bits()).fold(0, |a, b| a ^ b));
         }
@@ -212,10 +212,10 @@ fn unreachable_poses_are_errors_and_nothing_moves() {
     let mut w = world(3);
     let digest = w.digest();
     let err =
-        w.move_to(BucketPose { x: 1.4, y: 0.0, z: 0.1, pitch: 0.0 }, 0.05, false).unwrap_err();
+        w.move_to(BucketPose { x: 1.4, y: 0.0, z: 0.1, pitch: 0.0 }, 0.05, Stream::Discard).unwrap_err();
     assert!(matches!(err, Error::Unreachable { .. }), "{err}");
     assert_eq!(w.digest(), digest);
-    let err = w.move_to(BucketPose { x: f64::NAN, ..w.command() }, 0.05, false).unwrap_err();
+    let err = w.move_to(BucketPose { x: f64::NAN, ..w.command() }, 0.05, Stream::Discard).unwrap_err();
     assert!(matches!(err, Error::InvalidConfig { .. }), "{err}");
     // A home the arm cannot reach is refused before any pile is built.
     let mut config = RocksConfig::default();
@@ -229,16 +229,16 @@ fn a_jam_halts_the_arm_until_reset() {
     let mut w = world(1);
     // Straight down through the pile into the floor.
     let floor = BucketPose { x: 0.5, y: 0.0, z: -0.25, pitch: 0.0 };
-    let e = w.move_to(floor, 0.05, false).unwrap();
+    let e = w.move_to(floor, 0.05, Stream::Discard).unwrap();
     assert!(e.jammed);
     assert!(e.after.force_norm() > w.config().bucket.jam_force);
     assert!(e.after.force[2] > 0.0, "the floor pushes up: {:?}", e.after.force);
     assert!(w.halted());
-    assert!(matches!(w.execute(Primitive::ZPlus, false), Err(Error::Halted)));
+    assert!(matches!(w.execute(Primitive::ZPlus, Stream::Discard), Err(Error::Halted)));
     assert_eq!(w.lift_and_weigh().unwrap().mass, 0.0);
     w.reset(1).unwrap();
     assert!(!w.halted());
-    assert!(!w.execute(Primitive::ZPlus, false).unwrap().jammed);
+    assert!(!w.execute(Primitive::ZPlus, Stream::Discard).unwrap().jammed);
 }
 
 #[test]
@@ -267,10 +267,10 @@ fn trajectories_round_trip_through_mcap_and_damage_keeps_complete_ones() {
     let mut trajectories = Vec::new();
     for id in 0..3u32 {
         let mut w = RocksWorld::new(config, u64::from(id)).unwrap();
-        let mut steps = vec![w.record_step(None, false, true)];
+        let mut steps = vec![w.record_step(None, Capture::WithImage)];
         for p in [Primitive::ZMinus, Primitive::XMinus, Primitive::Wiggle] {
-            let e = w.execute(p, false).unwrap();
-            steps.push(w.record_step(Some(p), e.jammed, true));
+            let e = w.execute(p, Stream::Discard).unwrap();
+            steps.push(w.record_step(Some(&e), Capture::WithImage));
         }
         let lift = w.lift_and_weigh().unwrap();
         trajectories.push(Trajectory {

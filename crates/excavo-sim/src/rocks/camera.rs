@@ -3,7 +3,6 @@
 //! Image columns run along world +x and rows along world -y, so the image is the scene seen from
 //! above with +x to the right.
 
-use std::io::Write;
 use std::path::Path;
 
 use rapier3d::parry::bounding_volume::Aabb;
@@ -59,13 +58,10 @@ impl RgbImage {
         Self { width: w, height: h, data }
     }
 
-    /// Writes a PNG atomically (a temporary file renamed into place).
+    /// Writes a PNG atomically ([`crate::stage::create_atomic`]).
     pub fn write_png(&self, path: &Path) -> Result<()> {
         let io = |source: std::io::Error| Error::Io { path: path.to_path_buf(), source };
-        let mut partial = path.as_os_str().to_owned();
-        partial.push(".partial");
-        let partial = std::path::PathBuf::from(partial);
-        let file = std::fs::File::create(&partial).map_err(io)?;
+        let file = crate::stage::create_atomic(path)?;
         let mut writer = std::io::BufWriter::new(file);
         {
             let mut encoder = png::Encoder::new(&mut writer, self.width as u32, self.height as u32);
@@ -75,8 +71,8 @@ impl RgbImage {
                 encoder.write_header().map_err(|e| io(std::io::Error::other(e.to_string())))?;
             w.write_image_data(&self.data).map_err(|e| io(std::io::Error::other(e.to_string())))?;
         }
-        writer.flush().map_err(io)?;
-        std::fs::rename(&partial, path).map_err(io)
+        let file = writer.into_inner().map_err(|e| io(e.into_error()))?;
+        file.commit().map_err(io)
     }
 }
 

@@ -36,6 +36,24 @@ pub struct Rock {
     pub mass: f64,
 }
 
+/// Whether a motion keeps every physics step in [`Execution::stream`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Stream {
+    /// Only the states before and after (the usual case).
+    Discard,
+    /// Every physics step too, for high-rate recording and figures.
+    Keep,
+}
+
+/// Whether a recorded state carries the overhead camera image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Capture {
+    /// Pose and contact force only.
+    StateOnly,
+    /// With the rendered 64 x 64 image (a few milliseconds).
+    WithImage,
+}
+
 /// One physics step of a primitive, for high-rate recording.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StreamSample {
@@ -457,20 +475,16 @@ impl RocksWorld {
         move |x| map.band_mean(x, y, half_width, 0.04)
     }
 
-    /// The recorded form of the current state: `action` led here, `jammed` if it halted, with
-    /// the camera image if `image`.
-    pub fn record_step(
-        &self,
-        action: Option<Primitive>,
-        jammed: bool,
-        image: bool,
-    ) -> TrajectoryStep {
+    /// The recorded form of the current state: `led_here` is the motion that ended in it (its
+    /// primitive and whether it jammed; `None` for a trajectory's first state), with the camera
+    /// image if `capture` asks for it.
+    pub fn record_step(&self, led_here: Option<&Execution>, capture: Capture) -> TrajectoryStep {
         TrajectoryStep {
             time: self.time,
-            action,
-            jammed,
+            action: led_here.and_then(|e| e.action),
+            jammed: led_here.is_some_and(|e| e.jammed),
             state: self.state(),
-            image: image.then(|| self.image()),
+            image: (capture == Capture::WithImage).then(|| self.image()),
         }
     }
 
@@ -558,7 +572,7 @@ impl RocksWorld {
         action: Option<Primitive>,
         start: BucketPose,
         duration: f64,
-        record: bool,
+        keep: Stream,
         path: impl Fn(f64) -> [f64; 4],
     ) -> Execution {
         let before = self.state();
@@ -578,7 +592,7 @@ impl RocksWorld {
             steps += 1;
             let state = self.state();
             peak = peak.max(state.force_norm());
-            if record {
+            if keep == Stream::Keep {
                 stream.push(StreamSample { time: self.time, command, state });
             }
             if state.force_norm() > self.config.bucket.jam_force {
@@ -608,9 +622,9 @@ impl RocksWorld {
 
     /// Executes primitive `p` from the current command: checks its poses are reachable (an
     /// unreachable one is [`Error::Unreachable`] and nothing moves), then advances physics for
-    /// its duration. `record` keeps every physics step in [`Execution::stream`]. After a jam the
+    /// its duration. `stream` says whether to keep every physics step in [`Execution::stream`]. After a jam the
     /// arm stays halted and every further motion is [`Error::Halted`] until [`reset`](Self::reset).
-    pub fn execute(&mut self, p: Primitive, record: bool) -> Result<Execution> {
+    pub fn execute(&mut self, p: Primitive, stream: Stream) -> Result<Execution> {
         if self.halted {
             return Err(Error::Halted);
         }
@@ -626,7 +640,7 @@ impl RocksWorld {
             self.reach(&start.offset([-a, 0.0, 0.0, 0.0]))?;
         }
         let q_end = self.reach(&end)?;
-        let e = self.run(Some(p), start, params.duration(p), record, |t| params.offset_at(p, t));
+        let e = self.run(Some(p), start, params.duration(p), stream, |t| params.offset_at(p, t));
         if !e.jammed {
             self.command = end;
             self.q = q_end;
@@ -637,7 +651,7 @@ impl RocksWorld {
 
     /// Moves the command in a straight line to `target` at `speed` m/s (pitch in proportion; at
     /// least 0.1 s), open loop, halting on a jam like a primitive.
-    pub fn move_to(&mut self, target: BucketPose, speed: f64, record: bool) -> Result<Execution> {
+    pub fn move_to(&mut self, target: BucketPose, speed: f64, stream: Stream) -> Result<Execution> {
         if self.halted {
             return Err(Error::Halted);
         }
@@ -650,7 +664,7 @@ impl RocksWorld {
         let delta: [f64; 4] = std::array::from_fn(|k| b[k] - a[k]);
         let dist = (delta[0] * delta[0] + delta[1] * delta[1] + delta[2] * delta[2]).sqrt();
         let duration = (dist / speed).max(delta[3].abs() / 1.0).max(0.1);
-        let e = self.run(None, start, duration, record, |t| delta.map(|d| d * t / duration));
+        let e = self.run(None, start, duration, stream, |t| delta.map(|d| d * t / duration));
         if !e.jammed {
             self.command = target;
             self.q = q_end;
@@ -660,12 +674,12 @@ impl RocksWorld {
     }
 
     /// Holds the command for `duration` seconds (contact can still jam).
-    pub fn hold(&mut self, duration: f64, record: bool) -> Result<Execution> {
+    pub fn hold(&mut self, duration: f64, stream: Stream) -> Result<Execution> {
         if self.halted {
             return Err(Error::Halted);
         }
         let start = self.command;
-        Ok(self.run(None, start, duration.max(self.config.dt), record, |_| [0.0; 4]))
+        Ok(self.run(None, start, duration.max(self.config.dt), stream, |_| [0.0; 4]))
     }
 
     /// The open-loop lift after the close phase, then the weighing: the rocks whose centres
@@ -677,11 +691,11 @@ impl RocksWorld {
         }
         let l = self.config.lift;
         let top = self.command.offset([0.0, 0.0, l.height, 0.0]);
-        let e = self.move_to(top, l.speed, false)?;
+        let e = self.move_to(top, l.speed, Stream::Discard)?;
         if e.jammed {
             return Ok(Lift { mass: 0.0, rocks: 0, jammed: true });
         }
-        if self.hold(l.hold, false)?.jammed {
+        if self.hold(l.hold, Stream::Discard)?.jammed {
             return Ok(Lift { mass: 0.0, rocks: 0, jammed: true });
         }
         let (rocks, mass) = self.held_rocks();
