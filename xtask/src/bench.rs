@@ -176,7 +176,7 @@ pub(crate) fn compare(
     let run = RunDir::create(runs, &name, if quick { "quick" } else { "full" })?;
     let json =
         serde_json::to_string_pretty(&serde_json::json!({ "rows": rows, "timings": timings }))?;
-    let path = run.write_atomic("results.json", &json)?;
+    let path = run.write("results.json", json.as_bytes())?;
     println!("wrote {}", path.display());
     Ok(())
 }

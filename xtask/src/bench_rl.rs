@@ -173,7 +173,7 @@ pub(crate) fn rl(root: &Path, runs: &Path, quick: bool) -> anyhow::Result<()> {
     }
     bar.finish_and_clear();
     let run = RunDir::create(runs, "bench-rl", if quick { "quick" } else { "full" })?;
-    let path = run.write_atomic("results.json", &serde_json::to_string_pretty(&results)?)?;
+    let path = run.write("results.json", serde_json::to_string_pretty(&results)?.as_bytes())?;
     println!("wrote {}", path.display());
     if !failures.is_empty() {
         bail!("below the bar: {}", failures.join(", "));

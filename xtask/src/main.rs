@@ -1,23 +1,37 @@
 //! `cargo xtask`: excavo's thin orchestrator.
 //!
-//! It parses arguments, calls library functions and shows results; no algorithm lives here. Today it
-//! provides `tidy` (the repository's own lint), `collect` (egli-m545, zhu-rocks), `bench nn`
-//! (excavo-nn against PyTorch), `bench plan` (planner decisions against PyTorch) and `bench rl` (excavo-rl's proofs, and its speed against
-//! stable-baselines3); `train`, `eval` and `reproduce-paper` arrive with the issues that
-//! build their stages.
+//! It parses arguments, resolves configs, calls one library function per stage, shows progress,
+//! owns the run folders and renders reports; no algorithm lives here. Commands:
+//! `reproduce-paper` (a paper end to end, or all three), `collect` (a paper's collection stage
+//! alone), `merge-runs` (join shard runs), `bench` (excavo against PyTorch and
+//! stable-baselines3) and `tidy` (the repository's own lint).
 
 mod bench;
 mod bench_rl;
-mod collect;
-mod collect_rocks;
+mod figures;
 mod layering;
+mod logging;
+mod machine;
+mod merge;
+mod papers;
+mod pipeline;
+mod profile;
+mod report;
 mod run_dir;
+mod stats;
 mod tidy;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
+use excavo_sim::stage::Shard;
+
+use crate::papers::PaperName;
+use crate::pipeline::{Outcome, RunOptions, Target};
+use crate::profile::Profile;
+use crate::run_dir::RunDir;
 
 /// excavo's task runner.
 #[derive(Debug, Parser)]
@@ -27,10 +41,62 @@ struct Cli {
     command: Command,
 }
 
+/// What `reproduce-paper` and `collect` share.
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// `smoke` (seconds, every stage), `quick` (every table at reduced scale), `full` (the paper's
+    /// scale). Default: quick for a new run, the run's own with `--run`.
+    #[arg(long, value_enum)]
+    profile: Option<Profile>,
+    /// A TOML config replacing the built-in profile (unknown keys are errors).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override one config value, `key.path=value` (TOML value; repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Set every stage's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Where new run folders go.
+    #[arg(long, default_value = "runs")]
+    runs: PathBuf,
+    /// Resume (or extend) this run folder: done stages are skipped.
+    #[arg(long)]
+    run: Option<PathBuf>,
+    /// Do only shard `i` of `N` of the first shardable stage, then stop (merge with `merge-runs`).
+    #[arg(long, value_name = "i/N")]
+    shard: Option<Shard>,
+}
+
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Check formatting, clippy, crate layering, file headers, banned attributes, manifests and
-    /// the architecture doc.
+    /// Reproduce a paper (or all three) end to end: every stage, then report.md and results.json.
+    ReproducePaper {
+        /// Which paper (`all`: the three into one folder with one report). Optional with `--run`.
+        #[arg(value_enum)]
+        paper: Option<PaperArg>,
+        #[command(flatten)]
+        args: RunArgs,
+    },
+    /// Run a paper's collection stage alone (a run folder that `reproduce-paper --run` extends).
+    Collect {
+        /// The paper whose data to collect.
+        #[arg(long, value_enum)]
+        paper: PaperName,
+        #[command(flatten)]
+        args: RunArgs,
+    },
+    /// Join the run folders of the shards of one stage into one run.
+    MergeRuns {
+        /// The shard run folders (all `N` of them).
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// The merged run folder (new, or the run the shards continue).
+        #[arg(long)]
+        into: PathBuf,
+    },
+    /// Check formatting, clippy, crate layering, file headers, banned attributes, manifests,
+    /// unused dependencies and the architecture doc.
     Tidy {
         /// Skip `cargo clippy` (the slowest check; `cargo test` runs tidy this way).
         #[arg(long)]
@@ -52,24 +118,19 @@ enum Command {
         #[arg(long, default_value = "runs")]
         runs: PathBuf,
     },
-    /// Record a paper's dataset from its simulator into `runs/<paper>-<profile>-<timestamp>/`.
-    Collect {
-        /// The paper whose data to collect.
-        #[arg(long, value_enum)]
-        paper: Paper,
-        /// `smoke` (seconds), `quick` (minutes) or `full` (the paper's scale).
-        #[arg(long, default_value = "quick")]
-        profile: String,
-        /// Override the profile's seed.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// A TOML config replacing the built-in profile (unknown keys are errors).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Where run folders go.
-        #[arg(long, default_value = "runs")]
-        runs: PathBuf,
-    },
+}
+
+/// A paper, or all three.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum PaperArg {
+    /// Zhu et al.: fragmented rocks, Franka + bucket.
+    ZhuRocks,
+    /// Egli & Hutter: the M545 hydraulic excavator.
+    EgliM545,
+    /// Cloud et al.: RASSOR lunar excavation.
+    CloudRassor,
+    /// The three papers.
+    All,
 }
 
 /// Benchmark suites.
@@ -85,27 +146,9 @@ enum BenchSuite {
     Rl,
 }
 
-/// The three reproduced papers.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum Paper {
-    /// Zhu et al.: fragmented rocks, Franka + bucket.
-    ZhuRocks,
-    /// Egli & Hutter: the M545 hydraulic excavator.
-    EgliM545,
-    /// Cloud et al.: RASSOR lunar excavation.
-    CloudRassor,
-}
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    logging::init();
     let result = match cli.command {
         Command::Tidy { no_clippy } => {
             tidy::run(&project_root(), tidy::Options { clippy: !no_clippy })
@@ -119,9 +162,14 @@ fn main() -> ExitCode {
         Command::Bench { suite: BenchSuite::Rl, quick, runs, .. } => {
             bench_rl::rl(&project_root(), &runs, quick)
         }
-        Command::Collect { paper, profile, seed, config, runs } => {
-            run_collect(paper, &profile, seed, config.as_deref(), &runs)
+        Command::ReproducePaper { paper, args } => reproduce(paper, args, None),
+        Command::Collect { paper, args } => {
+            reproduce(Some(paper_arg(paper)), args, Some("collect"))
         }
+        Command::MergeRuns { shards, into } => merge::merge_runs(&shards, &into).map(|dir| {
+            println!("merged into {}", dir.display());
+            println!("continue with: cargo xtask reproduce-paper --run {}", dir.display());
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -132,39 +180,159 @@ fn main() -> ExitCode {
     }
 }
 
-fn run_collect(
-    paper: Paper,
-    profile: &str,
-    seed: Option<u64>,
-    config: Option<&Path>,
-    runs: &Path,
-) -> anyhow::Result<()> {
-    match paper {
-        Paper::EgliM545 => {
-            let mut config = collect::load_config(config, profile)?;
-            if let Some(seed) = seed {
-                config.seed = seed;
-            }
-            let report = collect::egli_m545(runs, profile, config)?;
-            println!("{}", serde_json::to_string_pretty(&report)?);
-            Ok(())
-        }
-        Paper::ZhuRocks => {
-            let mut config = match config {
-                Some(path) => collect::load_toml(path)?,
-                None => collect_rocks::ZhuCollectConfig::profile(profile)?,
-            };
-            if let Some(seed) = seed {
-                config.seed = seed;
-            }
-            let report = collect_rocks::zhu_rocks(runs, profile, config)?;
-            println!("{}", serde_json::to_string_pretty(&report)?);
-            Ok(())
-        }
-        Paper::CloudRassor => anyhow::bail!(
-            "collection for {paper:?} arrives with its pipeline (the regolith task environments)"
-        ),
+fn paper_arg(p: PaperName) -> PaperArg {
+    match p {
+        PaperName::ZhuRocks => PaperArg::ZhuRocks,
+        PaperName::EgliM545 => PaperArg::EgliM545,
+        PaperName::CloudRassor => PaperArg::CloudRassor,
     }
+}
+
+/// The marker file of a folder holding all three papers' runs.
+const ALL_MARKER: &str = "all.toml";
+
+/// `reproduce-paper` (and `collect`, which stops after the collection stage).
+fn reproduce(paper: Option<PaperArg>, args: RunArgs, until: Option<&str>) -> anyhow::Result<()> {
+    let opts = RunOptions {
+        profile: args.profile,
+        config_file: args.config.clone(),
+        sets: args.sets.clone(),
+        seed: args.seed,
+        shard: args.shard,
+        until: until.map(str::to_string),
+    };
+    // Which paper(s), and where.
+    let (paper, target) = match &args.run {
+        Some(dir) => {
+            let found = if dir.join(ALL_MARKER).exists() {
+                PaperArg::All
+            } else {
+                let (header, _) = pipeline::read_run_file(dir)?;
+                let name = PaperName::from_name(&header.paper).ok_or_else(|| {
+                    anyhow::anyhow!("{}: unknown paper `{}`", dir.display(), header.paper)
+                })?;
+                paper_arg(name)
+            };
+            if let Some(p) = paper
+                && p != found
+            {
+                bail!("{} holds a {:?} run, not {p:?}", dir.display(), found);
+            }
+            (found, Target::At(dir.clone()))
+        }
+        None => (
+            paper.ok_or_else(|| {
+                anyhow::anyhow!("name a paper (or `all`), or resume one with --run")
+            })?,
+            Target::New(args.runs.clone()),
+        ),
+    };
+    let one = |p: PaperName, target: Target| -> anyhow::Result<Outcome> {
+        crate::with_paper!(p, P => pipeline::run_paper::<P>(target, &opts))
+    };
+    let outcome = match paper {
+        PaperArg::All => return reproduce_all(target, &opts),
+        PaperArg::ZhuRocks => one(PaperName::ZhuRocks, target)?,
+        PaperArg::EgliM545 => one(PaperName::EgliM545, target)?,
+        PaperArg::CloudRassor => one(PaperName::CloudRassor, target)?,
+    };
+    print_outcome(&outcome);
+    Ok(())
+}
+
+fn print_outcome(o: &Outcome) {
+    println!("run folder: {}", o.root.display());
+    if !o.ran.is_empty() {
+        println!("  stages run: {}", o.ran.join(", "));
+    }
+    if !o.skipped.is_empty() {
+        println!("  stages already done: {}", o.skipped.join(", "));
+    }
+    if o.section.is_some() {
+        println!("  report: {}", o.root.join("report.md").display());
+    }
+}
+
+/// `reproduce-paper all`: each paper into `<folder>/<paper>/`, then one report over the three.
+fn reproduce_all(target: Target, opts: &RunOptions) -> anyhow::Result<()> {
+    if opts.shard.is_some() || opts.config_file.is_some() || !opts.sets.is_empty() {
+        bail!(
+            "`all` takes no --shard, --config or --set (they name one paper's keys); run that paper alone"
+        );
+    }
+    let (run, profile) = match target {
+        Target::New(runs) => {
+            let profile = opts.profile.unwrap_or(Profile::Quick);
+            let run = RunDir::create(&runs, "all", profile.name())?;
+            let marker = toml::to_string(&serde_json::json!({
+                "format": pipeline::RUN_FORMAT,
+                "profile": profile,
+            }))?;
+            run.write(ALL_MARKER, marker.as_bytes())?;
+            (run, profile)
+        }
+        Target::At(dir) => {
+            let text = std::fs::read_to_string(dir.join(ALL_MARKER))
+                .with_context(|| format!("reading {}/{ALL_MARKER}", dir.display()))?;
+            #[derive(serde::Deserialize)]
+            #[serde(deny_unknown_fields)]
+            struct Marker {
+                format: u32,
+                profile: Profile,
+            }
+            let marker: Marker = toml::from_str(&text)
+                .with_context(|| format!("parsing {}/{ALL_MARKER}", dir.display()))?;
+            if marker.format != pipeline::RUN_FORMAT {
+                bail!(
+                    "{} was written by an incompatible excavo (run format {})",
+                    dir.display(),
+                    marker.format
+                );
+            }
+            if let Some(p) = opts.profile
+                && p != marker.profile
+            {
+                bail!(
+                    "{} is a {} run; --profile {} does not apply",
+                    dir.display(),
+                    marker.profile.name(),
+                    p.name()
+                );
+            }
+            (RunDir::open(&dir)?, marker.profile)
+        }
+    };
+    let mut rendered = Vec::new();
+    let paper_opts = RunOptions { profile: Some(profile), ..opts.clone() };
+    for paper in PaperName::ALL {
+        let dir = run.root.join(paper.name());
+        let outcome = crate::with_paper!(paper, P => pipeline::run_paper::<P>(Target::At(dir.clone()), &paper_opts))?;
+        print_outcome(&outcome);
+        let results = report::read_results(&dir.join("results.json"))?;
+        let section =
+            outcome.section.ok_or_else(|| anyhow::anyhow!("{} did not finish", paper.name()))?;
+        let timing = std::fs::read_to_string(dir.join("report.md"))?
+            .split_once("### Timing\n\n")
+            .map(|(_, t)| t.to_string())
+            .unwrap_or_default();
+        let title = crate::with_paper!(paper, P => <P as pipeline::Paper>::TITLE).to_string();
+        rendered.push(report::Rendered {
+            paper: paper.name().into(),
+            section,
+            title,
+            timing,
+            results,
+        });
+    }
+    crate::logging::set_run_log(None)?;
+    let commit = rendered
+        .first()
+        .and_then(|r| r.results["commit"].as_str())
+        .unwrap_or("unknown")
+        .to_string();
+    report::write_all(&run, profile.name(), &commit, &rendered)?;
+    println!("report over all papers: {}", run.root.join("report.md").display());
+    Ok(())
 }
 
 /// The workspace root: the parent of this crate's manifest folder.

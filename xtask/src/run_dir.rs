@@ -1,45 +1,110 @@
-//! Run folders: `runs/<paper>-<profile>-<timestamp>/`, the one place that knows their layout.
+//! Run folders: `runs/<name>-<profile>-<timestamp>[-<n>]/`, the one place that knows their layout.
+//!
+//! A folder is created with `create_dir` (never `create_dir_all` on the final component), so two
+//! runs started in the same second get different folders (`-2`, `-3`, ... on a collision), and
+//! is locked for as long as a process works in it, so two processes never write one run.
+//!
+//! ```text
+//! config.toml        the resolved config ([run]: paper, profile, commit, versions; [config])
+//! stages/NN-name/    a stage's outputs, summary.json, and done.json (written last)
+//! report.md          the paper's numbers beside ours
+//! results.json       the same numbers, machine-readable (docs/results.md)
+//! figures/           PNG + SVG
+//! logs/run.jsonl     tracing events as JSON lines
+//! ```
 
+use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 
-/// A run folder with its standard subfolders.
+/// A run folder, locked by this process.
 pub(crate) struct RunDir {
     /// The folder itself.
     pub(crate) root: PathBuf,
+    /// Held for the folder's lifetime (released when dropped).
+    _lock: File,
 }
 
 impl RunDir {
-    /// Creates `<runs>/<paper>-<profile>-<UTC timestamp>/` with `data/`, `models/`, `plots/`.
-    pub(crate) fn create(runs: &Path, paper: &str, profile: &str) -> anyhow::Result<Self> {
-        let root = runs.join(format!("{paper}-{profile}-{}", utc_timestamp()));
-        for sub in ["data", "models", "plots"] {
-            let dir = root.join(sub);
-            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    /// Creates `<runs>/<name>-<profile>-<UTC timestamp>/` (with `-2`, `-3`, ... if another run
+    /// took that name) and locks it. `name` and `profile` must be plain names.
+    pub(crate) fn create(runs: &Path, name: &str, profile: &str) -> anyhow::Result<Self> {
+        for part in [name, profile] {
+            check_plain_name(part)?;
         }
-        Ok(Self { root })
+        std::fs::create_dir_all(runs)
+            .with_context(|| format!("creating the runs folder {}", runs.display()))?;
+        let stem = format!("{name}-{profile}-{}", utc_timestamp());
+        for attempt in 1..1000 {
+            let root = if attempt == 1 {
+                runs.join(&stem)
+            } else {
+                runs.join(format!("{stem}-{attempt}"))
+            };
+            match std::fs::create_dir(&root) {
+                Ok(()) => return Self::open(&root),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+                Err(e) => {
+                    return Err(e).with_context(|| format!("creating {}", root.display()));
+                }
+            }
+        }
+        bail!("could not find a free run folder name for {stem} under {}", runs.display())
     }
 
-    /// A path under `data/`.
-    pub(crate) fn data(&self, name: &str) -> PathBuf {
-        self.root.join("data").join(name)
+    /// Opens and locks an existing run folder; another process holding it is an error.
+    pub(crate) fn open(root: &Path) -> anyhow::Result<Self> {
+        if !root.is_dir() {
+            bail!("{} is not a run folder", root.display());
+        }
+        let lock_path = root.join(".lock");
+        let lock = File::create(&lock_path)
+            .with_context(|| format!("creating the lock {}", lock_path.display()))?;
+        match lock.try_lock() {
+            Ok(()) => Ok(Self { root: root.to_path_buf(), _lock: lock }),
+            Err(std::fs::TryLockError::WouldBlock) => {
+                bail!("{} is in use by another process", root.display())
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(e).with_context(|| format!("locking {}", root.display()))
+            }
+        }
     }
 
-    /// Writes `name` in the run folder atomically (temporary file, then rename).
-    pub(crate) fn write_atomic(&self, name: &str, contents: &str) -> anyhow::Result<PathBuf> {
-        let path = self.root.join(name);
-        let file_name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
-        let tmp = path.with_file_name(format!(".{file_name}.tmp"));
-        std::fs::write(&tmp, contents).with_context(|| format!("writing {}", tmp.display()))?;
-        std::fs::rename(&tmp, &path).with_context(|| format!("renaming to {}", path.display()))?;
+    /// A path below the folder, creating its parent folders.
+    pub(crate) fn path(&self, relative: &str) -> anyhow::Result<PathBuf> {
+        let path = self.root.join(relative);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("creating {}", parent.display()))?;
+        }
+        Ok(path)
+    }
+
+    /// Writes `relative` in the run folder atomically.
+    pub(crate) fn write(&self, relative: &str, contents: &[u8]) -> anyhow::Result<PathBuf> {
+        let path = self.path(relative)?;
+        excavo_sim::stage::write_atomic(&path, contents)?;
         Ok(path)
     }
 }
 
+/// A name that is safe as one path component: letters, digits, `-`, `_`, `.`, not starting with
+/// a dot.
+pub(crate) fn check_plain_name(name: &str) -> anyhow::Result<()> {
+    let ok = !name.is_empty()
+        && !name.starts_with('.')
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if !ok {
+        bail!("`{name}` is not a plain name (letters, digits, `-`, `_`, `.`; no path separators)");
+    }
+    Ok(())
+}
+
 /// `YYYYMMDD-HHMMSS` in UTC, from the system clock (civil-from-days, no time-zone database).
-fn utc_timestamp() -> String {
+pub(crate) fn utc_timestamp() -> String {
     let secs = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
     let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
     let (h, m, s) = (rem / 3600, (rem % 3600) / 60, rem % 60);
@@ -63,12 +128,29 @@ fn civil_from_days(z: i64) -> (i64, u32, u32) {
 
 #[cfg(test)]
 mod tests {
-    use super::civil_from_days;
+    use super::*;
 
     #[test]
     fn civil_dates() {
         assert_eq!(civil_from_days(0), (1970, 1, 1));
         assert_eq!(civil_from_days(20_434), (2025, 12, 12));
         assert_eq!(civil_from_days(11_016), (2000, 2, 29));
+    }
+
+    #[test]
+    fn runs_in_the_same_second_get_their_own_folders_and_a_folder_has_one_owner() {
+        let runs = std::env::temp_dir().join(format!("excavo-rundir-{}", std::process::id()));
+        let a = RunDir::create(&runs, "p", "smoke").unwrap();
+        let b = RunDir::create(&runs, "p", "smoke").unwrap();
+        assert_ne!(a.root, b.root);
+        let err = RunDir::open(&a.root).err().unwrap();
+        assert!(format!("{err:#}").contains("in use"), "{err:#}");
+        let root = a.root.clone();
+        drop(a);
+        assert!(RunDir::open(&root).is_ok(), "the lock goes with its holder");
+        for bad in ["../x", "a/b", ".hidden", ""] {
+            assert!(RunDir::create(&runs, "p", bad).is_err(), "{bad}");
+        }
+        std::fs::remove_dir_all(&runs).unwrap();
     }
 }

@@ -45,3 +45,6 @@ pub fn rng_from_seed(seed: u64) -> ChaCha8Rng {
     use rand::SeedableRng;
     ChaCha8Rng::seed_from_u64(seed)
 }
+
+/// This crate's version (the workspace's).
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -114,7 +114,8 @@ pub struct CollectionConfig {
 impl CollectionConfig {
     /// Checks the ranges.
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, reason: String| Err(Error::InvalidConfig { field: field.into(), reason });
+        let bad =
+            |field: &str, reason: String| Err(Error::InvalidConfig { field: field.into(), reason });
         let shares = self.mix.shares();
         if shares.iter().any(|s| !(s.is_finite() && *s >= 0.0)) || shares.iter().sum::<f64>() <= 0.0
         {
@@ -233,14 +234,8 @@ pub fn record_trajectory(config: &CollectionConfig, i: usize) -> Result<(Traject
         (ep.jammed, ep.mass)
     };
     let steps = plant.take_recording();
-    let trajectory = Trajectory {
-        id: i as u32,
-        seed,
-        policy: policy.name().to_string(),
-        steps,
-        jammed,
-        mass,
-    };
+    let trajectory =
+        Trajectory { id: i as u32, seed, policy: policy.name().to_string(), steps, jammed, mass };
     Ok((trajectory, plant.world.time()))
 }
 

@@ -41,3 +41,6 @@ pub use mcts::Mcts;
 pub use model::{DynamicsModel, History, TreeStates};
 pub use planner::{Plan, PlanContext, PlanStats, Planner};
 pub use random_shooting::RandomShooting;
+
+/// This crate's version (the workspace's).
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -44,3 +44,6 @@ pub use vec_env::{VecEnv, VecStep};
 pub use wrappers::{
     ActionNoise, NormalizeObservation, ObservationNoise, RunningMeanStd, TimeLimit,
 };
+
+/// This crate's version (the workspace's).
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -14,7 +14,8 @@ fn ready(rocks: usize, seed: u64) -> RocksWorld {
     config.rocks.count = rocks;
     let mut w = RocksWorld::new(config, seed).unwrap();
     let top = w.path_surface(0.0)(0.6);
-    w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.005, pitch: 0.0 }, 0.05, Stream::Discard).unwrap();
+    w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.005, pitch: 0.0 }, 0.05, Stream::Discard)
+        .unwrap();
     w
 }
 

@@ -16,7 +16,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let config = RocksConfig::default();
     let mut world = RocksWorld::new(config, 2)?;
     let top = world.path_surface(0.0)(0.6);
-    world.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, Stream::Discard)?;
+    world.move_to(
+        BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 },
+        0.05,
+        Stream::Discard,
+    )?;
     world.image().upscaled(4).write_png(&out.join("rocks_camera.png"))?;
     let large = CameraConfig { resolution: [384, 256], fov_deg: 42.0, ..config.camera };
     world.render(&Camera::new(large)).write_png(&out.join("rocks_overhead.png"))?;

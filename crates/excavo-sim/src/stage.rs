@@ -98,9 +98,8 @@ impl FromStr for Shard {
     type Err = Error;
 
     fn from_str(s: &str) -> Result<Self> {
-        let bad = || {
-            Error::invalid_config("shard", format!("`{s}` is not `index/count` (e.g. `0/4`)"))
-        };
+        let bad =
+            || Error::invalid_config("shard", format!("`{s}` is not `index/count` (e.g. `0/4`)"));
         let (index, count) = s.split_once('/').ok_or_else(bad)?;
         let index = index.trim().parse::<u32>().map_err(|_| bad())?;
         let count = count.trim().parse::<u32>().map_err(|_| bad())?;

@@ -14,7 +14,8 @@ fn world(seed: u64) -> RocksWorld {
 /// command is `depth` below the surface; returns the executions' jam flag.
 fn push_down(w: &mut RocksWorld, depth: f64) -> bool {
     let top = w.path_surface(0.0)(0.6);
-    let approach = w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, Stream::Discard);
+    let approach =
+        w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, Stream::Discard);
     assert!(!approach.unwrap().jammed);
     while w.command().z > top - depth + 1e-9 {
         if w.execute(Primitive::ZMinus, Stream::Discard).unwrap().jammed {
@@ -30,7 +31,8 @@ fn push_down(w: &mut RocksWorld, depth: f64) -> bool {
 fn scripted_dig(w: &mut RocksWorld, depth: f64) -> (bool, f64) {
     let profile = w.path_surface(0.0);
     let top = profile(0.6);
-    w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, Stream::Discard).unwrap();
+    w.move_to(BucketPose { x: 0.6, y: 0.0, z: top + 0.01, pitch: 0.0 }, 0.05, Stream::Discard)
+        .unwrap();
     let target = |x: f64| profile(x) - depth * ((0.6 - x) / 0.06).clamp(0.0, 1.0);
     let mut peak: f64 = 0.0;
     for _ in 0..40 {
@@ -211,11 +213,13 @@ fn same_seed_and_actions_give_a_bitwise_identical_world() {
 fn unreachable_poses_are_errors_and_nothing_moves() {
     let mut w = world(3);
     let digest = w.digest();
-    let err =
-        w.move_to(BucketPose { x: 1.4, y: 0.0, z: 0.1, pitch: 0.0 }, 0.05, Stream::Discard).unwrap_err();
+    let err = w
+        .move_to(BucketPose { x: 1.4, y: 0.0, z: 0.1, pitch: 0.0 }, 0.05, Stream::Discard)
+        .unwrap_err();
     assert!(matches!(err, Error::Unreachable { .. }), "{err}");
     assert_eq!(w.digest(), digest);
-    let err = w.move_to(BucketPose { x: f64::NAN, ..w.command() }, 0.05, Stream::Discard).unwrap_err();
+    let err =
+        w.move_to(BucketPose { x: f64::NAN, ..w.command() }, 0.05, Stream::Discard).unwrap_err();
     assert!(matches!(err, Error::InvalidConfig { .. }), "{err}");
     // A home the arm cannot reach is refused before any pile is built.
     let mut config = RocksConfig::default();

@@ -14,9 +14,10 @@ use super::machine::{M545, M545Readings, STEP_S};
 use super::record::M545Sample;
 use crate::{ChaCha8Rng, Error, Result};
 
-/// Parameters of the excitation. [`Default`] gives the paper's eq. (1) and our operator script.
+/// Parameters of the excitation. [`Default`] gives the paper's eq. (1) and our operator script;
+/// a config file may give only the fields it changes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct ExcitationConfig {
     /// How long to record (s); the paper recorded 2 h = 7200 s.
     pub duration_s: f64,

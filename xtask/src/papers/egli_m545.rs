@@ -1,0 +1,175 @@
+//! egli-m545's pipeline: the excitation dataset (Sec. III-B) recorded from the ground-truth M545.
+//! The actuator model, the TRPO policy and Table IV build on it.
+
+use excavo_sim::hydraulic::{self, DatasetConfig, DatasetSummary};
+use serde::{Deserialize, Serialize};
+
+use crate::figures::{self, Chart, Series};
+use crate::papers::{PaperName, numbers};
+use crate::pipeline::{Paper, RunView, Stage, StageEnv, StageOutput};
+use crate::profile::Profile;
+use crate::report::{Ours, Row, Section};
+
+/// The pipeline.
+pub(crate) struct EgliM545;
+
+/// Its config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct Config {
+    /// The data collection.
+    pub(crate) collect: DatasetConfig,
+}
+
+/// Longest recording a config may ask for (s): 10 h, five times the paper's.
+const MAX_DURATION_S: f64 = 36_000.0;
+
+impl Paper for EgliM545 {
+    type Config = Config;
+    const NAME: &'static str = "egli-m545";
+    const TITLE: &'static str = "egli-m545 — Towards RL-Based Hydraulic Excavator Automation";
+
+    fn profile(profile: Profile) -> &'static str {
+        match profile {
+            Profile::Smoke => include_str!("../../profiles/egli-m545/smoke.toml"),
+            Profile::Quick => include_str!("../../profiles/egli-m545/quick.toml"),
+            Profile::Full => include_str!("../../profiles/egli-m545/full.toml"),
+        }
+    }
+
+    fn validate(config: &Config) -> anyhow::Result<()> {
+        config.collect.validate()?;
+        let d = config.collect.excitation.duration_s;
+        if d > MAX_DURATION_S {
+            anyhow::bail!(
+                "collect.excitation.duration_s: {d} s is above the {MAX_DURATION_S} s limit"
+            );
+        }
+        Ok(())
+    }
+
+    fn stages() -> Vec<Stage<Config>> {
+        vec![Stage {
+            name: "collect",
+            inputs: &[],
+            shardable: false,
+            config: |c| Ok(serde_json::to_value(&c.collect)?),
+            run: collect,
+            merge: None,
+        }]
+    }
+
+    fn report(view: &RunView<'_, Config>) -> anyhow::Result<Section> {
+        let paper = numbers(PaperName::EgliM545)?;
+        let s: DatasetSummary = view.summary("collect")?;
+        let mut section = Section::default();
+        section.cite(&paper);
+        section.heading("Data collection (Sec. III-B)");
+        section.text(
+            "The excitation of eq. (1) over a scripted operator's base signal, recorded at 100 Hz from \
+             excavo's ground-truth M545 (standing in for the real machine).",
+        );
+        let value = |v: f64| Ours::Value { value: v };
+        let mut rows = vec![
+            Row::new("duration", "s", value(s.duration_s)).paper(paper.get("dataset.duration_s")?),
+            Row::new("sample rate", "Hz", value(s.rate_hz)).paper(paper.get("dataset.rate_hz")?),
+            Row::new("samples", "", value(s.samples as f64)).paper(paper.get("dataset.samples")?),
+            Row::new("steps in ground or self-collision", "", value(s.collision_steps as f64))
+                .paper(paper.get("dataset.collisions")?),
+            Row::new(
+                "lowest shovel clearance above the ground",
+                "m",
+                value(s.min_ground_clearance_m),
+            ),
+            Row::new(
+                "steps with the clearance reflex",
+                "%",
+                value(100.0 * s.reflex_steps as f64 / s.samples.max(1) as f64),
+            ),
+            Row::new(
+                "engine speed range",
+                "rpm",
+                Ours::Text { text: format!("{:.0} .. {:.0}", s.rpm_range[0], s.rpm_range[1]) },
+            ),
+            Row::new(
+                "oil temperature range",
+                "°C",
+                Ours::Text {
+                    text: format!("{:.1} .. {:.1}", s.oil_temp_range_c[0], s.oil_temp_range_c[1]),
+                },
+            ),
+        ];
+        for (j, joint) in JOINTS.iter().enumerate() {
+            rows.push(
+                Row::new(
+                    format!("{joint}: share of the joint range visited"),
+                    "%",
+                    value(100.0 * s.joint_coverage[j]),
+                )
+                .paper(paper.get("dataset.coverage")?),
+            );
+            rows.push(Row::new(
+                format!("{joint}: samples with the valve saturated at ±1"),
+                "%",
+                value(100.0 * s.valve_saturation[j]),
+            ));
+        }
+        section.table("dataset", "Table: the recorded dataset.", rows);
+        let dir = view.figures_dir()?;
+        let series = JOINTS
+            .iter()
+            .enumerate()
+            .map(|(j, joint)| {
+                let total = s.joint_histogram[j].iter().sum::<u64>().max(1) as f64;
+                let bins = s.joint_histogram[j].len() as f64;
+                Series {
+                    name: joint.to_string(),
+                    colour: j,
+                    points: s.joint_histogram[j]
+                        .iter()
+                        .enumerate()
+                        .map(|(b, c)| ((b as f64 + 0.5) / bins, *c as f64 / total))
+                        .collect(),
+                    band: None,
+                }
+            })
+            .collect();
+        let file = figures::render(
+            &dir,
+            "dataset_joint_coverage",
+            &Chart::Lines {
+                title: "Joint-range coverage of the excitation dataset".into(),
+                x_label: "position within the joint limits (0 = lower, 1 = upper)".into(),
+                y_label: "share of samples per bin".into(),
+                series,
+            },
+        )?;
+        section.figure(format!("figures/{file}"), "Share of samples per twentieth of each joint's range (cf. Fig. 5's coverage of the motion range).");
+        let least = s.joint_coverage.iter().copied().fold(f64::INFINITY, f64::min);
+        section.claim(
+            "the base signal covers each joint's motion range (Fig. 5)",
+            Some(least >= COVERAGE_CLAIM),
+            format!(
+                "the least-covered joint visits {:.0} % of its range (threshold {:.0} %; the operator \
+                 script stops {}-{} rad short of the limits)",
+                100.0 * least,
+                100.0 * COVERAGE_CLAIM,
+                view.config.collect.excitation.limit_margin[0],
+                view.config.collect.excitation.limit_margin[3],
+            ),
+        );
+        Ok(section)
+    }
+}
+
+/// The joints in order.
+const JOINTS: [&str; 4] = ["boom", "dipper", "telescope", "shovel"];
+
+/// The share of a joint's range that counts as "covering its motion range".
+const COVERAGE_CLAIM: f64 = 0.8;
+
+fn collect(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutput> {
+    let log = env.file("m545.mcap");
+    let summary = hydraulic::collect_dataset(&config.collect, &log, env.sink())?;
+    StageOutput::new(&summary, &[("samples", summary.samples as f64)])
+}

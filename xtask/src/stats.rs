@@ -1,0 +1,110 @@
+//! The statistics reports print beside the papers' numbers (shared/reports.md): means with the
+//! sample standard deviation and a t-interval of the mean, Wilson intervals for proportions.
+
+use serde::{Deserialize, Serialize};
+
+/// A mean over `n` trials with its spread and 95 % interval.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub(crate) struct MeanStat {
+    /// Mean.
+    pub(crate) mean: f64,
+    /// Sample standard deviation (n - 1); 0 for one trial.
+    pub(crate) std: f64,
+    /// Trials.
+    pub(crate) n: u64,
+    /// 95 % t-interval of the mean (the mean itself for one trial).
+    pub(crate) ci95: [f64; 2],
+}
+
+/// A proportion `k / n` with its Wilson 95 % interval.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub(crate) struct Proportion {
+    /// Successes.
+    pub(crate) k: u64,
+    /// Trials.
+    pub(crate) n: u64,
+    /// `k / n` (0 when n = 0).
+    pub(crate) p: f64,
+    /// Wilson 95 % interval.
+    pub(crate) ci95: [f64; 2],
+}
+
+/// Mean, standard deviation and t-interval of `values` (`None` when empty).
+pub(crate) fn mean_stat(values: &[f64]) -> Option<MeanStat> {
+    let n = values.len();
+    if n == 0 {
+        return None;
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    if n == 1 {
+        return Some(MeanStat { mean, std: 0.0, n: 1, ci95: [mean, mean] });
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    let std = var.sqrt();
+    let half = t_975(n - 1) * std / (n as f64).sqrt();
+    Some(MeanStat { mean, std, n: n as u64, ci95: [mean - half, mean + half] })
+}
+
+/// `k` of `n` with the Wilson score interval at 95 %.
+pub(crate) fn proportion(k: u64, n: u64) -> Proportion {
+    if n == 0 {
+        return Proportion { k, n, p: 0.0, ci95: [0.0, 1.0] };
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let nf = n as f64;
+    let p = k as f64 / nf;
+    let denom = 1.0 + z * z / nf;
+    let centre = (p + z * z / (2.0 * nf)) / denom;
+    let half = z * (p * (1.0 - p) / nf + z * z / (4.0 * nf * nf)).sqrt() / denom;
+    Proportion { k, n, p, ci95: [(centre - half).max(0.0), (centre + half).min(1.0)] }
+}
+
+/// The 97.5 % quantile of Student's t with `df` degrees of freedom (exact to 3 decimals).
+pub(crate) fn t_975(df: usize) -> f64 {
+    const TABLE: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+        2.052, 2.048, 2.045, 2.042,
+    ];
+    match df {
+        0 => f64::INFINITY,
+        1..=30 => TABLE[df - 1],
+        // Cornish-Fisher expansion around the normal quantile: within 1e-3 beyond 30.
+        _ => {
+            let z = 1.959_963_984_540_054_f64;
+            let d = df as f64;
+            z + (z.powi(3) + z) / (4.0 * d)
+                + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * d * d)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn means_and_t_intervals_by_hand() {
+        let s = mean_stat(&[1.0, 2.0, 3.0, 4.0]).unwrap();
+        assert_eq!(s.mean, 2.5);
+        assert!((s.std - 1.290_994).abs() < 1e-6);
+        // 2.5 +- 3.182 * 1.290994 / 2
+        assert!((s.ci95[1] - (2.5 + 3.182 * 1.290_994 / 2.0)).abs() < 1e-6);
+        assert_eq!(mean_stat(&[]), None);
+        assert_eq!(mean_stat(&[5.0]).unwrap().ci95, [5.0, 5.0]);
+        assert!((t_975(40) - 2.021).abs() < 1e-3);
+        assert!((t_975(100) - 1.984).abs() < 1e-3);
+    }
+
+    #[test]
+    fn wilson_intervals_by_hand() {
+        // 5 of 10: 0.2366 .. 0.7634.
+        let p = proportion(5, 10);
+        assert!((p.ci95[0] - 0.2366).abs() < 1e-4 && (p.ci95[1] - 0.7634).abs() < 1e-4);
+        // 0 of 20: 0 .. 0.1611.
+        let p = proportion(0, 20);
+        assert_eq!(p.ci95[0], 0.0);
+        assert!((p.ci95[1] - 0.1611).abs() < 1e-4);
+        assert_eq!(proportion(0, 0).ci95, [0.0, 1.0]);
+    }
+}
