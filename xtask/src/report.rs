@@ -227,8 +227,6 @@ pub(crate) fn fmt_num(v: f64) -> String {
     let a = v.abs();
     if a == 0.0 {
         "0".into()
-    } else if v.fract() == 0.0 && a < 1e6 {
-        format!("{v:.0}")
     } else if a >= 1e5 || a < 1e-3 {
         format!("{v:.3e}")
     } else if a >= 100.0 {
@@ -242,6 +240,11 @@ pub(crate) fn fmt_num(v: f64) -> String {
     }
 }
 
+/// A single value: whole numbers (counts) as integers, the rest as [`fmt_num`].
+pub(crate) fn fmt_value(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e6 { format!("{v:.0}") } else { fmt_num(v) }
+}
+
 fn render_row(row: &Row) -> String {
     let unit = if row.unit.is_empty() { String::new() } else { format!(" {}", row.unit) };
     let paper = match &row.paper {
@@ -249,7 +252,7 @@ fn render_row(row: &Row) -> String {
         None => "—".into(),
     };
     let (ours, n, ci) = match &row.ours {
-        Ours::Value { value } => (format!("{}{unit}", fmt_num(*value)), "".into(), "".into()),
+        Ours::Value { value } => (format!("{}{unit}", fmt_value(*value)), "".into(), "".into()),
         Ours::Mean(s) => (
             format!("{} ± {}{unit}", fmt_num(s.mean), fmt_num(s.std)),
             s.n.to_string(),
@@ -273,7 +276,7 @@ fn timing<C>(view: &RunView<'_, C>) -> anyhow::Result<String> {
     for dir in view.stage_dirs.values() {
         if let Some(done) = read_done(dir)? {
             let counts: Vec<String> =
-                done.counts.iter().map(|(k, v)| format!("{k} {}", fmt_num(*v))).collect();
+                done.counts.iter().map(|(k, v)| format!("{k} {}", fmt_value(*v))).collect();
             let _ = writeln!(
                 out,
                 "| {} | {:.1} s | {:.1} s | {} | {} |",
@@ -410,10 +413,11 @@ mod tests {
             "{}",
             render_row(&row)
         );
-        assert_eq!(fmt_num(720_000.0), "720000");
-        assert_eq!(fmt_num(7_200_000.0), "7.200e6");
-        assert_eq!(fmt_num(3.0), "3");
-        assert_eq!(fmt_num(0.0415), "0.041");
+        assert_eq!(fmt_value(720_000.0), "720000");
+        assert_eq!(fmt_value(7_200_000.0), "7.200e6");
+        assert_eq!(fmt_value(3.0), "3");
+        assert_eq!(fmt_num(3.0), "3.00");
+        assert_eq!(fmt_num(0.0414), "0.041");
     }
 
     #[test]
