@@ -2,3 +2,4 @@
 
 mod ci_contract;
 mod mcap_interop;
+mod pipelines;

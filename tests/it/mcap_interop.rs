@@ -8,12 +8,23 @@ use excavo_sim::hydraulic::{self, M545, M545Config, MachineRecord, OperatingCond
 use excavo_sim::regolith::{self, Action2d, Config2d, Rassor2d, Rassor2dLogWriter, SimRecord2d};
 use excavo_tests::workspace_root;
 
+/// The Python to read logs with. `EXCAVO_PYTHON` set (as `.ci/run` sets it) means the reader
+/// is required: a Python there without `mcap` fails the test instead of skipping it. Unset,
+/// `python3` is tried and the test skips, saying so, when it lacks the package.
 fn python_with_mcap() -> Option<String> {
-    let python = std::env::var("EXCAVO_PYTHON").unwrap_or_else(|_| "python3".to_string());
+    let required = std::env::var("EXCAVO_PYTHON").ok();
+    let python = required.clone().unwrap_or_else(|| "python3".to_string());
     let ok = Command::new(&python)
         .args(["-c", "import mcap.reader"])
         .output()
         .is_ok_and(|out| out.status.success());
+    if !ok {
+        assert!(
+            required.is_none(),
+            "EXCAVO_PYTHON={python} cannot import the `mcap` package (see scripts/mcap_check.py)"
+        );
+        eprintln!("skipped: no Python with the `mcap` package (set EXCAVO_PYTHON)");
+    }
     ok.then_some(python)
 }
 
@@ -30,10 +41,7 @@ fn mcap_report(python: &str, path: &std::path::Path) -> serde_json::Value {
 
 #[test]
 fn m545_log_is_readable_by_the_official_mcap_package() {
-    let Some(python) = python_with_mcap() else {
-        eprintln!("skipped: no Python with the `mcap` package (set EXCAVO_PYTHON)");
-        return;
-    };
+    let Some(python) = python_with_mcap() else { return };
     let config = M545Config::default();
     let conditions = OperatingConditions::default();
     let mut machine = M545::new(config.clone(), conditions.clone()).unwrap();
@@ -59,10 +67,7 @@ fn m545_log_is_readable_by_the_official_mcap_package() {
 
 #[test]
 fn rassor2d_log_is_readable_by_the_official_mcap_package() {
-    let Some(python) = python_with_mcap() else {
-        eprintln!("skipped: no Python with the `mcap` package (set EXCAVO_PYTHON)");
-        return;
-    };
+    let Some(python) = python_with_mcap() else { return };
     let dir = std::env::temp_dir().join(format!("excavo-mcap-rassor-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("rassor2d.mcap");
@@ -99,10 +104,7 @@ fn rocks_log_is_readable_by_the_official_mcap_package() {
     use excavo_sim::rocks::{
         self, Capture, Primitive, RocksConfig, RocksLogWriter, RocksWorld, Stream,
     };
-    let Some(python) = python_with_mcap() else {
-        eprintln!("skipped: no Python with the `mcap` package (set EXCAVO_PYTHON)");
-        return;
-    };
+    let Some(python) = python_with_mcap() else { return };
     let dir = std::env::temp_dir().join(format!("excavo-mcap-rocks-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("rocks.mcap");

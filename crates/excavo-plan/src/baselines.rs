@@ -6,7 +6,7 @@
 //! our reading); each step takes the non-wiggle primitive whose nominal result is closest to the
 //! point by the unscaled tracking distance (angle weighted 0.15).
 
-use excavo_sim::rocks::{BucketPose, BucketState, Primitive, PrimitiveParams};
+use excavo_sim::rocks::{BucketPose, BucketState, N_PRIMITIVES, Primitive, PrimitiveParams};
 use excavo_sim::{ChaCha8Rng, rng_from_seed};
 use rand::RngExt;
 
@@ -208,7 +208,7 @@ impl Controller for StochasticFollow {
         Ok(Some(if self.rng.random::<f64>() < self.p_follow {
             greedy
         } else {
-            Primitive::ALL[self.rng.random_range(0..9)]
+            Primitive::ALL[self.rng.random_range(0..N_PRIMITIVES)]
         }))
     }
 }

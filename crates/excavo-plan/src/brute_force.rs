@@ -1,6 +1,8 @@
 //! Brute force over all `9^k` sequences, evaluated through the model's prefix tree: every
 //! node's objective share is computed once and summed along each leaf's path.
 
+use excavo_sim::rocks::N_PRIMITIVES;
+
 use crate::Result;
 use crate::model::{DynamicsModel, leaf_sequence};
 use crate::planner::{Plan, PlanContext, PlanStats, Planner, argmax, check_horizon};
@@ -34,7 +36,7 @@ impl Planner for BruteForce {
                 .iter()
                 .enumerate()
                 .map(|(i, s)| {
-                    let parent = if prefix.is_empty() { 0.0 } else { prefix[i / 9] };
+                    let parent = if prefix.is_empty() { 0.0 } else { prefix[i / N_PRIMITIVES] };
                     parent + ctx.cost.state_objective(ctx.path, s, k)
                 })
                 .collect();

@@ -7,7 +7,7 @@
 use excavo_nn::Tensor;
 use excavo_nn::infer::{HistoryContext, Seq2SeqInference};
 use excavo_nn::models::{DynamicsBatch, FeedForwardDynamics, Frames, Seq2SeqDynamics};
-use excavo_sim::rocks::{BucketPose, BucketState, Primitive};
+use excavo_sim::rocks::{BucketPose, BucketState, N_PRIMITIVES, Primitive};
 use serde::{Deserialize, Serialize};
 
 use crate::model::{DynamicsModel, History, TreeStates, check_predictions};
@@ -154,11 +154,11 @@ impl DynamicsModel for Seq2SeqModel {
 
     fn predict_tree(&mut self, history: &History, depth: usize) -> Result<TreeStates> {
         let ctx = self.context(history)?;
-        let all: Vec<usize> = (0..9).collect();
+        let all: Vec<usize> = (0..N_PRIMITIVES).collect();
         let tree = self.inference.evaluate_tree(&ctx, &all, depth)?;
         let levels: Vec<Vec<BucketState>> = tree.levels.iter().map(|t| self.rows(t)).collect();
         for (d, level) in levels.iter().enumerate() {
-            check_predictions(self.name(), level, 9usize.pow(d as u32 + 1))?;
+            check_predictions(self.name(), level, N_PRIMITIVES.pow(d as u32 + 1))?;
         }
         Ok(TreeStates { levels })
     }

@@ -39,7 +39,7 @@ pub use brute_force::BruteForce;
 pub use error::{Error, Result};
 pub use mcts::Mcts;
 pub use model::{DynamicsModel, History, TreeStates};
-pub use planner::{Plan, PlanContext, PlanStats, Planner};
+pub use planner::{Plan, PlanContext, PlanStats, Planner, PlannerConfig};
 pub use random_shooting::RandomShooting;
 
 /// This crate's version (the workspace's).

@@ -4,7 +4,7 @@
 //! paper: 20,000). UCT values are normalised by the range of objectives seen so far, so that the
 //! exploration constant is independent of the objective's scale.
 
-use excavo_sim::rocks::{BucketState, Primitive};
+use excavo_sim::rocks::{BucketState, N_PRIMITIVES, Primitive};
 use excavo_sim::{ChaCha8Rng, rng_from_seed};
 use rand::RngExt;
 
@@ -30,7 +30,7 @@ struct Node {
     depth: usize,
     action: Option<Primitive>,
     parent: Option<usize>,
-    children: [Option<usize>; 9],
+    children: [Option<usize>; N_PRIMITIVES],
     untried: Vec<Primitive>,
     visits: f64,
     value_sum: f64,
@@ -55,7 +55,15 @@ impl Mcts {
         for i in (1..untried.len()).rev() {
             untried.swap(i, self.rng.random_range(0..=i));
         }
-        Node { depth, action, parent, children: [None; 9], untried, visits: 0.0, value_sum: 0.0 }
+        Node {
+            depth,
+            action,
+            parent,
+            children: [None; N_PRIMITIVES],
+            untried,
+            visits: 0.0,
+            value_sum: 0.0,
+        }
     }
 }
 
@@ -131,8 +139,10 @@ impl Planner for Mcts {
             let mut sequences = Vec::with_capacity(r * k);
             for _ in 0..r {
                 sequences.extend_from_slice(&prefix);
-                sequences
-                    .extend((prefix.len()..k).map(|_| Primitive::ALL[self.rng.random_range(0..9)]));
+                sequences.extend(
+                    (prefix.len()..k)
+                        .map(|_| Primitive::ALL[self.rng.random_range(0..N_PRIMITIVES)]),
+                );
             }
             let states = model.predict(ctx.history, &sequences, k)?;
             let values = score(&states, k, ctx);

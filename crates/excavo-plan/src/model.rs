@@ -1,7 +1,7 @@
 //! The batched model interface the planners search over, and the observation history it
 //! conditions on.
 
-use excavo_sim::rocks::{BucketState, Primitive};
+use excavo_sim::rocks::{BucketState, N_PRIMITIVES, Primitive};
 
 use crate::{Error, Result};
 
@@ -71,7 +71,7 @@ impl TreeStates {
     /// The state after step `step` of leaf sequence `leaf`.
     pub fn state(&self, leaf: usize, step: usize) -> &BucketState {
         let depth = self.levels.len();
-        &self.levels[step][leaf / 9usize.pow((depth - 1 - step) as u32)]
+        &self.levels[step][leaf / N_PRIMITIVES.pow((depth - 1 - step) as u32)]
     }
 
     /// Number of sequences (leaves).
@@ -82,7 +82,9 @@ impl TreeStates {
 
 /// The primitives of leaf `leaf` of a depth-`depth` tree.
 pub fn leaf_sequence(leaf: usize, depth: usize) -> Vec<Primitive> {
-    (0..depth).map(|j| Primitive::ALL[(leaf / 9usize.pow((depth - 1 - j) as u32)) % 9]).collect()
+    (0..depth)
+        .map(|j| Primitive::ALL[(leaf / N_PRIMITIVES.pow((depth - 1 - j) as u32)) % N_PRIMITIVES])
+        .collect()
 }
 
 /// A model that predicts the states after each primitive of a sequence, from a history.
@@ -105,14 +107,14 @@ pub trait DynamicsModel {
     /// Predictions for all `9^depth` sequences. The default evaluates every sequence; models
     /// with a recurrent state override it to share prefixes (9 + 81 + ... + 9^depth steps).
     fn predict_tree(&mut self, history: &History, depth: usize) -> Result<TreeStates> {
-        let n = 9usize.pow(depth as u32);
+        let n = N_PRIMITIVES.pow(depth as u32);
         let sequences: Vec<Primitive> =
             (0..n).flat_map(|leaf| leaf_sequence(leaf, depth)).collect();
         let states = self.predict(history, &sequences, depth)?;
         let levels = (0..depth)
             .map(|d| {
-                let stride = 9usize.pow((depth - 1 - d) as u32);
-                (0..9usize.pow(d as u32 + 1))
+                let stride = N_PRIMITIVES.pow((depth - 1 - d) as u32);
+                (0..N_PRIMITIVES.pow(d as u32 + 1))
                     .map(|node| states[node * stride * depth + d])
                     .collect()
             })

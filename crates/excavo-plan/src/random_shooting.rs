@@ -1,6 +1,6 @@
 //! Random shooting: `samples` sequences drawn uniformly, evaluated in one batch, the best kept.
 
-use excavo_sim::rocks::Primitive;
+use excavo_sim::rocks::{N_PRIMITIVES, Primitive};
 use excavo_sim::{ChaCha8Rng, rng_from_seed};
 use rand::RngExt;
 
@@ -38,7 +38,7 @@ impl Planner for RandomShooting {
         check_horizon(self.k)?;
         let (k, n) = (self.k, self.samples.max(1));
         let sequences: Vec<Primitive> =
-            (0..n * k).map(|_| Primitive::ALL[self.rng.random_range(0..9)]).collect();
+            (0..n * k).map(|_| Primitive::ALL[self.rng.random_range(0..N_PRIMITIVES)]).collect();
         let states = model.predict(ctx.history, &sequences, k)?;
         let values = score(&states, k, ctx);
         let best = argmax(&values);

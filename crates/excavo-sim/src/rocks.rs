@@ -32,7 +32,7 @@ pub use config::{
     BinConfig, BucketConfig, CameraConfig, CommandAnchor, LiftConfig, RockConfig, RocksConfig,
 };
 pub use primitive::{
-    BucketPose, BucketState, N_ACTION_SLOTS, NULL_ACTION, Primitive, PrimitiveParams,
+    BucketPose, BucketState, N_ACTION_SLOTS, N_PRIMITIVES, NULL_ACTION, Primitive, PrimitiveParams,
 };
 pub use record::{
     CONFIG_METADATA, FORCE_TOPIC, IMAGE_TOPIC, OUTCOME_TOPIC, POSE_TOPIC, RocksLog, RocksLogWriter,

@@ -81,15 +81,18 @@ pub enum Primitive {
     Wiggle,
 }
 
-/// Index of the null (padding) action in one-hot encodings.
-pub const NULL_ACTION: usize = 9;
+/// How many motion primitives there are (the branching factor of every action tree).
+pub const N_PRIMITIVES: usize = 9;
+
+/// Index of the null (padding) action in one-hot encodings: the slot after the primitives.
+pub const NULL_ACTION: usize = N_PRIMITIVES;
 
 /// Width of the one-hot action encoding: the nine primitives and the null action.
-pub const N_ACTION_SLOTS: usize = 10;
+pub const N_ACTION_SLOTS: usize = N_PRIMITIVES + 1;
 
 impl Primitive {
     /// All nine, in index order.
-    pub const ALL: [Primitive; 9] = [
+    pub const ALL: [Primitive; N_PRIMITIVES] = [
         Self::XPlus,
         Self::XMinus,
         Self::YPlus,
@@ -110,7 +113,9 @@ impl Primitive {
     pub fn from_index(i: usize) -> Result<Self> {
         Self::ALL.get(i).copied().ok_or_else(|| Error::InvalidConfig {
             field: "primitive index".into(),
-            reason: format!("{i} is not in 0..9 (9 is the null padding action, never executed)"),
+            reason: format!(
+                "{i} is not in 0..{N_PRIMITIVES} ({NULL_ACTION} is the null padding action, never executed)"
+            ),
         })
     }
 
