@@ -54,7 +54,7 @@ fn check_params<M: Module>(
         for &i in &picks {
             let set = |m: &mut M, delta: f32| {
                 let mut k = 0;
-                m.visit_params("", &mut |_, p| {
+                m.visit_params_mut("", &mut |_, p| {
                     if k == pi {
                         p.value.data_mut()[i] += delta;
                     }
@@ -440,7 +440,7 @@ fn mlp_param_jvp_matches_differences_and_backward() {
     let shifted = |m: &Mlp, h: f32| {
         let mut m = m.clone();
         let mut k = 0;
-        m.visit_params("", &mut |_, p| {
+        m.visit_params_mut("", &mut |_, p| {
             for v in p.value.data_mut() {
                 *v += h * dir[k];
                 k += 1;

@@ -1,7 +1,10 @@
 //! Weights in safetensors with PyTorch's `state_dict` names, so they move both ways.
 //!
 //! Loading is strict, like `load_state_dict(strict=True)`: every tensor the model has must be
-//! present with its exact shape and dtype, and the file may hold nothing else. Writes are atomic.
+//! present with its exact shape and dtype, and the file may hold nothing else; and it is all or
+//! nothing: a file that does not fit leaves the model untouched. Names can be mapped both ways
+//! ([`load_mapped`], [`to_bytes_mapped`]) for files whose layout differs from ours (an
+//! `nn.Sequential`). Writes are atomic.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use std::collections::{BTreeMap, HashMap};
@@ -9,22 +12,22 @@ use std::path::Path;
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
-use crate::module::{BufferMut, Module};
+use crate::module::{Buffer, BufferMut, Module};
 use crate::{Error, Result};
 
 /// Every parameter and buffer of `model` as `(name, dtype, shape, little-endian bytes)`.
-pub fn state_dict(model: &mut dyn Module) -> Vec<(String, Dtype, Vec<usize>, Vec<u8>)> {
+pub fn state_dict(model: &dyn Module) -> Vec<(String, Dtype, Vec<usize>, Vec<u8>)> {
     let mut out = Vec::new();
     model.visit_params("", &mut |name, p| {
         let bytes = p.value.data().iter().flat_map(|x| x.to_le_bytes()).collect();
         out.push((name.to_string(), Dtype::F32, p.value.shape().to_vec(), bytes));
     });
     model.visit_buffers("", &mut |name, b| match b {
-        BufferMut::F32(t) => {
+        Buffer::F32(t) => {
             let bytes = t.data().iter().flat_map(|x| x.to_le_bytes()).collect();
             out.push((name.to_string(), Dtype::F32, t.shape().to_vec(), bytes));
         }
-        BufferMut::I64(v) => {
+        Buffer::I64(v) => {
             out.push((name.to_string(), Dtype::I64, vec![], v.to_le_bytes().to_vec()))
         }
     });
@@ -34,14 +37,25 @@ pub fn state_dict(model: &mut dyn Module) -> Vec<(String, Dtype, Vec<usize>, Vec
 /// Serialises `model` (names prefixed by `prefix`), `extra` f32 tensors and string `metadata`
 /// to safetensors bytes.
 pub fn to_bytes(
-    model: &mut dyn Module,
+    model: &dyn Module,
     prefix: &str,
+    metadata: &BTreeMap<String, String>,
+    extra: &[(String, Vec<usize>, Vec<f32>)],
+) -> Result<Vec<u8>> {
+    to_bytes_mapped(model, &|name| format!("{prefix}{name}"), metadata, extra)
+}
+
+/// Serialises `model` with each tensor stored as `key(name)` (the inverse of
+/// [`load_mapped`]'s key), `extra` f32 tensors and string `metadata`, to safetensors bytes.
+pub fn to_bytes_mapped(
+    model: &dyn Module,
+    key: &dyn Fn(&str) -> String,
     metadata: &BTreeMap<String, String>,
     extra: &[(String, Vec<usize>, Vec<f32>)],
 ) -> Result<Vec<u8>> {
     let mut tensors = state_dict(model);
     for t in &mut tensors {
-        t.0 = format!("{prefix}{}", t.0);
+        t.0 = key(&t.0);
     }
     for (name, shape, data) in extra {
         tensors.push((
@@ -75,11 +89,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// Saves `model` to `path` (safetensors, PyTorch names), atomically.
-pub fn save(
-    model: &mut dyn Module,
-    path: &Path,
-    metadata: &BTreeMap<String, String>,
-) -> Result<()> {
+pub fn save(model: &dyn Module, path: &Path, metadata: &BTreeMap<String, String>) -> Result<()> {
     let bytes = to_bytes(model, "", metadata, &[])?;
     write_atomic(path, &bytes)
 }
@@ -99,35 +109,77 @@ pub fn load(model: &mut dyn Module, path: &Path) -> Result<BTreeMap<String, Stri
 /// Loads the model's tensors from a parsed file, each stored as `prefix` + its name; strict
 /// among the file's names that start with `prefix` (other names are left alone).
 pub fn load_from(model: &mut dyn Module, st: &SafeTensors<'_>, prefix: &str) -> Result<()> {
+    load_mapped(model, st, &|name| format!("{prefix}{name}"), &|name| name.starts_with(prefix))
+}
+
+/// Loads the model's tensors from a parsed file under other names: the tensor the model calls
+/// `name` is the file's `key(name)` (e.g. PyTorch's `nn.Sequential` numbering, see
+/// [`crate::layers::Mlp::sequential_names`]). Strict: every tensor of the model must be there with
+/// its exact shape and dtype, and every file tensor `owns` claims must be one of the model's.
+///
+/// All or nothing: the whole file is read and checked first, and the model is changed only when
+/// everything fits, so an error leaves it exactly as it was.
+pub fn load_mapped(
+    model: &mut dyn Module,
+    st: &SafeTensors<'_>,
+    key: &dyn Fn(&str) -> String,
+    owns: &dyn Fn(&str) -> bool,
+) -> Result<()> {
+    // Pass 1, read-only: every value, checked, in visiting order.
     let mut known = Vec::new();
+    let mut params: Vec<Vec<f32>> = Vec::new();
     let mut result = Ok(());
     model.visit_params("", &mut |name, p| {
-        let full = format!("{prefix}{name}");
+        let full = key(name);
         if result.is_ok() {
-            result = read_f32(st, &full, p.value.shape())
-                .map(|data| p.value.data_mut().copy_from_slice(&data));
+            match read_f32(st, &full, p.value.shape()) {
+                Ok(data) => params.push(data),
+                Err(e) => result = Err(e),
+            }
         }
         known.push(full);
     });
+    let mut buffers: Vec<Loaded> = Vec::new();
     model.visit_buffers("", &mut |name, b| {
-        let full = format!("{prefix}{name}");
+        let full = key(name);
         if result.is_ok() {
-            result = match b {
-                BufferMut::F32(t) => {
-                    read_f32(st, &full, t.shape()).map(|data| t.data_mut().copy_from_slice(&data))
-                }
-                BufferMut::I64(v) => read_i64(st, &full).map(|x| *v = x),
+            let loaded = match b {
+                Buffer::F32(t) => read_f32(st, &full, t.shape()).map(Loaded::F32),
+                Buffer::I64(_) => read_i64(st, &full).map(Loaded::I64),
             };
+            match loaded {
+                Ok(l) => buffers.push(l),
+                Err(e) => result = Err(e),
+            }
         }
         known.push(full);
     });
     result?;
     for name in st.names() {
-        if name.starts_with(prefix) && !known.iter().any(|k| k == name) {
+        if owns(name) && !known.iter().any(|k| k == name) {
             return Err(Error::UnexpectedTensor { name: name.to_string() });
         }
     }
+    // Pass 2: everything fits; write it in the same order.
+    let mut params = params.into_iter();
+    model.visit_params_mut("", &mut |_, p| {
+        if let Some(data) = params.next() {
+            p.value.data_mut().copy_from_slice(&data);
+        }
+    });
+    let mut buffers = buffers.into_iter();
+    model.visit_buffers_mut("", &mut |_, b| match (b, buffers.next()) {
+        (BufferMut::F32(t), Some(Loaded::F32(data))) => t.data_mut().copy_from_slice(&data),
+        (BufferMut::I64(v), Some(Loaded::I64(x))) => *v = x,
+        _ => {}
+    });
     Ok(())
+}
+
+/// A buffer read in pass 1 of [`load_mapped`].
+enum Loaded {
+    F32(Vec<f32>),
+    I64(i64),
 }
 
 fn read_f32(st: &SafeTensors<'_>, name: &str, shape: &[usize]) -> Result<Vec<f32>> {

@@ -35,7 +35,7 @@ pub mod train;
 mod gradcheck;
 
 pub use error::{Error, Result};
-pub use module::{BufferMut, Module, Param};
+pub use module::{Buffer, BufferMut, Module, Param};
 pub use ops::{num_threads, set_num_threads};
 pub use rand::rngs::ChaCha8Rng;
 pub use tensor::Tensor;

@@ -38,7 +38,9 @@ pub fn clip_grad_norm(model: &mut dyn Module, max_norm: f32) -> f32 {
     let norm = grad_norm(model);
     let coef = max_norm / (norm + 1e-6);
     if coef < 1.0 {
-        model.visit_params("", &mut |_, p| p.grad.data_mut().iter_mut().for_each(|g| *g *= coef));
+        model.visit_params_mut("", &mut |_, p| {
+            p.grad.data_mut().iter_mut().for_each(|g| *g *= coef)
+        });
     }
     norm
 }

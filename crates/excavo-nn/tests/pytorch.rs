@@ -221,7 +221,7 @@ fn seq2seq_dynamics() {
     grads_close("seq2seq", &st, &mut m);
     let mut running = HashMap::new();
     m.visit_buffers("", &mut |name, b| {
-        if let excavo_nn::BufferMut::F32(t) = b {
+        if let excavo_nn::Buffer::F32(t) = b {
             running.insert(name.to_string(), t.clone());
         }
     });

@@ -16,6 +16,7 @@ use excavo_rl::dqn::{Dqn, DqnConfig};
 use excavo_rl::envs::{cartpole_v1, pendulum_v1};
 use excavo_rl::log::TrainingLog;
 use excavo_rl::trpo::{Trpo, TrpoConfig};
+use excavo_rl::{Agent, dqn::EVAL_SEED_OFFSET};
 
 fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
     args.iter()
@@ -54,27 +55,29 @@ fn main() -> excavo_rl::Result<()> {
             let mut agent = Dqn::new(config, cartpole_v1(), cartpole_v1())?;
             while agent.steps() < steps {
                 let t = Instant::now();
-                agent.train((agent.steps() / every + 1) * every, &mut |_| {})?;
+                agent.learn((agent.steps() / every + 1) * every, &mut ())?;
                 train_s += t.elapsed().as_secs_f64();
                 let t = Instant::now();
-                evals.push((agent.steps(), agent.evaluate(episodes)?));
+                let eval = agent.evaluate(episodes, seed.wrapping_add(EVAL_SEED_OFFSET))?;
+                evals.push((agent.steps(), eval.mean_return()));
                 eval_s += t.elapsed().as_secs_f64();
             }
             (agent.log().clone(), steps)
         }
         "trpo-pendulum" => {
             let steps = arg(&args, "--steps", 200_000);
-            let base = TrpoConfig::sb3_default();
+            let base = TrpoConfig::pendulum();
             let every = base.eval_every;
             let episodes = base.eval_episodes;
             let config = TrpoConfig { total_steps: steps, seed, eval_every: 0, ..base };
             let mut agent = Trpo::new(config, pendulum_v1(), pendulum_v1())?;
             while agent.steps() < steps {
                 let t = Instant::now();
-                agent.train((agent.steps() / every + 1) * every, &mut |_, _| {}, &mut |_| {})?;
+                agent.learn((agent.steps() / every + 1) * every, &mut ())?;
                 train_s += t.elapsed().as_secs_f64();
                 let t = Instant::now();
-                evals.push((agent.steps(), agent.evaluate(episodes)?));
+                let eval = agent.evaluate(episodes, seed.wrapping_add(EVAL_SEED_OFFSET))?;
+                evals.push((agent.steps(), eval.mean_return()));
                 eval_s += t.elapsed().as_secs_f64();
             }
             (agent.log().clone(), agent.steps())

@@ -13,9 +13,9 @@ use rand::RngExt;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use crate::agent::{Agent, Callback, Evaluation, progress, run_episodes};
 use crate::checkpoint::{AdamState, Floats, load_json, restore_mlp, save_json};
-use crate::env::mean_return;
-use crate::log::{EpisodeRecord, Progress, TrainingLog, UpdateRecord};
+use crate::log::{EpisodeRecord, TrainingLog, UpdateRecord};
 use crate::replay::{Batch, ReplayBuffer};
 use crate::{Env, Error, Result, SerdeRng, Space, params};
 
@@ -71,6 +71,36 @@ pub struct DqnConfig {
     pub eval_episodes: u64,
     /// Seed of initialisation, exploration, sampling and env resets.
     pub seed: u64,
+}
+
+impl Default for DqnConfig {
+    /// stable-baselines3's `DQN` defaults (lr 1e-4, buffer 10^6, learning starts 100, batch 32,
+    /// hard target update every 10,000 steps, train every 4 steps, epsilon 1 -> 0.05 over the
+    /// first 10 %, 64 x 64 ReLU, Huber, gradient clip 10) over 100,000 steps (stable-baselines3
+    /// takes the total from `learn`), no periodic evaluation.
+    fn default() -> Self {
+        Self {
+            total_steps: 100_000,
+            learning_rate: 1e-4,
+            buffer_size: 1_000_000,
+            learning_starts: 100,
+            batch_size: 32,
+            tau: 1.0,
+            gamma: 0.99,
+            train_freq: 4,
+            gradient_steps: 1,
+            target_update_interval: 10_000,
+            exploration_fraction: 0.1,
+            exploration_initial_eps: 1.0,
+            exploration_final_eps: 0.05,
+            max_grad_norm: 10.0,
+            hidden: vec![64, 64],
+            loss: QLoss::Huber,
+            eval_every: 0,
+            eval_episodes: 10,
+            seed: 0,
+        }
+    }
 }
 
 impl DqnConfig {
@@ -257,16 +287,6 @@ impl<E: Env<Action = usize>> Dqn<E> {
         &self.config
     }
 
-    /// Env steps taken.
-    pub fn steps(&self) -> u64 {
-        self.step
-    }
-
-    /// The training log.
-    pub fn log(&self) -> &TrainingLog {
-        &self.log
-    }
-
     /// The online Q-network.
     pub fn q_network(&mut self) -> &mut Mlp {
         &mut self.q
@@ -275,75 +295,6 @@ impl<E: Env<Action = usize>> Dqn<E> {
     /// The greedy action for `obs` (first of equal maxima).
     pub fn act_greedy(&self, obs: &[f32]) -> Result<usize> {
         greedy(&self.q, obs)
-    }
-
-    /// Trains until `min(until, total_steps)` env steps have been taken.
-    pub fn train(&mut self, until: u64, progress: &mut dyn FnMut(Progress)) -> Result<()> {
-        let until = until.min(self.config.total_steps);
-        let n = n_actions(&self.env.action_space())?;
-        while self.step < until {
-            let action = if self.step < self.config.learning_starts
-                || self.rng.0.random::<f64>() < self.config.epsilon(self.step)
-            {
-                self.rng.0.random_range(0..n)
-            } else {
-                self.act_greedy(&self.obs)?
-            };
-            let step = self.env.step(&action)?;
-            if step.obs.iter().any(|v| !v.is_finite()) || !step.reward.is_finite() {
-                return Err(Error::NonFinite { what: "observation or reward", step: self.step });
-            }
-            self.replay.push(&self.obs, action, step.reward as f32, &step.obs, step.terminated);
-            self.episode_return += step.reward;
-            self.episode_length += 1;
-            self.step += 1;
-            if step.done() {
-                self.log.episodes.push(EpisodeRecord {
-                    step: self.step,
-                    ret: self.episode_return,
-                    length: self.episode_length,
-                });
-                self.episode_return = 0.0;
-                self.episode_length = 0;
-                self.obs = self.env.reset(None)?.0;
-                progress(self.progress());
-            } else {
-                self.obs = step.obs;
-            }
-            if self.step > self.config.learning_starts
-                && self.step.is_multiple_of(self.config.train_freq)
-            {
-                let loss = self.gradient_steps()?;
-                self.log.updates.push(UpdateRecord {
-                    step: self.step,
-                    values: vec![("loss".into(), f64::from(loss))],
-                });
-            }
-            if self.step.is_multiple_of(self.config.target_update_interval) {
-                params::polyak(&mut self.target, &mut self.q, self.config.tau);
-            }
-            let last = self.step == self.config.total_steps;
-            if self.config.eval_every > 0
-                && (self.step.is_multiple_of(self.config.eval_every) || last)
-            {
-                let ret = self.evaluate(self.config.eval_episodes)?;
-                self.log.updates.push(UpdateRecord {
-                    step: self.step,
-                    values: vec![("eval_return".into(), ret)],
-                });
-                progress(self.progress());
-            }
-        }
-        Ok(())
-    }
-
-    fn progress(&self) -> Progress {
-        Progress {
-            step: self.step,
-            total: self.config.total_steps,
-            episodes: self.log.episodes.len(),
-            recent_return: self.log.recent_return(100),
-        }
     }
 
     /// `gradient_steps` minibatch updates; returns the mean loss.
@@ -396,17 +347,97 @@ impl<E: Env<Action = usize>> Dqn<E> {
         }
         Ok(total / self.config.gradient_steps.max(1) as f32)
     }
+}
 
-    /// Mean return of `episodes` greedy episodes of the eval env, reset from seeds
-    /// `seed + 10^6 + i` (the same episodes at every evaluation).
-    pub fn evaluate(&mut self, episodes: u64) -> Result<f64> {
-        let q = &self.q;
-        let seed = self.config.seed.wrapping_add(1_000_000);
-        mean_return(&mut self.eval_env, episodes, seed, |obs| greedy(q, obs))
+/// The periodic evaluations' episodes start from seed `config.seed + EVAL_SEED_OFFSET` (the same
+/// episodes at every evaluation, never the training episodes).
+pub const EVAL_SEED_OFFSET: u64 = 1_000_000;
+
+impl<E: Env<Action = usize>> Agent for Dqn<E> {
+    type Env = E;
+
+    fn learn(&mut self, until: u64, callback: &mut dyn Callback<E>) -> Result<()> {
+        let until = until.min(self.config.total_steps);
+        if self.episode_length == 0 {
+            callback.before_iteration(self.log.episodes.len() as u64, &mut self.env);
+        }
+        let n = n_actions(&self.env.action_space())?;
+        while self.step < until {
+            let action = if self.step < self.config.learning_starts
+                || self.rng.0.random::<f64>() < self.config.epsilon(self.step)
+            {
+                self.rng.0.random_range(0..n)
+            } else {
+                self.act_greedy(&self.obs)?
+            };
+            let step = self.env.step(&action)?;
+            if step.obs.iter().any(|v| !v.is_finite()) || !step.reward.is_finite() {
+                return Err(Error::NonFinite { what: "observation or reward", step: self.step });
+            }
+            self.replay.push(&self.obs, action, step.reward as f32, &step.obs, step.terminated);
+            self.episode_return += step.reward;
+            self.episode_length += 1;
+            self.step += 1;
+            if step.done() {
+                self.log.episodes.push(EpisodeRecord {
+                    step: self.step,
+                    ret: self.episode_return,
+                    length: self.episode_length,
+                });
+                self.episode_return = 0.0;
+                self.episode_length = 0;
+                callback.before_iteration(self.log.episodes.len() as u64, &mut self.env);
+                self.obs = self.env.reset(None)?.0;
+                callback.on_progress(&progress(self.step, self.config.total_steps, &self.log));
+            } else {
+                self.obs = step.obs;
+            }
+            if self.step > self.config.learning_starts
+                && self.step.is_multiple_of(self.config.train_freq)
+            {
+                let loss = self.gradient_steps()?;
+                self.log.updates.push(UpdateRecord {
+                    step: self.step,
+                    values: vec![("loss".into(), f64::from(loss))],
+                });
+            }
+            if self.step.is_multiple_of(self.config.target_update_interval) {
+                params::polyak(&mut self.target, &mut self.q, self.config.tau);
+            }
+            let last = self.step == self.config.total_steps;
+            if self.config.eval_every > 0
+                && (self.step.is_multiple_of(self.config.eval_every) || last)
+            {
+                let seed = self.config.seed.wrapping_add(EVAL_SEED_OFFSET);
+                let ret = self.evaluate(self.config.eval_episodes, seed)?.mean_return();
+                self.log.updates.push(UpdateRecord {
+                    step: self.step,
+                    values: vec![("eval_return".into(), ret)],
+                });
+                callback.on_progress(&progress(self.step, self.config.total_steps, &self.log));
+            }
+        }
+        Ok(())
     }
 
-    /// Writes the whole run to `path` (JSON, atomically).
-    pub fn save_checkpoint(&mut self, path: &Path) -> Result<()>
+    fn evaluate(&mut self, episodes: u64, first_seed: u64) -> Result<Evaluation> {
+        let q = &self.q;
+        run_episodes(&mut self.eval_env, episodes, first_seed, |obs| greedy(q, obs))
+    }
+
+    fn steps(&self) -> u64 {
+        self.step
+    }
+
+    fn log(&self) -> &TrainingLog {
+        &self.log
+    }
+
+    fn env(&self) -> &E {
+        &self.env
+    }
+
+    fn save_checkpoint(&self, path: &Path) -> Result<()>
     where
         E: Serialize + Clone,
     {
@@ -414,8 +445,8 @@ impl<E: Env<Action = usize>> Dqn<E> {
             config: self.config.clone(),
             env: self.env.clone(),
             eval_env: self.eval_env.clone(),
-            q: Floats(params::values(&mut self.q)),
-            target: Floats(params::values(&mut self.target)),
+            q: Floats(params::values(&self.q)),
+            target: Floats(params::values(&self.target)),
             adam: AdamState::of(&self.adam),
             replay: self.replay.clone(),
             rng: self.rng.clone(),
@@ -428,8 +459,7 @@ impl<E: Env<Action = usize>> Dqn<E> {
         save_json(path, &state)
     }
 
-    /// Resumes a run from [`Dqn::save_checkpoint`]'s file.
-    pub fn load_checkpoint(path: &Path) -> Result<Self>
+    fn load_checkpoint(path: &Path) -> Result<Self>
     where
         E: DeserializeOwned,
     {

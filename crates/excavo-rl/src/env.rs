@@ -59,33 +59,6 @@ pub trait Env {
     fn step(&mut self, action: &Self::Action) -> Result<Step>;
 }
 
-/// Mean undiscounted return of `episodes` episodes of `env`, episode `i` reset from seed
-/// `first_seed + i`, acting with `policy(obs)` (the evaluations of every trainer).
-pub fn mean_return<E, A>(
-    env: &mut E,
-    episodes: u64,
-    first_seed: u64,
-    mut policy: impl FnMut(&[f32]) -> Result<A>,
-) -> Result<f64>
-where
-    E: Env + ?Sized,
-    A: std::borrow::Borrow<E::Action>,
-{
-    let mut total = 0.0;
-    for i in 0..episodes {
-        let (mut obs, _) = env.reset(Some(first_seed.wrapping_add(i)))?;
-        loop {
-            let step = env.step(policy(&obs)?.borrow())?;
-            total += step.reward;
-            if step.done() {
-                break;
-            }
-            obs = step.obs;
-        }
-    }
-    Ok(total / episodes.max(1) as f64)
-}
-
 /// Checks a discrete action against `Discrete(n)`.
 pub fn check_discrete(env: &'static str, action: usize, n: usize) -> Result<()> {
     if action < n {

@@ -12,12 +12,16 @@
 //! - [`trpo`]: TRPO with GAE, conjugate gradient on exact Fisher-vector products and a KL line
 //!   search (egli-m545's controller), with a per-iteration curriculum hook.
 //!
-//! Every trainer is deterministic for a seed, reports progress through a callback (it never
-//! prints), logs per-episode statistics ([`log`]), and checkpoints so that an interrupted run
-//! resumed from its checkpoint ends bit-identical to an uninterrupted one ([`checkpoint`]).
+//! Every trainer has one shape ([`Agent`]: it owns its envs, `learn(until_steps, callback)`,
+//! `evaluate(episodes, first_seed)`, `save_checkpoint` / `load_checkpoint`), is deterministic for
+//! a seed, reports progress in env steps through a [`Callback`] (it never prints), logs
+//! per-episode statistics ([`log`]), and checkpoints so that an interrupted run resumed from its
+//! checkpoint ends bit-identical to an uninterrupted one ([`checkpoint`]). Configs default to
+//! stable-baselines3's values, with the papers' settings as named presets.
 //!
 //! **Never depends on** excavo-plan or excavo-hw. Networks come from excavo-nn.
 
+pub mod agent;
 pub mod checkpoint;
 pub mod dqn;
 pub mod env;
@@ -36,6 +40,7 @@ pub mod trpo;
 mod vec_env;
 mod wrappers;
 
+pub use agent::{Agent, Callback, Evaluation, OnProgress, Progress};
 pub use env::{Env, Info, Step};
 pub use error::{Error, Result};
 pub use rng::{ChaCha8Rng, SerdeRng, rng_from_seed};

@@ -1,5 +1,5 @@
 //! What training records: one row per finished episode and one per update, written as CSV or
-//! JSON (atomically), and the progress report trainers hand to their callback.
+//! JSON (atomically).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -80,19 +80,6 @@ impl TrainingLog {
             .map_err(|e| Error::InvalidConfig { field: "log".into(), reason: e.to_string() })?;
         write_atomic(path, text.as_bytes())
     }
-}
-
-/// How far a trainer is, handed to its progress callback after every episode or update.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Progress {
-    /// Env steps taken.
-    pub step: u64,
-    /// Env steps planned.
-    pub total: u64,
-    /// Episodes finished.
-    pub episodes: usize,
-    /// Mean return of the last 100 episodes.
-    pub recent_return: Option<f64>,
 }
 
 /// Writes through a temporary file in the same folder and a rename, so a crash never leaves a

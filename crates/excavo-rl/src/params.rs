@@ -1,4 +1,4 @@
-//! Flat parameter vectors over an excavo-nn [`Module`], in its `visit_params` order: what
+//! Flat parameter vectors over an excavo-nn [`Module`], in its `visit_params` order (the same as `visit_params_mut`'s): what
 //! Polyak averaging, conjugate gradient and line searches work on.
 
 use excavo_nn::Module;
@@ -8,14 +8,14 @@ use rand_distr::{Distribution, StandardNormal};
 use crate::ChaCha8Rng;
 
 /// All parameter values, concatenated.
-pub fn values(model: &mut dyn Module) -> Vec<f32> {
+pub fn values(model: &dyn Module) -> Vec<f32> {
     let mut out = Vec::new();
     model.visit_params("", &mut |_, p| out.extend_from_slice(p.value.data()));
     out
 }
 
 /// All accumulated gradients, concatenated.
-pub fn grads(model: &mut dyn Module) -> Vec<f32> {
+pub fn grads(model: &dyn Module) -> Vec<f32> {
     let mut out = Vec::new();
     model.visit_params("", &mut |_, p| out.extend_from_slice(p.grad.data()));
     out
@@ -24,7 +24,7 @@ pub fn grads(model: &mut dyn Module) -> Vec<f32> {
 /// Sets every parameter from `flat` (as produced by [`values`]).
 pub fn set_values(model: &mut dyn Module, flat: &[f32]) {
     let mut offset = 0;
-    model.visit_params("", &mut |_, p| {
+    model.visit_params_mut("", &mut |_, p| {
         let n = p.value.numel();
         p.value.data_mut().copy_from_slice(&flat[offset..offset + n]);
         offset += n;
@@ -34,10 +34,10 @@ pub fn set_values(model: &mut dyn Module, flat: &[f32]) {
 
 /// Polyak averaging `target = tau * source + (1 - tau) * target` (stable-baselines3's
 /// `polyak_update`).
-pub fn polyak(target: &mut dyn Module, source: &mut dyn Module, tau: f32) {
+pub fn polyak(target: &mut dyn Module, source: &dyn Module, tau: f32) {
     let src = values(source);
     let mut offset = 0;
-    target.visit_params("", &mut |_, p| {
+    target.visit_params_mut("", &mut |_, p| {
         for t in p.value.data_mut() {
             *t = tau * src[offset] + (1.0 - tau) * *t;
             offset += 1;

@@ -49,13 +49,13 @@ impl GaussianPolicy {
     }
 
     /// Number of scalars in the flat vector.
-    pub fn n_params(&mut self) -> usize {
+    pub fn n_params(&self) -> usize {
         self.mean.num_params() + self.log_std.len()
     }
 
     /// The flat parameter vector.
-    pub fn flat(&mut self) -> Vec<f32> {
-        let mut v = params::values(&mut self.mean);
+    pub fn flat(&self) -> Vec<f32> {
+        let mut v = params::values(&self.mean);
         v.extend_from_slice(&self.log_std);
         v
     }
@@ -120,7 +120,7 @@ impl GaussianPolicy {
         }
         self.mean.zero_grad();
         self.mean.backward(&cache, &d_mean);
-        let mut grad = params::grads(&mut self.mean);
+        let mut grad = params::grads(&self.mean);
         grad.extend(d_log_std.iter().map(|g| *g as f32));
         Ok((objective / n as f64, grad))
     }
@@ -150,7 +150,7 @@ impl GaussianPolicy {
         }
         self.mean.zero_grad();
         self.mean.backward(cache, &weighted);
-        let mut out = params::grads(&mut self.mean);
+        let mut out = params::grads(&self.mean);
         out.extend(v[n_mean..].iter().map(|x| 2.0 * x));
         for (o, x) in out.iter_mut().zip(v) {
             *o += damping * x;

@@ -2,11 +2,15 @@
 //! with a decaying epsilon, `Q(s,a) += alpha (r + gamma max_a' Q(s',a') - Q(s,a))` with no
 //! bootstrap past a terminal state (a truncated episode still bootstraps).
 
+use std::path::Path;
+
 use rand::RngExt;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::env::mean_return;
-use crate::log::{EpisodeRecord, Progress, TrainingLog};
+use crate::agent::{Agent, Callback, Evaluation, progress, run_episodes};
+use crate::checkpoint::{load_json, save_json};
+use crate::log::{EpisodeRecord, TrainingLog};
 use crate::schedule::Schedule;
 use crate::{Env, Error, Result, SerdeRng, Space};
 
@@ -22,6 +26,19 @@ pub struct QLearningConfig {
     pub epsilon: Schedule,
     /// Seed of the exploration and of the env's episodes.
     pub seed: u64,
+}
+
+impl Default for QLearningConfig {
+    /// Ours (stable-baselines3 has no tabular learner): alpha 0.1, gamma 0.99, epsilon from 1 to
+    /// 0.05 over the first 1,000 episodes.
+    fn default() -> Self {
+        Self {
+            alpha: 0.1,
+            gamma: 0.99,
+            epsilon: Schedule::Linear { start: 1.0, end: 0.05, duration: 1000.0 },
+            seed: 0,
+        }
+    }
 }
 
 impl QLearningConfig {
@@ -81,26 +98,34 @@ impl QTable {
     }
 }
 
-/// A Q-learning run: table, generator and log; serialisable, so that a run resumes exactly.
+/// A Q-learning run over env `E`: table, envs, generator, log and the episode in progress;
+/// serialisable, so that a run resumes exactly.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct QLearner {
+pub struct QLearner<E> {
     /// Hyper-parameters.
     pub config: QLearningConfig,
     /// The table.
     pub table: QTable,
-    /// Episodes trained.
+    /// Episodes finished.
     pub episodes: u64,
-    /// Env steps trained.
+    /// Env steps taken.
     pub steps: u64,
     /// The log.
     pub log: TrainingLog,
+    env: E,
+    eval_env: E,
     obs_space: Space,
     rng: SerdeRng,
+    /// The observation of the episode in progress (`None` between episodes).
+    obs: Option<Vec<f32>>,
+    episode_return: f64,
+    episode_length: u64,
 }
 
-impl QLearner {
-    /// A learner for `env`, whose observation and action spaces must be finite.
-    pub fn new<E: Env<Action = usize>>(config: QLearningConfig, env: &E) -> Result<Self> {
+impl<E: Env<Action = usize>> QLearner<E> {
+    /// A learner in `env` (evaluating in `eval_env`), whose observation and action spaces must be
+    /// finite.
+    pub fn new(config: QLearningConfig, env: E, eval_env: E) -> Result<Self> {
         config.validate()?;
         let obs_space = env.observation_space();
         let n_states = obs_space.cardinality().ok_or_else(|| Error::UnsupportedSpace {
@@ -123,16 +148,18 @@ impl QLearner {
             episodes: 0,
             steps: 0,
             log: TrainingLog::default(),
+            env,
+            eval_env,
             obs_space,
             rng,
+            obs: None,
+            episode_return: 0.0,
+            episode_length: 0,
         })
     }
 
     fn state_index(&self, obs: &[f32]) -> Result<usize> {
-        self.obs_space.index_of(obs).ok_or_else(|| Error::InvalidConfig {
-            field: "observation".into(),
-            reason: format!("{obs:?} is not in {}", self.obs_space.describe()),
-        })
+        state_index(&self.obs_space, obs)
     }
 
     /// Epsilon-greedy with random tie-breaking (so that a zero table explores evenly).
@@ -146,60 +173,114 @@ impl QLearner {
         ties[self.rng.0.random_range(0..ties.len())]
     }
 
-    /// Trains `episodes` more episodes; episode `i` (counted over the whole run) starts from
-    /// `env.reset(seed + i)`, so a resumed run sees the same episodes.
-    pub fn train<E: Env<Action = usize>>(
-        &mut self,
-        env: &mut E,
-        episodes: u64,
-        progress: &mut dyn FnMut(Progress),
-    ) -> Result<()> {
-        let target = self.episodes + episodes;
-        while self.episodes < target {
-            let epsilon = self.config.epsilon.at(self.episodes as f64);
-            let (obs, _) = env.reset(Some(self.config.seed.wrapping_add(self.episodes)))?;
-            let mut s = self.state_index(&obs)?;
-            let (mut ret, mut length) = (0.0, 0u64);
-            loop {
-                let a = self.act(s, epsilon);
-                let step = env.step(&a)?;
-                let s_next = self.state_index(&step.obs)?;
-                let bootstrap =
-                    if step.terminated { 0.0 } else { self.config.gamma * self.table.max(s_next) };
-                let q = &mut self.table.values[s * self.table.n_actions + a];
-                *q += self.config.alpha * (step.reward + bootstrap - *q);
-                ret += step.reward;
-                length += 1;
-                self.steps += 1;
-                s = s_next;
-                if step.done() {
-                    break;
-                }
-            }
-            self.episodes += 1;
-            self.log.episodes.push(EpisodeRecord { step: self.steps, ret, length });
-            progress(Progress {
-                step: self.episodes,
-                total: target,
-                episodes: self.log.episodes.len(),
-                recent_return: self.log.recent_return(100),
-            });
-        }
-        Ok(())
-    }
-
     /// The greedy policy as a table of actions.
     pub fn policy(&self) -> Vec<usize> {
         (0..self.table.n_states).map(|s| self.table.greedy(s)).collect()
     }
+}
 
-    /// Mean return of `episodes` greedy episodes from seeds `seed, seed + 1, ...`.
-    pub fn evaluate<E: Env<Action = usize>>(
-        &self,
-        env: &mut E,
-        episodes: u64,
-        seed: u64,
-    ) -> Result<f64> {
-        mean_return(env, episodes, seed, |obs| Ok(self.table.greedy(self.state_index(obs)?)))
+fn state_index(space: &Space, obs: &[f32]) -> Result<usize> {
+    space.index_of(obs).ok_or_else(|| Error::InvalidConfig {
+        field: "observation".into(),
+        reason: format!("{obs:?} is not in {}", space.describe()),
+    })
+}
+
+impl<E: Env<Action = usize>> Agent for QLearner<E> {
+    type Env = E;
+
+    /// Episode `i` (counted over the whole run) starts from `env.reset(seed + i)`, with epsilon
+    /// at `i` of its schedule; learning may stop inside an episode and resume there.
+    fn learn(&mut self, until_steps: u64, callback: &mut dyn Callback<E>) -> Result<()> {
+        while self.steps < until_steps {
+            let obs = match self.obs.take() {
+                Some(obs) => obs,
+                None => {
+                    callback.before_iteration(self.episodes, &mut self.env);
+                    let seed = self.config.seed.wrapping_add(self.episodes);
+                    self.env.reset(Some(seed))?.0
+                }
+            };
+            let epsilon = self.config.epsilon.at(self.episodes as f64);
+            let s = self.state_index(&obs)?;
+            let a = self.act(s, epsilon);
+            let step = self.env.step(&a)?;
+            if !step.reward.is_finite() {
+                return Err(Error::NonFinite { what: "reward", step: self.steps });
+            }
+            let s_next = self.state_index(&step.obs)?;
+            let bootstrap =
+                if step.terminated { 0.0 } else { self.config.gamma * self.table.max(s_next) };
+            let q = &mut self.table.values[s * self.table.n_actions + a];
+            *q += self.config.alpha * (step.reward + bootstrap - *q);
+            self.episode_return += step.reward;
+            self.episode_length += 1;
+            self.steps += 1;
+            if step.done() {
+                self.episodes += 1;
+                self.log.episodes.push(EpisodeRecord {
+                    step: self.steps,
+                    ret: self.episode_return,
+                    length: self.episode_length,
+                });
+                self.episode_return = 0.0;
+                self.episode_length = 0;
+                callback.on_progress(&progress(self.steps, until_steps, &self.log));
+            } else {
+                self.obs = Some(step.obs);
+            }
+        }
+        Ok(())
+    }
+
+    fn evaluate(&mut self, episodes: u64, first_seed: u64) -> Result<Evaluation> {
+        let (table, space) = (&self.table, &self.obs_space);
+        run_episodes(&mut self.eval_env, episodes, first_seed, |obs| {
+            Ok(table.greedy(state_index(space, obs)?))
+        })
+    }
+
+    fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    fn log(&self) -> &TrainingLog {
+        &self.log
+    }
+
+    fn env(&self) -> &E {
+        &self.env
+    }
+
+    fn save_checkpoint(&self, path: &Path) -> Result<()>
+    where
+        E: Serialize + Clone,
+    {
+        save_json(path, self)
+    }
+
+    fn load_checkpoint(path: &Path) -> Result<Self>
+    where
+        E: DeserializeOwned,
+    {
+        let learner: Self = load_json(path)?;
+        learner.config.validate()?;
+        let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
+        let t = &learner.table;
+        if t.values.len() != t.n_states * t.n_actions {
+            return Err(bad(format!(
+                "the table holds {} values, not {} x {}",
+                t.values.len(),
+                t.n_states,
+                t.n_actions
+            )));
+        }
+        if learner.obs_space != learner.env.observation_space()
+            || learner.obs_space.cardinality() != Some(t.n_states)
+            || learner.env.action_space() != (Space::Discrete { n: t.n_actions })
+        {
+            return Err(bad("the table does not fit the env's spaces".into()));
+        }
+        Ok(learner)
     }
 }

@@ -4,8 +4,8 @@
 //! backtracking line search until the mean KL is below `target_kl` and the surrogate improves,
 //! then `n_critic_updates` epochs of minibatch regression of the value network.
 //!
-//! A per-iteration hook ([`Trpo::train`]'s `on_iteration`) may change the env between
-//! iterations: egli-m545's curriculum ramps its reward coefficients this way.
+//! A per-iteration hook ([`Callback::before_iteration`]) may change the env between iterations:
+//! egli-m545's curriculum ramps its reward coefficients this way.
 
 use std::path::Path;
 
@@ -16,10 +16,10 @@ use rand::seq::SliceRandom;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use crate::agent::{Agent, Callback, Evaluation, progress, run_episodes};
 use crate::checkpoint::{AdamState, Floats, load_json, restore_mlp, save_json};
-use crate::env::mean_return;
 use crate::gae::gae;
-use crate::log::{EpisodeRecord, Progress, TrainingLog, UpdateRecord};
+use crate::log::{EpisodeRecord, TrainingLog, UpdateRecord};
 use crate::policy::{GaussianPolicy, log_prob, mean_kl};
 use crate::{Env, Error, Result, SerdeRng, Space, params};
 
@@ -69,9 +69,12 @@ pub struct TrpoConfig {
     pub seed: u64,
 }
 
-impl TrpoConfig {
-    /// sb3-contrib's defaults (64 x 64 tanh, 2048-step rollouts) with the 10 CG steps.
-    pub fn sb3_default() -> Self {
+impl Default for TrpoConfig {
+    /// sb3-contrib's `TRPO` defaults: 64 x 64 tanh policy and value networks, 2048-step
+    /// rollouts, value minibatches of 128 for 10 epochs at lr 1e-3, 15 conjugate-gradient steps
+    /// with damping 0.1, KL bound 0.01, line search 0.8 x 10, orthogonal init; over 200,000 steps
+    /// (sb3-contrib takes the total from `learn`), evaluating every 20,480 steps.
+    fn default() -> Self {
         Self {
             total_steps: 200_000,
             n_steps: 2048,
@@ -79,7 +82,7 @@ impl TrpoConfig {
             gamma: 0.99,
             gae_lambda: 0.95,
             target_kl: 0.01,
-            cg_max_steps: 10,
+            cg_max_steps: 15,
             cg_damping: 0.1,
             line_search_shrinking_factor: 0.8,
             line_search_max_iter: 10,
@@ -95,10 +98,19 @@ impl TrpoConfig {
             seed: 0,
         }
     }
+}
 
-    /// egli-m545's networks: separate policy and value MLPs of 2 x 128 ReLU, gamma 0.99.
+impl TrpoConfig {
+    /// The Pendulum-v1 proof and benchmark: the defaults with 10 conjugate-gradient steps (what
+    /// `cargo xtask bench rl` gives sb3-contrib too).
+    pub fn pendulum() -> Self {
+        Self { cg_max_steps: 10, ..Self::default() }
+    }
+
+    /// egli-m545's networks: separate policy and value MLPs of 2 x 128 ReLU, gamma 0.99, the
+    /// rest sb3-contrib's defaults with 10 conjugate-gradient steps.
     pub fn egli_m545() -> Self {
-        Self { hidden: vec![128, 128], activation: Activation::Relu, ..Self::sb3_default() }
+        Self { hidden: vec![128, 128], activation: Activation::Relu, ..Self::pendulum() }
     }
 
     /// Checks the ranges.
@@ -282,56 +294,9 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
         &self.config
     }
 
-    /// Env steps taken.
-    pub fn steps(&self) -> u64 {
-        self.step
-    }
-
-    /// The training log.
-    pub fn log(&self) -> &TrainingLog {
-        &self.log
-    }
-
     /// The policy.
     pub fn policy(&mut self) -> &mut GaussianPolicy {
         &mut self.policy
-    }
-
-    /// The env being trained on (for inspection; use `on_iteration` to change it).
-    pub fn env(&self) -> &E {
-        &self.env
-    }
-
-    /// Runs iterations (rollout + update) while fewer than `min(until, total_steps)` steps have
-    /// been taken. `on_iteration(i, env)` runs before iteration `i`'s rollout.
-    pub fn train(
-        &mut self,
-        until: u64,
-        on_iteration: &mut dyn FnMut(u64, &mut E),
-        progress: &mut dyn FnMut(Progress),
-    ) -> Result<()> {
-        let until = until.min(self.config.total_steps);
-        while self.step < until {
-            on_iteration(self.iteration, &mut self.env);
-            let steps_before = self.step;
-            let rollout = self.collect()?;
-            let values = self.update(&rollout)?;
-            self.iteration += 1;
-            let every = self.config.eval_every;
-            let mut values = values;
-            let last = self.step >= self.config.total_steps;
-            if every > 0 && (self.step / every > steps_before / every || last) {
-                values.push(("eval_return".into(), self.evaluate(self.config.eval_episodes)?));
-            }
-            self.log.updates.push(UpdateRecord { step: self.step, values });
-            progress(Progress {
-                step: self.step,
-                total: self.config.total_steps,
-                episodes: self.log.episodes.len(),
-                recent_return: self.log.recent_return(100),
-            });
-        }
-        Ok(())
     }
 
     fn value_of(&self, obs: &[f32]) -> Result<f32> {
@@ -495,22 +460,58 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
             ("std".into(), f64::from(self.policy.log_std[0]).exp()),
         ])
     }
+}
 
-    /// Mean return of `episodes` episodes of the eval env with the mean action, reset from
-    /// seeds `seed + 10^6 + i`.
-    pub fn evaluate(&mut self, episodes: u64) -> Result<f64> {
+impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
+    type Env = E;
+
+    /// Runs iterations (rollout + update) while fewer than `min(until, total_steps)` steps have
+    /// been taken; `before_iteration(i, env)` runs before iteration `i`'s rollout.
+    fn learn(&mut self, until: u64, callback: &mut dyn Callback<E>) -> Result<()> {
+        let until = until.min(self.config.total_steps);
+        while self.step < until {
+            callback.before_iteration(self.iteration, &mut self.env);
+            let steps_before = self.step;
+            let rollout = self.collect()?;
+            let values = self.update(&rollout)?;
+            self.iteration += 1;
+            let every = self.config.eval_every;
+            let mut values = values;
+            let last = self.step >= self.config.total_steps;
+            if every > 0 && (self.step / every > steps_before / every || last) {
+                let seed = self.config.seed.wrapping_add(crate::dqn::EVAL_SEED_OFFSET);
+                let eval = self.evaluate(self.config.eval_episodes, seed)?;
+                values.push(("eval_return".into(), eval.mean_return()));
+            }
+            self.log.updates.push(UpdateRecord { step: self.step, values });
+            callback.on_progress(&progress(self.step, self.config.total_steps, &self.log));
+        }
+        Ok(())
+    }
+
+    fn evaluate(&mut self, episodes: u64, first_seed: u64) -> Result<Evaluation> {
         let space = self.eval_env.action_space();
         let policy = &self.policy;
-        let seed = self.config.seed.wrapping_add(1_000_000);
-        mean_return(&mut self.eval_env, episodes, seed, |obs| {
+        run_episodes(&mut self.eval_env, episodes, first_seed, |obs| {
             let mut action = policy.mean_action(obs)?;
             space.clip(&mut action);
             Ok(action)
         })
     }
 
-    /// Writes the whole run to `path` (JSON, atomically); call between iterations.
-    pub fn save_checkpoint(&mut self, path: &Path) -> Result<()>
+    fn steps(&self) -> u64 {
+        self.step
+    }
+
+    fn log(&self) -> &TrainingLog {
+        &self.log
+    }
+
+    fn env(&self) -> &E {
+        &self.env
+    }
+
+    fn save_checkpoint(&self, path: &Path) -> Result<()>
     where
         E: Serialize + Clone,
     {
@@ -519,7 +520,7 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
             env: self.env.clone(),
             eval_env: self.eval_env.clone(),
             policy: Floats(self.policy.flat()),
-            value: Floats(params::values(&mut self.value)),
+            value: Floats(params::values(&self.value)),
             adam: AdamState::of(&self.adam),
             rng: self.rng.clone(),
             step: self.step,
@@ -532,8 +533,7 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
         save_json(path, &state)
     }
 
-    /// Resumes a run from [`Trpo::save_checkpoint`]'s file.
-    pub fn load_checkpoint(path: &Path) -> Result<Self>
+    fn load_checkpoint(path: &Path) -> Result<Self>
     where
         E: DeserializeOwned,
     {

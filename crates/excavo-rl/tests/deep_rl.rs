@@ -3,10 +3,11 @@
 
 use std::path::PathBuf;
 
+use excavo_rl::agent::BeforeIteration;
 use excavo_rl::dqn::{Dqn, DqnConfig};
 use excavo_rl::envs::{CartPole, Pendulum, cartpole_v1, pendulum_v1};
 use excavo_rl::trpo::{Trpo, TrpoConfig};
-use excavo_rl::{Error, TimeLimit};
+use excavo_rl::{Agent, Env, Error, Info, Space, Step, TimeLimit};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("excavo-rl-{}-{name}", std::process::id()));
@@ -40,7 +41,7 @@ fn dqn_learns_cartpole() {
         ..DqnConfig::cartpole_zoo()
     };
     let mut agent = Dqn::new(config, cartpole_v1(), cartpole_v1()).unwrap();
-    agent.train(u64::MAX, &mut |_| {}).unwrap();
+    agent.learn(u64::MAX, &mut ()).unwrap();
     let evals = agent.log().series("eval_return");
     assert_eq!(evals.last().map(|e| e.0), Some(40_000));
     let best = evals.iter().map(|(_, r)| *r).fold(f64::MIN, f64::max);
@@ -51,14 +52,14 @@ fn dqn_learns_cartpole() {
 fn dqn_resumes_bit_identically() {
     let config = DqnConfig { eval_every: 1_000, ..dqn_config(3_000) };
     let mut whole = dqn(config.clone());
-    whole.train(u64::MAX, &mut |_| {}).unwrap();
+    whole.learn(u64::MAX, &mut ()).unwrap();
     let path = scratch("dqn");
     let mut first = dqn(config);
-    first.train(1_700, &mut |_| {}).unwrap();
+    first.learn(1_700, &mut ()).unwrap();
     first.save_checkpoint(&path).unwrap();
     drop(first);
     let mut resumed = Dqn::<TimeLimit<CartPole>>::load_checkpoint(&path).unwrap();
-    resumed.train(u64::MAX, &mut |_| {}).unwrap();
+    resumed.learn(u64::MAX, &mut ()).unwrap();
     assert_eq!(resumed.log(), whole.log());
     let a = excavo_rl::params::values(resumed.q_network());
     let b = excavo_rl::params::values(whole.q_network());
@@ -73,6 +74,39 @@ fn dqn_resumes_bit_identically() {
     }
 }
 
+/// An env whose actions are indices but whose action space is a box: DQN must refuse it.
+struct BoxActions;
+
+impl Env for BoxActions {
+    type Action = usize;
+
+    fn name(&self) -> &'static str {
+        "box-actions"
+    }
+
+    fn observation_space(&self) -> Space {
+        Space::Box { low: vec![-1.0], high: vec![1.0] }
+    }
+
+    fn action_space(&self) -> Space {
+        Space::Box { low: vec![-2.0], high: vec![2.0] }
+    }
+
+    fn reset(&mut self, _seed: Option<u64>) -> excavo_rl::Result<(Vec<f32>, Info)> {
+        Ok((vec![0.0], Info::new()))
+    }
+
+    fn step(&mut self, _action: &usize) -> excavo_rl::Result<Step> {
+        Ok(Step {
+            obs: vec![0.0],
+            reward: 0.0,
+            terminated: true,
+            truncated: false,
+            info: Info::new(),
+        })
+    }
+}
+
 #[test]
 fn dqn_rejects_bad_configs_and_continuous_actions() {
     let bad = DqnConfig { tau: 0.0, ..dqn_config(10) };
@@ -80,8 +114,11 @@ fn dqn_rejects_bad_configs_and_continuous_actions() {
         Dqn::new(bad, cartpole_v1(), cartpole_v1()),
         Err(Error::InvalidConfig { .. })
     ));
-    let unsupported = Trpo::new(TrpoConfig::sb3_default(), pendulum_v1(), pendulum_v1());
-    assert!(unsupported.is_ok());
+    match Dqn::new(dqn_config(10), BoxActions, BoxActions) {
+        Err(Error::UnsupportedSpace { algorithm, .. }) => assert_eq!(algorithm, "DQN"),
+        Err(other) => panic!("wrong error {other}"),
+        Ok(_) => panic!("DQN accepted a continuous action space"),
+    }
     let toml_like = r#"{"total_steps": 1, "bogus": 3}"#;
     assert!(serde_json::from_str::<DqnConfig>(toml_like).is_err(), "unknown keys are rejected");
 }
@@ -95,9 +132,9 @@ fn trpo(config: TrpoConfig) -> Trpo<TimeLimit<Pendulum>> {
 /// steps.
 #[test]
 fn trpo_learns_pendulum() {
-    let mut agent = trpo(TrpoConfig { total_steps: 200_000, seed: 0, ..TrpoConfig::sb3_default() });
+    let mut agent = trpo(TrpoConfig { total_steps: 200_000, seed: 0, ..TrpoConfig::pendulum() });
     let mut kls = Vec::new();
-    agent.train(u64::MAX, &mut |_, _| {}, &mut |_| {}).unwrap();
+    agent.learn(u64::MAX, &mut ()).unwrap();
     for (_, kl) in agent.log().series("kl") {
         kls.push(kl);
     }
@@ -117,20 +154,24 @@ fn trpo_resumes_bit_identically_and_runs_the_curriculum_hook() {
         total_steps: 4 * 512,
         n_steps: 512,
         eval_every: 1024,
-        ..TrpoConfig::sb3_default()
+        ..TrpoConfig::pendulum()
     };
     let mut seen = Vec::new();
     let mut whole = trpo(config.clone());
-    whole.train(u64::MAX, &mut |i, _| seen.push(i), &mut |_| {}).unwrap();
+    whole
+        .learn(u64::MAX, &mut BeforeIteration(|i, _: &mut TimeLimit<Pendulum>| seen.push(i)))
+        .unwrap();
     assert_eq!(seen, [0, 1, 2, 3]);
     let path = scratch("trpo");
     let mut first = trpo(config);
-    first.train(2 * 512, &mut |_, _| {}, &mut |_| {}).unwrap();
+    first.learn(2 * 512, &mut ()).unwrap();
     first.save_checkpoint(&path).unwrap();
     drop(first);
     let mut resumed = Trpo::<TimeLimit<Pendulum>>::load_checkpoint(&path).unwrap();
     let mut later = Vec::new();
-    resumed.train(u64::MAX, &mut |i, _| later.push(i), &mut |_| {}).unwrap();
+    resumed
+        .learn(u64::MAX, &mut BeforeIteration(|i, _: &mut TimeLimit<Pendulum>| later.push(i)))
+        .unwrap();
     assert_eq!(later, [2, 3]);
     assert_eq!(resumed.log(), whole.log());
     assert_eq!(resumed.policy().flat(), whole.policy().flat());

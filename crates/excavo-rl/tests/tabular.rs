@@ -5,6 +5,16 @@
 use excavo_rl::envs::{FrozenLake, frozen_lake_4x4};
 use excavo_rl::schedule::Schedule;
 use excavo_rl::tabular::{QLearner, QLearningConfig};
+use excavo_rl::{Agent, TimeLimit};
+
+type Lake = TimeLimit<FrozenLake>;
+
+/// Learns until `episodes` episodes have finished (checking every 1,000 steps).
+fn learn_episodes(q: &mut QLearner<Lake>, episodes: u64) {
+    while q.episodes < episodes {
+        q.learn(q.steps + 1_000, &mut ()).unwrap();
+    }
+}
 
 const HORIZON: usize = 100;
 
@@ -50,23 +60,21 @@ fn optimum(lake: &FrozenLake) -> (Vec<usize>, f64) {
     (policy, finite)
 }
 
-fn learner(episodes_to_decay: f64, alpha: f64, seed: u64, slippery: bool) -> QLearner {
-    let env = frozen_lake_4x4(slippery);
+fn learner(episodes_to_decay: f64, alpha: f64, seed: u64, slippery: bool) -> QLearner<Lake> {
     let config = QLearningConfig {
         alpha,
         gamma: 0.99,
         epsilon: Schedule::Linear { start: 1.0, end: 0.05, duration: episodes_to_decay },
         seed,
     };
-    QLearner::new(config, &env).unwrap()
+    QLearner::new(config, frozen_lake_4x4(slippery), frozen_lake_4x4(slippery)).unwrap()
 }
 
 #[test]
 fn deterministic_lake_reaches_the_goal_optimally() {
-    let mut env = frozen_lake_4x4(false);
     let mut q = learner(500.0, 0.5, 3, false);
-    q.train(&mut env, 1_000, &mut |_| {}).unwrap();
-    assert_eq!(q.evaluate(&mut env, 5, 0).unwrap(), 1.0);
+    learn_episodes(&mut q, 1_000);
+    assert_eq!(q.evaluate(5, 0).unwrap().mean_return(), 1.0);
     // Optimal: the 6-step path; a greedy episode takes exactly 6 steps.
     let lake = FrozenLake::four_by_four(false);
     assert_eq!(success_probability(&lake, &q.policy()), 1.0);
@@ -83,52 +91,67 @@ fn slippery_lake_success_is_near_the_optimum() {
     let (best_policy, best_finite) = optimum(&lake);
     let best = success_probability(&lake, &best_policy);
     assert!(best > 0.7 && best <= best_finite + 1e-12, "optimum {best} / {best_finite}");
-    let mut env = frozen_lake_4x4(true);
     let mut q = learner(20_000.0, 0.05, 7, true);
-    q.train(&mut env, 40_000, &mut |_| {}).unwrap();
+    learn_episodes(&mut q, 40_000);
     let learned = success_probability(&lake, &q.policy());
     assert!(learned >= 0.95 * best, "learned {learned:.4}, optimum {best:.4}");
 }
 
 #[test]
-fn training_is_deterministic_and_resumes_exactly() {
-    let mut env = frozen_lake_4x4(true);
+fn training_is_deterministic_and_resumes_exactly_even_inside_an_episode() {
     let mut whole = learner(500.0, 0.1, 5, true);
-    whole.train(&mut env, 1_000, &mut |_| {}).unwrap();
+    whole.learn(20_000, &mut ()).unwrap();
+    assert_eq!(whole.steps, 20_000, "learning counts env steps, not episodes");
     let mut first = learner(500.0, 0.1, 5, true);
-    first.train(&mut env, 400, &mut |_| {}).unwrap();
-    let json = serde_json::to_string(&first).unwrap();
-    let mut resumed: QLearner = serde_json::from_str(&json).unwrap();
-    resumed.train(&mut env, 600, &mut |_| {}).unwrap();
+    first.learn(8_003, &mut ()).unwrap();
+    let dir = std::env::temp_dir().join(format!("excavo-rl-q-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("q.json");
+    first.save_checkpoint(&path).unwrap();
+    let mut resumed = QLearner::<Lake>::load_checkpoint(&path).unwrap();
+    resumed.learn(20_000, &mut ()).unwrap();
     assert_eq!(resumed, whole);
+    // A checkpoint whose table does not fit its env is refused.
+    let text =
+        std::fs::read_to_string(&path).unwrap().replacen("\"n_states\":16", "\"n_states\":15", 1);
+    std::fs::write(&path, text).unwrap();
+    let refused = QLearner::<Lake>::load_checkpoint(&path);
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(matches!(refused, Err(excavo_rl::Error::BadCheckpoint { .. })), "{refused:?}");
 }
 
 #[test]
 fn bad_config_and_spaces_are_typed_errors() {
-    let env = frozen_lake_4x4(true);
     let bad = QLearningConfig {
         alpha: 1.5,
         gamma: 0.9,
         epsilon: Schedule::Constant { value: 0.1 },
         seed: 0,
     };
-    assert!(matches!(QLearner::new(bad, &env), Err(excavo_rl::Error::InvalidConfig { .. })));
+    let lake = || frozen_lake_4x4(true);
+    assert!(matches!(
+        QLearner::new(bad, lake(), lake()),
+        Err(excavo_rl::Error::InvalidConfig { .. })
+    ));
     let good = QLearningConfig { alpha: 0.1, ..learner(1.0, 0.1, 0, true).config };
-    let cart = excavo_rl::envs::cartpole_v1();
-    assert!(matches!(QLearner::new(good, &cart), Err(excavo_rl::Error::UnsupportedSpace { .. })));
+    let cart = excavo_rl::envs::cartpole_v1;
+    assert!(matches!(
+        QLearner::new(good, cart(), cart()),
+        Err(excavo_rl::Error::UnsupportedSpace { .. })
+    ));
 }
 
 #[test]
 fn training_logs_write_as_csv_and_json() {
-    let mut env = frozen_lake_4x4(false);
     let mut q = learner(50.0, 0.5, 1, false);
-    q.train(&mut env, 20, &mut |_| {}).unwrap();
+    learn_episodes(&mut q, 20);
+    let episodes = q.log.episodes.len();
     let dir = std::env::temp_dir().join(format!("excavo-rl-log-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     q.log.write_episodes_csv(&dir.join("episodes.csv")).unwrap();
     q.log.write_json(&dir.join("log.json")).unwrap();
     let csv = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 21);
+    assert_eq!(csv.lines().count(), episodes + 1);
     assert!(csv.starts_with("step,return,length\n"));
     let back: excavo_rl::log::TrainingLog =
         serde_json::from_str(&std::fs::read_to_string(dir.join("log.json")).unwrap()).unwrap();

@@ -4,7 +4,6 @@
 use serde::{Deserialize, Serialize};
 
 use super::linear::{Linear, LinearConfig};
-use crate::module::{Module, Param, join};
 use crate::ops::gemm;
 use crate::{ChaCha8Rng, Result, Tensor, error::check_shape};
 
@@ -201,10 +200,8 @@ pub(crate) fn softmax_into(x: &[f32], out: &mut [f32]) {
     out.iter_mut().for_each(|o| *o /= sum);
 }
 
-impl Module for AdditiveAttention {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        self.w_enc.visit_params(&join(prefix, "w_enc"), f);
-        self.w_query.visit_params(&join(prefix, "w_query"), f);
-        self.v.visit_params(&join(prefix, "v"), f);
-    }
-}
+crate::module!(AdditiveAttention {
+    child "w_enc" => w_enc,
+    child "w_query" => w_query,
+    child "v" => v,
+});

@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::module::{BufferMut, Module, Param, join};
+use crate::module::Param;
 use crate::{Result, Tensor, error::check_shape};
 
 /// Settings of a [`BatchNorm1d`].
@@ -175,15 +175,10 @@ impl BatchNorm1d {
     }
 }
 
-impl Module for BatchNorm1d {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        f(&join(prefix, "weight"), &mut self.weight);
-        f(&join(prefix, "bias"), &mut self.bias);
-    }
-
-    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
-        f(&join(prefix, "running_mean"), BufferMut::F32(&mut self.running_mean));
-        f(&join(prefix, "running_var"), BufferMut::F32(&mut self.running_var));
-        f(&join(prefix, "num_batches_tracked"), BufferMut::I64(&mut self.num_batches_tracked));
-    }
-}
+crate::module!(BatchNorm1d {
+    param "weight" => weight,
+    param "bias" => bias,
+    f32_buffer "running_mean" => running_mean,
+    f32_buffer "running_var" => running_var,
+    i64_buffer "num_batches_tracked" => num_batches_tracked,
+});

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::module::{Module, Param, join};
+use crate::module::Param;
 use crate::ops::gemm;
 use crate::{ChaCha8Rng, Error, Result, Tensor, init};
 
@@ -338,9 +338,7 @@ impl Conv2d {
     }
 }
 
-impl Module for Conv2d {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        f(&join(prefix, "weight"), &mut self.weight);
-        f(&join(prefix, "bias"), &mut self.bias);
-    }
-}
+crate::module!(Conv2d {
+    param "weight" => weight,
+    param "bias" => bias,
+});

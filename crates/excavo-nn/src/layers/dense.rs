@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use super::activation::Activation;
 use super::batch_norm::{BatchNorm1d, BatchNormCache, BatchNormConfig};
 use super::linear::{Linear, LinearConfig};
-use crate::module::{BufferMut, Module, Param, join};
+use crate::module::Param;
 use crate::{ChaCha8Rng, Result, Tensor};
 
 /// Sizes and options of a [`Dense`] block.
@@ -124,17 +124,7 @@ impl Dense {
     }
 }
 
-impl Module for Dense {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        self.linear.visit_params(&join(prefix, "linear"), f);
-        if let Some(bn) = &mut self.bn {
-            bn.visit_params(&join(prefix, "bn"), f);
-        }
-    }
-
-    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
-        if let Some(bn) = &mut self.bn {
-            bn.visit_buffers(&join(prefix, "bn"), f);
-        }
-    }
-}
+crate::module!(Dense {
+    child "linear" => linear,
+    opt_child "bn" => bn,
+});

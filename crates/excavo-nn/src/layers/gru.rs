@@ -13,7 +13,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::fastmath;
-use crate::module::{Module, Param, join};
+use crate::module::Param;
 use crate::ops::{add_col_sums, add_row_bias, gemm};
 use crate::{ChaCha8Rng, Result, Tensor, error::check_shape, init};
 
@@ -175,11 +175,9 @@ impl GruCell {
     }
 }
 
-impl Module for GruCell {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        f(&join(prefix, "weight_ih"), &mut self.weight_ih);
-        f(&join(prefix, "weight_hh"), &mut self.weight_hh);
-        f(&join(prefix, "bias_ih"), &mut self.bias_ih);
-        f(&join(prefix, "bias_hh"), &mut self.bias_hh);
-    }
-}
+crate::module!(GruCell {
+    param "weight_ih" => weight_ih,
+    param "weight_hh" => weight_hh,
+    param "bias_ih" => bias_ih,
+    param "bias_hh" => bias_hh,
+});

@@ -13,7 +13,6 @@ use serde::{Deserialize, Serialize};
 use super::activation::Activation;
 use super::conv2d::{Conv2d, Conv2dConfig, ConvGrads, ConvScratch, Sizes, for_groups, image_group};
 use super::dense::{Dense, DenseCache, DenseConfig};
-use crate::module::{BufferMut, Module, Param, join};
 use crate::{ChaCha8Rng, Error, Result, Tensor};
 
 /// The image encoder's architecture.
@@ -453,15 +452,7 @@ impl ImageEncoder {
     }
 }
 
-impl Module for ImageEncoder {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        for (i, c) in self.convs.iter_mut().enumerate() {
-            c.visit_params(&join(prefix, &format!("convs.{i}")), f);
-        }
-        self.fc.visit_params(&join(prefix, "fc"), f);
-    }
-
-    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
-        self.fc.visit_buffers(&join(prefix, "fc"), f);
-    }
-}
+crate::module!(ImageEncoder {
+    children "convs" => convs,
+    child "fc" => fc,
+});

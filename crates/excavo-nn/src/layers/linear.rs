@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::module::{Module, Param, join};
+use crate::module::Param;
 use crate::ops::{add_col_sums, add_row_bias, gemm};
 use crate::{ChaCha8Rng, Result, Tensor, init};
 
@@ -116,11 +116,7 @@ impl Linear {
     }
 }
 
-impl Module for Linear {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        f(&join(prefix, "weight"), &mut self.weight);
-        if let Some(bias) = &mut self.bias {
-            f(&join(prefix, "bias"), bias);
-        }
-    }
-}
+crate::module!(Linear {
+    param "weight" => weight,
+    opt_param "bias" => bias,
+});

@@ -5,7 +5,6 @@ use serde::{Deserialize, Serialize};
 use super::activation::Activation;
 use super::dense::{Dense, DenseCache, DenseConfig};
 use super::linear::{Linear, LinearConfig};
-use crate::module::{BufferMut, Module, Param, join};
 use crate::{ChaCha8Rng, Error, Result, Tensor};
 
 /// An MLP's shape: `d_in -> hidden[0] -> ... -> d_out`.
@@ -289,17 +288,7 @@ impl Mlp {
     }
 }
 
-impl Module for Mlp {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        for (i, layer) in self.layers.iter_mut().enumerate() {
-            layer.visit_params(&join(prefix, &format!("layers.{i}")), f);
-        }
-        self.out.visit_params(&join(prefix, "out"), f);
-    }
-
-    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
-        for (i, layer) in self.layers.iter_mut().enumerate() {
-            layer.visit_buffers(&join(prefix, &format!("layers.{i}")), f);
-        }
-    }
-}
+crate::module!(Mlp {
+    children "layers" => layers,
+    child "out" => out,
+});

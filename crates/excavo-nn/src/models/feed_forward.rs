@@ -10,7 +10,6 @@ use super::{N_ACTIONS, STATE_DIM};
 use crate::layers::dense::DenseCache;
 use crate::layers::mlp::MlpCache;
 use crate::layers::{Activation, Dense, DenseConfig, Mlp, MlpConfig};
-use crate::module::{BufferMut, Module, Param, join};
 use crate::{ChaCha8Rng, Error, Result, Tensor};
 
 /// Sizes of a [`FeedForwardDynamics`].
@@ -144,16 +143,8 @@ impl FeedForwardDynamics {
     }
 }
 
-impl Module for FeedForwardDynamics {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        self.frame.visit_params(&join(prefix, "frame"), f);
-        self.action.visit_params(&join(prefix, "action"), f);
-        self.mlp.visit_params(&join(prefix, "mlp"), f);
-    }
-
-    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
-        self.frame.visit_buffers(&join(prefix, "frame"), f);
-        self.action.visit_buffers(&join(prefix, "action"), f);
-        self.mlp.visit_buffers(&join(prefix, "mlp"), f);
-    }
-}
+crate::module!(FeedForwardDynamics {
+    child "frame" => frame,
+    child "action" => action,
+    child "mlp" => mlp,
+});

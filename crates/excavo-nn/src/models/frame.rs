@@ -7,7 +7,6 @@ use super::{POSE_DIM, WRENCH_DIM};
 use crate::layers::dense::DenseCache;
 use crate::layers::image_encoder::ImageEncoderCache;
 use crate::layers::{Dense, DenseConfig, ImageEncoder, ImageEncoderConfig};
-use crate::module::{BufferMut, Module, Param, join};
 use crate::{ChaCha8Rng, Error, Result, Tensor};
 
 /// Which modalities are used and how wide their features are.
@@ -176,30 +175,9 @@ impl FrameEncoder {
     }
 }
 
-impl Module for FrameEncoder {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        if let Some(i) = &mut self.image {
-            i.visit_params(&join(prefix, "image"), f);
-        }
-        if let Some(p) = &mut self.pose {
-            p.visit_params(&join(prefix, "pose"), f);
-        }
-        if let Some(w) = &mut self.wrench {
-            w.visit_params(&join(prefix, "wrench"), f);
-        }
-        self.fuse.visit_params(&join(prefix, "fuse"), f);
-    }
-
-    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
-        if let Some(i) = &mut self.image {
-            i.visit_buffers(&join(prefix, "image"), f);
-        }
-        if let Some(p) = &mut self.pose {
-            p.visit_buffers(&join(prefix, "pose"), f);
-        }
-        if let Some(w) = &mut self.wrench {
-            w.visit_buffers(&join(prefix, "wrench"), f);
-        }
-        self.fuse.visit_buffers(&join(prefix, "fuse"), f);
-    }
-}
+crate::module!(FrameEncoder {
+    opt_child "image" => image,
+    opt_child "pose" => pose,
+    opt_child "wrench" => wrench,
+    child "fuse" => fuse,
+});

@@ -18,7 +18,6 @@ use crate::layers::{
     Activation, AdditiveAttention, AdditiveAttentionConfig, Dense, DenseConfig, GruCell,
     GruCellConfig, Mlp, MlpConfig,
 };
-use crate::module::{BufferMut, Module, Param, join};
 use crate::{ChaCha8Rng, Error, Result, Tensor};
 
 /// Sizes of a [`Seq2SeqDynamics`].
@@ -338,21 +337,12 @@ impl Seq2SeqDynamics {
     }
 }
 
-impl Module for Seq2SeqDynamics {
-    fn visit_params(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
-        self.frame.visit_params(&join(prefix, "frame"), f);
-        self.encoder.visit_params(&join(prefix, "encoder"), f);
-        self.action.visit_params(&join(prefix, "action"), f);
-        self.attention.visit_params(&join(prefix, "attention"), f);
-        self.decoder.visit_params(&join(prefix, "decoder"), f);
-        self.pose_head.visit_params(&join(prefix, "pose_head"), f);
-        self.force_head.visit_params(&join(prefix, "force_head"), f);
-    }
-
-    fn visit_buffers(&mut self, prefix: &str, f: &mut dyn FnMut(&str, BufferMut<'_>)) {
-        self.frame.visit_buffers(&join(prefix, "frame"), f);
-        self.action.visit_buffers(&join(prefix, "action"), f);
-        self.pose_head.visit_buffers(&join(prefix, "pose_head"), f);
-        self.force_head.visit_buffers(&join(prefix, "force_head"), f);
-    }
-}
+crate::module!(Seq2SeqDynamics {
+    child "frame" => frame,
+    child "encoder" => encoder,
+    child "action" => action,
+    child "attention" => attention,
+    child "decoder" => decoder,
+    child "pose_head" => pose_head,
+    child "force_head" => force_head,
+});

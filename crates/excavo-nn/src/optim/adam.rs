@@ -56,7 +56,7 @@ impl Adam {
         let step_size = c.lr / bias1;
         let (m_all, v_all) = (&mut self.m, &mut self.v);
         let mut idx = 0;
-        model.visit_params("", &mut |_, p| {
+        model.visit_params_mut("", &mut |_, p| {
             if m_all.len() <= idx {
                 m_all.push(vec![0.0; p.value.numel()]);
                 v_all.push(vec![0.0; p.value.numel()]);

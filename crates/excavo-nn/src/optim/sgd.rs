@@ -30,7 +30,7 @@ impl Sgd {
         let (lr, mom, wd) = (self.lr, self.momentum, self.weight_decay);
         let buffers = &mut self.buffers;
         let mut idx = 0;
-        model.visit_params("", &mut |_, p| {
+        model.visit_params_mut("", &mut |_, p| {
             let fresh = buffers.len() <= idx;
             if fresh {
                 buffers.push(vec![0.0; p.value.numel()]);
