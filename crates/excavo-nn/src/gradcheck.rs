@@ -189,6 +189,56 @@ fn batch_norm_training_mode() {
 }
 
 #[test]
+fn batch_norm_eval_mode() {
+    let mut rng = rng_from_seed(4);
+    let mut bn = BatchNormConfig::new(4).init();
+    bn.weight.value = random_tensor(&[4], &mut rng);
+    bn.bias.value = random_tensor(&[4], &mut rng);
+    bn.running_mean = random_tensor(&[4], &mut rng);
+    bn.running_var = Tensor::from_vec(&[4], vec![0.5, 1.5, 2.0, 0.8]).unwrap();
+    let x = random_tensor(&[6, 4], &mut rng);
+    let w = random_tensor(&[24], &mut rng).into_vec();
+    let dy = Tensor::from_vec(&[6, 4], w.clone()).unwrap();
+    let loss = |m: &mut BatchNorm1d| weighted_sum(&m.forward(&x).unwrap(), &w);
+    let grad = |m: &mut BatchNorm1d| {
+        m.zero_grad();
+        m.backward_eval(&x, &dy);
+    };
+    check_params(&mut bn, &loss, &grad, 4);
+    let before = (bn.running_mean.clone(), bn.running_var.clone(), bn.num_batches_tracked);
+    let dx = bn.backward_eval(&x, &dy);
+    assert_eq!(before, (bn.running_mean.clone(), bn.running_var.clone(), bn.num_batches_tracked));
+    check_input(&x, &dx, &|x| weighted_sum(&bn.forward(x).unwrap(), &w), 24);
+}
+
+#[test]
+fn gru_sequence() {
+    let mut rng = rng_from_seed(5);
+    let mut gru = GruConfig { input: 3, hidden: 4 }.init(&mut rng);
+    let x = random_tensor(&[2, 5, 3], &mut rng);
+    let h0 = random_tensor(&[2, 4], &mut rng);
+    let w_out = random_tensor(&[40], &mut rng).into_vec();
+    let w_last = random_tensor(&[8], &mut rng).into_vec();
+    let d_out = Tensor::from_vec(&[2, 5, 4], w_out.clone()).unwrap();
+    let d_last = Tensor::from_vec(&[2, 4], w_last.clone()).unwrap();
+    let value = |m: &Gru, x: &Tensor, h0: &Tensor| {
+        let (out, last) = m.forward(x, Some(h0)).unwrap();
+        weighted_sum(&out, &w_out) + weighted_sum(&last, &w_last)
+    };
+    let loss = |m: &mut Gru| value(m, &x, &h0);
+    let grad = |m: &mut Gru| {
+        m.zero_grad();
+        let (_, cache) = m.forward_train(&x, Some(&h0)).unwrap();
+        m.backward(&cache, &d_out, Some(&d_last)).unwrap();
+    };
+    check_params(&mut gru, &loss, &grad, 8);
+    let (_, cache) = gru.forward_train(&x, Some(&h0)).unwrap();
+    let (dx, dh0) = gru.backward(&cache, &d_out, Some(&d_last)).unwrap();
+    check_input(&x, &dx, &|x| value(&gru, x, &h0), 20);
+    check_input(&h0, &dh0, &|h| value(&gru, &x, h), 8);
+}
+
+#[test]
 fn gru_cell() {
     let mut rng = rng_from_seed(4);
     let mut cell = GruCellConfig { input: 3, hidden: 4 }.init(&mut rng);

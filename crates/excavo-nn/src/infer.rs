@@ -149,7 +149,7 @@ impl Seq2SeqInference {
         for a in 0..N_ACTIONS {
             eye.data_mut()[a * N_ACTIONS + a] = 1.0;
         }
-        let emb = model.action.forward_eval(&eye)?;
+        let emb = model.action.forward(&eye)?;
         let mut action_gates = vec![0.0; N_ACTIONS * 3 * h];
         for a in 0..N_ACTIONS {
             let e = emb.row(a);
@@ -190,7 +190,7 @@ impl Seq2SeqInference {
                 got: vec![frames.poses.rows()],
             });
         }
-        let z = model.frame.forward_eval(frames)?;
+        let z = model.frame.forward(frames)?;
         let (enc, last) = model.encode(&z, 1)?;
         let keys = model.attention.keys(&enc).into_vec();
         Ok(HistoryContext { enc: enc.into_vec(), keys, last: last.into_vec() })

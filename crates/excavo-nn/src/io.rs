@@ -220,3 +220,20 @@ pub fn read_tensor(st: &SafeTensors<'_>, name: &str) -> Result<crate::Tensor> {
     let data = read_f32(st, name, &shape)?;
     crate::Tensor::from_vec(&shape, data)
 }
+
+/// Serde helpers storing `f32` vectors as their `u32` bit patterns, so that a JSON checkpoint
+/// restores every value exactly (NaN payloads and signed zeros included) without relying on
+/// decimal round trips.
+pub mod f32_bits {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    /// Serialises `v` as bit patterns.
+    pub fn serialize<S: Serializer>(v: &[f32], s: S) -> std::result::Result<S::Ok, S::Error> {
+        v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>().serialize(s)
+    }
+
+    /// Reads bit patterns back.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<Vec<f32>, D::Error> {
+        Ok(Vec::<u32>::deserialize(d)?.into_iter().map(f32::from_bits).collect())
+    }
+}

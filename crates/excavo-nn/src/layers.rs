@@ -15,7 +15,7 @@ pub use attention::{AdditiveAttention, AdditiveAttentionConfig};
 pub use batch_norm::{BatchNorm1d, BatchNormConfig};
 pub use conv2d::{Conv2d, Conv2dConfig};
 pub use dense::{Dense, DenseConfig};
-pub use gru::{GruCell, GruCellConfig};
+pub use gru::{Gru, GruCache, GruCell, GruCellConfig, GruConfig};
 pub use image_encoder::{ImageEncoder, ImageEncoderConfig};
 pub use linear::{Linear, LinearConfig};
 pub use mlp::{Mlp, MlpCache, MlpConfig};

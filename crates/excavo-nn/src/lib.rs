@@ -15,7 +15,7 @@
 //!
 //! Conventions: the first dimension is the batch; parameters carry their gradient ([`Param`]);
 //! `forward_train` returns a cache that `backward` consumes and accumulates gradients from;
-//! `forward`/`forward_eval` need no cache (inference).
+//! `forward`/`forward` need no cache (inference).
 
 pub mod error;
 mod fastmath;

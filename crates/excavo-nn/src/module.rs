@@ -86,18 +86,19 @@ pub fn join(prefix: &str, name: &str) -> String {
 ///     opt_param "bias" => bias,      // an Option<Param>
 ///     f32_buffer "running_mean" => running_mean,   // a Tensor buffer
 ///     i64_buffer "num_batches_tracked" => count,   // an i64 buffer
+///     param "weight_ih_l0" => cell.weight_ih,      // a field of a field
 /// });
 /// ```
 #[macro_export]
 macro_rules! module {
-    ($ty:ty { $($kind:ident $name:literal => $field:ident),* $(,)? }) => {
+    ($ty:ty { $($kind:ident $name:literal => $($field:ident).+),* $(,)? }) => {
         impl $crate::Module for $ty {
             fn visit_params(
                 &self,
                 prefix: &str,
                 f: &mut dyn FnMut(&str, &$crate::Param),
             ) {
-                $( $crate::module!(@params $kind, self.$field, prefix, $name, f, visit_params, ref); )*
+                $( $crate::module!(@params $kind, self.$($field).+, prefix, $name, f, visit_params, ref); )*
             }
 
             fn visit_params_mut(
@@ -105,7 +106,7 @@ macro_rules! module {
                 prefix: &str,
                 f: &mut dyn FnMut(&str, &mut $crate::Param),
             ) {
-                $( $crate::module!(@params $kind, self.$field, prefix, $name, f, visit_params_mut, mut); )*
+                $( $crate::module!(@params $kind, self.$($field).+, prefix, $name, f, visit_params_mut, mut); )*
             }
 
             fn visit_buffers(
@@ -114,7 +115,7 @@ macro_rules! module {
                 f: &mut dyn FnMut(&str, $crate::module::Buffer<'_>),
             ) {
                 let _ = (prefix, &f); // unused by modules without buffers
-                $( $crate::module!(@buffers $kind, self.$field, prefix, $name, f, visit_buffers, Buffer, ref); )*
+                $( $crate::module!(@buffers $kind, self.$($field).+, prefix, $name, f, visit_buffers, Buffer, ref); )*
             }
 
             fn visit_buffers_mut(
@@ -123,7 +124,7 @@ macro_rules! module {
                 f: &mut dyn FnMut(&str, $crate::module::BufferMut<'_>),
             ) {
                 let _ = (prefix, &f); // unused by modules without buffers
-                $( $crate::module!(@buffers $kind, self.$field, prefix, $name, f, visit_buffers_mut, BufferMut, mut); )*
+                $( $crate::module!(@buffers $kind, self.$($field).+, prefix, $name, f, visit_buffers_mut, BufferMut, mut); )*
             }
         }
     };

@@ -3,14 +3,14 @@
 mod adam;
 mod sgd;
 
-pub use adam::{Adam, AdamConfig};
+pub use adam::{Adam, AdamConfig, AdamState, Moments};
 pub use sgd::Sgd;
 
 use crate::module::Module;
 
 /// The global L2 norm of all gradients (f32 partial sums in eight lanes, gathered in f64 every
 /// 1,024 values: vectorised, and still more exact than PyTorch's f32 norm).
-pub fn grad_norm(model: &mut dyn Module) -> f32 {
+pub fn grad_norm(model: &dyn Module) -> f32 {
     let mut sq = 0.0f64;
     model.visit_params("", &mut |_, p| sq += sum_of_squares(p.grad.data()));
     sq.sqrt() as f32
@@ -47,6 +47,6 @@ pub fn clip_grad_norm(model: &mut dyn Module, max_norm: f32) -> f32 {
 
 /// Exponential decay every `step_epochs` epochs: `lr(epoch) = lr0 * gamma^(epoch / step_epochs)`
 /// (`torch.optim.lr_scheduler.StepLR`).
-pub fn step_lr(lr0: f32, gamma: f32, step_epochs: usize, epoch: usize) -> f32 {
+pub fn step_lr(lr0: f64, gamma: f64, step_epochs: usize, epoch: usize) -> f64 {
     lr0 * gamma.powi((epoch / step_epochs.max(1)) as i32)
 }

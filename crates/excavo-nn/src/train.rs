@@ -13,11 +13,11 @@ use rand::seq::SliceRandom;
 use safetensors::SafeTensors;
 use serde::{Deserialize, Serialize};
 
-use crate::io::{load_from, read_tensor, to_bytes, write_atomic};
+use crate::io::{load_from, to_bytes, write_atomic};
 use crate::layers::Mlp;
 use crate::models::{DynamicsBatch, FeedForwardDynamics, Seq2SeqDynamics};
 use crate::module::Module;
-use crate::optim::{Adam, AdamConfig, clip_grad_norm, grad_norm, step_lr};
+use crate::optim::{Adam, AdamConfig, AdamState, clip_grad_norm, grad_norm, step_lr};
 use crate::{Error, Result, Tensor, loss, rng_from_seed};
 
 /// A model the loop can train: one training step's loss and gradients, and an eval loss.
@@ -111,7 +111,7 @@ pub struct FitConfig {
     /// Adam's hyper-parameters (`lr` is the initial rate).
     pub adam: AdamConfig,
     /// Multiply the rate by `lr_decay_gamma` every `lr_decay_epochs` epochs (1.0 = constant).
-    pub lr_decay_gamma: f32,
+    pub lr_decay_gamma: f64,
     /// See `lr_decay_gamma`.
     pub lr_decay_epochs: usize,
     /// Clip the global gradient norm to this value, if any.
@@ -129,9 +129,7 @@ impl FitConfig {
         if self.batch_size == 0 {
             return bad("batch_size", "must be > 0");
         }
-        if !(self.adam.lr.is_finite() && self.adam.lr > 0.0) {
-            return bad("adam.lr", "must be finite and > 0");
-        }
+        self.adam.validate()?;
         if !(self.lr_decay_gamma.is_finite() && self.lr_decay_gamma > 0.0)
             || self.lr_decay_epochs == 0
         {
@@ -154,7 +152,7 @@ pub struct EpochRecord {
     /// Validation loss (mean over minibatches), when a validation set was given.
     pub val_loss: Option<f64>,
     /// Learning rate used.
-    pub lr: f32,
+    pub lr: f64,
 }
 
 /// What a run did.
@@ -290,7 +288,7 @@ fn read_file(path: &Path) -> Result<Vec<u8>> {
     std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
 }
 
-/// Prefix of the model's tensors in a checkpoint (the optimiser's are `__adam.m.{i}`, `.v.{i}`).
+/// Prefix of the model's tensors in a checkpoint (the optimiser's: [`ADAM_PREFIX`]).
 const MODEL_PREFIX: &str = "model.";
 
 #[derive(Serialize, Deserialize)]
@@ -306,31 +304,32 @@ struct CheckpointState {
     since_best: usize,
 }
 
+/// Prefix of the optimiser's tensors in a checkpoint.
+const ADAM_PREFIX: &str = "__adam.";
+
 fn save_checkpoint(
-    model: &mut dyn Module,
+    model: &dyn Module,
     adam: &Adam,
     report: &FitReport,
     since_best: usize,
     path: &Path,
 ) -> Result<()> {
+    let state = adam.state();
     let meta = CheckpointMeta {
         report: report.clone(),
         since_best,
-        adam_step: adam.step,
-        n_moments: adam.m.len(),
+        adam_step: state.step,
+        n_moments: state.moments.len(),
     };
     let json = serde_json::to_string(&meta)
         .map_err(|e| Error::BadCheckpoint { path: path.to_path_buf(), reason: e.to_string() })?;
-    let mut extra = Vec::new();
-    for (i, (m, v)) in adam.m.iter().zip(&adam.v).enumerate() {
-        extra.push((format!("__adam.m.{i}"), vec![m.len()], m.clone()));
-        extra.push((format!("__adam.v.{i}"), vec![v.len()], v.clone()));
-    }
     let meta = BTreeMap::from([("excavo.checkpoint".to_string(), json)]);
-    let bytes = to_bytes(model, MODEL_PREFIX, &meta, &extra)?;
+    let bytes = to_bytes(model, MODEL_PREFIX, &meta, &state.to_tensors(ADAM_PREFIX))?;
     write_atomic(path, &bytes)
 }
 
+/// Restores the model and the optimiser from a checkpoint, all or nothing: everything is read
+/// and checked before either is changed.
 fn load_checkpoint(
     model: &mut dyn Module,
     adam: &mut Adam,
@@ -348,13 +347,9 @@ fn load_checkpoint(
         .and_then(|m| m.get("excavo.checkpoint"))
         .ok_or_else(|| bad("no excavo.checkpoint metadata".into()))?;
     let meta: CheckpointMeta = serde_json::from_str(json).map_err(|e| bad(e.to_string()))?;
+    let state = AdamState::from_tensors(&st, ADAM_PREFIX, meta.n_moments, meta.adam_step)?;
+    state.check_fits(model).map_err(|e| bad(e.to_string()))?;
     load_from(model, &st, MODEL_PREFIX)?;
-    adam.step = meta.adam_step;
-    adam.m.clear();
-    adam.v.clear();
-    for i in 0..meta.n_moments {
-        adam.m.push(read_tensor(&st, &format!("__adam.m.{i}"))?.into_vec());
-        adam.v.push(read_tensor(&st, &format!("__adam.v.{i}"))?.into_vec());
-    }
+    *adam = Adam::resume(adam.config, state, model)?;
     Ok(CheckpointState { report: meta.report, since_best: meta.since_best })
 }

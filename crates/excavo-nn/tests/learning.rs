@@ -38,7 +38,7 @@ impl Dataset<RegressionBatch> for Regression {
     }
 }
 
-fn fit_config(epochs: usize, lr: f32) -> FitConfig {
+fn fit_config(epochs: usize, lr: f64) -> FitConfig {
     FitConfig {
         epochs,
         batch_size: 32,

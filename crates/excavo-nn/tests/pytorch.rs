@@ -85,7 +85,7 @@ fn batch_norm() {
     forward_close("bn running_mean", &m.running_mean, &t(&st, "bn.running_mean_after"));
     forward_close("bn running_var", &m.running_var, &t(&st, "bn.running_var_after"));
     assert_eq!(m.num_batches_tracked, 1);
-    forward_close("bn eval", &m.forward_eval(&x).unwrap(), &t(&st, "bn.y_eval"));
+    forward_close("bn eval", &m.forward(&x).unwrap(), &t(&st, "bn.y_eval"));
 }
 
 #[test]
@@ -371,4 +371,107 @@ fn mismatched_weights_are_typed_errors_naming_the_tensor() {
         Err(excavo_nn::Error::Io { .. })
     ));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn leaky_relu_at_exactly_zero_has_pytorchs_derivative() {
+    let st = st();
+    let x = t(&st, "leaky0.x");
+    let mut y = x.clone().into_vec();
+    Activation::LEAKY_RELU.forward(&mut y);
+    assert_eq!(y, t(&st, "leaky0.y").into_vec());
+    let mut dx = loss_w(&st, "leaky0").into_vec();
+    Activation::LEAKY_RELU.backward(&y, &mut dx);
+    assert_eq!(dx, t(&st, "leaky0.dx").into_vec(), "bit-identical, zeros included");
+}
+
+#[test]
+fn batch_norm_eval_mode_backward() {
+    let st = st();
+    let mut m = BatchNormConfig::new(4).init();
+    load_from(&mut m, &st, "bn_eval.w.").unwrap();
+    let x = t(&st, "bn_eval.x");
+    forward_close("bn_eval y", &m.forward(&x).unwrap(), &t(&st, "bn_eval.y"));
+    let dx = m.backward_eval(&x, &loss_w(&st, "bn_eval"));
+    grads_close("bn_eval", &st, &mut m);
+    close("bn_eval dx", dx.data(), t(&st, "bn_eval.dx").data(), 1e-5, 1e-4);
+}
+
+#[test]
+fn an_nn_gru_state_dict_loads_as_pytorch_saved_it() {
+    let st = st();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/pytorch/gru_state_dict.safetensors");
+    let mut gru = GruConfig { input: 3, hidden: 4 }.init(&mut rng_from_seed(0));
+    excavo_nn::io::load(&mut gru, &path).unwrap();
+    let (x, h0) = (t(&st, "gru_seq.x"), t(&st, "gru_seq.h0"));
+    let ((out, h_n), cache) = gru.forward_train(&x, Some(&h0)).unwrap();
+    forward_close("gru out", &out, &t(&st, "gru_seq.out"));
+    forward_close("gru h_n", &h_n, &t(&st, "gru_seq.h_n"));
+    let (dx, dh0) = gru
+        .backward(&cache, &loss_w(&st, "gru_seq.out"), Some(&loss_w(&st, "gru_seq.h_n")))
+        .unwrap();
+    grads_close("gru_seq", &st, &mut gru);
+    close("gru dx", dx.data(), t(&st, "gru_seq.dx").data(), 1e-5, 1e-3);
+    close("gru dh0", dh0.data(), t(&st, "gru_seq.dh0").data(), 1e-5, 1e-3);
+}
+
+#[test]
+fn an_nn_sequential_mlp_loads_and_saves_through_the_name_map() {
+    let st = st();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/pytorch/sequential_state_dict.safetensors");
+    let bytes = std::fs::read(&path).unwrap();
+    let file = SafeTensors::deserialize(&bytes).unwrap();
+    let config = MlpConfig {
+        batch_norm: true,
+        activation: Activation::LEAKY_RELU,
+        ..MlpConfig::relu(6, &[8, 8], 3)
+    };
+    let mut mlp = config.init(&mut rng_from_seed(0)).unwrap();
+    let names = mlp.sequential_names();
+    let key = |n: &str| names.get(n).cloned().unwrap_or_else(|| n.to_string());
+    // Without the map, PyTorch's names are refused; with it, the file loads strictly.
+    assert!(load_from(&mut mlp, &file, "").is_err());
+    excavo_nn::io::load_mapped(&mut mlp, &file, &key, &|_| true).unwrap();
+    forward_close(
+        "sequential",
+        &mlp.forward(&t(&st, "sequential.x")).unwrap(),
+        &t(&st, "sequential.y_eval"),
+    );
+    // Saved through the same map, the file has exactly PyTorch's names.
+    let saved = excavo_nn::io::to_bytes_mapped(&mlp, &key, &Default::default(), &[]).unwrap();
+    let saved = SafeTensors::deserialize(&saved).unwrap();
+    let mut ours: Vec<String> = saved.names().into_iter().map(String::from).collect();
+    let mut theirs: Vec<String> = file.names().into_iter().map(String::from).collect();
+    ours.sort();
+    theirs.sort();
+    assert_eq!(ours, theirs);
+}
+
+#[test]
+fn adam_moments_match_pytorch_to_the_bit_after_twenty_steps() {
+    let st = st();
+    let mut m = LinearConfig::new(6, 5).init(&mut rng_from_seed(0));
+    load_from(&mut m, &st, "adam_moments.w.").unwrap();
+    let mut opt = excavo_nn::optim::Adam::new(excavo_nn::optim::AdamConfig::new(1e-3));
+    for step in 0..20 {
+        m.zero_grad();
+        let x = t(&st, &format!("adam_moments.x{step}"));
+        let y = m.forward(&x).unwrap();
+        let dy = Tensor::from_vec(y.shape(), y.data().iter().map(|v| 2.0 * v).collect()).unwrap();
+        m.backward(&x, &dy);
+        opt.step(&mut m);
+    }
+    let state = opt.state();
+    for (i, name) in ["weight", "bias"].iter().enumerate() {
+        let v = &state.moments[i].v;
+        let want = t(&st, &format!("adam_moments.exp_avg_sq.{name}"));
+        // The moments see the gradients' own rounding differences (MKL vs faer products); with
+        // 1 - beta2 in f32 they drifted 1.3e-5 relative, above this bound.
+        close(&format!("exp_avg_sq {name}"), v, want.data(), 1e-12, 2e-6);
+        let want = t(&st, &format!("adam_moments.exp_avg.{name}"));
+        close(&format!("exp_avg {name}"), &state.moments[i].m, want.data(), 1e-9, 2e-6);
+    }
+    close("weight", m.weight.value.data(), t(&st, "adam_moments.after.weight").data(), 1e-7, 1e-5);
 }

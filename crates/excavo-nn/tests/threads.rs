@@ -34,7 +34,7 @@ fn assert_close(what: &str, a: &[f32], b: &[f32]) {
 /// gradients.
 fn encoder_passes(start: &ImageEncoder, x: &Tensor, dy: &Tensor) -> (Vec<f32>, Vec<[Vec<f32>; 3]>) {
     let mut enc = start.clone();
-    let eval = enc.forward_eval(x).unwrap().into_vec();
+    let eval = enc.forward(x).unwrap().into_vec();
     let passes = (0..2)
         .map(|_| {
             enc.zero_grad();

@@ -2,67 +2,29 @@
 //! resumed run continues bit-identically.
 //!
 //! f32 arrays (weights, optimiser moments, replay memory) are stored as their IEEE bit patterns
-//! ([`bits`]), so that nothing depends on decimal round-tripping; generators as their stream
-//! positions ([`crate::SerdeRng`]); the env as whatever its own `Serialize` writes.
+//! ([`bits`]), so that nothing depends on decimal round-tripping; the optimiser in excavo-nn's
+//! [`AdamState`]; generators as their stream positions ([`crate::SerdeRng`]); the env as whatever
+//! its own `Serialize` writes. A checkpoint is parsed and checked whole before a trainer is built
+//! from it.
 
 use std::path::Path;
 
 use excavo_nn::layers::Mlp;
-use excavo_nn::optim::{Adam, AdamConfig};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result, params};
 
-/// Serde helpers storing `f32` vectors as `u32` bit patterns.
-pub mod bits {
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-
-    /// Serialises `v` as bit patterns.
-    pub fn serialize<S: Serializer>(v: &[f32], s: S) -> Result<S::Ok, S::Error> {
-        v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>().serialize(s)
-    }
-
-    /// Reads bit patterns back.
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f32>, D::Error> {
-        Ok(Vec::<u32>::deserialize(d)?.into_iter().map(f32::from_bits).collect())
-    }
-}
+/// Serde helpers storing `f32` vectors as `u32` bit patterns (excavo-nn's, shared by every
+/// checkpoint).
+pub use excavo_nn::io::f32_bits as bits;
 
 /// A flat f32 vector stored as bit patterns.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Floats(#[serde(with = "bits")] pub Vec<f32>);
 
-/// Adam's state (the config travels with the trainer's config).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct AdamState {
-    /// Steps taken.
-    pub step: u64,
-    /// First moments per parameter.
-    pub m: Vec<Floats>,
-    /// Second moments per parameter.
-    pub v: Vec<Floats>,
-}
-
-impl AdamState {
-    /// Captures `adam`.
-    pub fn of(adam: &Adam) -> Self {
-        Self {
-            step: adam.step,
-            m: adam.m.iter().cloned().map(Floats).collect(),
-            v: adam.v.iter().cloned().map(Floats).collect(),
-        }
-    }
-
-    /// Rebuilds an optimiser with `config`.
-    pub fn restore(self, config: AdamConfig) -> Adam {
-        let mut adam = Adam::new(config);
-        adam.step = self.step;
-        adam.m = self.m.into_iter().map(|f| f.0).collect();
-        adam.v = self.v.into_iter().map(|f| f.0).collect();
-        adam
-    }
-}
+/// Adam's state in a checkpoint: excavo-nn's one format.
+pub use excavo_nn::optim::AdamState;
 
 /// Loads flat `values` into `mlp`, checking the count (a checkpoint from another architecture
 /// is an error, not a panic).

@@ -36,7 +36,7 @@ pub struct DqnConfig {
     /// Env steps to train for.
     pub total_steps: u64,
     /// Adam's learning rate.
-    pub learning_rate: f32,
+    pub learning_rate: f64,
     /// Replay capacity.
     pub buffer_size: usize,
     /// Steps of random actions before learning starts.
@@ -447,7 +447,7 @@ impl<E: Env<Action = usize>> Agent for Dqn<E> {
             eval_env: self.eval_env.clone(),
             q: Floats(params::values(&self.q)),
             target: Floats(params::values(&self.target)),
-            adam: AdamState::of(&self.adam),
+            adam: self.adam.state().clone(),
             replay: self.replay.clone(),
             rng: self.rng.clone(),
             step: self.step,
@@ -473,7 +473,7 @@ impl<E: Env<Action = usize>> Agent for Dqn<E> {
         restore_mlp(&mut q, &state.q, path, "q")?;
         restore_mlp(&mut target, &state.target, path, "target")?;
         Ok(Self {
-            adam: state.adam.restore(AdamConfig::new(state.config.learning_rate)),
+            adam: Adam::resume(AdamConfig::new(state.config.learning_rate), state.adam, &q)?,
             config: state.config,
             env: state.env,
             eval_env: state.eval_env,

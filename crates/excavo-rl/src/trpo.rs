@@ -50,7 +50,7 @@ pub struct TrpoConfig {
     /// Value-regression epochs per update.
     pub n_critic_updates: usize,
     /// Adam's learning rate for the value network.
-    pub learning_rate: f32,
+    pub learning_rate: f64,
     /// Normalise advantages per rollout.
     pub normalize_advantage: bool,
     /// Hidden widths of the policy and value networks.
@@ -236,7 +236,7 @@ fn dims(env: &impl Env<Action = [f32]>) -> Result<(usize, usize)> {
 }
 
 /// What the value network's Adam uses (stable-baselines3's actor-critic policies set eps 1e-5).
-fn value_adam(lr: f32) -> AdamConfig {
+fn value_adam(lr: f64) -> AdamConfig {
     AdamConfig { eps: 1e-5, ..AdamConfig::new(lr) }
 }
 
@@ -521,7 +521,7 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
             eval_env: self.eval_env.clone(),
             policy: Floats(self.policy.flat()),
             value: Floats(params::values(&self.value)),
-            adam: AdamState::of(&self.adam),
+            adam: self.adam.state().clone(),
             rng: self.rng.clone(),
             step: self.step,
             iteration: self.iteration,
@@ -555,7 +555,7 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
         policy.set_flat(&state.policy.0);
         restore_mlp(&mut value, &state.value, path, "value")?;
         Ok(Self {
-            adam: state.adam.restore(value_adam(state.config.learning_rate)),
+            adam: Adam::resume(value_adam(state.config.learning_rate), state.adam, &value)?,
             config: state.config,
             env: state.env,
             eval_env: state.eval_env,

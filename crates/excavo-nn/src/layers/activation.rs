@@ -3,7 +3,9 @@
 use serde::{Deserialize, Serialize};
 
 /// An element-wise activation. Backward passes use the activation's *output*, which determines
-/// the derivative for all of these (for ReLU-like ones because the slope is positive).
+/// the derivative for all of these (for ReLU-like ones because the slope is positive: `y > 0`
+/// exactly when `x > 0`). At `x = ±0` the derivative is PyTorch's: 0 for ReLU, the slope for
+/// LeakyReLU (its backward is `x > 0 ? 1 : slope`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Activation {
     /// `max(0, x)`.
@@ -44,7 +46,7 @@ impl Activation {
                 dy.iter_mut().zip(y).for_each(|(d, y)| *d = if *y > 0.0 { *d } else { 0.0 })
             }
             Self::LeakyRelu(slope) => {
-                dy.iter_mut().zip(y).for_each(|(d, y)| *d *= if *y < 0.0 { slope } else { 1.0 })
+                dy.iter_mut().zip(y).for_each(|(d, y)| *d *= if *y > 0.0 { 1.0 } else { slope })
             }
             Self::Tanh => dy.iter_mut().zip(y).for_each(|(d, y)| *d *= 1.0 - y * y),
             Self::Sigmoid => dy.iter_mut().zip(y).for_each(|(d, y)| *d *= y * (1.0 - y)),
@@ -57,4 +59,29 @@ impl Activation {
 #[inline]
 pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_derivative_at_zero_is_pytorchs() {
+        // torch: leaky_relu backward is grad * (x > 0 ? 1 : slope); relu's is grad * (y > 0).
+        for x in [0.0f32, -0.0] {
+            let mut y = [x];
+            Activation::LEAKY_RELU.forward(&mut y);
+            let mut dy = [2.0f32];
+            Activation::LEAKY_RELU.backward(&y, &mut dy);
+            assert_eq!(dy, [0.02], "LeakyReLU at {x:?}");
+            let mut y = [x];
+            Activation::Relu.forward(&mut y);
+            let mut dy = [2.0f32];
+            Activation::Relu.backward(&y, &mut dy);
+            assert_eq!(dy, [0.0], "ReLU at {x:?}");
+        }
+        let mut dy = [1.0f32, 1.0];
+        Activation::LEAKY_RELU.backward(&[0.5, -0.005], &mut dy);
+        assert_eq!(dy, [1.0, 0.01]);
+    }
 }

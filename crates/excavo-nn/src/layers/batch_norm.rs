@@ -73,12 +73,8 @@ impl BatchNorm1d {
     }
 
     /// Eval mode: normalise with the running statistics.
-    pub fn forward_eval(&self, x: &Tensor) -> Result<Tensor> {
-        check_shape(
-            "BatchNorm1d::forward_eval",
-            &[x.rows(), self.features()],
-            &[x.rows(), x.cols()],
-        )?;
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        check_shape("BatchNorm1d::forward", &[x.rows(), self.features()], &[x.rows(), x.cols()])?;
         let (scale, shift) = self.eval_affine();
         let mut y = x.clone();
         for row in y.data_mut().chunks_exact_mut(scale.len()) {
@@ -145,6 +141,37 @@ impl BatchNorm1d {
         }
         self.num_batches_tracked += 1;
         Ok((y, BatchNormCache { x_hat, inv_std }))
+    }
+
+    /// Eval-mode backward (the running statistics frozen, as when fine-tuning through a frozen
+    /// encoder): for `y = gamma (x - mean) / sqrt(var + eps) + beta` with the running `mean` and
+    /// `var`, accumulates the gamma and beta gradients and returns `dy * gamma / sqrt(var + eps)`.
+    /// `x` is the input of the [`BatchNorm1d::forward`] being differentiated.
+    pub fn backward_eval(&mut self, x: &Tensor, dy: &Tensor) -> Tensor {
+        let f = self.features();
+        let (scale, _) = self.eval_affine();
+        let (m, v) = (self.running_mean.data(), self.running_var.data());
+        let inv_std: Vec<f32> = v.iter().map(|v| 1.0 / (v + self.eps).sqrt()).collect();
+        let mut d_gamma = vec![0.0f32; f];
+        let mut d_beta = vec![0.0f32; f];
+        let mut dx = dy.clone();
+        for ((dr, xr), dxr) in dy
+            .data()
+            .chunks_exact(f)
+            .zip(x.data().chunks_exact(f))
+            .zip(dx.data_mut().chunks_exact_mut(f))
+        {
+            for i in 0..f {
+                d_gamma[i] += dr[i] * (xr[i] - m[i]) * inv_std[i];
+                d_beta[i] += dr[i];
+                dxr[i] = dr[i] * scale[i];
+            }
+        }
+        for i in 0..f {
+            self.weight.grad.data_mut()[i] += d_gamma[i];
+            self.bias.grad.data_mut()[i] += d_beta[i];
+        }
+        dx
     }
 
     /// Training-mode backward: accumulates gamma/beta gradients, returns the input gradient.

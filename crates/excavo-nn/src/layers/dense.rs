@@ -64,10 +64,10 @@ impl Dense {
     }
 
     /// Eval mode (BatchNorm with running statistics).
-    pub fn forward_eval(&self, x: &Tensor) -> Result<Tensor> {
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut y = self.linear.forward(x)?;
         if let Some(bn) = &self.bn {
-            y = bn.forward_eval(&y)?;
+            y = bn.forward(&y)?;
         }
         self.activation.forward(y.data_mut());
         Ok(y)

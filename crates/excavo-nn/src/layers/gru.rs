@@ -8,7 +8,8 @@
 //! ```
 //!
 //! with `weight_ih = [W_ir; W_iz; W_in]` (`[3H, I]`) and `weight_hh = [W_hr; W_hz; W_hn]`
-//! (`[3H, H]`). A multi-step GRU is this cell applied over time (see the models).
+//! (`[3H, H]`). [`Gru`] is `nn.GRU` (one layer, `batch_first=True`): the cell applied over time,
+//! under `nn.GRU`'s names (`weight_ih_l0`, ...), so a PyTorch state dict loads as saved.
 
 use serde::{Deserialize, Serialize};
 
@@ -180,4 +181,130 @@ crate::module!(GruCell {
     param "weight_hh" => weight_hh,
     param "bias_ih" => bias_ih,
     param "bias_hh" => bias_hh,
+});
+
+/// Sizes of a [`Gru`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GruConfig {
+    /// Input features.
+    pub input: usize,
+    /// Hidden features.
+    pub hidden: usize,
+}
+
+impl GruConfig {
+    /// Initialises as PyTorch's `nn.GRU`: every tensor from U(-1/sqrt(hidden), 1/sqrt(hidden)).
+    pub fn init(&self, rng: &mut ChaCha8Rng) -> Gru {
+        Gru { cell: GruCellConfig { input: self.input, hidden: self.hidden }.init(rng) }
+    }
+}
+
+/// `nn.GRU(input, hidden, batch_first=True)`: one layer over a sequence `[B, T, I]`, names
+/// `weight_ih_l0`, `weight_hh_l0`, `bias_ih_l0`, `bias_hh_l0`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Gru {
+    /// The cell applied at every step.
+    pub cell: GruCell,
+}
+
+/// What [`Gru::backward`] needs: every step's cache.
+#[derive(Clone, Debug)]
+pub struct GruCache {
+    steps: Vec<GruStepCache>,
+    batch: usize,
+}
+
+impl Gru {
+    /// The sequence's step `t` of `x: [B, T, F]` as `[B, F]`.
+    fn step_of(x: &Tensor, t: usize) -> Result<Tensor> {
+        let (b, steps, f) = (x.shape()[0], x.shape()[1], x.shape()[2]);
+        let mut out = Vec::with_capacity(b * f);
+        for row in 0..b {
+            let start = (row * steps + t) * f;
+            out.extend_from_slice(&x.data()[start..start + f]);
+        }
+        Tensor::from_vec(&[b, f], out)
+    }
+
+    fn check(&self, x: &Tensor, h0: Option<&Tensor>) -> Result<(usize, usize)> {
+        let shape = x.shape();
+        if shape.len() != 3 || shape[2] != self.cell.input() {
+            return Err(crate::Error::Shape {
+                context: "Gru x [B, T, I]".into(),
+                expected: vec![
+                    shape.first().copied().unwrap_or(0),
+                    shape.get(1).copied().unwrap_or(0),
+                    self.cell.input(),
+                ],
+                got: shape.to_vec(),
+            });
+        }
+        if let Some(h) = h0 {
+            check_shape("Gru h0 [B, H]", &[shape[0], self.cell.hidden()], h.shape())?;
+        }
+        Ok((shape[0], shape[1]))
+    }
+
+    /// `x: [B, T, I]`, initial state `h0: [B, H]` (zeros if `None`) -> (outputs `[B, T, H]`, last
+    /// state `[B, H]`), as `nn.GRU` returns them (its `h_n` without the layer dimension).
+    pub fn forward(&self, x: &Tensor, h0: Option<&Tensor>) -> Result<(Tensor, Tensor)> {
+        Ok(self.forward_train(x, h0)?.0)
+    }
+
+    /// The forward pass, keeping what backward needs.
+    pub fn forward_train(
+        &self,
+        x: &Tensor,
+        h0: Option<&Tensor>,
+    ) -> Result<((Tensor, Tensor), GruCache)> {
+        let (b, steps) = self.check(x, h0)?;
+        let hd = self.cell.hidden();
+        let mut h = h0.cloned().unwrap_or_else(|| Tensor::zeros(&[b, hd]));
+        let mut out = vec![0.0f32; b * steps * hd];
+        let mut caches = Vec::with_capacity(steps);
+        for t in 0..steps {
+            let (next, cache) = self.cell.forward_train(&Self::step_of(x, t)?, &h)?;
+            for row in 0..b {
+                let start = (row * steps + t) * hd;
+                out[start..start + hd].copy_from_slice(next.row(row));
+            }
+            caches.push(cache);
+            h = next;
+        }
+        Ok(((Tensor::from_vec(&[b, steps, hd], out)?, h), GruCache { steps: caches, batch: b }))
+    }
+
+    /// Accumulates the gradients from `d_out: [B, T, H]` (of the outputs) and `d_last: [B, H]` (of
+    /// the last state, if it feeds a loss); returns `(dx [B, T, I], dh0 [B, H])`.
+    pub fn backward(
+        &mut self,
+        cache: &GruCache,
+        d_out: &Tensor,
+        d_last: Option<&Tensor>,
+    ) -> Result<(Tensor, Tensor)> {
+        let (b, steps, hd, i) =
+            (cache.batch, cache.steps.len(), self.cell.hidden(), self.cell.input());
+        check_shape("Gru d_out [B, T, H]", &[b, steps, hd], d_out.shape())?;
+        let mut dh = d_last.cloned().unwrap_or_else(|| Tensor::zeros(&[b, hd]));
+        check_shape("Gru d_last [B, H]", &[b, hd], dh.shape())?;
+        let mut dx = vec![0.0f32; b * steps * i];
+        for t in (0..steps).rev() {
+            dh.add_assign(&Self::step_of(d_out, t)?);
+            let (dxt, dh_prev) = self.cell.backward(&cache.steps[t], &dh);
+            for row in 0..b {
+                let start = (row * steps + t) * i;
+                dx[start..start + i].copy_from_slice(dxt.row(row));
+            }
+            dh = dh_prev;
+        }
+        Ok((Tensor::from_vec(&[b, steps, i], dx)?, dh))
+    }
+}
+
+crate::module!(Gru {
+    param "weight_ih_l0" => cell.weight_ih,
+    param "weight_hh_l0" => cell.weight_hh,
+    param "bias_ih_l0" => cell.bias_ih,
+    param "bias_hh_l0" => cell.bias_hh,
 });

@@ -347,9 +347,9 @@ impl ImageEncoder {
     }
 
     /// Eval mode: `[B, C, H, W]` -> `[B, feature_dim]`.
-    pub fn forward_eval(&self, x: &Tensor) -> Result<Tensor> {
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let stages = self.stages(x.shape())?;
-        self.fc.forward_eval(&self.convs_forward(x, &stages, None))
+        self.fc.forward(&self.convs_forward(x, &stages, None))
     }
 
     /// Training mode.

@@ -112,7 +112,7 @@ impl Mlp {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();
         for layer in &self.layers {
-            h = layer.forward_eval(&h)?;
+            h = layer.forward(&h)?;
         }
         self.out.forward(&h)
     }
@@ -285,6 +285,42 @@ impl Mlp {
             d = layer.backward(c, &d);
         }
         d
+    }
+}
+
+impl Mlp {
+    /// The names `nn.Sequential` gives the same network (`Linear`, `BatchNorm1d`, activation,
+    /// ..., `Linear`, numbered in order; activations hold no tensors, `Identity` has no module):
+    /// ours -> PyTorch's, for [`crate::io::load_mapped`] and [`crate::io::to_bytes_mapped`].
+    pub fn sequential_names(&self) -> std::collections::BTreeMap<String, String> {
+        let mut names = std::collections::BTreeMap::new();
+        let mut index = 0;
+        let mut add = |ours: String, theirs: usize, leaf: &str| {
+            names.insert(format!("{ours}.{leaf}"), format!("{theirs}.{leaf}"));
+        };
+        for (i, layer) in self.layers.iter().enumerate() {
+            for leaf in ["weight", "bias"] {
+                if leaf == "weight" || layer.linear.bias.is_some() {
+                    add(format!("layers.{i}.linear"), index, leaf);
+                }
+            }
+            index += 1;
+            if layer.bn.is_some() {
+                for leaf in ["weight", "bias", "running_mean", "running_var", "num_batches_tracked"]
+                {
+                    add(format!("layers.{i}.bn"), index, leaf);
+                }
+                index += 1;
+            }
+            if layer.activation != Activation::Identity {
+                index += 1;
+            }
+        }
+        add("out".into(), index, "weight");
+        if self.out.bias.is_some() {
+            add("out".into(), index, "bias");
+        }
+        names
     }
 }
 

@@ -104,8 +104,8 @@ impl FeedForwardDynamics {
     /// Eval mode: `[B * k, 7]`.
     pub fn forward(&self, batch: &DynamicsBatch) -> Result<Tensor> {
         batch.check(self.history, self.horizon)?;
-        let z = self.frame.forward_eval(&batch.frames)?;
-        let a = self.action.forward_eval(&batch.one_hot_actions()?)?;
+        let z = self.frame.forward(&batch.frames)?;
+        let a = self.action.forward(&batch.one_hot_actions()?)?;
         let y = self.mlp.forward(&self.assemble(&z, &a, batch.batch)?)?;
         y.reshape(&[batch.batch * self.horizon, STATE_DIM])
     }

@@ -96,19 +96,19 @@ impl FrameEncoder {
     }
 
     /// Eval mode: `[n, latent]`.
-    pub fn forward_eval(&self, frames: &Frames) -> Result<Tensor> {
+    pub fn forward(&self, frames: &Frames) -> Result<Tensor> {
         let mut parts = Vec::new();
         if let (Some(enc), Some(img)) = (&self.image, self.image_input(frames)?) {
-            parts.push(enc.forward_eval(img)?);
+            parts.push(enc.forward(img)?);
         }
         if let Some(p) = &self.pose {
-            parts.push(p.forward_eval(&frames.poses)?);
+            parts.push(p.forward(&frames.poses)?);
         }
         if let Some(w) = &self.wrench {
-            parts.push(w.forward_eval(&frames.wrenches)?);
+            parts.push(w.forward(&frames.wrenches)?);
         }
         let refs: Vec<&Tensor> = parts.iter().collect();
-        self.fuse.forward_eval(&Tensor::concat_cols(&refs)?)
+        self.fuse.forward(&Tensor::concat_cols(&refs)?)
     }
 
     /// Training mode.

@@ -218,8 +218,8 @@ impl Seq2SeqDynamics {
     /// Eval mode: predicted states `[B * k, 7]` (pose, force), rows `b * k + j`.
     pub fn forward(&self, batch: &DynamicsBatch) -> Result<Tensor> {
         batch.check(self.history, self.horizon)?;
-        let z = self.frame.forward_eval(&batch.frames)?;
-        let a_emb = self.action.forward_eval(&batch.one_hot_actions()?)?;
+        let z = self.frame.forward(&batch.frames)?;
+        let a_emb = self.action.forward(&batch.one_hot_actions()?)?;
         let (enc, mut s) = self.encode(&z, batch.batch)?;
         let mut dec = Tensor::zeros(&[batch.batch * self.horizon, self.hidden()]);
         for j in 0..self.horizon {

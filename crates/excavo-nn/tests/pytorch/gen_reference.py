@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Generates reference.safetensors (and seq2seq_state_dict.safetensors) for excavo-nn's tests.
+"""Generates reference.safetensors (and the state dicts PyTorch itself saves: seq2seq, nn.GRU,
+nn.Sequential) for excavo-nn's tests.
 
 Every case stores its inputs, the module's state_dict (under `<case>.w.`), outputs and gradients
 (under `<case>.g.`) of the loss `sum(y * W)` with a stored random `W`. The Rust test
@@ -341,10 +342,90 @@ def case_adam():
             put(f"adam.after{step}.{k}", v)
 
 
+def case_leaky_at_zero():
+    """The derivative at exactly +-0: PyTorch's leaky_relu backward is grad * (x > 0 ? 1 : slope)."""
+    x = torch.tensor([0.0, -0.0, 1.0, -1.0, 0.0, 2.0], requires_grad=True)
+    put("leaky0.x", x)
+    y = F.leaky_relu(x)
+    put("leaky0.y", y)
+    weighted("leaky0", y).backward()
+    put("leaky0.dx", x.grad)
+
+
+def case_batch_norm_eval():
+    """Backward through BatchNorm1d in eval mode (frozen running statistics)."""
+    m = nn.BatchNorm1d(4)
+    randomise_bn(m)
+    with torch.no_grad():
+        for _ in range(3):
+            m(torch.randn(8, 4) * 1.5 + 0.5)
+    m.eval()
+    put_module("bn_eval", m)
+    x = torch.randn(6, 4, requires_grad=True)
+    put("bn_eval.x", x)
+    y = m(x)
+    put("bn_eval.y", y)
+    weighted("bn_eval", y).backward()
+    put_grads("bn_eval", m)
+    put("bn_eval.dx", x.grad)
+
+
+def case_gru_sequence():
+    """nn.GRU (one layer, batch_first), its state_dict saved by PyTorch itself."""
+    m = nn.GRU(3, 4, batch_first=True)
+    save_file({k: v.contiguous() for k, v in m.state_dict().items()}, os.path.join(HERE, "gru_state_dict.safetensors"))
+    x = torch.randn(2, 5, 3, requires_grad=True)
+    h0 = torch.randn(1, 2, 4, requires_grad=True)
+    put("gru_seq.x", x)
+    put("gru_seq.h0", h0[0])
+    out, h_n = m(x, h0)
+    put("gru_seq.out", out)
+    put("gru_seq.h_n", h_n[0])
+    (weighted("gru_seq.out", out) + weighted("gru_seq.h_n", h_n[0])).backward()
+    put_grads("gru_seq", m)
+    put("gru_seq.dx", x.grad)
+    put("gru_seq.dh0", h0.grad[0])
+
+
+def case_sequential_mlp():
+    """An nn.Sequential MLP (Linear, BatchNorm1d, LeakyReLU, ...), its state_dict saved by PyTorch."""
+    m = nn.Sequential(nn.Linear(6, 8), nn.BatchNorm1d(8), nn.LeakyReLU(), nn.Linear(8, 8), nn.BatchNorm1d(8),
+                      nn.LeakyReLU(), nn.Linear(8, 3))
+    randomise_bn(m)
+    with torch.no_grad():
+        for _ in range(3):
+            m(torch.randn(10, 6))
+    m.eval()
+    save_file({k: v.contiguous() for k, v in m.state_dict().items()}, os.path.join(HERE, "sequential_state_dict.safetensors"))
+    x = torch.randn(5, 6)
+    put("sequential.x", x)
+    with torch.no_grad():
+        put("sequential.y_eval", m(x))
+
+
+def case_adam_moments():
+    """Adam's second moments after several steps, to the last bit PyTorch keeps."""
+    m = nn.Linear(6, 5)
+    put_module("adam_moments", m)
+    opt = torch.optim.Adam(m.parameters(), lr=1e-3)
+    for step in range(20):
+        opt.zero_grad()
+        x = torch.randn(7, 6)
+        put(f"adam_moments.x{step}", x)
+        (m(x) ** 2).sum().backward()
+        opt.step()
+    for name, p in m.named_parameters():
+        put(f"adam_moments.exp_avg.{name}", opt.state[p]["exp_avg"])
+        put(f"adam_moments.exp_avg_sq.{name}", opt.state[p]["exp_avg_sq"])
+        put(f"adam_moments.after.{name}", p)
+
+
 def main():
     torch.manual_seed(0)
+    # New cases go at the end, so the random draws of the earlier ones stay as they were.
     for case in [case_linear, case_batch_norm, case_activations, case_gru, case_attention, case_image,
-                 case_mlp, case_seq2seq, case_feed_forward, case_losses, case_adam]:
+                 case_mlp, case_seq2seq, case_feed_forward, case_losses, case_adam, case_leaky_at_zero,
+                 case_batch_norm_eval, case_gru_sequence, case_sequential_mlp, case_adam_moments]:
         case()
     meta = {"torch": torch.__version__, "generator": "gen_reference.py"}
     save_file(OUT, os.path.join(HERE, "reference.safetensors"), metadata=meta)
