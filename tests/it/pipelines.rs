@@ -59,7 +59,7 @@ fn zhu_rocks_collection_through_the_library() {
     };
     let summary =
         collection::collect(&config, Shard::WHOLE, &dir.join("rocks.mcap"), &mut |_| {}).unwrap();
-    let log = excavo_sim::rocks::read_log_file(&dir.join("rocks.mcap")).unwrap();
+    let log = excavo_sim::rocks::read_log_file(&dir.join("rocks.mcap")).unwrap().whole().unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
     assert_eq!(summary.trajectories.len(), 2);
     assert_eq!(log.trajectories.len(), 2);

@@ -302,10 +302,7 @@ fn summarise(
 ) -> Result<CollectionSummary> {
     let mut trajectories = Vec::new();
     for path in logs {
-        let log = read_log_file(path)?;
-        if let Some(damage) = log.damage {
-            return Err(damage.into());
-        }
+        let log = read_log_file(path)?.whole()?;
         for t in log.trajectories {
             let i = t.id as usize;
             trajectories.push(TrajectoryRecord {
@@ -354,10 +351,7 @@ pub fn merge(
     }
     let mut logs = Vec::new();
     for (summary, path) in by_index.values() {
-        let log = read_log_file(path)?;
-        if let Some(damage) = log.damage {
-            return Err(damage.into());
-        }
+        let log = read_log_file(path)?.whole()?;
         let ids: Vec<u32> = log.trajectories.iter().map(|t| t.id).collect();
         let listed: Vec<u32> = summary.trajectories.iter().map(|t| t.id).collect();
         if ids != listed {

@@ -31,13 +31,13 @@ pub enum Error {
         /// The underlying error.
         source: mcap::McapError,
     },
-    /// A log is damaged (truncated or corrupt) after `messages_read` good messages.
-    #[error("damaged MCAP log after {messages_read} good messages: {source}")]
+    /// A log is damaged (truncated or corrupt) at byte `offset`: nothing at or after it is used.
+    #[error("damaged MCAP log at byte {offset}: {reason}")]
     DamagedLog {
-        /// How many messages were read before the damage.
-        messages_read: usize,
-        /// The underlying error.
-        source: mcap::McapError,
+        /// Byte offset of the damaged record (the file's length for a missing end).
+        offset: u64,
+        /// What is wrong.
+        reason: String,
     },
     /// A message payload did not decode as the expected JSON type.
     #[error("message {index} on topic `{topic}` is not valid JSON for its type: {source}")]

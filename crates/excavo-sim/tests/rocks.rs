@@ -294,8 +294,8 @@ fn trajectories_round_trip_through_mcap_and_damage_keeps_complete_ones() {
     let bytes = std::fs::read(&path).unwrap();
     let log = read_log(&bytes).unwrap();
     assert!(log.damage.is_none());
-    assert_eq!(log.config, Some(config));
-    assert_eq!(log.trajectories, trajectories);
+    assert_eq!(log.value.config, Some(config));
+    assert_eq!(log.value.trajectories, trajectories);
 
     // Cut at every tenth of the file: never a panic; whatever is returned is whole and in order.
     let mut salvaged = 0;
@@ -304,10 +304,10 @@ fn trajectories_round_trip_through_mcap_and_damage_keeps_complete_ones() {
         match read_log(part) {
             Ok(log) => {
                 assert!(log.damage.is_some());
-                for (got, want) in log.trajectories.iter().zip(&trajectories) {
+                for (got, want) in log.value.trajectories.iter().zip(&trajectories) {
                     assert_eq!(got, want);
                 }
-                salvaged = salvaged.max(log.trajectories.len());
+                salvaged = salvaged.max(log.value.trajectories.len());
             }
             Err(e) => assert!(matches!(e, Error::DamagedLog { .. }), "{e}"),
         }

@@ -122,10 +122,7 @@ impl Paper for CloudRassor {
         section.table("cycle", "Table: one scripted cycle per simulator.", rows);
         // Drum heights and cumulative volume over the 2D cycle, from its log.
         let log = view.stage_dir("cycle-2d")?.join("cycle2d.mcap");
-        let (log, damage) = read_log_2d(&excavo_sim::mcap_log::read_file(&log)?)?;
-        if let Some(damage) = damage {
-            return Err(damage.into());
-        }
+        let log = read_log_2d(&excavo_sim::mcap_log::read_file(&log)?)?.whole()?;
         let mut cumulative = 0.0;
         let (mut front, mut rear, mut volume) = (Vec::new(), Vec::new(), Vec::new());
         for s in &log.samples {

@@ -6,8 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use super::config::{M545Config, OperatingConditions};
 use super::machine::M545Readings;
-use crate::mcap_log::{self, JsonMcapWriter, TopicId};
-use crate::{Error, Result};
+use crate::Result;
+use crate::mcap_log::{self, JsonMcapWriter, LogReader, Salvaged, TopicId};
 
 /// The topic M545 samples are written on.
 pub const STATE_TOPIC: &str = "/m545/state";
@@ -120,21 +120,14 @@ pub fn write_log(path: &Path, machine: &MachineRecord, samples: &[M545Sample]) -
 ///
 /// Use [`read_log_salvage`] to keep the samples before the damage.
 pub fn read_log(bytes: &[u8]) -> Result<M545Log> {
-    let (log, damage) = read_log_salvage(bytes)?;
-    match damage {
-        Some(err) => Err(err),
-        None => Ok(log),
-    }
+    read_log_salvage(bytes)?.whole()
 }
 
-/// Reads a log, returning every sample before any damage, and the damage.
-pub fn read_log_salvage(bytes: &[u8]) -> Result<(M545Log, Option<Error>)> {
-    let read = mcap_log::read_topic::<M545Sample>(bytes, STATE_TOPIC)?;
-    let machine = if read.damage.is_none() {
-        mcap_log::read_json_metadata(bytes, MACHINE_METADATA)?
-    } else {
-        None
-    };
-    let samples = read.messages.into_iter().map(|(_, s)| s).collect();
-    Ok((M545Log { machine, samples }, read.damage))
+/// Reads a log, returning every sample before any damage, and the damage (with its byte
+/// offset). A damaged machine record is reported and leaves `machine` empty; the samples stay.
+pub fn read_log_salvage(bytes: &[u8]) -> Result<Salvaged<M545Log>> {
+    let mut reader = LogReader::new(bytes)?;
+    let samples = reader.topic::<M545Sample>(STATE_TOPIC)?;
+    let machine = reader.metadata::<MachineRecord>(MACHINE_METADATA);
+    Ok(reader.finish(|keep| M545Log { machine, samples: mcap_log::before(samples, keep) }))
 }

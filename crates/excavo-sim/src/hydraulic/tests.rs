@@ -354,7 +354,7 @@ fn logs_round_trip_and_damage_is_an_error_that_keeps_the_good_part() {
 
     let truncated = &bytes[..bytes.len() * 2 / 3];
     assert!(matches!(read_log(truncated), Err(Error::DamagedLog { .. })));
-    let (partial, damage) = read_log_salvage(truncated).unwrap();
+    let crate::mcap_log::Salvaged { value: partial, damage } = read_log_salvage(truncated).unwrap();
     assert!(damage.is_some());
     assert!(!partial.samples.is_empty() && partial.samples.len() < samples.len());
     assert_eq!(partial.samples[..], samples[..partial.samples.len()]);

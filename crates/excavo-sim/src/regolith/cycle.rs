@@ -183,10 +183,7 @@ pub fn run_cycle_2d(
         }
     }
     log.finish()?;
-    let (read, damage) = read_log_2d(&crate::mcap_log::read_file(log_path)?)?;
-    if let Some(damage) = damage {
-        return Err(damage);
-    }
+    let read = read_log_2d(&crate::mcap_log::read_file(log_path)?)?.whole()?;
     Ok(totals.summary(config.dt, readings.used_ah, readings.out_of_bounds, read.samples.len()))
 }
 
@@ -238,10 +235,7 @@ pub fn run_cycle_3d(
         }
     }
     log.finish()?;
-    let (read, damage) = read_log_3d(&crate::mcap_log::read_file(log_path)?)?;
-    if let Some(damage) = damage {
-        return Err(damage);
-    }
+    let read = read_log_3d(&crate::mcap_log::read_file(log_path)?)?.whole()?;
     Ok(totals.summary(config.dt, readings.used_ah, readings.out_of_bounds, read.samples.len()))
 }
 

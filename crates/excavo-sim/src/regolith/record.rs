@@ -3,15 +3,14 @@
 
 use std::path::Path;
 
-use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::sim2d::{Action2d, Config2d, Readings2d};
 use super::sim3d::{Command3d, Config3d, Readings3d};
 use super::terrain2d::LineTerrain;
 use super::terrain3d::HeightTerrain;
-use crate::mcap_log::{self, JsonMcapWriter, TopicId};
-use crate::{Error, Result};
+use crate::Result;
+use crate::mcap_log::{self, JsonMcapWriter, LogReader, Salvaged, TopicId};
 
 /// The topic of the per-step samples.
 pub const STATE_TOPIC_2D: &str = "/rassor2d/state";
@@ -258,50 +257,49 @@ impl Rassor3dLogWriter {
 /// A 3D log read back.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rassor3dLog {
+    /// The simulator it was recorded from (`None` if its record is missing or damaged).
+    pub sim: Option<SimRecord3d>,
     /// The steps, in order.
     pub samples: Vec<Sample3d>,
     /// The heightfield snapshots, in order.
     pub terrain: Vec<TerrainGrid>,
 }
 
-/// A log's state and terrain messages (without their times), and the first damage found.
-type StatesAndTerrain<S, T> = (Vec<S>, Vec<T>, Option<Error>);
-
-fn read_states_and_terrain<S: DeserializeOwned, T: DeserializeOwned>(
-    bytes: &[u8],
-    state_topic: &str,
-    terrain_topic: &str,
-) -> Result<StatesAndTerrain<S, T>> {
-    let states = mcap_log::read_topic::<S>(bytes, state_topic)?;
-    let terrain = mcap_log::read_topic::<T>(bytes, terrain_topic)?;
-    Ok((
-        states.messages.into_iter().map(|(_, s)| s).collect(),
-        terrain.messages.into_iter().map(|(_, t)| t).collect(),
-        states.damage.or(terrain.damage),
-    ))
-}
-
 /// Reads a 3D log, returning everything before any damage, and the damage.
-pub fn read_log_3d(bytes: &[u8]) -> Result<(Rassor3dLog, Option<Error>)> {
-    let (samples, terrain, damage) =
-        read_states_and_terrain(bytes, STATE_TOPIC_3D, TERRAIN_TOPIC_3D)?;
-    Ok((Rassor3dLog { samples, terrain }, damage))
+pub fn read_log_3d(bytes: &[u8]) -> Result<Salvaged<Rassor3dLog>> {
+    let mut reader = LogReader::new(bytes)?;
+    let samples = reader.topic::<Sample3d>(STATE_TOPIC_3D)?;
+    let terrain = reader.topic::<TerrainGrid>(TERRAIN_TOPIC_3D)?;
+    let sim = reader.metadata::<SimRecord3d>(CONFIG_METADATA_3D);
+    Ok(reader.finish(|keep| Rassor3dLog {
+        sim,
+        samples: mcap_log::before(samples, keep),
+        terrain: mcap_log::before(terrain, keep),
+    }))
 }
 
 /// A 2D log read back.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rassor2dLog {
+    /// The simulator it was recorded from (`None` if its record is missing or damaged).
+    pub sim: Option<SimRecord2d>,
     /// The steps, in order.
     pub samples: Vec<Sample2d>,
     /// The terrain profiles, in order.
     pub terrain: Vec<TerrainProfile>,
 }
 
-/// Reads a log, returning everything before any damage, and the damage.
-pub fn read_log_2d(bytes: &[u8]) -> Result<(Rassor2dLog, Option<Error>)> {
-    let (samples, terrain, damage) =
-        read_states_and_terrain(bytes, STATE_TOPIC_2D, TERRAIN_TOPIC_2D)?;
-    Ok((Rassor2dLog { samples, terrain }, damage))
+/// Reads a 2D log, returning everything before any damage, and the damage.
+pub fn read_log_2d(bytes: &[u8]) -> Result<Salvaged<Rassor2dLog>> {
+    let mut reader = LogReader::new(bytes)?;
+    let samples = reader.topic::<Sample2d>(STATE_TOPIC_2D)?;
+    let terrain = reader.topic::<TerrainProfile>(TERRAIN_TOPIC_2D)?;
+    let sim = reader.metadata::<SimRecord2d>(CONFIG_METADATA_2D);
+    Ok(reader.finish(|keep| Rassor2dLog {
+        sim,
+        samples: mcap_log::before(samples, keep),
+        terrain: mcap_log::before(terrain, keep),
+    }))
 }
 
 #[cfg(test)]
@@ -331,12 +329,13 @@ mod tests {
         }
         writer.finish().unwrap();
         let bytes = std::fs::read(&path).unwrap();
-        let (log, damage) = read_log_2d(&bytes).unwrap();
+        let crate::mcap_log::Salvaged { value: log, damage } = read_log_2d(&bytes).unwrap();
         assert!(damage.is_none());
         assert_eq!(log.samples, written);
         assert_eq!(log.terrain.len(), 3);
         assert_eq!(log.terrain[2].heights, sim.terrain().heights());
-        let (cut, damage) = read_log_2d(&bytes[..bytes.len() * 2 / 3]).unwrap();
+        let crate::mcap_log::Salvaged { value: cut, damage } =
+            read_log_2d(&bytes[..bytes.len() * 2 / 3]).unwrap();
         assert!(damage.is_some(), "a truncated log says so");
         assert!(cut.samples.len() <= written.len());
         assert_eq!(cut.samples[..], written[..cut.samples.len()]);
@@ -361,7 +360,8 @@ mod tests {
         }
         writer.write_terrain(1.0, sim.terrain()).unwrap();
         writer.finish().unwrap();
-        let (log, damage) = read_log_3d(&std::fs::read(&path).unwrap()).unwrap();
+        let crate::mcap_log::Salvaged { value: log, damage } =
+            read_log_3d(&std::fs::read(&path).unwrap()).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
         assert!(damage.is_none());
         assert_eq!(log.samples, written);

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::camera::RgbImage;
 use super::config::RocksConfig;
 use super::primitive::{BucketState, Primitive};
-use crate::mcap_log::{self, JsonMcapWriter, TopicId};
+use crate::mcap_log::{self, JsonMcapWriter, LogReader, Salvaged, TopicId};
 use crate::{Error, Result};
 
 /// Topic of the step records.
@@ -267,59 +267,76 @@ impl RocksLogWriter {
 /// The trajectories read back from a log.
 #[derive(Debug)]
 pub struct RocksLog {
-    /// The world config stored with the log (`None` if the summary is lost to damage).
+    /// The world config stored with the log (`None` if its record is missing or damaged).
     pub config: Option<RocksConfig>,
     /// Every complete trajectory (its outcome was written) before any damage, in order.
     pub trajectories: Vec<Trajectory>,
-    /// The damage that stopped reading ([`Error::DamagedLog`]), if any.
-    pub damage: Option<Error>,
 }
 
-/// Reads a log back into trajectories, keeping every complete one before any damage.
-pub fn read_log(bytes: &[u8]) -> Result<RocksLog> {
-    let steps = mcap_log::read_topic::<StepMessage>(bytes, STEP_TOPIC)?;
-    if steps.messages.is_empty()
-        && let Some(damage) = steps.damage
-    {
-        // Nothing readable at all (not an MCAP file, or damaged from the start).
-        return Err(damage);
-    }
-    let outcomes = match mcap_log::read_topic::<OutcomeMessage>(bytes, OUTCOME_TOPIC) {
-        Ok(o) => o.messages,
-        // Damage before the first outcome: nothing is complete.
-        Err(Error::MissingTopic { .. }) if steps.damage.is_some() => Vec::new(),
-        Err(e) => return Err(e),
-    };
-    let images = match mcap_log::read_topic::<RawImage>(bytes, IMAGE_TOPIC) {
-        Ok(i) => i.messages,
-        Err(Error::MissingTopic { .. }) => Vec::new(),
-        Err(e) => return Err(e),
-    };
+/// Reads a log back into trajectories, keeping every complete one before any damage (a
+/// trajectory is complete when its outcome and every announced image lie before it).
+pub fn read_log(bytes: &[u8]) -> Result<Salvaged<RocksLog>> {
+    let mut reader = LogReader::new(bytes)?;
+    let steps = reader.topic::<StepMessage>(STEP_TOPIC)?;
+    let outcomes = reader.topic::<OutcomeMessage>(OUTCOME_TOPIC)?;
+    let images = reader.topic::<RawImage>(IMAGE_TOPIC)?;
+    let config = reader.metadata::<RocksConfig>(CONFIG_METADATA);
+    // Images that do not decode as rgb8 are damage at their message, like any bad message.
+    let mut bad_image: Option<(u64, u64, String)> = None;
     let mut by_time: HashMap<u64, RgbImage> = HashMap::with_capacity(images.len());
-    for (index, (time, raw)) in images.into_iter().enumerate() {
-        let data = BASE64.decode(raw.data.as_bytes()).map_err(|e| Error::BadMessage {
-            topic: IMAGE_TOPIC.into(),
-            index,
-            source: serde::de::Error::custom(format!("image data is not base64: {e}")),
-        })?;
-        let (w, h) = (raw.width as usize, raw.height as usize);
-        if raw.encoding != "rgb8" || data.len() != 3 * w * h {
-            return Err(Error::BadMessage {
-                topic: IMAGE_TOPIC.into(),
-                index,
-                source: serde::de::Error::custom(format!(
-                    "expected rgb8 with {} bytes, got {} with {}",
-                    3 * w * h,
-                    raw.encoding,
-                    data.len()
-                )),
-            });
+    for (index, (time, position, raw)) in images.into_iter().enumerate() {
+        match decode_image(&raw) {
+            Ok(image) => {
+                by_time.insert(time, image);
+            }
+            Err(reason) => {
+                let offset = reader.offset_of(position);
+                bad_image =
+                    Some((position, offset, format!("image {index} on `{IMAGE_TOPIC}`: {reason}")));
+                break;
+            }
         }
-        by_time.insert(time, RgbImage { width: w, height: h, data });
     }
+    let mut salvaged = reader.finish(|keep| {
+        let cut = bad_image.as_ref().map_or(u64::MAX, |(position, _, _)| *position);
+        let keep = |position: u64| keep(position) && position < cut;
+        assemble(steps, outcomes, by_time, &keep, config)
+    });
+    if let Some((_, offset, reason)) = bad_image {
+        let damage = Error::DamagedLog { offset, reason };
+        salvaged.damage = mcap_log::first_damage(salvaged.damage.take(), Some(damage));
+    }
+    Ok(salvaged)
+}
+
+fn decode_image(raw: &RawImage) -> std::result::Result<RgbImage, String> {
+    let data = BASE64.decode(raw.data.as_bytes()).map_err(|e| format!("not base64: {e}"))?;
+    let (w, h) = (raw.width as usize, raw.height as usize);
+    let expected = w.checked_mul(h).and_then(|n| n.checked_mul(3));
+    if raw.encoding != "rgb8" || expected != Some(data.len()) {
+        return Err(format!(
+            "expected rgb8 {w}x{h}, got {} with {} bytes",
+            raw.encoding,
+            data.len()
+        ));
+    }
+    Ok(RgbImage { width: w, height: h, data })
+}
+
+/// The complete trajectories among the messages `keep` lets through.
+fn assemble(
+    steps: mcap_log::Messages<StepMessage>,
+    outcomes: mcap_log::Messages<OutcomeMessage>,
+    mut by_time: HashMap<u64, RgbImage>,
+    keep: &dyn Fn(u64) -> bool,
+    config: Option<RocksConfig>,
+) -> RocksLog {
     // Per trajectory: its steps, and whether an image it announced is missing (lost to damage).
     let mut pending: BTreeMap<u32, (Vec<TrajectoryStep>, bool)> = BTreeMap::new();
-    for (time, m) in steps.messages {
+    for (time, position, m) in steps {
+        if !keep(position) {
+            continue;
+        }
         let image = if m.has_image { by_time.remove(&time) } else { None };
         let missing = m.has_image && image.is_none();
         let step = TrajectoryStep {
@@ -337,7 +354,10 @@ pub fn read_log(bytes: &[u8]) -> Result<RocksLog> {
         entry.1 |= missing;
     }
     let mut trajectories = Vec::new();
-    for (_, o) in outcomes {
+    for (_, position, o) in outcomes {
+        if !keep(position) {
+            continue;
+        }
         let Some((steps, missing)) = pending.remove(&o.trajectory) else { continue };
         if missing || steps.len() != o.steps as usize {
             continue;
@@ -351,14 +371,10 @@ pub fn read_log(bytes: &[u8]) -> Result<RocksLog> {
             mass: o.mass_kg,
         });
     }
-    let config = match steps.damage {
-        Some(_) => None,
-        None => mcap_log::read_json_metadata(bytes, CONFIG_METADATA)?,
-    };
-    Ok(RocksLog { config, trajectories, damage: steps.damage })
+    RocksLog { config, trajectories }
 }
 
 /// Reads a log file; see [`read_log`].
-pub fn read_log_file(path: &Path) -> Result<RocksLog> {
+pub fn read_log_file(path: &Path) -> Result<Salvaged<RocksLog>> {
     read_log(&mcap_log::read_file(path)?)
 }
