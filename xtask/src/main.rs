@@ -151,7 +151,7 @@ fn main() -> ExitCode {
     logging::init();
     let result = match cli.command {
         Command::Tidy { no_clippy } => {
-            tidy::run(&project_root(), tidy::Options { clippy: !no_clippy })
+            tidy::run(&project_root(), tidy::Options { clippy: !no_clippy, machete: true })
         }
         Command::Bench { suite: BenchSuite::Nn, scenario, quick, runs } => {
             bench::compare(&project_root(), &runs, &bench::NN, &scenario, quick)
