@@ -45,6 +45,25 @@ pub(crate) fn mean_stat(values: &[f64]) -> Option<MeanStat> {
     Some(MeanStat { mean, std, n: n as u64, ci95: [mean - half, mean + half] })
 }
 
+/// Mean and standard deviation of `values` with a seeded percentile-bootstrap 95 % interval of the
+/// mean (2,000 resamples): for skewed, bounded data such as masses, whose t-interval would reach
+/// below zero (shared/reports.md).
+pub(crate) fn bootstrap_mean(values: &[f64], seed: u64) -> Option<MeanStat> {
+    use rand::RngExt;
+    let mut stat = mean_stat(values)?;
+    if values.len() < 2 {
+        return Some(stat);
+    }
+    let mut rng = excavo_sim::rng_from_seed(seed);
+    let n = values.len();
+    let mut means: Vec<f64> = (0..2000)
+        .map(|_| (0..n).map(|_| values[rng.random_range(0..n)]).sum::<f64>() / n as f64)
+        .collect();
+    means.sort_by(f64::total_cmp);
+    stat.ci95 = [means[49], means[1949]];
+    Some(stat)
+}
+
 /// `k` of `n` with the Wilson score interval at 95 %.
 pub(crate) fn proportion(k: u64, n: u64) -> Proportion {
     if n == 0 {
@@ -94,6 +113,16 @@ mod tests {
         assert_eq!(mean_stat(&[5.0]).unwrap().ci95, [5.0, 5.0]);
         assert!((t_975(40) - 2.021).abs() < 1e-3);
         assert!((t_975(100) - 1.984).abs() < 1e-3);
+    }
+
+    #[test]
+    fn bootstrap_intervals_stay_inside_the_data_and_are_seeded() {
+        let masses = [0.0, 0.0, 0.0, 10.0, 150.0, 120.0];
+        let s = bootstrap_mean(&masses, 1).unwrap();
+        assert_eq!(s, bootstrap_mean(&masses, 1).unwrap());
+        assert!(s.ci95[0] >= 0.0 && s.ci95[1] <= 150.0, "{s:?}");
+        assert!(s.ci95[0] < s.mean && s.mean < s.ci95[1]);
+        assert!(mean_stat(&masses).unwrap().ci95[0] < 0.0, "the t-interval would reach below 0");
     }
 
     #[test]

@@ -102,7 +102,7 @@ impl Paper for EgliM545 {
         for (j, joint) in JOINTS.iter().enumerate() {
             rows.push(
                 Row::new(
-                    format!("{joint}: share of the joint range visited"),
+                    format!("{joint}: share of the joint range visited (past 100 % into the end-stop margin)"),
                     "%",
                     value(100.0 * s.joint_coverage[j]),
                 )

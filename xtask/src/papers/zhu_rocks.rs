@@ -137,7 +137,7 @@ impl Paper for ZhuRocks {
             let lengths: Vec<f64> = ts.iter().map(|t| (t.states - 1) as f64).collect();
             let share = stats::proportion(k, n as u64);
             let jam = stats::proportion(jammed, k);
-            let mass = stats::mean_stat(&masses);
+            let mass = stats::bootstrap_mean(&masses, c.seed);
             rows.push(Row::new(
                 format!("{}: share of trajectories", policy.name()),
                 "",
@@ -146,7 +146,7 @@ impl Paper for ZhuRocks {
             rows.push(Row::new(format!("{}: jammed", policy.name()), "", Ours::Proportion(jam)));
             if let Some(m) = mass {
                 rows.push(Row::new(
-                    format!("{}: excavated mass (jammed = 0)", policy.name()),
+                    format!("{}: excavated mass (jammed = 0; bootstrap interval)", policy.name()),
                     "g",
                     Ours::Mean(m),
                 ));
