@@ -11,6 +11,7 @@ use excavo_tests::workspace_root;
 /// The Python to read logs with. `EXCAVO_PYTHON` set (as `.ci/run` sets it) means the reader
 /// is required: a Python there without `mcap` fails the test instead of skipping it. Unset,
 /// `python3` is tried and the test skips, saying so, when it lacks the package.
+#[allow(clippy::print_stderr, reason = "a skipped test says why")]
 fn python_with_mcap() -> Option<String> {
     let required = std::env::var("EXCAVO_PYTHON").ok();
     let python = required.clone().unwrap_or_else(|| "python3".to_string());

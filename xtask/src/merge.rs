@@ -102,7 +102,7 @@ fn merge_typed<P: Paper>(sources: &[PathBuf], into: &Path) -> anyhow::Result<Pat
     for dir in &ordered {
         for (i, earlier) in stages[..index].iter().enumerate() {
             let d = read_done(&dir.join("stages").join(stage_folder(i, earlier.name)))?;
-            if d.map(|d| d.hash) != Some(hashes[i].1.clone()) {
+            if d.map(|d| d.hash) != Some(hashes[i].full.clone()) {
                 bail!(
                     "{}: stage {} is not done with this config",
                     dir.display(),
@@ -112,7 +112,7 @@ fn merge_typed<P: Paper>(sources: &[PathBuf], into: &Path) -> anyhow::Result<Pat
         }
         let d = read_done(&dir.join("stages").join(&folder))?;
         match d {
-            Some(d) if d.hash == hashes[index].1 && d.shard.is_some() => {}
+            Some(d) if d.hash == hashes[index].full && d.shard.is_some() => {}
             _ => bail!("{}: its shard of stage {folder} is not done", dir.display()),
         }
     }
@@ -174,17 +174,7 @@ fn merge_typed<P: Paper>(sources: &[PathBuf], into: &Path) -> anyhow::Result<Pat
     }
     output.counts.insert("shards".into(), f64::from(count));
     output.counts.insert("shards_wall_s".into(), shard_wall);
-    let (config_hash, hash, input_hashes) = &hashes[index];
-    finish_stage(
-        &dir,
-        &folder,
-        output,
-        (config_hash, hash, input_hashes),
-        start,
-        usage,
-        &header.commit,
-        None,
-    )?;
+    finish_stage(&dir, &folder, output, &hashes[index], start, usage, &header.commit, None)?;
     tracing::info!(into = %into.display(), stage = %folder, shards = count, "shards merged");
     Ok(into.to_path_buf())
 }

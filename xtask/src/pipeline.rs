@@ -43,7 +43,20 @@ pub(crate) struct Stage<C> {
     /// Runs it: one library call.
     pub(crate) run: fn(&C, &mut StageEnv<'_>) -> anyhow::Result<StageOutput>,
     /// Joins the shards' outputs (their stage folders, in shard order) into this run's.
-    pub(crate) merge: Option<fn(&C, &[PathBuf], &mut StageEnv<'_>) -> anyhow::Result<StageOutput>>,
+    pub(crate) merge: Option<MergeFn<C>>,
+}
+
+/// A stage's merge: the shards' stage folders, in shard order, into this run's.
+pub(crate) type MergeFn<C> = fn(&C, &[PathBuf], &mut StageEnv<'_>) -> anyhow::Result<StageOutput>;
+
+/// A stage's hashes: of its config part, of everything it depends on, and its inputs' hashes.
+pub(crate) struct StageHash {
+    /// Hash of the config part alone.
+    pub(crate) config: String,
+    /// The stage's hash (config part, name and inputs).
+    pub(crate) full: String,
+    /// The inputs' full hashes, by stage name.
+    pub(crate) inputs: BTreeMap<String, String>,
 }
 
 /// What a stage hands back: its summary (`summary.json`, read by the report) and counts for
@@ -296,10 +309,8 @@ pub(crate) fn read_run_file(root: &Path) -> anyhow::Result<(RunHeader, toml::Val
     Ok((file.run, file.config))
 }
 
-/// The stage hashes of `config`: per stage, (config hash, full hash), chaining the inputs'.
-pub(crate) fn stage_hashes<P: Paper>(
-    config: &P::Config,
-) -> anyhow::Result<Vec<(String, String, BTreeMap<String, String>)>> {
+/// The stage hashes of `config`, chaining the inputs'.
+pub(crate) fn stage_hashes<P: Paper>(config: &P::Config) -> anyhow::Result<Vec<StageHash>> {
     let stages = P::stages();
     let mut by_name: BTreeMap<&str, String> = BTreeMap::new();
     let mut out = Vec::new();
@@ -320,7 +331,7 @@ pub(crate) fn stage_hashes<P: Paper>(
             "inputs": inputs,
         }));
         by_name.insert(stage.name, hash.clone());
-        out.push((config_hash, hash, inputs));
+        out.push(StageHash { config: config_hash, full: hash, inputs });
     }
     Ok(out)
 }
@@ -433,11 +444,11 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
         let folder = stage_folder(i, stage.name);
         let dir = run.root.join("stages").join(&folder);
         stage_dirs.insert(stage.name, dir.clone());
-        let (config_hash, hash, inputs) = &hashes[i];
+        let hash = &hashes[i];
         let done = read_done(&dir)?;
         let stage_shard = if stage.shardable { shard } else { None };
         if let Some(d) = &done {
-            if &d.hash == hash && d.shard == stage_shard {
+            if d.hash == hash.full && d.shard == stage_shard {
                 outcome.skipped.push(folder.clone());
                 tracing::info!(stage = %folder, "already done");
                 if stage.shardable && stage_shard.is_some() {
@@ -449,7 +460,7 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
                 }
                 continue;
             }
-            if &d.hash == hash && d.shard.is_some() {
+            if d.hash == hash.full && d.shard.is_some() {
                 bail!(
                     "{} holds shard {} of stage {folder}; merge the shards (cargo xtask merge-runs) before continuing",
                     run.root.display(),
@@ -457,7 +468,7 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
                 );
             }
         }
-        prepare_stage_dir(&dir, hash)?;
+        prepare_stage_dir(&dir, &hash.full)?;
         let env_inputs = stage
             .inputs
             .iter()
@@ -473,7 +484,7 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
             dir,
             env_inputs,
             stage_shard.unwrap_or(Shard::WHOLE),
-            (config_hash, hash, inputs),
+            hash,
             &header.commit,
         )?;
         tracing::info!(stage = %folder, wall_s = done.wall_s, "stage done");
@@ -531,7 +542,7 @@ fn run_stage<C>(
     dir: PathBuf,
     inputs: BTreeMap<&'static str, PathBuf>,
     shard: Shard,
-    (config_hash, hash, input_hashes): (&String, &String, &BTreeMap<String, String>),
+    hash: &StageHash,
     commit: &str,
 ) -> anyhow::Result<Done> {
     tracing::info!(stage = %folder, shard = %shard, "stage started");
@@ -558,16 +569,8 @@ fn run_stage<C>(
     tracing::debug!(stage = %folder, inputs = %env.describe_inputs(), "inputs");
     let output = (stage.run)(config, &mut env).with_context(|| format!("stage {folder}"))?;
     bar.finish_and_clear();
-    finish_stage(
-        &dir,
-        folder,
-        output,
-        (config_hash, hash, input_hashes),
-        start,
-        usage,
-        commit,
-        (!shard.is_whole()).then_some(shard),
-    )
+    let shard = (!shard.is_whole()).then_some(shard);
+    finish_stage(&dir, folder, output, hash, start, usage, commit, shard)
 }
 
 /// Writes a finished stage's `summary.json`, then its `done.json`.
@@ -576,7 +579,7 @@ pub(crate) fn finish_stage(
     dir: &Path,
     folder: &str,
     output: StageOutput,
-    (config_hash, hash, input_hashes): (&String, &String, &BTreeMap<String, String>),
+    hash: &StageHash,
     start: Instant,
     usage: crate::machine::Usage,
     commit: &str,
@@ -587,9 +590,9 @@ pub(crate) fn finish_stage(
     let done = Done {
         format: RUN_FORMAT,
         stage: folder.to_string(),
-        hash: hash.clone(),
-        config_hash: config_hash.clone(),
-        inputs: input_hashes.clone(),
+        hash: hash.full.clone(),
+        config_hash: hash.config.clone(),
+        inputs: hash.inputs.clone(),
         shard,
         wall_s: start.elapsed().as_secs_f64(),
         cpu_s,

@@ -54,7 +54,9 @@ impl RunDir {
         bail!("could not find a free run folder name for {stem} under {}", runs.display())
     }
 
-    /// Opens and locks an existing run folder; another process holding it is an error.
+    /// Opens and locks an existing run folder; another process holding it is an error. Temporary
+    /// files a killed process left behind (the atomic writer's `.<name>.<6 letters>`) are
+    /// reported and removed: with the lock held, no writer of this folder is alive.
     pub(crate) fn open(root: &Path) -> anyhow::Result<Self> {
         if !root.is_dir() {
             bail!("{} is not a run folder", root.display());
@@ -63,7 +65,14 @@ impl RunDir {
         let lock = File::create(&lock_path)
             .with_context(|| format!("creating the lock {}", lock_path.display()))?;
         match lock.try_lock() {
-            Ok(()) => Ok(Self { root: root.to_path_buf(), _lock: lock }),
+            Ok(()) => {
+                for stale in stale_temporaries(root)? {
+                    tracing::warn!(file = %stale.display(), "removing a stale temporary file of an interrupted write");
+                    std::fs::remove_file(&stale)
+                        .with_context(|| format!("removing {}", stale.display()))?;
+                }
+                Ok(Self { root: root.to_path_buf(), _lock: lock })
+            }
             Err(std::fs::TryLockError::WouldBlock) => {
                 bail!("{} is in use by another process", root.display())
             }
@@ -89,6 +98,38 @@ impl RunDir {
         excavo_sim::stage::write_atomic(&path, contents)?;
         Ok(path)
     }
+}
+
+/// Files under `root` named as the atomic writer names its temporary files: `.<name>.<six
+/// letters or digits>`.
+pub(crate) fn stale_temporaries(root: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in
+            std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))?
+        {
+            let path = entry?.path();
+            if path.is_dir() {
+                stack.push(path);
+                continue;
+            }
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+            let temporary = name
+                .strip_prefix('.')
+                .and_then(|rest| rest.rsplit_once('.'))
+                .is_some_and(|(base, suffix)| {
+                    !base.is_empty()
+                        && suffix.len() == 6
+                        && suffix.chars().all(|c| c.is_ascii_alphanumeric())
+                });
+            if temporary {
+                out.push(path);
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
 }
 
 /// A name that is safe as one path component: letters, digits, `-`, `_`, `.`, not starting with
@@ -151,6 +192,16 @@ mod tests {
         for bad in ["../x", "a/b", ".hidden", ""] {
             assert!(RunDir::create(&runs, "p", bad).is_err(), "{bad}");
         }
+        // A killed writer's temporary file is reported and removed by the next owner; files that
+        // only look alike stay.
+        std::fs::create_dir_all(root.join("stages/01-x")).unwrap();
+        std::fs::write(root.join("stages/01-x/.done.json.aB3xY9"), "half").unwrap();
+        std::fs::write(root.join(".keep.json"), "mine").unwrap();
+        std::fs::write(root.join(".lock.toolong7"), "mine").unwrap();
+        assert_eq!(stale_temporaries(&root).unwrap(), [root.join("stages/01-x/.done.json.aB3xY9")]);
+        drop(RunDir::open(&root).unwrap());
+        assert!(stale_temporaries(&root).unwrap().is_empty());
+        assert!(root.join(".keep.json").exists());
         std::fs::remove_dir_all(&runs).unwrap();
     }
 }

@@ -10,9 +10,31 @@ pub struct Tensor {
 }
 
 impl Tensor {
-    /// A tensor of zeros.
+    /// Most elements one tensor may hold (2^32, 16 GiB of f32): sizes from outside are checked
+    /// against it ([`Tensor::try_zeros`], [`Tensor::from_vec`], the layers' configs).
+    pub const MAX_ELEMENTS: usize = 1 << 32;
+
+    /// The element count of `shape`, if it is at most [`Tensor::MAX_ELEMENTS`].
+    pub fn checked_len(shape: &[usize]) -> Option<usize> {
+        shape.iter().try_fold(1usize, |n, &d| n.checked_mul(d)).filter(|&n| n <= Self::MAX_ELEMENTS)
+    }
+
+    /// A tensor of zeros, for shapes the caller has checked (layers build theirs from validated
+    /// configs); a shape over [`Tensor::MAX_ELEMENTS`] panics. Use [`Tensor::try_zeros`] for
+    /// sizes from outside.
     pub fn zeros(shape: &[usize]) -> Self {
         Self { shape: shape.to_vec(), data: vec![0.0; shape.iter().product()] }
+    }
+
+    /// A tensor of zeros; a shape whose element count overflows or exceeds
+    /// [`Tensor::MAX_ELEMENTS`] is [`Error::Shape`], not a panic or a huge allocation.
+    pub fn try_zeros(shape: &[usize]) -> Result<Self> {
+        let n = Self::checked_len(shape).ok_or_else(|| Error::Shape {
+            context: format!("Tensor::try_zeros: more than {} elements", Self::MAX_ELEMENTS),
+            expected: vec![Self::MAX_ELEMENTS],
+            got: shape.to_vec(),
+        })?;
+        Ok(Self { shape: shape.to_vec(), data: vec![0.0; n] })
     }
 
     /// A tensor with every element `value`.
@@ -22,7 +44,7 @@ impl Tensor {
 
     /// A tensor from data in row-major order; the length must match the shape.
     pub fn from_vec(shape: &[usize], data: Vec<f32>) -> Result<Self> {
-        let n: usize = shape.iter().product();
+        let n = Self::checked_len(shape).unwrap_or(usize::MAX);
         if n != data.len() {
             return Err(Error::Shape {
                 context: "Tensor::from_vec (element count)".into(),

@@ -241,7 +241,7 @@ fn a_pytorch_weights_file_loads_and_gives_pytorchs_outputs() {
     let batch = dynamics_batch(&st, "seq2seq", 4);
     forward_close("seq2seq from file", &m.forward(&batch).unwrap(), &t(&st, "seq2seq.y_eval_file"));
     // And back: excavo's file holds the same tensors under the same names.
-    let bytes = excavo_nn::io::to_bytes(&mut m, "", &Default::default(), &[]).unwrap();
+    let bytes = excavo_nn::io::to_bytes(&m, "", &Default::default(), &[]).unwrap();
     let ours = SafeTensors::deserialize(&bytes).unwrap();
     let theirs_bytes = std::fs::read(&path).unwrap();
     let theirs = SafeTensors::deserialize(&theirs_bytes).unwrap();
@@ -474,4 +474,43 @@ fn adam_moments_match_pytorch_to_the_bit_after_twenty_steps() {
         close(&format!("exp_avg {name}"), &state.moments[i].m, want.data(), 1e-9, 2e-6);
     }
     close("weight", m.weight.value.data(), t(&st, "adam_moments.after.weight").data(), 1e-7, 1e-5);
+}
+
+#[test]
+fn a_load_that_fails_leaves_the_model_as_it_was() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/pytorch/seq2seq_state_dict.safetensors");
+    // Without vision: the file has image tensors the model does not know. The tensors it does
+    // know come first in visiting order, and must not have been overwritten.
+    let mut blind = Seq2SeqConfig {
+        frame: FrameEncoderConfig { image: None, ..small_frame() },
+        ..seq2seq_config()
+    }
+    .init(&mut rng_from_seed(0))
+    .unwrap();
+    let before = excavo_nn::io::state_dict(&blind);
+    assert!(excavo_nn::io::load(&mut blind, &path).is_err());
+    assert_eq!(excavo_nn::io::state_dict(&blind), before, "a failed load changed the model");
+    // A wrong-shape tensor late in the file: the same.
+    let mut other_head =
+        Seq2SeqConfig { head_hidden: 9, ..seq2seq_config() }.init(&mut rng_from_seed(0)).unwrap();
+    let before = excavo_nn::io::state_dict(&other_head);
+    assert!(matches!(
+        excavo_nn::io::load(&mut other_head, &path),
+        Err(excavo_nn::Error::TensorMismatch { .. })
+    ));
+    assert_eq!(excavo_nn::io::state_dict(&other_head), before);
+}
+
+#[test]
+fn sizes_from_outside_are_errors_not_panics() {
+    assert!(matches!(Tensor::try_zeros(&[usize::MAX, 2]), Err(excavo_nn::Error::Shape { .. })));
+    assert!(matches!(Tensor::try_zeros(&[1 << 20, 1 << 20]), Err(excavo_nn::Error::Shape { .. })));
+    assert!(Tensor::from_vec(&[usize::MAX, 2], vec![]).is_err());
+    assert_eq!(Tensor::try_zeros(&[2, 3]).unwrap(), Tensor::zeros(&[2, 3]));
+    let huge = MlpConfig::relu(1 << 20, &[1 << 20], 1);
+    assert!(matches!(
+        huge.init(&mut rng_from_seed(0)),
+        Err(excavo_nn::Error::InvalidConfig { .. })
+    ));
 }

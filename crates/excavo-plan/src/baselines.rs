@@ -224,6 +224,21 @@ pub struct PoseBounds {
 }
 
 impl PoseBounds {
+    /// Checks that every bound is finite and `min <= max` per coordinate (reversed or NaN bounds
+    /// would admit no pose and silently switch a bounded policy's safety off).
+    pub fn validate(&self) -> Result<()> {
+        for (k, name) in ["x", "y", "z", "pitch"].iter().enumerate() {
+            let (lo, hi) = (self.min[k], self.max[k]);
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(crate::Error::InvalidConfig {
+                    field: format!("bounds.{name}"),
+                    reason: format!("need finite min <= max, got [{lo}, {hi}]"),
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Whether `pose` lies inside.
     pub fn contains(&self, pose: &BucketPose) -> bool {
         let p = pose.to_array();
@@ -244,9 +259,11 @@ pub struct BoundedRandom {
 }
 
 impl BoundedRandom {
-    /// A random policy drawing from `seed`.
-    pub fn new(primitives: PrimitiveParams, bounds: PoseBounds, seed: u64) -> Self {
-        Self { primitives, bounds, rng: rng_from_seed(seed) }
+    /// A random policy drawing from `seed`; bounds that are not valid ([`PoseBounds::validate`])
+    /// are an error.
+    pub fn new(primitives: PrimitiveParams, bounds: PoseBounds, seed: u64) -> Result<Self> {
+        bounds.validate()?;
+        Ok(Self { primitives, bounds, rng: rng_from_seed(seed) })
     }
 }
 
@@ -281,7 +298,7 @@ mod tests {
         let path = dig_path(&PathShape::default(), Depth::Shallow, 0.0, &|_| 0.05).unwrap();
         let params = PrimitiveParams::default();
         let run = |seed| {
-            let mut policy = BoundedRandom::new(params, bounds, seed);
+            let mut policy = BoundedRandom::new(params, bounds, seed).unwrap();
             let mut state = BucketState {
                 pose: BucketPose { x: 0.41, y: 0.015, z: 0.005, pitch: 0.15 },
                 force: [0.0; 3],
@@ -301,5 +318,11 @@ mod tests {
         assert_ne!(a, run(4));
         // All nine occur.
         assert!(Primitive::ALL.iter().all(|p| a.contains(p)));
+        // Reversed or NaN bounds are refused, not silently ignored.
+        let reversed = PoseBounds { min: [0.6, -0.02, 0.0, -0.2], max: [0.4, 0.02, 0.1, 0.2] };
+        let nan = PoseBounds { min: [f64::NAN, -0.02, 0.0, -0.2], ..bounds };
+        for bad in [reversed, nan] {
+            assert!(BoundedRandom::new(params, bad, 0).is_err(), "{bad:?}");
+        }
     }
 }

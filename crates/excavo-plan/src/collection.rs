@@ -83,6 +83,9 @@ impl PolicyMix {
     }
 }
 
+/// Most trajectories a collection may ask for: ten times the paper's.
+pub const MAX_TRAJECTORIES: usize = 3000;
+
 /// Everything a zhu-rocks collection depends on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -121,9 +124,16 @@ impl CollectionConfig {
         {
             return bad("mix", format!("shares must be finite, >= 0 and not all 0: {shares:?}"));
         }
-        if self.trajectories == 0 || self.threads == 0 || self.max_actions == 0 {
-            return bad("trajectories/threads/max_actions", "must be > 0".into());
+        for (field, v, max) in [
+            ("trajectories", self.trajectories, MAX_TRAJECTORIES),
+            ("threads", self.threads, 256),
+            ("max_actions", self.max_actions, 1000),
+        ] {
+            if v == 0 || v > max {
+                return bad(field, format!("must be 1..={max}, got {v}"));
+            }
         }
+        self.bounds.validate()?;
         if !(0.0..=1.0).contains(&self.p_follow) {
             return bad("p_follow", format!("must be in [0, 1], got {}", self.p_follow));
         }
@@ -213,7 +223,7 @@ pub fn record_trajectory(config: &CollectionConfig, i: usize) -> Result<(Traject
     let episode = EpisodeConfig { max_actions: config.max_actions, ..EpisodeConfig::default() };
     let policy = config.policy(i);
     let mut controller: Box<dyn Controller> = match policy {
-        CollectionPolicy::Random => Box::new(BoundedRandom::new(params, config.bounds, seed)),
+        CollectionPolicy::Random => Box::new(BoundedRandom::new(params, config.bounds, seed)?),
         CollectionPolicy::Follow => Box::new(Follow::new(params, cost)),
         CollectionPolicy::ClosedLoop => Box::new(ClosedLoop::new(params, cost)),
         CollectionPolicy::OpenLoop => {

@@ -169,6 +169,12 @@ impl DqnConfig {
         if self.buffer_size == 0 || self.batch_size == 0 || self.train_freq == 0 {
             return bad("buffer_size/batch_size/train_freq", "must be > 0");
         }
+        if self.buffer_size > MAX_BUFFER {
+            return bad("buffer_size", "at most 10^8 transitions");
+        }
+        if self.batch_size > 1 << 20 || self.gradient_steps > 10_000 {
+            return bad("batch_size/gradient_steps", "at most 2^20 and 10,000");
+        }
         if self.target_update_interval == 0 {
             return bad("target_update_interval", "must be > 0");
         }
@@ -204,6 +210,9 @@ impl DqnConfig {
             + (self.exploration_final_eps - self.exploration_initial_eps) * progress
     }
 }
+
+/// Most transitions a replay memory may hold.
+pub const MAX_BUFFER: usize = 100_000_000;
 
 /// A DQN run over env `E` (discrete actions, box or finite observations).
 pub struct Dqn<E> {
@@ -259,6 +268,15 @@ impl<E: Env<Action = usize>> Dqn<E> {
         config.validate()?;
         let actions = n_actions(&env.action_space())?;
         let obs_dim = env.observation_space().dim();
+        if config.buffer_size.checked_mul(obs_dim).is_none_or(|n| n > 1 << 32) {
+            return Err(Error::InvalidConfig {
+                field: "buffer_size".into(),
+                reason: format!(
+                    "{} transitions of {obs_dim} values exceed 2^32 floats",
+                    config.buffer_size
+                ),
+            });
+        }
         let mut rng = SerdeRng::from_seed(config.seed);
         let net = MlpConfig::relu(obs_dim, &config.hidden, actions);
         let q = net.init(&mut rng.0)?;
@@ -402,7 +420,7 @@ impl<E: Env<Action = usize>> Agent for Dqn<E> {
                 });
             }
             if self.step.is_multiple_of(self.config.target_update_interval) {
-                params::polyak(&mut self.target, &mut self.q, self.config.tau);
+                params::polyak(&mut self.target, &self.q, self.config.tau);
             }
             let last = self.step == self.config.total_steps;
             if self.config.eval_every > 0
@@ -472,6 +490,19 @@ impl<E: Env<Action = usize>> Agent for Dqn<E> {
         let mut target = q.clone();
         restore_mlp(&mut q, &state.q, path, "q")?;
         restore_mlp(&mut target, &state.target, path, "target")?;
+        state
+            .replay
+            .check_fits(state.config.buffer_size, obs_dim, actions)
+            .map_err(|reason| Error::BadCheckpoint { path: path.to_path_buf(), reason })?;
+        if state.obs.0.len() != obs_dim {
+            return Err(Error::BadCheckpoint {
+                path: path.to_path_buf(),
+                reason: format!(
+                    "the current observation has {} values, not {obs_dim}",
+                    state.obs.0.len()
+                ),
+            });
+        }
         Ok(Self {
             adam: Adam::resume(AdamConfig::new(state.config.learning_rate), state.adam, &q)?,
             config: state.config,

@@ -123,10 +123,10 @@ mod tests {
     fn polyak_moves_by_tau() {
         let mut rng = rng_from_seed(2);
         let mut a = LinearConfig::new(2, 2).init(&mut rng);
-        let mut b = LinearConfig::new(2, 2).init(&mut rng);
-        let (va, vb) = (values(&mut a), values(&mut b));
-        polyak(&mut a, &mut b, 0.25);
-        for ((x, y), z) in values(&mut a).iter().zip(&va).zip(&vb) {
+        let b = LinearConfig::new(2, 2).init(&mut rng);
+        let (va, vb) = (values(&a), values(&b));
+        polyak(&mut a, &b, 0.25);
+        for ((x, y), z) in values(&a).iter().zip(&va).zip(&vb) {
             assert!((x - (0.25 * z + 0.75 * y)).abs() < 1e-7);
         }
     }

@@ -56,6 +56,51 @@ impl ReplayBuffer {
         }
     }
 
+    /// Checks that a buffer read from a checkpoint fits a run: `capacity` transitions of
+    /// `obs_dim` values, its arrays of those sizes, its head and length inside it, its actions
+    /// below `n_actions`, its values finite.
+    pub fn check_fits(
+        &self,
+        capacity: usize,
+        obs_dim: usize,
+        n_actions: usize,
+    ) -> Result<(), String> {
+        if self.capacity != capacity || self.obs_dim != obs_dim {
+            return Err(format!(
+                "replay buffer of {} x {}, the run needs {capacity} x {obs_dim}",
+                self.capacity, self.obs_dim
+            ));
+        }
+        let n = capacity.saturating_mul(obs_dim);
+        let sizes_ok = self.obs.len() == n
+            && self.next_obs.len() == n
+            && self.actions.len() == capacity
+            && self.rewards.len() == capacity
+            && self.terminated.len() == capacity;
+        if !sizes_ok {
+            return Err("replay arrays do not match its capacity".into());
+        }
+        if self.head >= capacity
+            || self.len > capacity
+            || (self.len < capacity && self.head != self.len)
+        {
+            return Err(format!(
+                "replay head {} / length {} do not fit capacity {capacity}",
+                self.head, self.len
+            ));
+        }
+        if self.actions[..self.len].iter().any(|a| *a as usize >= n_actions) {
+            return Err(format!("replay holds an action outside 0..{n_actions}"));
+        }
+        let m = self.len * obs_dim;
+        let finite =
+            self.obs[..m].iter().chain(&self.next_obs[..m]).chain(&self.rewards[..self.len]);
+        if finite.into_iter().any(|v| !v.is_finite()) {
+            return Err("replay holds non-finite values".into());
+        }
+        Ok(())
+    }
+
     /// Transitions held.
     pub fn len(&self) -> usize {
         self.len

@@ -133,6 +133,12 @@ impl TrpoConfig {
         if !(self.line_search_shrinking_factor > 0.0 && self.line_search_shrinking_factor < 1.0) {
             return bad("line_search_shrinking_factor", "must be in (0, 1)");
         }
+        if self.line_search_max_iter == 0 || self.line_search_max_iter > 100 {
+            return bad("line_search_max_iter", "must be 1..=100 (0 never changes the policy)");
+        }
+        if self.cg_max_steps > 1000 || self.n_critic_updates > 1000 || self.n_steps > 10_000_000 {
+            return bad("cg_max_steps/n_critic_updates/n_steps", "at most 1000, 1000 and 10^7");
+        }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate", "must be finite and > 0");
         }

@@ -62,6 +62,12 @@ impl<E: Env> VecEnv<E> {
     /// Steps copy `i` with `actions[i]`; copies whose episode ended are reset.
     pub fn step<A: std::borrow::Borrow<E::Action>>(&mut self, actions: &[A]) -> Result<VecStep> {
         let n = self.envs.len();
+        if actions.len() != n {
+            return Err(crate::Error::InvalidAction {
+                env: "VecEnv",
+                reason: format!("{} actions for {n} envs", actions.len()),
+            });
+        }
         let mut out = VecStep {
             obs: Vec::with_capacity(n),
             rewards: Vec::with_capacity(n),

@@ -176,3 +176,51 @@ fn trpo_resumes_bit_identically_and_runs_the_curriculum_hook() {
     assert_eq!(resumed.log(), whole.log());
     assert_eq!(resumed.policy().flat(), whole.policy().flat());
 }
+
+#[test]
+fn sizes_and_settings_that_would_panic_or_do_nothing_are_refused() {
+    let huge = DqnConfig { buffer_size: usize::MAX / 2, ..dqn_config(10) };
+    assert!(matches!(
+        Dqn::new(huge, cartpole_v1(), cartpole_v1()),
+        Err(Error::InvalidConfig { .. })
+    ));
+    let idle = TrpoConfig { line_search_max_iter: 0, ..TrpoConfig::pendulum() };
+    assert!(matches!(
+        Trpo::new(idle, pendulum_v1(), pendulum_v1()),
+        Err(Error::InvalidConfig { .. })
+    ));
+    let mut envs = excavo_rl::VecEnv::new(2, |_| cartpole_v1());
+    envs.reset(Some(0)).unwrap();
+    assert!(
+        matches!(envs.step(&[0usize]), Err(Error::InvalidAction { .. })),
+        "one action for two envs"
+    );
+}
+
+#[test]
+fn a_checkpoint_whose_replay_memory_does_not_fit_is_refused_whole() {
+    let path = scratch("dqn-replay");
+    let mut agent = dqn(dqn_config(600));
+    agent.learn(600, &mut ()).unwrap();
+    agent.save_checkpoint(&path).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for (field, bad) in [
+        ("head", serde_json::json!(1_000_000)),
+        ("capacity", serde_json::json!(7)),
+        ("obs_dim", serde_json::json!(3)),
+    ] {
+        let mut v = value.clone();
+        v["replay"][field] = bad;
+        std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+        match Dqn::<TimeLimit<CartPole>>::load_checkpoint(&path) {
+            Err(Error::BadCheckpoint { reason, .. }) => {
+                assert!(reason.contains("replay"), "{field}: {reason}")
+            }
+            Err(other) => panic!("{field}: wrong error {other}"),
+            Ok(_) => panic!("{field}: a replay memory that does not fit was accepted"),
+        }
+    }
+    std::fs::write(&path, serde_json::to_vec(&value).unwrap()).unwrap();
+    assert!(Dqn::<TimeLimit<CartPole>>::load_checkpoint(&path).is_ok());
+}

@@ -31,7 +31,9 @@ pub use config::{
     VariationConfig,
 };
 pub use dataset::{COVERAGE_BINS, DatasetConfig, DatasetSummary, collect_dataset};
-pub use excitation::{CollectionSummary, ExcitationConfig, collect, modulated_sine};
+pub use excitation::{
+    CollectionSummary, ExcitationConfig, MAX_DURATION_S, collect, modulated_sine,
+};
 pub use kinematics::{ArmKinematics, ArmPoints, ArmViolation, GRAVITY_M_S2};
 pub use machine::{M545, M545Readings, STEP_S};
 pub use record::{

@@ -288,11 +288,11 @@ fn records(
         }
         let at = base + pos as u64;
         let mut c = Cursor::new(bytes.get(pos..)?);
-        let item = match (c.take(1), c.u64()) {
+        let item = match (c.take(1).and_then(|op| op.first().copied()), c.u64()) {
             (Some(op), Some(len)) => match c.take(len) {
                 Some(body) => {
                     pos += 9 + body.len();
-                    Ok((at, op[0], body))
+                    Ok((at, op, body))
                 }
                 None => Err(damage(at, format!("record length {len} runs past the end"))),
             },
@@ -334,7 +334,7 @@ fn scan_records(bytes: &[u8], scan: &mut Scan<'_>) -> Result<()> {
         let bad = |what: &str| damage(at, format!("malformed {what} record"));
         match op {
             0x01 => {} // header
-            0x03 | 0x04 | 0x05 => scan_plain(op, body, at, scan)?,
+            0x03..=0x05 => scan_plain(op, body, at, scan)?,
             0x06 => scan_chunk(body, at, file_len, scan)?,
             0x07 | 0x08 | 0x0A | 0x0D | 0x0E | 0x09 => {} // indexes and attachments
             0x0B => {

@@ -29,7 +29,8 @@ mod world;
 
 pub use camera::{Camera, HeightMap, RgbImage};
 pub use config::{
-    BinConfig, BucketConfig, CameraConfig, CommandAnchor, LiftConfig, RockConfig, RocksConfig,
+    BinConfig, BucketConfig, CameraConfig, CommandAnchor, LiftConfig, MAX_ROCKS, RockConfig,
+    RocksConfig,
 };
 pub use primitive::{
     BucketPose, BucketState, N_ACTION_SLOTS, N_PRIMITIVES, NULL_ACTION, Primitive, PrimitiveParams,
@@ -38,4 +39,4 @@ pub use record::{
     CONFIG_METADATA, FORCE_TOPIC, IMAGE_TOPIC, OUTCOME_TOPIC, POSE_TOPIC, RocksLog, RocksLogWriter,
     STEP_TOPIC, Trajectory, TrajectoryStep, read_log, read_log_file,
 };
-pub use world::{Capture, Execution, Lift, Rock, RocksWorld, Stream, StreamSample};
+pub use world::{Capture, Execution, Lift, MAX_HOLD_S, Rock, RocksWorld, Stream, StreamSample};

@@ -108,13 +108,16 @@ fn rocks_log() -> (Vec<u8>, Vec<Trajectory>) {
     (std::fs::read(&path).unwrap(), trajectories)
 }
 
+/// A log read as `(salvaged items, damage reported)`, `None` for an error.
+type Read<'a, T> = &'a dyn Fn(&[u8]) -> Option<(Vec<T>, bool)>;
+
 /// Truncations and flips of `bytes`: the salvage is a prefix of `original`, equal to it when no
 /// damage is reported; `read` returns `(salvaged items, damage reported)`.
 fn hammer<T: PartialEq + std::fmt::Debug>(
     kind: &str,
     bytes: &[u8],
     original: &[T],
-    read: &dyn Fn(&[u8]) -> Option<(Vec<T>, bool)>,
+    read: Read<'_, T>,
 ) {
     let whole = read(bytes).expect("the intact log reads");
     assert!(!whole.1, "{kind}: the intact log reports damage");

@@ -71,9 +71,9 @@ fn a_settled_pile_stays_at_rest() {
         "{} rocks stayed in the bin",
         w.rocks().len()
     );
-    let before = w.height_map(0.01);
+    let before = w.height_map(0.01).unwrap();
     w.hold(2.0, Stream::Discard).unwrap();
-    let after = w.height_map(0.01);
+    let after = w.height_map(0.01).unwrap();
     let moved =
         before.heights.iter().zip(&after.heights).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     assert!(moved < 2e-3, "the surface moved by {moved} m");

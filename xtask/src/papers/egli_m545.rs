@@ -21,9 +21,6 @@ pub(crate) struct Config {
     pub(crate) collect: DatasetConfig,
 }
 
-/// Longest recording a config may ask for (s): 10 h, five times the paper's.
-const MAX_DURATION_S: f64 = 36_000.0;
-
 impl Paper for EgliM545 {
     type Config = Config;
     const NAME: &'static str = "egli-m545";
@@ -38,14 +35,7 @@ impl Paper for EgliM545 {
     }
 
     fn validate(config: &Config) -> anyhow::Result<()> {
-        config.collect.validate()?;
-        let d = config.collect.excitation.duration_s;
-        if d > MAX_DURATION_S {
-            anyhow::bail!(
-                "collect.excitation.duration_s: {d} s is above the {MAX_DURATION_S} s limit"
-            );
-        }
-        Ok(())
+        Ok(config.collect.validate()?)
     }
 
     fn stages() -> Vec<Stage<Config>> {

@@ -26,9 +26,6 @@ pub(crate) struct Config {
     pub(crate) collect: CollectionConfig,
 }
 
-/// Most trajectories a config may ask for: ten times the paper's.
-const MAX_TRAJECTORIES: usize = 3000;
-
 /// The collection's log in its stage folder.
 const LOG: &str = "rocks.mcap";
 
@@ -47,18 +44,7 @@ impl Paper for ZhuRocks {
     }
 
     fn validate(config: &Config) -> anyhow::Result<()> {
-        config.collect.validate()?;
-        let c = &config.collect;
-        if c.trajectories > MAX_TRAJECTORIES || c.max_actions > 1000 || c.threads > 256 {
-            anyhow::bail!(
-                "collect: at most {MAX_TRAJECTORIES} trajectories, 1000 actions and 256 threads \
-                 (got {}, {}, {})",
-                c.trajectories,
-                c.max_actions,
-                c.threads
-            );
-        }
-        Ok(())
+        Ok(config.collect.validate()?)
     }
 
     fn stages() -> Vec<Stage<Config>> {

@@ -43,6 +43,23 @@ impl MlpConfig {
                 reason: "widths must be > 0".into(),
             });
         }
+        let widths: Vec<usize> = std::iter::once(self.d_in)
+            .chain(self.hidden.iter().copied())
+            .chain([self.d_out])
+            .collect();
+        for pair in widths.windows(2) {
+            if Tensor::checked_len(pair).is_none() {
+                return Err(Error::InvalidConfig {
+                    field: "mlp".into(),
+                    reason: format!(
+                        "a {} x {} layer exceeds {} weights",
+                        pair[0],
+                        pair[1],
+                        Tensor::MAX_ELEMENTS
+                    ),
+                });
+            }
+        }
         Ok(())
     }
 

@@ -80,7 +80,12 @@ impl ExcitationConfig {
         };
         let range_ok =
             |r: [f64; 2]| r[0].is_finite() && r[1].is_finite() && 0.0 < r[0] && r[0] <= r[1];
-        check("duration_s", self.duration_s.is_finite() && self.duration_s > 0.0)?;
+        check(
+            "duration_s",
+            self.duration_s.is_finite()
+                && self.duration_s > 0.0
+                && self.duration_s <= MAX_DURATION_S,
+        )?;
         check(
             "sine_amplitude",
             self.sine_amplitude.is_finite() && (0.0..=1.0).contains(&self.sine_amplitude),
@@ -109,6 +114,10 @@ impl ExcitationConfig {
         check("lookahead_s", self.lookahead_s.is_finite() && self.lookahead_s >= 0.0)
     }
 }
+
+/// Longest recording an excitation may ask for (s): 10 h, five times the paper's (a typo must
+/// not run for days).
+pub const MAX_DURATION_S: f64 = 36_000.0;
 
 /// Equation (1): `0.3 sin(2 pi 0.02 t + phi1) * sin(2 pi (t + 0.99 sin(2 pi 0.1 t) + phi2))`,
 /// with the amplitude as a parameter; `phi1` in radians, `phi2` in cycles, as printed.
@@ -174,6 +183,17 @@ pub fn collect(
     let (q_min, q_max) = (geometry.joint_min, geometry.joint_max);
     let lo = |j: usize| q_min[j] + config.limit_margin[j];
     let hi = |j: usize| q_max[j] - config.limit_margin[j];
+    for j in 0..4 {
+        if lo(j) >= hi(j) || lo(j).is_nan() || hi(j).is_nan() {
+            return Err(Error::invalid_config(
+                format!("excitation.limit_margin[{j}]"),
+                format!(
+                    "{} on each side leaves nothing of the joint's range [{}, {}]",
+                    config.limit_margin[j], q_min[j], q_max[j]
+                ),
+            ));
+        }
+    }
     let phases: [(f64, f64); 4] = std::array::from_fn(|_| {
         (rng.random_range(0.0..std::f64::consts::TAU), rng.random_range(0.0..1.0))
     });

@@ -612,7 +612,7 @@ mod tests {
                     let x = ix as f64 * t.cell();
                     let inside = (x - 2.75).min(3.25 - x);
                     if inside > 0.0 {
-                        t.set(ix, iz, -(inside * 0.7).min(0.1));
+                        t.set(ix, iz, -(inside * 0.7).min(0.1)).unwrap();
                     }
                 }
             }

@@ -133,10 +133,21 @@ impl HeightTerrain {
         &self.heights
     }
 
-    /// Sets a vertex (marks its tiles for rebuilding).
-    pub fn set(&mut self, ix: usize, iz: usize, h: f64) {
+    /// Sets vertex `(ix, iz)` (marking its tiles for rebuilding); an index outside the grid or a
+    /// non-finite height is an error and changes nothing.
+    pub fn set(&mut self, ix: usize, iz: usize, h: f64) -> Result<()> {
+        if ix >= self.nx || iz >= self.nz || !h.is_finite() {
+            return Err(Error::invalid_config(
+                "terrain vertex",
+                format!(
+                    "({ix}, {iz}) = {h} is outside the {} x {} grid or not finite",
+                    self.nx, self.nz
+                ),
+            ));
+        }
         self.heights[iz * self.nx + ix] = h;
         self.mark(ix, iz);
+        Ok(())
     }
 
     /// `sum h cell^2` (m^3).

@@ -7,6 +7,9 @@ use serde::{Deserialize, Serialize};
 use super::primitive::{BucketPose, PrimitiveParams};
 use crate::{Error, Result};
 
+/// Most rocks a pile may hold (the default is 120; more than this takes minutes to settle).
+pub const MAX_ROCKS: usize = 2000;
+
 /// The bin the rocks lie in: a floor at z = 0 and four walls.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -289,8 +292,17 @@ impl RocksConfig {
         if !(r.restitution.is_finite() && (0.0..=1.0).contains(&r.restitution)) {
             return Err(Error::invalid_config("rocks.restitution", "must be in [0, 1]"));
         }
-        if r.vertices < 4 {
-            return Err(Error::invalid_config("rocks.vertices", "a hull needs at least 4 points"));
+        if r.vertices < 4 || r.vertices > 256 {
+            return Err(Error::invalid_config("rocks.vertices", "a hull needs 4 to 256 points"));
+        }
+        if r.count == 0 || r.count > MAX_ROCKS {
+            return Err(Error::invalid_config(
+                "rocks.count",
+                format!("must be 1..={MAX_ROCKS} (got {})", r.count),
+            ));
+        }
+        if r.settle_time > 60.0 {
+            return Err(Error::invalid_config("rocks.settle_time", "at most 60 s"));
         }
         let k = &self.bucket;
         positive(

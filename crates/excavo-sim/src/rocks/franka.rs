@@ -141,10 +141,11 @@ impl Arm {
         let mut joints = Vec::new();
         let mut pending = Isometry3::identity();
         for j in chain {
-            let origin = pending * urdf_pose(&j.origin);
-            if !origin.translation.vector.iter().all(|v| v.is_finite()) {
-                return Err(bad(format!("joint `{}` has a non-finite origin", j.name)));
+            let finite = |v: &[f64; 3]| v.iter().all(|x| x.is_finite());
+            if !(finite(&j.origin.xyz.0) && finite(&j.origin.rpy.0) && finite(&j.axis.xyz.0)) {
+                return Err(bad(format!("joint `{}` has a non-finite origin or axis", j.name)));
             }
+            let origin = pending * urdf_pose(&j.origin);
             match j.joint_type {
                 urdf_rs::JointType::Fixed => pending = origin,
                 urdf_rs::JointType::Revolute => {

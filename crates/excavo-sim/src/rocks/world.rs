@@ -36,6 +36,9 @@ pub struct Rock {
     pub mass: f64,
 }
 
+/// Longest [`RocksWorld::hold`] (s).
+pub const MAX_HOLD_S: f64 = 600.0;
+
 /// Whether a motion keeps every physics step in [`Execution::stream`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Stream {
@@ -456,7 +459,19 @@ impl RocksWorld {
     }
 
     /// The pile's surface (rocks and floor, not the bucket) over the bin, every `spacing` metres.
-    pub fn height_map(&self, spacing: f64) -> HeightMap {
+    pub fn height_map(&self, spacing: f64) -> Result<HeightMap> {
+        let [lx, ly] = self.config.bin.inner;
+        if !(spacing.is_finite() && spacing >= 1e-3 && spacing <= lx.min(ly)) {
+            return Err(Error::invalid_config(
+                "height map spacing",
+                format!("{spacing} m: need 1 mm up to the bin's width"),
+            ));
+        }
+        Ok(self.sample_height_map(spacing))
+    }
+
+    /// [`RocksWorld::height_map`] for a spacing already checked.
+    fn sample_height_map(&self, spacing: f64) -> HeightMap {
         let [cx, cy] = self.config.bin.center;
         let [lx, ly] = self.config.bin.inner;
         let nx = (lx / spacing).floor() as usize + 1;
@@ -470,7 +485,10 @@ impl RocksWorld {
     /// smoothed over 4 cm along x, from a 1 cm height map of the pile now (what
     /// reference paths are laid relative to).
     pub fn path_surface(&self, y: f64) -> impl Fn(f64) -> f64 + use<> {
-        let map = self.height_map(0.01);
+        // 1 cm (or the bin's width, should a bin be narrower).
+        let map = self.sample_height_map(
+            0.01_f64.min(self.config.bin.inner[0]).min(self.config.bin.inner[1]),
+        );
         let half_width = 0.5 * self.config.bucket.width;
         move |x| map.band_mean(x, y, half_width, 0.04)
     }
@@ -673,10 +691,17 @@ impl RocksWorld {
         Ok(e)
     }
 
-    /// Holds the command for `duration` seconds (contact can still jam).
+    /// Holds the command for `duration` seconds (contact can still jam); a duration that is not
+    /// finite, negative or above [`MAX_HOLD_S`] is an error and nothing moves.
     pub fn hold(&mut self, duration: f64, stream: Stream) -> Result<Execution> {
         if self.halted {
             return Err(Error::Halted);
+        }
+        if !(duration.is_finite() && (0.0..=MAX_HOLD_S).contains(&duration)) {
+            return Err(Error::invalid_config(
+                "hold",
+                format!("{duration} s: need 0 to {MAX_HOLD_S} s"),
+            ));
         }
         let start = self.command;
         Ok(self.run(None, start, duration.max(self.config.dt), stream, |_| [0.0; 4]))
