@@ -375,3 +375,48 @@ fn a_changed_config_reruns_its_stage_and_the_collect_command_stops_after_collect
     assert!(out.contains("already done: 01-collect") && out.contains("report"), "{out}");
     std::fs::remove_dir_all(&runs).unwrap();
 }
+
+#[test]
+fn two_collections_started_together_get_two_complete_folders() {
+    let runs = temp("concurrent");
+    let spawn = || {
+        xtask()
+            .args([
+                "collect",
+                "--paper",
+                "zhu-rocks",
+                "--profile",
+                "smoke",
+                "--seed",
+                "3",
+                "--runs",
+                s(&runs),
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (spawn(), spawn());
+    for child in [a, b] {
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let mut folders: Vec<PathBuf> =
+        std::fs::read_dir(&runs).unwrap().map(|e| e.unwrap().path()).collect();
+    folders.sort();
+    assert_eq!(folders.len(), 2, "{folders:?}");
+    let summary = |dir: &Path| read(&dir.join("stages/01-collect/summary.json"));
+    assert_eq!(
+        summary(&folders[0]),
+        summary(&folders[1]),
+        "same seed, same data, separate folders"
+    );
+    for dir in &folders {
+        let log = std::fs::read(dir.join("stages/01-collect/rocks.mcap")).unwrap();
+        let read = excavo_sim::rocks::read_log(&log).unwrap();
+        assert!(read.damage.is_none(), "{}: {:?}", dir.display(), read.damage);
+        assert_eq!(read.value.trajectories.len(), 3);
+    }
+    std::fs::remove_dir_all(&runs).unwrap();
+}

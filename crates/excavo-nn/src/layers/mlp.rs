@@ -205,7 +205,7 @@ impl Mlp {
 
     /// Forward-mode derivative along a parameter direction: returns `(y, dy)` where `dy` is the
     /// derivative of the eval-mode output w.r.t. the parameters, applied to `direction` (a flat
-    /// vector in [`Module::visit_params`] order). With [`Mlp::backward`] this gives exact
+    /// vector in [`crate::Module::visit_params`] order). With [`Mlp::backward`] this gives exact
     /// Jacobian-transpose-Jacobian products without a tape (TRPO's Fisher-vector products).
     /// MLPs with BatchNorm are rejected: no caller needs them.
     pub fn param_jvp(&self, x: &Tensor, direction: &[f32]) -> Result<(Tensor, Tensor)> {

@@ -116,7 +116,7 @@ pub fn write_log(path: &Path, machine: &MachineRecord, samples: &[M545Sample]) -
     writer.finish()
 }
 
-/// Reads a log; a truncated or corrupt file is an error ([`Error::DamagedLog`]).
+/// Reads a log; a truncated or corrupt file is an error ([`crate::Error::DamagedLog`]).
 ///
 /// Use [`read_log_salvage`] to keep the samples before the damage.
 pub fn read_log(bytes: &[u8]) -> Result<M545Log> {

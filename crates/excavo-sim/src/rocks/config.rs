@@ -42,15 +42,15 @@ impl Default for BinConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RockConfig {
-    /// How many: 80.
+    /// How many: 120 (at most [`MAX_ROCKS`]).
     pub count: usize,
-    /// Range of the longest extent (m), drawn uniformly: 3 to 6 cm.
+    /// Range of the longest extent (m), drawn uniformly: 4 to 7 cm.
     pub size: [f64; 2],
-    /// Range of the two other extents relative to the longest, drawn uniformly: 0.45 to 1.
+    /// Range of the two other extents relative to the longest, drawn uniformly: 0.5 to 1.
     pub aspect: [f64; 2],
-    /// Points per hull: 14.
+    /// Points per hull: 18.
     pub vertices: usize,
-    /// Radial jitter of the points (fraction): 0.25.
+    /// Radial jitter of the points (fraction): 0.15.
     pub jitter: f64,
     /// Density (kg/m^3): 600, wood.
     pub density: f64,
@@ -62,7 +62,8 @@ pub struct RockConfig {
     pub settle_time: f64,
     /// Rocks farther than this from the bucket's bounding box (m) that are at rest are held
     /// fixed until the bucket comes near, so that the solver only works on the pile around the
-    /// bucket: 0.08 (about 1.5 rock sizes; at 0.05 the held rocks stiffen the pile measurably). A value above the bin's size disables it.
+    /// bucket: 0.08 (about 1.5 rock sizes; at 0.05 the held rocks stiffen the pile measurably).
+    /// A value above the bin's size disables it.
     pub active_margin: f64,
 }
 
@@ -111,7 +112,7 @@ pub struct BucketConfig {
     pub effective_inertia: f64,
     /// Joint impedance of every arm joint (N m / rad): the paper's 100.
     pub joint_stiffness: f64,
-    /// Damping ratio of the Cartesian spring-damper: 1.
+    /// Damping ratio of the Cartesian spring-damper: 0.7.
     pub damping_ratio: f64,
     /// Halt threshold on the filtered contact force (N): 40 (the Franka's reflex; ours: with it
     /// the Follow baseline jams more often the deeper the path, as in the paper's Table II).
