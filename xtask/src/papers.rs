@@ -48,6 +48,24 @@ pub(crate) fn numbers(paper: PaperName) -> anyhow::Result<PaperNumbers> {
     PaperNumbers::parse(text, paper.name())
 }
 
+/// The built-in profile texts of paper `$name` (`xtask/profiles/<name>/<profile>.toml`).
+#[macro_export]
+macro_rules! profiles {
+    ($name:literal, $profile:expr) => {
+        match $profile {
+            $crate::profile::Profile::Smoke => {
+                include_str!(concat!("../../profiles/", $name, "/smoke.toml"))
+            }
+            $crate::profile::Profile::Quick => {
+                include_str!(concat!("../../profiles/", $name, "/quick.toml"))
+            }
+            $crate::profile::Profile::Full => {
+                include_str!(concat!("../../profiles/", $name, "/full.toml"))
+            }
+        }
+    };
+}
+
 /// Runs `f` with the paper's pipeline type.
 #[macro_export]
 macro_rules! with_paper {

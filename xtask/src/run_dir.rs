@@ -100,9 +100,8 @@ impl RunDir {
     }
 }
 
-/// Files under `root` named as the atomic writer names its temporary files: `.<name>.<six
-/// letters or digits>`.
-pub(crate) fn stale_temporaries(root: &Path) -> anyhow::Result<Vec<PathBuf>> {
+/// Every file below `root`, sorted, not descending into folders named in `skip`.
+pub(crate) fn files_below(root: &Path, skip: &[&str]) -> anyhow::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     let mut stack = vec![root.to_path_buf()];
     while let Some(dir) = stack.pop() {
@@ -110,26 +109,34 @@ pub(crate) fn stale_temporaries(root: &Path) -> anyhow::Result<Vec<PathBuf>> {
             std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))?
         {
             let path = entry?.path();
-            if path.is_dir() {
-                stack.push(path);
-                continue;
-            }
             let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
-            let temporary = name
-                .strip_prefix('.')
-                .and_then(|rest| rest.rsplit_once('.'))
-                .is_some_and(|(base, suffix)| {
-                    !base.is_empty()
-                        && suffix.len() == 6
-                        && suffix.chars().all(|c| c.is_ascii_alphanumeric())
-                });
-            if temporary {
+            if path.is_dir() {
+                if !skip.contains(&name) {
+                    stack.push(path);
+                }
+            } else {
                 out.push(path);
             }
         }
     }
     out.sort();
     Ok(out)
+}
+
+/// Files under `root` named as the atomic writer names its temporary files: `.<name>.<six
+/// letters or digits>`.
+pub(crate) fn stale_temporaries(root: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let temporary = |path: &PathBuf| {
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        name.strip_prefix('.').and_then(|rest| rest.rsplit_once('.')).is_some_and(
+            |(base, suffix)| {
+                !base.is_empty()
+                    && suffix.len() == 6
+                    && suffix.chars().all(|c| c.is_ascii_alphanumeric())
+            },
+        )
+    };
+    Ok(files_below(root, &[])?.into_iter().filter(temporary).collect())
 }
 
 /// A name that is safe as one path component: letters, digits, `-`, `_`, `.`, not starting with

@@ -90,28 +90,10 @@ fn check_fmt(root: &Path, findings: &mut Vec<String>) -> anyhow::Result<()> {
 
 /// Tracked-tree files tidy reads: Rust sources, manifests and docs outside `target/` and `runs/`.
 fn source_files(root: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(dir) = stack.pop() {
-        for entry in
-            std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))?
-        {
-            let path = entry?.path();
-            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
-            if path.is_dir() {
-                if !matches!(name, "target" | "runs" | ".git" | ".venv" | "node_modules") {
-                    stack.push(path);
-                }
-            } else if matches!(
-                path.extension().and_then(|e| e.to_str()),
-                Some("rs" | "toml" | "md")
-            ) {
-                out.push(path);
-            }
-        }
-    }
-    out.sort();
-    Ok(out)
+    let skip = ["target", "runs", ".git", ".venv", "node_modules"];
+    let read =
+        |p: &PathBuf| matches!(p.extension().and_then(|e| e.to_str()), Some("rs" | "toml" | "md"));
+    Ok(crate::run_dir::files_below(root, &skip)?.into_iter().filter(read).collect())
 }
 
 fn check_files(root: &Path, files: &[PathBuf], findings: &mut Vec<String>) -> anyhow::Result<()> {

@@ -152,6 +152,11 @@ pub struct Salvaged<T> {
 }
 
 impl<T> Salvaged<T> {
+    /// The same salvage with its value transformed.
+    pub fn map<U>(self, f: impl FnOnce(T) -> U) -> Salvaged<U> {
+        Salvaged { value: f(self.value), damage: self.damage }
+    }
+
     /// The value if the log was whole, else the damage.
     pub fn whole(self) -> Result<T> {
         match self.damage {

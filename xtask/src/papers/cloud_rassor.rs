@@ -37,11 +37,7 @@ impl Paper for CloudRassor {
         "cloud-rassor — Towards Autonomous Lunar Resource Excavation via Deep RL";
 
     fn profile(profile: Profile) -> &'static str {
-        match profile {
-            Profile::Smoke => include_str!("../../profiles/cloud-rassor/smoke.toml"),
-            Profile::Quick => include_str!("../../profiles/cloud-rassor/quick.toml"),
-            Profile::Full => include_str!("../../profiles/cloud-rassor/full.toml"),
-        }
+        crate::profiles!("cloud-rassor", profile)
     }
 
     fn validate(config: &Config) -> anyhow::Result<()> {

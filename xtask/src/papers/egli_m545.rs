@@ -27,11 +27,7 @@ impl Paper for EgliM545 {
     const TITLE: &'static str = "egli-m545 — Towards RL-Based Hydraulic Excavator Automation";
 
     fn profile(profile: Profile) -> &'static str {
-        match profile {
-            Profile::Smoke => include_str!("../../profiles/egli-m545/smoke.toml"),
-            Profile::Quick => include_str!("../../profiles/egli-m545/quick.toml"),
-            Profile::Full => include_str!("../../profiles/egli-m545/full.toml"),
-        }
+        crate::profiles!("egli-m545", profile)
     }
 
     fn validate(config: &Config) -> anyhow::Result<()> {

@@ -36,11 +36,7 @@ impl Paper for ZhuRocks {
         "zhu-rocks — Excavation of Fragmented Rocks with Multi-modal Model-based RL";
 
     fn profile(profile: Profile) -> &'static str {
-        match profile {
-            Profile::Smoke => include_str!("../../profiles/zhu-rocks/smoke.toml"),
-            Profile::Quick => include_str!("../../profiles/zhu-rocks/quick.toml"),
-            Profile::Full => include_str!("../../profiles/zhu-rocks/full.toml"),
-        }
+        crate::profiles!("zhu-rocks", profile)
     }
 
     fn validate(config: &Config) -> anyhow::Result<()> {

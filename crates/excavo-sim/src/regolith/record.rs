@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::sim2d::{Action2d, Config2d, Readings2d};
@@ -267,15 +268,26 @@ pub struct Rassor3dLog {
 
 /// Reads a 3D log, returning everything before any damage, and the damage.
 pub fn read_log_3d(bytes: &[u8]) -> Result<Salvaged<Rassor3dLog>> {
+    let read =
+        read_states_and_terrain(bytes, STATE_TOPIC_3D, TERRAIN_TOPIC_3D, CONFIG_METADATA_3D)?;
+    Ok(read.map(|(sim, samples, terrain)| Rassor3dLog { sim, samples, terrain }))
+}
+
+/// The metadata record, state and terrain messages of a RASSOR log, with one cutoff.
+type StatesAndTerrain<M, S, T> = (Option<M>, Vec<S>, Vec<T>);
+
+fn read_states_and_terrain<M: DeserializeOwned, S: DeserializeOwned, T: DeserializeOwned>(
+    bytes: &[u8],
+    state_topic: &str,
+    terrain_topic: &str,
+    metadata: &str,
+) -> Result<Salvaged<StatesAndTerrain<M, S, T>>> {
     let mut reader = LogReader::new(bytes)?;
-    let samples = reader.topic::<Sample3d>(STATE_TOPIC_3D)?;
-    let terrain = reader.topic::<TerrainGrid>(TERRAIN_TOPIC_3D)?;
-    let sim = reader.metadata::<SimRecord3d>(CONFIG_METADATA_3D);
-    Ok(reader.finish(|keep| Rassor3dLog {
-        sim,
-        samples: mcap_log::before(samples, keep),
-        terrain: mcap_log::before(terrain, keep),
-    }))
+    let samples = reader.topic::<S>(state_topic)?;
+    let terrain = reader.topic::<T>(terrain_topic)?;
+    let sim = reader.metadata::<M>(metadata);
+    Ok(reader
+        .finish(|keep| (sim, mcap_log::before(samples, keep), mcap_log::before(terrain, keep))))
 }
 
 /// A 2D log read back.
@@ -291,15 +303,9 @@ pub struct Rassor2dLog {
 
 /// Reads a 2D log, returning everything before any damage, and the damage.
 pub fn read_log_2d(bytes: &[u8]) -> Result<Salvaged<Rassor2dLog>> {
-    let mut reader = LogReader::new(bytes)?;
-    let samples = reader.topic::<Sample2d>(STATE_TOPIC_2D)?;
-    let terrain = reader.topic::<TerrainProfile>(TERRAIN_TOPIC_2D)?;
-    let sim = reader.metadata::<SimRecord2d>(CONFIG_METADATA_2D);
-    Ok(reader.finish(|keep| Rassor2dLog {
-        sim,
-        samples: mcap_log::before(samples, keep),
-        terrain: mcap_log::before(terrain, keep),
-    }))
+    let read =
+        read_states_and_terrain(bytes, STATE_TOPIC_2D, TERRAIN_TOPIC_2D, CONFIG_METADATA_2D)?;
+    Ok(read.map(|(sim, samples, terrain)| Rassor2dLog { sim, samples, terrain }))
 }
 
 #[cfg(test)]
