@@ -1,6 +1,6 @@
 //! Writes the seed corpus of every fuzz target into `fuzz/corpus/<target>/`: one small, valid
 //! input each (a log of each kind, configs, weights, checkpoints, the arm's URDF), which the
-//! fuzzer mutates. `cargo run --release --bin make_corpus` from `fuzz/`.
+//! fuzzer mutates. `cargo run --release --example make_corpus` from `fuzz/`.
 #![allow(clippy::print_stdout)]
 
 use std::path::Path;
@@ -22,7 +22,10 @@ fn main() {
         seed: 1,
         machine: Default::default(),
         conditions: Default::default(),
-        excitation: excavo_sim::hydraulic::ExcitationConfig { duration_s: 1.0, ..Default::default() },
+        excitation: excavo_sim::hydraulic::ExcitationConfig {
+            duration_s: 1.0,
+            ..Default::default()
+        },
     };
     let path = tmp.join("m545.mcap");
     excavo_sim::hydraulic::collect_dataset(&config, &path, &mut |_| {}).unwrap();
@@ -45,10 +48,8 @@ fn main() {
     put("mcap_rassor", "rassor2d.mcap", &std::fs::read(&path).unwrap());
     put("configs", "cycle.toml", toml::to_string(&script).unwrap().as_bytes());
     put("configs", "rassor2d.toml", toml::to_string(&c2).unwrap().as_bytes());
-    let script = excavo_sim::regolith::CycleScript { duration_s: 0.3, ..script };
-    let path = tmp.join("r3d.mcap");
-    excavo_sim::regolith::run_cycle_3d(&Default::default(), &script, &path, &mut |_| {}).unwrap();
-    put("mcap_rassor", "rassor3d.mcap", &std::fs::read(&path).unwrap());
+    // (The 3D reader is the 2D one over other types; a 3D log holds 100 kB terrain grids, too
+    // large a seed.)
     // Rocks: one short trajectory without images.
     let collection = excavo_plan::collection::CollectionConfig {
         seed: 1,
@@ -76,7 +77,11 @@ fn main() {
     excavo_plan::collection::collect(&collection, shard, &path, &mut |_| {}).unwrap();
     put("mcap_rocks", "rocks-1.mcap", &std::fs::read(&path).unwrap());
     put("configs", "collection.toml", toml::to_string(&collection).unwrap().as_bytes());
-    put("configs", "rocks.toml", toml::to_string(&excavo_sim::rocks::RocksConfig::default()).unwrap().as_bytes());
+    put(
+        "configs",
+        "rocks.toml",
+        toml::to_string(&excavo_sim::rocks::RocksConfig::default()).unwrap().as_bytes(),
+    );
     put(
         "configs",
         "planner.toml",
@@ -105,8 +110,7 @@ fn main() {
     dqn.save_checkpoint(&path).unwrap();
     put("checkpoints", "dqn.json", &std::fs::read(&path).unwrap());
     let lake = || excavo_rl::envs::frozen_lake_4x4(true);
-    let mut q =
-        excavo_rl::tabular::QLearner::new(Default::default(), lake(), lake()).unwrap();
+    let mut q = excavo_rl::tabular::QLearner::new(Default::default(), lake(), lake()).unwrap();
     q.learn(300, &mut ()).unwrap();
     let path = tmp.join("q.json");
     q.save_checkpoint(&path).unwrap();

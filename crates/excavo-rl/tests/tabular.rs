@@ -158,3 +158,22 @@ fn training_logs_write_as_csv_and_json() {
     assert_eq!(back, q.log);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Found by `cargo fuzz run checkpoints`: a Q-learning checkpoint whose FrozenLake transition
+/// table points outside the lake loaded, and the next step panicked on an index. The lake is now
+/// checked whole when it is deserialised.
+#[test]
+fn a_checkpoint_with_a_lake_table_outside_the_lake_is_refused() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/fuzz_frozen_lake_checkpoint.json");
+    match QLearner::<Lake>::load_checkpoint(&path) {
+        Err(excavo_rl::Error::BadCheckpoint { reason, .. }) => {
+            assert!(reason.contains("lake") || reason.contains("state"), "{reason}")
+        }
+        Err(other) => panic!("wrong error {other}"),
+        Ok(mut q) => {
+            // Whatever loads must train without a panic.
+            q.learn(q.steps + 1000, &mut ()).unwrap();
+        }
+    }
+}

@@ -22,7 +22,11 @@ pub struct Transition {
 }
 
 /// The lake. Actions: 0 left, 1 down, 2 right, 3 up; states numbered row-major.
+///
+/// Deserialising (a checkpoint) checks the lake whole: a table of `rows x cols` states, every
+/// outcome's state inside it, probabilities that sum to 1, the current state inside it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "LakeData")]
 pub struct FrozenLake {
     rows: usize,
     cols: usize,
@@ -30,6 +34,52 @@ pub struct FrozenLake {
     table: Vec<[Vec<Transition>; 4]>,
     state: Option<usize>,
     rng: SerdeRng,
+}
+
+/// [`FrozenLake`] as serialised, before it is checked.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LakeData {
+    rows: usize,
+    cols: usize,
+    table: Vec<[Vec<Transition>; 4]>,
+    state: Option<usize>,
+    rng: SerdeRng,
+}
+
+impl TryFrom<LakeData> for FrozenLake {
+    type Error = String;
+
+    fn try_from(d: LakeData) -> std::result::Result<Self, String> {
+        let n = d.rows.checked_mul(d.cols).ok_or("lake size overflows")?;
+        if n == 0 || d.table.len() != n {
+            return Err(format!(
+                "a {} x {} lake with {} table rows",
+                d.rows,
+                d.cols,
+                d.table.len()
+            ));
+        }
+        for (s, actions) in d.table.iter().enumerate() {
+            for outcomes in actions {
+                let total: f64 = outcomes.iter().map(|t| t.prob).sum();
+                let ok = !outcomes.is_empty()
+                    && outcomes.iter().all(|t| {
+                        t.next < n && (0.0..=1.0).contains(&t.prob) && t.reward.is_finite()
+                    })
+                    && (total - 1.0).abs() < 1e-9;
+                if !ok {
+                    return Err(format!(
+                        "state {s} has outcomes that are not a distribution over the lake"
+                    ));
+                }
+            }
+        }
+        if d.state.is_some_and(|s| s >= n) {
+            return Err(format!("the current state {:?} is outside the lake", d.state));
+        }
+        Ok(Self { rows: d.rows, cols: d.cols, table: d.table, state: d.state, rng: d.rng })
+    }
 }
 
 impl FrozenLake {
