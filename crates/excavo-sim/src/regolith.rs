@@ -36,6 +36,6 @@ pub use record::{
     read_log_3d,
 };
 pub use sim2d::{Action2d, Config2d, Rassor2d, Readings2d};
-pub use sim3d::{Command3d, Config3d, Rassor3d, Readings3d};
+pub use sim3d::{Command3d, Config3d, Rassor3d, Readings3d, tilt_from_up};
 pub use terrain2d::{LineTerrain, TerrainConfig2d};
 pub use terrain3d::{HeightTerrain, TerrainConfig3d};

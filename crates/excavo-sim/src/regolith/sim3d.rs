@@ -34,8 +34,10 @@ pub struct Config3d {
     pub track: f64,
     /// Rays per drum for the overlap area: 48.
     pub rays: usize,
-    /// Fraction of the engaged cross-section the scoops take per radian of drum rotation: 1/3
-    /// (ours: four scoops per drum, each filling about half).
+    /// Fraction of the engaged cross-section the scoops take per radian of drum rotation: 1/30
+    /// (ours: each scoop pass cuts a thin layer, so that drums held 5 cm deep while driving at
+    /// 0.1 m/s fill RASSOR's 40 kg per arm in about 30 s; at 1/3 they filled in 4 s by plunging
+    /// into their own hole, docs/papers.md).
     pub scoop_rate: f64,
     /// Arm PD gains (N m / rad, N m s / rad): 3,000, 300 (ours: about 0.1 rad of sag with full
     /// drums under lunar gravity).
@@ -60,7 +62,7 @@ impl Default for Config3d {
             wheel_radius: 0.2,
             track: 0.6,
             rays: 48,
-            scoop_rate: 1.0 / 3.0,
+            scoop_rate: 1.0 / 30.0,
             arm_gains: [3000.0, 300.0],
             start: [2.0, 2.0],
             dig_site: [1.5, 6.5],
@@ -119,6 +121,17 @@ fn speed_drive(anchor: Vector, damping: f32, max_torque: f32) -> RevoluteJointBu
         .motor_max_force(max_torque)
 }
 
+/// The angle (rad) between a body's up axis `up` (world frame, any length) and the world's up
+/// (+y, opposite gravity). With roll and pitch both non-zero it exceeds `max(|roll|, |pitch|)`:
+/// `cos(tilt) = cos(roll) cos(pitch)`.
+pub fn tilt_from_up(up: [f64; 3]) -> f64 {
+    let norm = (up[0] * up[0] + up[1] * up[1] + up[2] * up[2]).sqrt();
+    if !(norm > 0.0 && norm.is_finite()) {
+        return f64::NAN;
+    }
+    (up[1] / norm).clamp(-1.0, 1.0).acos()
+}
+
 /// Setpoints of the motor controllers for one physics step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Command3d {
@@ -157,7 +170,8 @@ pub struct Readings3d {
     pub power: f64,
     /// Charge drawn (Ah).
     pub used_ah: f64,
-    /// The chassis tilt (max of |roll|, |pitch|) (rad).
+    /// The chassis tilt: the angle between its up axis and the direction opposite gravity (rad),
+    /// as the paper's 20 deg termination measures it ([`tilt_from_up`]).
     pub tilt: f64,
     /// The chassis is outside the dig site.
     pub out_of_bounds: bool,
@@ -420,6 +434,12 @@ impl Rassor3d {
         })
     }
 
+    /// The chassis up axis in the world frame.
+    fn up(&self) -> [f64; 3] {
+        let u = *self.body(self.handles.chassis).rotation() * Vector::Y;
+        [f64::from(u.x), f64::from(u.y), f64::from(u.z)]
+    }
+
     /// Roll, pitch, yaw of the chassis.
     fn euler(&self) -> [f64; 3] {
         let rot = *self.body(self.handles.chassis).rotation();
@@ -562,7 +582,7 @@ impl Rassor3d {
             wheel_power,
             power,
             used_ah: self.battery.used_ah,
-            tilt: euler[0].abs().max(euler[1].abs()),
+            tilt: tilt_from_up(self.up()),
             out_of_bounds: f64::from(pos.x) < c.dig_site[0] || f64::from(pos.x) > c.dig_site[1],
         }
     }
@@ -599,6 +619,32 @@ mod tests {
         let last = *run(&mut sim, Command3d::default(), 3.0).last().unwrap();
         assert!((last.euler[1] - 0.1).abs() < 0.01, "pitch {}", last.euler[1]);
         assert!(last.euler[0].abs() < 0.005);
+    }
+
+    #[test]
+    fn tilt_is_measured_against_gravity() {
+        // A plane rising 0.1 per metre along both x and z: roll and pitch each about 0.0995
+        // rad, the tilt against gravity atan(sqrt(0.02)) = 0.1405 rad.
+        let mut sim = Rassor3d::new(flat(0.0), 0).unwrap();
+        sim.edit_terrain(|t| {
+            let (nx, nz) = t.dims();
+            for iz in 0..nz {
+                for ix in 0..nx {
+                    let (x, z) = (ix as f64 * t.cell(), iz as f64 * t.cell());
+                    t.set(ix, iz, 0.1 * (x - 2.0) + 0.1 * (z - 2.0)).unwrap();
+                }
+            }
+        });
+        let last = *run(&mut sim, Command3d::default(), 3.0).last().unwrap();
+        let expected = 0.02f64.sqrt().atan();
+        assert!((last.tilt - expected).abs() < 0.01, "tilt {} vs {expected}", last.tilt);
+        assert!(last.tilt > last.euler[0].abs().max(last.euler[1].abs()) + 0.02, "{last:?}");
+        // The measure itself.
+        assert!((tilt_from_up([0.0, 2.0, 0.0])).abs() < 1e-12);
+        let (r, p) = (0.2f64, 0.3f64);
+        let up = [-(p.sin()) * r.cos(), p.cos() * r.cos(), r.sin()];
+        assert!((tilt_from_up(up).cos() - r.cos() * p.cos()).abs() < 1e-12);
+        assert!(tilt_from_up([0.0; 3]).is_nan());
     }
 
     #[test]
