@@ -92,7 +92,7 @@ pub trait Agent {
     /// Writes the whole state to `path` (JSON, atomically).
     fn save_checkpoint(&self, path: &Path) -> Result<()>
     where
-        Self::Env: Serialize + Clone;
+        Self::Env: Serialize;
 
     /// Resumes from [`Agent::save_checkpoint`]'s file; the loaded state is checked whole before
     /// anything is returned.

@@ -312,7 +312,7 @@ impl<E: Env<Action = usize>> Dqn<E> {
 
     /// The greedy action for `obs` (first of equal maxima).
     pub fn act_greedy(&self, obs: &[f32]) -> Result<usize> {
-        greedy(&self.q, obs)
+        greedy_action(&self.q, obs)
     }
 
     /// `gradient_steps` minibatch updates; returns the mean loss.
@@ -440,7 +440,7 @@ impl<E: Env<Action = usize>> Agent for Dqn<E> {
 
     fn evaluate(&mut self, episodes: u64, first_seed: u64) -> Result<Evaluation> {
         let q = &self.q;
-        run_episodes(&mut self.eval_env, episodes, first_seed, |obs| greedy(q, obs))
+        run_episodes(&mut self.eval_env, episodes, first_seed, |obs| greedy_action(q, obs))
     }
 
     fn steps(&self) -> u64 {
@@ -457,12 +457,12 @@ impl<E: Env<Action = usize>> Agent for Dqn<E> {
 
     fn save_checkpoint(&self, path: &Path) -> Result<()>
     where
-        E: Serialize + Clone,
+        E: Serialize,
     {
         let state = DqnState {
             config: self.config.clone(),
-            env: self.env.clone(),
-            eval_env: self.eval_env.clone(),
+            env: &self.env,
+            eval_env: &self.eval_env,
             q: Floats(params::values(&self.q)),
             target: Floats(params::values(&self.target)),
             adam: self.adam.state().clone(),
@@ -522,8 +522,8 @@ impl<E: Env<Action = usize>> Agent for Dqn<E> {
     }
 }
 
-/// The action of largest `q(obs)` (first of equal maxima).
-fn greedy(q: &Mlp, obs: &[f32]) -> Result<usize> {
+/// The action of largest `q(obs)` (first of equal maxima): the greedy policy of a Q-network.
+pub fn greedy_action(q: &Mlp, obs: &[f32]) -> Result<usize> {
     let x = Tensor::from_vec(&[1, obs.len()], obs.to_vec())?;
     Ok(argmax(q.forward(&x)?.data()))
 }

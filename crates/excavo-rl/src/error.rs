@@ -65,6 +65,9 @@ pub enum Error {
     /// An error from the network library.
     #[error(transparent)]
     Nn(#[from] excavo_nn::Error),
+    /// An error from a simulator (its config, its logs).
+    #[error(transparent)]
+    Sim(#[from] excavo_sim::Error),
 }
 
 /// `Result` with [`Error`].

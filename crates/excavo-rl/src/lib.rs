@@ -9,6 +9,9 @@
 //! - [`tabular`]: Q-learning over a finite observation space (cloud-rassor's 2D agent).
 //! - [`dqn`]: DQN with replay, Polyak-averaged target network, epsilon schedule, Huber or MSE
 //!   loss (cloud-rassor's 3D agent; its Table 2 as [`dqn::DqnConfig::cloud_rassor`]).
+//! - [`tasks`]: the papers' task environments (cloud-rassor's 2D and 3D trenching) and the
+//!   stages that train and evaluate in them (Q-learning, DQN, the auto-dig and teleoperation
+//!   baselines, the efficiency trials).
 //! - [`trpo`]: TRPO with GAE, conjugate gradient on exact Fisher-vector products and a KL line
 //!   search (egli-m545's controller), with a per-iteration curriculum hook.
 //!
@@ -36,6 +39,7 @@ mod rng;
 pub mod schedule;
 mod space;
 pub mod tabular;
+pub mod tasks;
 pub mod trpo;
 mod vec_env;
 mod wrappers;

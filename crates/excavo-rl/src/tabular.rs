@@ -254,7 +254,7 @@ impl<E: Env<Action = usize>> Agent for QLearner<E> {
 
     fn save_checkpoint(&self, path: &Path) -> Result<()>
     where
-        E: Serialize + Clone,
+        E: Serialize,
     {
         save_json(path, self)
     }

@@ -519,12 +519,12 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
 
     fn save_checkpoint(&self, path: &Path) -> Result<()>
     where
-        E: Serialize + Clone,
+        E: Serialize,
     {
         let state = TrpoState {
             config: self.config.clone(),
-            env: self.env.clone(),
-            eval_env: self.eval_env.clone(),
+            env: &self.env,
+            eval_env: &self.eval_env,
             policy: Floats(self.policy.flat()),
             value: Floats(params::values(&self.value)),
             adam: self.adam.state().clone(),

@@ -12,9 +12,13 @@
 //!   overlap by rays, the terrain depressed by the volume taken, IMU, odometry and currents.
 //! - MCAP logs of both ([`Rassor2dLogWriter`], [`Rassor3dLogWriter`]) with readers that keep
 //!   what came before any damage.
+//! - The paper's baselines beside the machine they drive: the auto-dig routine ([`AutoDig`], PD
+//!   on each arm pair's drum current) and a model of a teleoperator ([`Operator`]: reaction
+//!   delay, one arm watched at a time, noisy judgement of drum height, coarse buttons).
 //! - A scripted excavation cycle in either simulator ([`run_cycle_2d`], [`run_cycle_3d`]): the
 //!   simulator check stage of the cloud-rassor pipeline.
 
+mod auto_dig;
 mod config;
 mod cycle;
 mod noise;
@@ -22,9 +26,11 @@ mod power;
 mod record;
 mod sim2d;
 mod sim3d;
+mod teleop;
 mod terrain2d;
 mod terrain3d;
 
+pub use auto_dig::{AutoDig, AutoDigConfig};
 pub use config::RassorConfig;
 pub use cycle::{CycleScript, CycleSummary, run_cycle_2d, run_cycle_3d};
 pub use noise::{perlin_1d, perlin_2d};
@@ -37,5 +43,6 @@ pub use record::{
 };
 pub use sim2d::{Action2d, Config2d, Rassor2d, Readings2d};
 pub use sim3d::{Command3d, Config3d, Rassor3d, Readings3d, tilt_from_up};
+pub use teleop::{Operator, OperatorConfig};
 pub use terrain2d::{LineTerrain, TerrainConfig2d};
 pub use terrain3d::{HeightTerrain, TerrainConfig3d};

@@ -1,0 +1,15 @@
+//! The papers' task environments and the stages that train and evaluate in them.
+//!
+//! cloud-rassor:
+//! - [`trench2d`]: the 2D trenching task on `Rassor2d` (seven-bit ToF state plus a direction
+//!   bit, six increment actions), learnt by tabular Q-learning.
+//! - [`trench3d`]: the 3D trenching task on `Rassor3d` (eq. 11's digitised position, drum
+//!   heights, dig count; seven actions; Table 1's rewards), learnt by DQN.
+//! - [`training`]: the training stages (several seeds, checkpointed, resumable).
+//! - [`trials`]: the evaluation stage (learner, auto dig and teleoperator model over the same
+//!   task, logged to MCAP) and the paper's metrics.
+
+pub mod training;
+pub mod trench2d;
+pub mod trench3d;
+pub mod trials;

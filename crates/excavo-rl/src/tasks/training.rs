@@ -1,0 +1,367 @@
+//! cloud-rassor's training stages: tabular Q-learning in the 2D task and DQN in the 3D task,
+//! each over several seeds (run concurrently, one thread per seed up to the machine's cores,
+//! each seed deterministic on its own), checkpointed in the stage folder so that an interrupted
+//! stage resumes where it stopped and ends as an uninterrupted one would.
+//!
+//! Files per seed `s` in the folder: `<task>-seed-<s>.ckpt.json` (the trainer's checkpoint,
+//! while it runs), `<task>-seed-<s>.json` (its finished [`SeedRun2d`] / [`SeedRun3d`]), and for
+//! DQN `dqn3d-seed-<s>.safetensors` (the Q-network; [`load_q_network`]).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+
+use excavo_nn::layers::{Mlp, MlpConfig};
+use rand::RngExt;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use super::trench2d::{Trench2d, Trench2dConfig};
+use super::trench3d::{EpisodeStats, Trench3d, Trench3dConfig};
+use crate::agent::{Agent, OnProgress, run_episodes};
+use crate::checkpoint::{load_json, save_json};
+use crate::dqn::{Dqn, DqnConfig};
+use crate::log::EpisodeRecord;
+use crate::tabular::{QLearner, QLearningConfig};
+use crate::{Env, Error, Evaluation, Progress, Result, SerdeRng};
+
+/// The 2D Q-learning stage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QTraining2d {
+    /// The task.
+    pub task: Trench2dConfig,
+    /// Q-learning's settings (its seed is replaced by each of `seeds`).
+    pub q_learning: QLearningConfig,
+    /// Env steps per seed.
+    pub steps: u64,
+    /// The seeds.
+    pub seeds: Vec<u64>,
+    /// Greedy and random evaluation episodes per seed after training (from seed 1,000,000).
+    pub eval_episodes: u64,
+    /// Env steps between checkpoints.
+    pub checkpoint_every: u64,
+}
+
+/// The 3D DQN stage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DqnTraining3d {
+    /// The task.
+    pub task: Trench3dConfig,
+    /// DQN's settings (Table 2; its seed is replaced by each of `seeds`).
+    pub dqn: DqnConfig,
+    /// The seeds.
+    pub seeds: Vec<u64>,
+    /// Greedy and random evaluation episodes per seed after training (from seed 1,000,000).
+    pub eval_episodes: u64,
+    /// Env steps between checkpoints.
+    pub checkpoint_every: u64,
+}
+
+fn check_common(seeds: &[u64], checkpoint_every: u64, eval_episodes: u64) -> Result<()> {
+    let invalid = |field: &str, reason: &str| Error::InvalidConfig {
+        field: field.into(),
+        reason: reason.into(),
+    };
+    if seeds.is_empty() || seeds.len() > 1000 {
+        return Err(invalid("seeds", "between 1 and 1,000 seeds"));
+    }
+    let mut sorted = seeds.to_vec();
+    sorted.sort_unstable();
+    if sorted.windows(2).any(|w| w[0] == w[1]) {
+        return Err(invalid("seeds", "must be distinct"));
+    }
+    if checkpoint_every == 0 {
+        return Err(invalid("checkpoint_every", "must be > 0"));
+    }
+    if eval_episodes > 100_000 {
+        return Err(invalid("eval_episodes", "at most 100,000"));
+    }
+    Ok(())
+}
+
+impl QTraining2d {
+    /// Checks every part.
+    pub fn validate(&self) -> Result<()> {
+        self.task.validate()?;
+        self.q_learning.validate()?;
+        if self.steps == 0 || self.steps > 1 << 40 {
+            return Err(Error::InvalidConfig {
+                field: "steps".into(),
+                reason: "must be in 1..=2^40".into(),
+            });
+        }
+        check_common(&self.seeds, self.checkpoint_every, self.eval_episodes)
+    }
+}
+
+impl DqnTraining3d {
+    /// Checks every part.
+    pub fn validate(&self) -> Result<()> {
+        self.task.validate()?;
+        self.dqn.validate()?;
+        check_common(&self.seeds, self.checkpoint_every, self.eval_episodes)
+    }
+}
+
+/// The seeds' evaluation episodes start here (never a training episode's seed).
+pub const EVAL_FIRST_SEED: u64 = 1_000_000;
+
+/// One seed's 2D run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SeedRun2d {
+    /// The seed.
+    pub seed: u64,
+    /// Every training episode.
+    pub episodes: Vec<EpisodeRecord>,
+    /// The greedy policy's evaluation episodes.
+    pub greedy: Evaluation,
+    /// A uniformly random policy's, on the same seeds.
+    pub random: Evaluation,
+    /// States the greedy policy has a learned value for (of 256).
+    pub states_visited: usize,
+}
+
+/// One seed's 3D run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SeedRun3d {
+    /// The seed.
+    pub seed: u64,
+    /// Every training episode.
+    pub episodes: Vec<EpisodeRecord>,
+    /// Their volumes, energies and efficiencies.
+    pub stats: Vec<EpisodeStats>,
+    /// The greedy policy's evaluation episodes.
+    pub greedy: Evaluation,
+    /// A uniformly random policy's, on the same seeds.
+    pub random: Evaluation,
+    /// The Q-network's file name in the stage folder.
+    pub weights: String,
+}
+
+/// A training stage's result: each seed's run, in the config's order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Training<R> {
+    /// The runs.
+    pub runs: Vec<R>,
+}
+
+/// A uniformly random policy's episodes on `env` from `first_seed` (the baseline a learner must
+/// beat); its generator is seeded from `first_seed`.
+pub fn random_episodes<E: Env<Action = usize>>(
+    env: &mut E,
+    episodes: u64,
+    first_seed: u64,
+) -> Result<Evaluation> {
+    let crate::Space::Discrete { n } = env.action_space() else {
+        return Err(Error::UnsupportedSpace {
+            algorithm: "a random policy",
+            needs: "a discrete action space",
+            found: env.action_space().describe(),
+        });
+    };
+    let mut rng = SerdeRng::from_seed(first_seed);
+    run_episodes(env, episodes, first_seed, |_| Ok(rng.0.random_range(0..n)))
+}
+
+/// Runs `work(i, report)` for every seed index on up to the machine's cores, forwarding each
+/// seed's env steps to `progress` as one total; returns the results in index order.
+fn per_seed<R: Send>(
+    seeds: usize,
+    total_steps: u64,
+    progress: &mut dyn FnMut(Progress),
+    work: &(dyn Fn(usize, &mut dyn FnMut(u64)) -> Result<R> + Sync),
+) -> Result<Vec<R>> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(seeds).max(1);
+    let (tx, rx) = mpsc::channel::<(usize, u64)>();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut results: Vec<Option<Result<R>>> = (0..seeds).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let mut handles = Vec::new();
+        for _ in 0..threads {
+            let tx = tx.clone();
+            let next = &next;
+            handles.push(scope.spawn(move || {
+                let mut out = Vec::new();
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    if i >= seeds {
+                        break;
+                    }
+                    let mut report = |steps: u64| {
+                        let _ = tx.send((i, steps));
+                    };
+                    out.push((i, work(i, &mut report)));
+                }
+                out
+            }));
+        }
+        drop(tx);
+        let mut done = vec![0u64; seeds];
+        for (i, steps) in rx {
+            done[i] = steps;
+            progress(Progress::new(done.iter().sum(), total_steps, "env steps"));
+        }
+        for h in handles {
+            for (i, r) in h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)) {
+                results[i] = Some(r);
+            }
+        }
+    });
+    results.into_iter().map(|r| r.expect("every seed ran")).collect()
+}
+
+fn seed_file(dir: &Path, task: &str, seed: u64, ext: &str) -> PathBuf {
+    dir.join(format!("{task}-seed-{seed}.{ext}"))
+}
+
+/// Learns with `agent` until `steps`, checkpointing every `every` steps to `ckpt`.
+fn learn_with_checkpoints<A>(
+    agent: &mut A,
+    steps: u64,
+    every: u64,
+    ckpt: &Path,
+    report: &mut dyn FnMut(u64),
+) -> Result<()>
+where
+    A: Agent,
+    A::Env: Serialize,
+{
+    while agent.steps() < steps {
+        let until = (agent.steps() / every + 1).saturating_mul(every).min(steps);
+        agent.learn(until, &mut OnProgress(|p: &Progress| report(p.done)))?;
+        if agent.steps() < until {
+            // A trainer that stops early (DQN at its configured total) is done.
+            break;
+        }
+        if agent.steps() < steps {
+            agent.save_checkpoint(ckpt)?;
+        }
+        report(agent.steps());
+    }
+    Ok(())
+}
+
+/// A finished seed's result if its file exists (a resumed stage skips it).
+fn finished<R: DeserializeOwned>(path: &Path) -> Result<Option<R>> {
+    if path.exists() { load_json(path).map(Some) } else { Ok(None) }
+}
+
+/// The 2D stage: Q-learning per seed, then greedy and random evaluation episodes.
+pub fn train_q_2d(
+    config: &QTraining2d,
+    dir: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Training<SeedRun2d>> {
+    config.validate()?;
+    let total = config.steps * config.seeds.len() as u64;
+    let work = |i: usize, report: &mut dyn FnMut(u64)| -> Result<SeedRun2d> {
+        let seed = config.seeds[i];
+        let result = seed_file(dir, "q2d", seed, "json");
+        if let Some(run) = finished(&result)? {
+            report(config.steps);
+            return Ok(run);
+        }
+        let ckpt = seed_file(dir, "q2d", seed, "ckpt.json");
+        let mut learner = if ckpt.exists() {
+            QLearner::<Trench2d>::load_checkpoint(&ckpt)?
+        } else {
+            let q = QLearningConfig { seed, ..config.q_learning.clone() };
+            let env = Trench2d::new(config.task.clone())?;
+            QLearner::new(q, env.clone(), env)?
+        };
+        learn_with_checkpoints(&mut learner, config.steps, config.checkpoint_every, &ckpt, report)?;
+        let greedy = learner.evaluate(config.eval_episodes, EVAL_FIRST_SEED)?;
+        let mut env = Trench2d::new(config.task.clone())?;
+        let random = random_episodes(&mut env, config.eval_episodes, EVAL_FIRST_SEED)?;
+        let states_visited = (0..learner.table.n_states)
+            .filter(|&s| learner.table.row(s).iter().any(|v| *v != 0.0))
+            .count();
+        let run = SeedRun2d {
+            seed,
+            episodes: learner.log.episodes.clone(),
+            greedy,
+            random,
+            states_visited,
+        };
+        save_json(&result, &run)?;
+        remove_if_exists(&ckpt)?;
+        Ok(run)
+    };
+    let runs = per_seed(config.seeds.len(), total, progress, &work)?;
+    Ok(Training { runs })
+}
+
+fn remove_if_exists(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(source) => Err(Error::Io { path: path.to_path_buf(), source }),
+    }
+}
+
+/// The 3D stage: DQN per seed, the Q-network saved as safetensors, then greedy and random
+/// evaluation episodes.
+pub fn train_dqn_3d(
+    config: &DqnTraining3d,
+    dir: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Training<SeedRun3d>> {
+    config.validate()?;
+    let steps = config.dqn.total_steps;
+    let total = steps * config.seeds.len() as u64;
+    let work = |i: usize, report: &mut dyn FnMut(u64)| -> Result<SeedRun3d> {
+        let seed = config.seeds[i];
+        let result = seed_file(dir, "dqn3d", seed, "json");
+        if let Some(run) = finished(&result)? {
+            report(steps);
+            return Ok(run);
+        }
+        let ckpt = seed_file(dir, "dqn3d", seed, "ckpt.json");
+        let mut dqn = if ckpt.exists() {
+            Dqn::<Trench3d>::load_checkpoint(&ckpt)?
+        } else {
+            let c = DqnConfig { seed, ..config.dqn.clone() };
+            Dqn::new(c, Trench3d::new(config.task.clone())?, Trench3d::new(config.task.clone())?)?
+        };
+        learn_with_checkpoints(&mut dqn, steps, config.checkpoint_every, &ckpt, report)?;
+        let greedy = dqn.evaluate(config.eval_episodes, EVAL_FIRST_SEED)?;
+        let mut env = Trench3d::new(config.task.clone())?;
+        let random = random_episodes(&mut env, config.eval_episodes, EVAL_FIRST_SEED)?;
+        let weights = format!("dqn3d-seed-{seed}.safetensors");
+        let mut meta = BTreeMap::new();
+        meta.insert("hidden".to_string(), format!("{:?}", config.dqn.hidden));
+        meta.insert("task".to_string(), "RassorTrench3d".to_string());
+        excavo_nn::io::save(dqn.q_network(), &dir.join(&weights), &meta)?;
+        let run = SeedRun3d {
+            seed,
+            episodes: dqn.log().episodes.clone(),
+            stats: dqn.env().finished_episodes().to_vec(),
+            greedy,
+            random,
+            weights,
+        };
+        save_json(&result, &run)?;
+        remove_if_exists(&ckpt)?;
+        Ok(run)
+    };
+    let runs = per_seed(config.seeds.len(), total, progress, &work)?;
+    Ok(Training { runs })
+}
+
+/// Loads a 3D task's Q-network (`hidden` as trained) from `path`; a file of another task,
+/// observation size or architecture is an error.
+pub fn load_q_network(path: &Path, hidden: &[usize]) -> Result<Mlp> {
+    let env = Trench3d::new(Trench3dConfig::default())?;
+    let (obs, actions) = (env.observation_space().dim(), 7);
+    let mut q = MlpConfig::relu(obs, hidden, actions).init(&mut crate::rng_from_seed(0))?;
+    let meta = excavo_nn::io::load(&mut q, path)?;
+    if meta.get("task").map(String::as_str) != Some("RassorTrench3d") {
+        return Err(Error::BadCheckpoint {
+            path: path.to_path_buf(),
+            reason: format!("not a RassorTrench3d Q-network (task {:?})", meta.get("task")),
+        });
+    }
+    Ok(q)
+}

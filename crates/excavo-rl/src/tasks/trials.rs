@@ -1,0 +1,377 @@
+//! cloud-rassor's evaluation (Sec. VI-B): excavation trials of the learned policy, the auto-dig
+//! routine and the teleoperator model over the same task, each recorded to MCAP, and the
+//! paper's metrics computed from what the logs hold.
+//!
+//! Definitions (docs/papers.md):
+//! - Efficiency at time t: cumulative volume taken by both drum pairs (cm^3) over the mean bus
+//!   power since the trial began (W); a trial's efficiency is its time average over the
+//!   trial's frames ("average efficiency (temporally)", Fig. 15).
+//! - Balance deviation: the time average of `|V_front - V_rear| / ((V_front + V_rear) / 2)` of
+//!   the cumulative volumes, in percent, over the frames after the first 100 cm^3.
+//! - Charge: ampere-hours drawn during the trial (bus power over the battery voltage); the
+//!   report compares the mean current ("charge over the same period of time").
+
+use std::path::Path;
+
+use excavo_sim::mcap_log::read_file;
+use excavo_sim::regolith::{
+    AutoDig, AutoDigConfig, Operator, OperatorConfig, Rassor3dLog, read_log_3d,
+};
+use serde::{Deserialize, Serialize};
+
+use super::trench3d::{Outcome3d, Trench3d, Trench3dConfig};
+use crate::{Env, Error, Progress, Result};
+
+/// The three ways of digging the paper compares.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// The DQN policy, greedy.
+    Learner,
+    /// The auto-dig routine.
+    AutoDig,
+    /// The teleoperator model.
+    Teleoperation,
+}
+
+impl Method {
+    /// All three, in the paper's order.
+    pub const ALL: [Method; 3] = [Self::Learner, Self::AutoDig, Self::Teleoperation];
+
+    /// The name used in files and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Learner => "learner",
+            Self::AutoDig => "auto_dig",
+            Self::Teleoperation => "teleoperation",
+        }
+    }
+}
+
+/// Trials per method.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialCounts {
+    /// Trials of the learned policy (paper: 20).
+    pub learner: u64,
+    /// Trials of auto dig (paper: 20).
+    pub auto_dig: u64,
+    /// Trials of teleoperation (paper: 10).
+    pub teleoperation: u64,
+}
+
+impl TrialCounts {
+    /// The count of `method`.
+    pub fn of(&self, method: Method) -> u64 {
+        match method {
+            Method::Learner => self.learner,
+            Method::AutoDig => self.auto_dig,
+            Method::Teleoperation => self.teleoperation,
+        }
+    }
+}
+
+/// The evaluation's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationConfig {
+    /// The task every method performs.
+    pub task: Trench3dConfig,
+    /// The auto-dig routine.
+    pub auto_dig: AutoDigConfig,
+    /// The teleoperator model.
+    pub operator: OperatorConfig,
+    /// Trials per method.
+    pub trials: TrialCounts,
+    /// Trial `i` of every method starts from seed `first_seed + i` (the same starts for all).
+    pub first_seed: u64,
+    /// Spacing of the time series in the summary (s).
+    pub series_dt_s: f64,
+}
+
+impl EvaluationConfig {
+    /// Checks every part.
+    pub fn validate(&self) -> Result<()> {
+        self.task.validate()?;
+        self.auto_dig.validate()?;
+        self.operator.validate()?;
+        let t = &self.trials;
+        if t.learner + t.auto_dig + t.teleoperation == 0 || t.learner.max(t.auto_dig).max(t.teleoperation) > 10_000 {
+            return Err(Error::InvalidConfig {
+                field: "trials".into(),
+                reason: "at least one trial, at most 10,000 per method".into(),
+            });
+        }
+        if !(self.series_dt_s.is_finite() && self.series_dt_s > 0.0) {
+            return Err(Error::InvalidConfig {
+                field: "series_dt_s".into(),
+                reason: "must be finite and > 0".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// One trial's numbers, computed from its log.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrialMetrics {
+    /// The trial's seed.
+    pub seed: u64,
+    /// How it ended.
+    pub outcome: Outcome3d,
+    /// Physics frames recorded.
+    pub frames: u64,
+    /// Duration (s).
+    pub duration_s: f64,
+    /// Regolith taken by the front and rear drum pairs (cm^3).
+    pub volume_cm3: [f64; 2],
+    /// Charge drawn (Ah).
+    pub charge_ah: f64,
+    /// Mean bus power (W).
+    pub mean_power_w: f64,
+    /// Time-averaged efficiency (cm^3/W).
+    pub efficiency_cm3_per_w: f64,
+    /// Cumulative volume over mean power at the end (cm^3/W).
+    pub final_efficiency_cm3_per_w: f64,
+    /// Time-averaged front/rear imbalance of the cumulative volumes (%).
+    pub balance_deviation_pct: f64,
+    /// When both drum pairs reached the fill level (s), if they did.
+    pub time_to_full_s: Option<f64>,
+    /// Mean drum heights above the surface (cm): front, rear.
+    pub mean_drum_height_cm: [f64; 2],
+    /// Their standard deviations over the trial (cm).
+    pub std_drum_height_cm: [f64; 2],
+}
+
+/// One trial's series on a regular time grid.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrialSeries {
+    /// Times (s from the trial's start).
+    pub time_s: Vec<f64>,
+    /// Front drum height above the surface (cm).
+    pub front_height_cm: Vec<f64>,
+    /// Rear drum height above the surface (cm).
+    pub rear_height_cm: Vec<f64>,
+    /// Efficiency at that time (cm^3/W).
+    pub efficiency: Vec<f64>,
+    /// Cumulative volume (cm^3).
+    pub cumulative_cm3: Vec<f64>,
+}
+
+/// Metrics and series of a recorded trial (`outcome` as the env reported it): the paper's
+/// definitions over every frame of the log.
+pub fn trial_metrics(
+    log: &Rassor3dLog,
+    seed: u64,
+    outcome: Outcome3d,
+    fill_target_kg: f64,
+    series_dt_s: f64,
+) -> Result<(TrialMetrics, TrialSeries)> {
+    let sim = log.sim.as_ref().ok_or_else(|| Error::InvalidConfig {
+        field: "log".into(),
+        reason: "the log has no simulator record".into(),
+    })?;
+    let (dt, voltage) = (sim.config.dt, sim.config.power.voltage);
+    let first = log.samples.first().ok_or_else(|| Error::InvalidConfig {
+        field: "log".into(),
+        reason: "the log has no samples".into(),
+    })?;
+    let t0 = first.readings.time_s - dt;
+    let mut volume = [0.0f64; 2];
+    let mut energy_j = 0.0;
+    let (mut eff_sum, mut balance_sum, mut balance_n) = (0.0, 0.0, 0u64);
+    let mut heights = [Vec::new(), Vec::new()];
+    let mut time_to_full = None;
+    let mut series = TrialSeries::default();
+    let mut next_sample = series_dt_s;
+    let target = fill_target_kg * (1.0 - 1e-9);
+    for s in &log.samples {
+        let r = &s.readings;
+        let t = r.time_s - t0;
+        volume[0] += 1e6 * r.removed[0];
+        volume[1] += 1e6 * r.removed[1];
+        energy_j += r.power * dt;
+        let mean_power = energy_j / t;
+        let total = volume[0] + volume[1];
+        let efficiency = total / mean_power;
+        eff_sum += efficiency;
+        if total >= 100.0 {
+            balance_sum += (volume[0] - volume[1]).abs() / (0.5 * total);
+            balance_n += 1;
+        }
+        for k in 0..2 {
+            heights[k].push(100.0 * r.drum_heights[k]);
+        }
+        if time_to_full.is_none() && r.fill.iter().all(|f| *f >= target) {
+            time_to_full = Some(t);
+        }
+        if t + 1e-9 >= next_sample {
+            next_sample += series_dt_s;
+            series.time_s.push(t);
+            series.front_height_cm.push(100.0 * r.drum_heights[0]);
+            series.rear_height_cm.push(100.0 * r.drum_heights[1]);
+            series.efficiency.push(efficiency);
+            series.cumulative_cm3.push(total);
+        }
+    }
+    let n = log.samples.len() as f64;
+    let duration_s = n * dt;
+    let mean_power_w = energy_j / duration_s;
+    let moments = |h: &[f64]| {
+        let mean = h.iter().sum::<f64>() / h.len() as f64;
+        let var = h.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / h.len() as f64;
+        (mean, var.sqrt())
+    };
+    let (mf, sf) = moments(&heights[0]);
+    let (mr, sr) = moments(&heights[1]);
+    let metrics = TrialMetrics {
+        seed,
+        outcome,
+        frames: log.samples.len() as u64,
+        duration_s,
+        volume_cm3: volume,
+        charge_ah: energy_j / voltage / 3600.0,
+        mean_power_w,
+        efficiency_cm3_per_w: eff_sum / n,
+        final_efficiency_cm3_per_w: (volume[0] + volume[1]) / mean_power_w,
+        balance_deviation_pct: if balance_n > 0 {
+            100.0 * balance_sum / balance_n as f64
+        } else {
+            0.0
+        },
+        time_to_full_s: time_to_full,
+        mean_drum_height_cm: [mf, mr],
+        std_drum_height_cm: [sf, sr],
+    };
+    Ok((metrics, series))
+}
+
+/// What drives a trial.
+pub enum Controller<'a> {
+    /// A policy over the task's observations (the learner, greedy).
+    Policy(&'a mut dyn FnMut(&[f32]) -> Result<usize>),
+    /// The auto-dig routine.
+    AutoDig(AutoDig),
+    /// The teleoperator model.
+    Operator(Operator),
+}
+
+/// Runs one trial of the task from `seed` with `controller`, recording every frame to
+/// `log_path`; returns how it ended. The episode is the env's, so that every method meets the
+/// same starts, terminations and time limit.
+pub fn run_trial(
+    env: &mut Trench3d,
+    seed: u64,
+    mut controller: Controller<'_>,
+    log_path: &Path,
+) -> Result<Outcome3d> {
+    let dt = env.config().sim.dt;
+    let (mut obs, _) = env.reset(Some(seed))?;
+    env.record_to(log_path, seed)?;
+    loop {
+        let step = match &mut controller {
+            Controller::Policy(policy) => {
+                let action = policy(&obs)?;
+                env.step(&action)?
+            }
+            Controller::AutoDig(dig) => env.step_with(&mut |r| dig.command(r, dt))?,
+            Controller::Operator(op) => env.step_with(&mut |r| op.command(r, dt))?,
+        };
+        if step.done() {
+            break;
+        }
+        obs = step.obs;
+    }
+    env.finish_recording()?;
+    Ok(env.outcome())
+}
+
+/// One method's trials.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MethodTrials {
+    /// Each trial's metrics.
+    pub trials: Vec<TrialMetrics>,
+    /// Each trial's series.
+    pub series: Vec<TrialSeries>,
+}
+
+/// The evaluation stage's result: every method's trials, in [`Method::ALL`] order.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation3d {
+    /// The learner's trials.
+    pub learner: MethodTrials,
+    /// Auto dig's.
+    pub auto_dig: MethodTrials,
+    /// The teleoperator model's.
+    pub teleoperation: MethodTrials,
+}
+
+impl Evaluation3d {
+    /// The trials of `method`.
+    pub fn of(&self, method: Method) -> &MethodTrials {
+        match method {
+            Method::Learner => &self.learner,
+            Method::AutoDig => &self.auto_dig,
+            Method::Teleoperation => &self.teleoperation,
+        }
+    }
+
+    fn of_mut(&mut self, method: Method) -> &mut MethodTrials {
+        match method {
+            Method::Learner => &mut self.learner,
+            Method::AutoDig => &mut self.auto_dig,
+            Method::Teleoperation => &mut self.teleoperation,
+        }
+    }
+}
+
+/// The evaluation stage: every method's trials (`policy` is the learner), each logged to
+/// `dir/<method>-<seed>.mcap` and measured from the log read back.
+pub fn evaluate(
+    config: &EvaluationConfig,
+    policy: &mut dyn FnMut(&[f32]) -> Result<usize>,
+    dir: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Evaluation3d> {
+    config.validate()?;
+    let mut env = Trench3d::new(config.task.clone())?;
+    let total: u64 = Method::ALL.iter().map(|m| config.trials.of(*m)).sum();
+    let mut done = 0;
+    let mut out = Evaluation3d::default();
+    let limits = config.task.sim.robot.arm_limits;
+    for method in Method::ALL {
+        for i in 0..config.trials.of(method) {
+            let seed = config.first_seed + i;
+            let log = dir.join(format!("{}-{seed}.mcap", method.name()));
+            let (_, _) = env.reset(Some(seed))?;
+            let start_arms = env.readings().map_or([0.0; 2], |r| r.arms);
+            let controller = match method {
+                Method::Learner => Controller::Policy(&mut *policy),
+                Method::AutoDig => {
+                    Controller::AutoDig(AutoDig::new(config.auto_dig.clone(), start_arms, limits)?)
+                }
+                Method::Teleoperation => Controller::Operator(Operator::new(
+                    config.operator.clone(),
+                    start_arms,
+                    limits,
+                    seed,
+                )?),
+            };
+            let outcome = run_trial(&mut env, seed, controller, &log)?;
+            let recorded = read_log_3d(&read_file(&log)?)?.whole()?;
+            let (metrics, series) = trial_metrics(
+                &recorded,
+                seed,
+                outcome,
+                config.task.fill_target_kg,
+                config.series_dt_s,
+            )?;
+            let slot = out.of_mut(method);
+            slot.trials.push(metrics);
+            slot.series.push(series);
+            done += 1;
+            progress(Progress::new(done, total, "trials"));
+        }
+    }
+    Ok(out)
+}
