@@ -29,7 +29,8 @@ use crate::{Env, Error, Evaluation, Progress, Result, SerdeRng};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct QTraining2d {
-    /// The task.
+    /// The task (its defaults where a key is left out).
+    #[serde(default)]
     pub task: Trench2dConfig,
     /// Q-learning's settings (its seed is replaced by each of `seeds`).
     pub q_learning: QLearningConfig,
@@ -47,7 +48,8 @@ pub struct QTraining2d {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DqnTraining3d {
-    /// The task.
+    /// The task (its defaults where a key is left out).
+    #[serde(default)]
     pub task: Trench3dConfig,
     /// DQN's settings (Table 2; its seed is replaced by each of `seeds`).
     pub dqn: DqnConfig,
@@ -348,6 +350,11 @@ pub fn train_dqn_3d(
     };
     let runs = per_seed(config.seeds.len(), total, progress, &work)?;
     Ok(Training { runs })
+}
+
+/// The greedy policy of a Q-network.
+pub fn greedy_policy(q: Mlp) -> super::trials::Policy<'static> {
+    Box::new(move |obs: &[f32]| crate::dqn::greedy_action(&q, obs))
 }
 
 /// Loads a 3D task's Q-network (`hidden` as trained) from `path`; a file of another task,

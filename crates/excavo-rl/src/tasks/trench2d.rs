@@ -38,7 +38,7 @@ pub const ACTIONS_2D: [Action2d; 6] = [
 
 /// The 2D task's reward terms (ours; the paper names them without values).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct Rewards2d {
     /// Per litre of regolith taken by both drums: 1.
     pub per_litre: f64,
@@ -69,7 +69,7 @@ impl Default for Rewards2d {
 
 /// The task's settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct Trench2dConfig {
     /// The simulator (excavo's, with bins that do not fill).
     pub sim: Config2d,
@@ -115,7 +115,10 @@ impl Trench2dConfig {
         self.sim.validate()?;
         let bins = &self.height_bins_cm;
         if bins.iter().any(|b| !b.is_finite()) || bins.windows(2).any(|w| w[0] >= w[1]) {
-            return Err(invalid("height_bins_cm", format!("must be finite and increasing: {bins:?}")));
+            return Err(invalid(
+                "height_bins_cm",
+                format!("must be finite and increasing: {bins:?}"),
+            ));
         }
         for (field, v) in [
             ("trench_depth_m", self.trench_depth_m),

@@ -74,7 +74,7 @@ impl Action3d {
 
 /// Table 1's reward values.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct Rewards3d {
     /// A step with nothing else: 0.
     pub null: f64,
@@ -105,7 +105,7 @@ impl Default for Rewards3d {
 
 /// The task's settings. The paper's where it gives them, ours (docs/papers.md) otherwise.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct Trench3dConfig {
     /// The simulator: excavo's, with the dig site kept flat as the paper's (Sec. IV-A) and the
     /// robot starting 0.625 m inside it (x = 2.125 m in [1.5, 6.5]).
@@ -229,10 +229,14 @@ impl Trench3dConfig {
         let [lo, hi] = self.sim.dig_site;
         let x = self.sim.start[0];
         if x - self.start_jitter_m < lo || x + self.start_jitter_m > hi {
-            return Err(invalid("sim.start", "the start (with its jitter) must lie in the dig site"));
+            return Err(invalid(
+                "sim.start",
+                "the start (with its jitter) must lie in the dig site",
+            ));
         }
         let r = &self.rewards;
-        let rewards = [r.null, r.dig, r.dig_decay, r.out_of_bounds, r.excessive_angle, r.full_drums];
+        let rewards =
+            [r.null, r.dig, r.dig_decay, r.out_of_bounds, r.excessive_angle, r.full_drums];
         if rewards.iter().any(|v| !v.is_finite()) {
             return Err(invalid("rewards", "must be finite"));
         }
@@ -405,7 +409,8 @@ impl Trench3d {
         }
         let terrain_seed: u64 = self.rng.0.random();
         let mut sim = Rassor3d::new(sim_config.clone(), terrain_seed)?;
-        let rest = Command3d { wheel_speed: 0.0, arm_targets: sim_config.start_arms, drum_speed: 0.0 };
+        let rest =
+            Command3d { wheel_speed: 0.0, arm_targets: sim_config.start_arms, drum_speed: 0.0 };
         let mut last = sim.step(&rest);
         for _ in 1..(c.settle_s / c.sim.dt).round() as usize {
             last = sim.step(&rest);
@@ -567,12 +572,7 @@ impl Env for Trench3d {
         let h = (100.0 * self.config.height_clip_m) as f32;
         Space::Box {
             low: vec![0.0, -h, -h, 0.0],
-            high: vec![
-                (self.config.segments - 1) as f32,
-                h,
-                h,
-                self.config.max_dig_count as f32,
-            ],
+            high: vec![(self.config.segments - 1) as f32, h, h, self.config.max_dig_count as f32],
         }
     }
 
@@ -643,7 +643,9 @@ impl<'de> Deserialize<'de> for Trench3d {
             for (k, &a) in actions.iter().enumerate() {
                 let step = env.step(&usize::from(a)).map_err(D::Error::custom)?;
                 if step.done() && k + 1 < actions.len() {
-                    return Err(D::Error::custom("the replayed episode ended before its last action"));
+                    return Err(D::Error::custom(
+                        "the replayed episode ended before its last action",
+                    ));
                 }
             }
         }

@@ -71,15 +71,15 @@ impl TrialCounts {
     }
 }
 
-/// The evaluation's settings.
+/// The evaluation's settings (the task is the one the learner was trained in).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EvaluationConfig {
-    /// The task every method performs.
-    pub task: Trench3dConfig,
-    /// The auto-dig routine.
+    /// The auto-dig routine (its defaults where a key is left out).
+    #[serde(default)]
     pub auto_dig: AutoDigConfig,
-    /// The teleoperator model.
+    /// The teleoperator model (its defaults where a key is left out).
+    #[serde(default)]
     pub operator: OperatorConfig,
     /// Trials per method.
     pub trials: TrialCounts,
@@ -92,11 +92,12 @@ pub struct EvaluationConfig {
 impl EvaluationConfig {
     /// Checks every part.
     pub fn validate(&self) -> Result<()> {
-        self.task.validate()?;
         self.auto_dig.validate()?;
         self.operator.validate()?;
         let t = &self.trials;
-        if t.learner + t.auto_dig + t.teleoperation == 0 || t.learner.max(t.auto_dig).max(t.teleoperation) > 10_000 {
+        if t.learner + t.auto_dig + t.teleoperation == 0
+            || t.learner.max(t.auto_dig).max(t.teleoperation) > 10_000
+        {
             return Err(Error::InvalidConfig {
                 field: "trials".into(),
                 reason: "at least one trial, at most 10,000 per method".into(),
@@ -117,6 +118,8 @@ impl EvaluationConfig {
 pub struct TrialMetrics {
     /// The trial's seed.
     pub seed: u64,
+    /// The learner's trials: which of the trained policies drove it.
+    pub policy: Option<usize>,
     /// How it ended.
     pub outcome: Outcome3d,
     /// Physics frames recorded.
@@ -226,6 +229,7 @@ pub fn trial_metrics(
     let (mr, sr) = moments(&heights[1]);
     let metrics = TrialMetrics {
         seed,
+        policy: None,
         outcome,
         frames: log.samples.len() as u64,
         duration_s,
@@ -325,28 +329,41 @@ impl Evaluation3d {
     }
 }
 
-/// The evaluation stage: every method's trials (`policy` is the learner), each logged to
-/// `dir/<method>-<seed>.mcap` and measured from the log read back.
+/// A policy over the task's observations.
+pub type Policy<'a> = Box<dyn FnMut(&[f32]) -> Result<usize> + 'a>;
+
+/// The evaluation stage: every method's trials of `task`, each logged to
+/// `dir/<method>-<seed>.mcap` and measured from the log read back. The learner's trial `i` is
+/// driven by `policies[i % policies.len()]` (one per trained seed, so that the trials show the
+/// seeds' spread).
 pub fn evaluate(
+    task: &Trench3dConfig,
     config: &EvaluationConfig,
-    policy: &mut dyn FnMut(&[f32]) -> Result<usize>,
+    policies: &mut [Policy<'_>],
     dir: &Path,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Evaluation3d> {
     config.validate()?;
-    let mut env = Trench3d::new(config.task.clone())?;
+    if policies.is_empty() && config.trials.learner > 0 {
+        return Err(Error::InvalidConfig {
+            field: "trials.learner".into(),
+            reason: "learner trials need at least one policy".into(),
+        });
+    }
+    let mut env = Trench3d::new(task.clone())?;
     let total: u64 = Method::ALL.iter().map(|m| config.trials.of(*m)).sum();
     let mut done = 0;
     let mut out = Evaluation3d::default();
-    let limits = config.task.sim.robot.arm_limits;
+    let limits = task.sim.robot.arm_limits;
     for method in Method::ALL {
         for i in 0..config.trials.of(method) {
             let seed = config.first_seed + i;
             let log = dir.join(format!("{}-{seed}.mcap", method.name()));
             let (_, _) = env.reset(Some(seed))?;
             let start_arms = env.readings().map_or([0.0; 2], |r| r.arms);
+            let policy = (method == Method::Learner).then(|| i as usize % policies.len());
             let controller = match method {
-                Method::Learner => Controller::Policy(&mut *policy),
+                Method::Learner => Controller::Policy(&mut *policies[policy.unwrap_or(0)]),
                 Method::AutoDig => {
                     Controller::AutoDig(AutoDig::new(config.auto_dig.clone(), start_arms, limits)?)
                 }
@@ -359,13 +376,9 @@ pub fn evaluate(
             };
             let outcome = run_trial(&mut env, seed, controller, &log)?;
             let recorded = read_log_3d(&read_file(&log)?)?.whole()?;
-            let (metrics, series) = trial_metrics(
-                &recorded,
-                seed,
-                outcome,
-                config.task.fill_target_kg,
-                config.series_dt_s,
-            )?;
+            let (mut metrics, series) =
+                trial_metrics(&recorded, seed, outcome, task.fill_target_kg, config.series_dt_s)?;
+            metrics.policy = policy;
             let slot = out.of_mut(method);
             slot.trials.push(metrics);
             slot.series.push(series);

@@ -12,7 +12,7 @@ use crate::{Error, Result};
 
 /// The routine's settings (tuned once on flat regolith; docs/papers.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct AutoDigConfig {
     /// Current of one arm's drum pair held (A): 6.0 (ours, tuned once: the lowest setpoint on a 0.5 A grid that fills 40 kg per arm within the first 3.5 m of the 5 m dig site; 0.9 A of it spins the empty drums).
     pub current_setpoint_a: f64,

@@ -15,7 +15,7 @@ use crate::{ChaCha8Rng, Error, Result, rng_from_seed};
 
 /// The operator's parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct OperatorConfig {
     /// Delay from a look to the button press it leads to (s): 0.5.
     pub reaction_s: f64,
@@ -70,7 +70,10 @@ impl OperatorConfig {
             if !ok {
                 return Err(Error::invalid_config(
                     format!("operator.{field}"),
-                    format!("must be finite and {}, got {v}", if strictly { "> 0" } else { ">= 0" }),
+                    format!(
+                        "must be finite and {}, got {v}",
+                        if strictly { "> 0" } else { ">= 0" }
+                    ),
                 ));
             }
         }

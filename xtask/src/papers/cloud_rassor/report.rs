@@ -1,0 +1,674 @@
+//! cloud-rassor's report section: the simulator check, the 2D and 3D learning curves (Figs. 6-7,
+//! 11-12), and the evaluation table of efficiency, balance and charge beside the paper's
+//! numbers with the drum-height, efficiency and volume curves (Figs. 13-16).
+
+use excavo_rl::log::EpisodeRecord;
+use excavo_rl::tasks::training::{SeedRun2d, SeedRun3d, Training};
+use excavo_rl::tasks::trench3d::Outcome3d;
+use excavo_rl::tasks::trials::{Evaluation3d, Method, TrialMetrics, TrialSeries};
+use excavo_sim::regolith::{CycleSummary, read_log_2d};
+
+use super::Config;
+use crate::figures::{self, Bar, Chart, Series};
+use crate::papers::{PaperName, numbers};
+use crate::pipeline::RunView;
+use crate::report::{Ours, PaperNumbers, Row, Section};
+use crate::stats::{self, MeanStat};
+
+/// Palette index per method, the same in every figure (the paper: learner red, auto dig green,
+/// teleoperation blue).
+fn colour(method: Method) -> usize {
+    match method {
+        Method::Learner => 0,
+        Method::AutoDig => 1,
+        Method::Teleoperation => 2,
+    }
+}
+
+fn label(method: Method) -> &'static str {
+    match method {
+        Method::Learner => "DQN learner",
+        Method::AutoDig => "auto dig",
+        Method::Teleoperation => "teleoperation (our operator model)",
+    }
+}
+
+/// The report section.
+pub(super) fn section(view: &RunView<'_, Config>) -> anyhow::Result<Section> {
+    let paper = numbers(PaperName::CloudRassor)?;
+    let mut section = Section::default();
+    section.cite(&paper);
+    simulator_check(view, &paper, &mut section)?;
+    learning_2d(view, &mut section)?;
+    learning_3d(view, &paper, &mut section)?;
+    evaluation(view, &paper, &mut section)?;
+    Ok(section)
+}
+
+fn value(v: f64) -> Ours {
+    Ours::Value { value: v }
+}
+
+fn simulator_check(
+    view: &RunView<'_, Config>,
+    paper: &PaperNumbers,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let two: CycleSummary = view.summary("cycle-2d")?;
+    let three: CycleSummary = view.summary("cycle-3d")?;
+    section.heading("Simulator check: a scripted excavation cycle");
+    section.text(
+        "Both drums held 3 cm below the surface by a proportional script on the pseudo \
+         time-of-flight heights while the robot drives forward, until the drums are full, the \
+         robot leaves the dig site or the time is up: each simulator end to end (terrain, drums, \
+         currents, power, battery, logs). Not one of the paper's controllers.",
+    );
+    let mut rows = Vec::new();
+    for (name, s, drum) in [
+        ("2D", &two, view.config.sim2d.drum_speed),
+        ("3D", &three, view.config.cycle_3d.drum_speed),
+    ] {
+        rows.push(Row::new(format!("{name}: simulated time"), "s", value(s.simulated_s)));
+        rows.push(Row::new(
+            format!("{name}: regolith taken, front / rear"),
+            "cm³",
+            Ours::Text {
+                text: format!("{:.0} / {:.0}", 1e6 * s.volume_m3[0], 1e6 * s.volume_m3[1]),
+            },
+        ));
+        rows.push(Row::new(format!("{name}: mean bus power"), "W", value(s.mean_power_w)));
+        let row = Row::new(format!("{name}: drum speed"), "rad/s", value(drum));
+        rows.push(if name == "3D" { row.paper(paper.get("sim3d.drum_speed")?) } else { row });
+    }
+    section.table("cycle", "Table: one scripted cycle per simulator.", rows);
+    let log = view.stage_dir("cycle-2d")?.join("cycle2d.mcap");
+    let log = read_log_2d(&excavo_sim::mcap_log::read_file(&log)?)?.whole()?;
+    let (mut front, mut rear) = (Vec::new(), Vec::new());
+    for s in &log.samples {
+        front.push((s.time_s, 100.0 * s.readings.drum_heights[0]));
+        rear.push((s.time_s, 100.0 * s.readings.drum_heights[1]));
+    }
+    let file = figures::render(
+        &view.figures_dir()?,
+        "cycle2d_drum_heights",
+        &Chart::Lines {
+            title: "2D scripted cycle: drum heights above the surface".into(),
+            x_label: "time (s)".into(),
+            y_label: "drum height above surface (cm)".into(),
+            series: vec![
+                Series { name: "front".into(), colour: 0, points: front, band: None },
+                Series { name: "rear".into(), colour: 1, points: rear, band: None },
+            ],
+        },
+    )?;
+    section.figure(format!("figures/{file}"), "2D scripted cycle: pseudo time-of-flight heights.");
+    section.claim(
+        "regolith is excavated in both simulators (the premise of Secs. III and IV)",
+        Some(two.volume_m3.iter().sum::<f64>() > 0.0 && three.volume_m3.iter().sum::<f64>() > 0.0),
+        format!(
+            "2D {:.0} cm³ in {:.0} s, 3D {:.0} cm³ in {:.0} s",
+            1e6 * two.volume_m3.iter().sum::<f64>(),
+            two.simulated_s,
+            1e6 * three.volume_m3.iter().sum::<f64>(),
+            three.simulated_s
+        ),
+    );
+    Ok(())
+}
+
+/// Per seed, the mean of `value(episode)` over the episodes ending in each of `bins` equal
+/// ranges of env steps; then the mean over seeds and a band of one standard deviation.
+fn binned_curve(
+    runs: &[Vec<(u64, f64)>],
+    total_steps: u64,
+    bins: usize,
+) -> (Vec<(f64, f64)>, Vec<(f64, f64, f64)>) {
+    let width = (total_steps as f64 / bins as f64).max(1.0);
+    let mut per_bin: Vec<Vec<f64>> = vec![Vec::new(); bins];
+    for run in runs {
+        let mut sums = vec![(0.0, 0usize); bins];
+        for &(step, v) in run {
+            let b = (((step.max(1) - 1) as f64 / width) as usize).min(bins - 1);
+            sums[b].0 += v;
+            sums[b].1 += 1;
+        }
+        for (b, (sum, n)) in sums.into_iter().enumerate() {
+            if n > 0 {
+                per_bin[b].push(sum / n as f64);
+            }
+        }
+    }
+    let (mut points, mut band) = (Vec::new(), Vec::new());
+    for (b, values) in per_bin.iter().enumerate() {
+        if let Some(s) = stats::mean_stat(values) {
+            let x = (b as f64 + 0.5) * width;
+            points.push((x, s.mean));
+            band.push((x, s.mean - s.std, s.mean + s.std));
+        }
+    }
+    (points, band)
+}
+
+/// A learning-curve figure of one quantity per episode.
+fn curve_figure(
+    view: &RunView<'_, Config>,
+    stem: &str,
+    title: &str,
+    y_label: &str,
+    runs: &[Vec<(u64, f64)>],
+    total_steps: u64,
+) -> anyhow::Result<String> {
+    let (points, band) = binned_curve(runs, total_steps, 40);
+    figures::render(
+        &view.figures_dir()?,
+        stem,
+        &Chart::Lines {
+            title: title.into(),
+            x_label: "env steps".into(),
+            y_label: y_label.into(),
+            series: vec![Series {
+                name: format!("mean over {} seeds (band: 1 std)", runs.len()),
+                colour: 0,
+                points,
+                band: Some(band),
+            }],
+        },
+    )
+}
+
+fn per_episode(episodes: &[EpisodeRecord], f: impl Fn(&EpisodeRecord) -> f64) -> Vec<(u64, f64)> {
+    episodes.iter().map(|e| (e.step, f(e))).collect()
+}
+
+/// Mean of the first and the last fifth of each seed's episodes (of `f`), over seeds.
+fn first_and_last(runs: &[Vec<(u64, f64)>]) -> (Option<MeanStat>, Option<MeanStat>) {
+    let fifth = |run: &Vec<(u64, f64)>, last: bool| {
+        let k = (run.len() / 5).max(1).min(run.len());
+        let part = if last { &run[run.len() - k..] } else { &run[..k] };
+        part.iter().map(|p| p.1).sum::<f64>() / part.len().max(1) as f64
+    };
+    let firsts: Vec<f64> = runs.iter().filter(|r| !r.is_empty()).map(|r| fifth(r, false)).collect();
+    let lasts: Vec<f64> = runs.iter().filter(|r| !r.is_empty()).map(|r| fifth(r, true)).collect();
+    (stats::mean_stat(&firsts), stats::mean_stat(&lasts))
+}
+
+fn mean_row(quantity: String, unit: &str, values: &[f64]) -> Option<Row> {
+    stats::mean_stat(values).map(|s| Row::new(quantity, unit, Ours::Mean(s)))
+}
+
+fn learning_2d(view: &RunView<'_, Config>, section: &mut Section) -> anyhow::Result<()> {
+    let t: Training<SeedRun2d> = view.summary("train-2d")?;
+    let c = &view.config.train_2d;
+    section.heading("2D: tabular Q-learning (Sec. III-B, Figs. 6-7)");
+    section.text(format!(
+        "Q-learning (alpha {}, gamma {}) over the 256 states of the seven ToF bits and the \
+         direction bit, {} env steps per seed, {} seeds; the greedy policy and a uniformly random \
+         one are then run on the same {} evaluation episodes per seed.",
+        c.q_learning.alpha,
+        c.q_learning.gamma,
+        c.steps,
+        c.seeds.len(),
+        c.eval_episodes
+    ));
+    let lengths: Vec<_> =
+        t.runs.iter().map(|r| per_episode(&r.episodes, |e| e.length as f64)).collect();
+    let returns: Vec<_> = t.runs.iter().map(|r| per_episode(&r.episodes, |e| e.ret)).collect();
+    let file = curve_figure(
+        view,
+        "fig6_2d_steps_per_episode",
+        "2D Q-learning: steps per episode (cf. Fig. 6)",
+        "steps per episode",
+        &lengths,
+        c.steps,
+    )?;
+    section.figure(format!("figures/{file}"), "2D: steps per episode over training.");
+    let file = curve_figure(
+        view,
+        "fig7_2d_reward_per_episode",
+        "2D Q-learning: reward per episode (cf. Fig. 7)",
+        "reward per episode",
+        &returns,
+        c.steps,
+    )?;
+    section.figure(format!("figures/{file}"), "2D: reward per episode over training.");
+    let greedy: Vec<f64> = t.runs.iter().map(|r| r.greedy.mean_return()).collect();
+    let random: Vec<f64> = t.runs.iter().map(|r| r.random.mean_return()).collect();
+    let (first_len, last_len) = first_and_last(&lengths);
+    let mut rows = Vec::new();
+    rows.extend(mean_row("greedy policy: mean return per seed".into(), "", &greedy));
+    rows.extend(mean_row("random policy: mean return per seed".into(), "", &random));
+    if let (Some(a), Some(b)) = (first_len, last_len) {
+        rows.push(Row::new("steps per episode, first fifth of training", "", Ours::Mean(a)));
+        rows.push(Row::new("steps per episode, last fifth of training", "", Ours::Mean(b)));
+    }
+    let visited: Vec<f64> = t.runs.iter().map(|r| r.states_visited as f64).collect();
+    rows.extend(mean_row("states with learned values (of 256)".into(), "", &visited));
+    section.table("train_2d", "Table: 2D Q-learning, per seed.", rows);
+    let better = greedy.iter().zip(&random).filter(|(g, r)| g > r).count();
+    section.claim(
+        "Q-learning learns to trench in the 2D simulator (greedy beats random)",
+        Some(better == greedy.len()),
+        format!("greedy above random in {better} of {} seeds", greedy.len()),
+    );
+    if let (Some(a), Some(b)) = (first_len, last_len) {
+        section.claim(
+            "steps per episode rise over 2D training (Fig. 6)",
+            Some(b.mean > a.mean),
+            format!("{:.0} -> {:.0} steps", a.mean, b.mean),
+        );
+    }
+    Ok(())
+}
+
+fn learning_3d(
+    view: &RunView<'_, Config>,
+    paper: &PaperNumbers,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let t: Training<SeedRun3d> = view.summary("train-3d")?;
+    let c = &view.config.train_3d;
+    section.heading("3D: DQN (Sec. VI-A, Figs. 11-12)");
+    section.text(format!(
+        "DQN with Table 2's settings (lr {}, final epsilon {}, gamma {}, tau {}, buffer {}, {:?}) \
+         for {} env steps per seed ({} physics frames of {:.3} s each), {} seeds.",
+        c.dqn.learning_rate,
+        c.dqn.exploration_final_eps,
+        c.dqn.gamma,
+        c.dqn.tau,
+        c.dqn.buffer_size,
+        c.dqn.hidden,
+        c.dqn.total_steps,
+        c.task.frames_per_step,
+        c.task.sim.dt,
+        c.seeds.len()
+    ));
+    let total = c.dqn.total_steps;
+    let returns: Vec<_> = t.runs.iter().map(|r| per_episode(&r.episodes, |e| e.ret)).collect();
+    let lengths: Vec<_> =
+        t.runs.iter().map(|r| per_episode(&r.episodes, |e| e.length as f64)).collect();
+    let efficiency: Vec<Vec<(u64, f64)>> = t
+        .runs
+        .iter()
+        .map(|r| {
+            r.episodes.iter().zip(&r.stats).map(|(e, s)| (e.step, s.efficiency_cm3_per_w)).collect()
+        })
+        .collect();
+    for (stem, title, y, runs, caption) in [
+        (
+            "fig11_3d_return",
+            "3D DQN: return per episode",
+            "return",
+            &returns,
+            "3D: return per episode.",
+        ),
+        (
+            "fig11_3d_steps_per_episode",
+            "3D DQN: steps per episode (cf. Fig. 11)",
+            "steps per episode",
+            &lengths,
+            "3D: steps per episode over training.",
+        ),
+        (
+            "fig12_3d_efficiency",
+            "3D DQN: efficiency per episode (cf. Fig. 12)",
+            "efficiency (cm³/W)",
+            &efficiency,
+            "3D: excavation efficiency per training episode.",
+        ),
+    ] {
+        let file = curve_figure(view, stem, title, y, runs, total)?;
+        section.figure(format!("figures/{file}"), caption);
+    }
+    let episodes: Vec<f64> = t.runs.iter().map(|r| r.episodes.len() as f64).collect();
+    let mean_len: Vec<f64> = t
+        .runs
+        .iter()
+        .map(|r| {
+            r.episodes.iter().map(|e| e.length as f64).sum::<f64>() / r.episodes.len().max(1) as f64
+        })
+        .collect();
+    let greedy: Vec<f64> = t.runs.iter().map(|r| r.greedy.mean_return()).collect();
+    let random: Vec<f64> = t.runs.iter().map(|r| r.random.mean_return()).collect();
+    let full: u64 = t
+        .runs
+        .iter()
+        .map(|r| r.stats.iter().filter(|s| s.outcome == Outcome3d::Full).count() as u64)
+        .sum();
+    let all: u64 = t.runs.iter().map(|r| r.stats.len() as u64).sum();
+    let (first_len, last_len) = first_and_last(&lengths);
+    let mut rows = vec![
+        Row::new("env steps per seed", "", value(total as f64)).paper(paper.get("dqn.steps")?),
+    ];
+    rows.extend(mean_row("training episodes per seed".into(), "", &episodes));
+    if let Some(r) = mean_row("mean steps per training episode".into(), "", &mean_len) {
+        rows.push(r.paper(paper.get("dqn.steps_per_episode")?));
+    }
+    rows.push(Row::new(
+        "training episodes ending with full drums",
+        "",
+        Ours::Proportion(stats::proportion(full, all)),
+    ));
+    if let (Some(a), Some(b)) = (first_len, last_len) {
+        rows.push(Row::new("steps per episode, first fifth of training", "", Ours::Mean(a)));
+        rows.push(Row::new("steps per episode, last fifth of training", "", Ours::Mean(b)));
+        section.claim(
+            "steps per episode fall over 3D training as the learner fills the drums sooner (Fig. 11)",
+            Some(b.mean < a.mean),
+            format!("{:.0} -> {:.0} steps", a.mean, b.mean),
+        );
+    }
+    rows.extend(mean_row("greedy policy: mean return per seed".into(), "", &greedy));
+    rows.extend(mean_row("random policy: mean return per seed".into(), "", &random));
+    section.table("train_3d", "Table: 3D DQN training, per seed.", rows);
+    let better = greedy.iter().zip(&random).filter(|(g, r)| g > r).count();
+    section.claim(
+        "DQN learns the 3D trenching task (greedy beats random)",
+        Some(better == greedy.len()),
+        format!("greedy above random in {better} of {} seeds", greedy.len()),
+    );
+    Ok(())
+}
+
+/// Mean and standard deviation over the trials still running at each time of the grid.
+fn over_time(
+    series: &[TrialSeries],
+    pick: impl Fn(&TrialSeries) -> &Vec<f64>,
+) -> (Vec<(f64, f64)>, Vec<(f64, f64, f64)>) {
+    let longest = series.iter().map(|s| s.time_s.len()).max().unwrap_or(0);
+    let (mut points, mut band) = (Vec::new(), Vec::new());
+    for k in 0..longest {
+        let running: Vec<&TrialSeries> = series.iter().filter(|s| s.time_s.len() > k).collect();
+        let values: Vec<f64> = running.iter().map(|s| pick(s)[k]).collect();
+        if let Some(stat) = stats::mean_stat(&values) {
+            let t = running[0].time_s[k];
+            points.push((t, stat.mean));
+            band.push((t, stat.mean - stat.std, stat.mean + stat.std));
+        }
+    }
+    (points, band)
+}
+
+/// One of a trial's series.
+type Pick = fn(&TrialSeries) -> &Vec<f64>;
+
+fn front(s: &TrialSeries) -> &Vec<f64> {
+    &s.front_height_cm
+}
+
+fn rear(s: &TrialSeries) -> &Vec<f64> {
+    &s.rear_height_cm
+}
+
+fn efficiency_of(s: &TrialSeries) -> &Vec<f64> {
+    &s.efficiency
+}
+
+fn cumulative(s: &TrialSeries) -> &Vec<f64> {
+    &s.cumulative_cm3
+}
+
+fn method_figure(
+    view: &RunView<'_, Config>,
+    e: &Evaluation3d,
+    stem: &str,
+    title: &str,
+    y_label: &str,
+    pick: Pick,
+) -> anyhow::Result<String> {
+    let series = Method::ALL
+        .into_iter()
+        .filter(|m| !e.of(*m).series.is_empty())
+        .map(|m| {
+            let (points, band) = over_time(&e.of(m).series, pick);
+            Series { name: label(m).into(), colour: colour(m), points, band: Some(band) }
+        })
+        .collect();
+    figures::render(
+        &view.figures_dir()?,
+        stem,
+        &Chart::Lines {
+            title: title.into(),
+            x_label: "time (s)".into(),
+            y_label: y_label.into(),
+            series,
+        },
+    )
+}
+
+fn values(trials: &[TrialMetrics], f: impl Fn(&TrialMetrics) -> f64) -> Vec<f64> {
+    trials.iter().map(f).collect()
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+fn evaluation(
+    view: &RunView<'_, Config>,
+    paper: &PaperNumbers,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let e: Evaluation3d = view.summary("evaluate")?;
+    let task = &view.config.train_3d.task;
+    let voltage = task.sim.power.voltage;
+    section.heading("Evaluation: learner, auto dig and teleoperation (Sec. VI-B, Figs. 13-16)");
+    section.text(format!(
+        "Every method performs the same task: fill both drum pairs to {} kg each on a flat dig \
+         site, drums at {} rad/s, trial i of every method from the same seed (start position and \
+         arm angles jittered by ±{} m and ±{} rad). The learner's trials cycle through the trained \
+         seeds' greedy policies. Auto dig is PD on each arm pair's drum current (setpoint {} A, \
+         deadband {} A, wheels at {} rad/s). The teleoperation rows are **our operator model**, not \
+         a person: it watches one arm at a time (switching every {} s), judges drum height with \
+         {} m of noise, reacts after {} s and presses coarse buttons; the paper's numbers beside it \
+         are a trained robotics engineer's. Efficiency is the cumulative volume over the mean bus \
+         power since the trial began, averaged over the trial's frames; balance deviation is the \
+         time average of |V_front − V_rear| / mean(V_front, V_rear) after the first 100 cm³; \
+         charge compares the mean current (charge over the same period of time).",
+        task.fill_target_kg,
+        task.drum_speed,
+        task.start_jitter_m,
+        task.arm_jitter,
+        view.config.evaluate.auto_dig.current_setpoint_a,
+        view.config.evaluate.auto_dig.deadband_a,
+        view.config.evaluate.auto_dig.wheel_speed,
+        view.config.evaluate.operator.attention_s,
+        view.config.evaluate.operator.height_noise_m,
+        view.config.evaluate.operator.reaction_s,
+    ));
+    let key = |m: Method| m.name();
+    let mut rows = Vec::new();
+    let mut bars = Vec::new();
+    let mut effs = Vec::new();
+    let auto_power = mean(&values(&e.auto_dig.trials, |t| t.mean_power_w));
+    let auto_ah_per_s = mean(&values(&e.auto_dig.trials, |t| t.charge_ah / t.duration_s));
+    for m in Method::ALL {
+        let trials = &e.of(m).trials;
+        if trials.is_empty() {
+            continue;
+        }
+        let name = label(m);
+        let n = trials.len() as u64;
+        rows.push(
+            Row::new(format!("{name}: trials"), "", value(n as f64))
+                .paper(paper.get(&format!("trials.{}", key(m)))?),
+        );
+        let eff = values(trials, |t| t.efficiency_cm3_per_w);
+        if let Some(s) = stats::mean_stat(&eff) {
+            rows.push(
+                Row::new(format!("{name}: efficiency"), "cm³/W", Ours::Mean(s))
+                    .paper(paper.get(&format!("efficiency.{}", key(m)))?),
+            );
+            bars.push(Bar {
+                label: name.split(' ').next().unwrap_or(name).into(),
+                colour: colour(m),
+                value: s.mean,
+                interval: Some((s.ci95[0], s.ci95[1])),
+            });
+            effs.push((m, s));
+        }
+        if let Some(s) = stats::mean_stat(&values(trials, |t| t.balance_deviation_pct)) {
+            rows.push(
+                Row::new(format!("{name}: front/rear balance deviation"), "%", Ours::Mean(s))
+                    .paper(paper.get(&format!("balance.{}", key(m)))?),
+            );
+        }
+        if let Some(s) = stats::mean_stat(&values(trials, |t| t.charge_ah)) {
+            rows.push(Row::new(format!("{name}: charge per trial"), "Ah", Ours::Mean(s)));
+        }
+        if m != Method::AutoDig && auto_ah_per_s > 0.0 {
+            let rate = mean(&values(trials, |t| t.charge_ah / t.duration_s));
+            let row = Row::new(
+                format!("{name}: charge over the same period, relative to auto dig"),
+                "%",
+                value(100.0 * (rate / auto_ah_per_s - 1.0)),
+            );
+            rows.push(if m == Method::Learner {
+                row.paper(paper.get("charge.learner_vs_auto_dig")?)
+            } else {
+                row
+            });
+        }
+        if let Some(s) = stats::mean_stat(&values(trials, |t| t.mean_power_w)) {
+            rows.push(Row::new(format!("{name}: mean bus power"), "W", Ours::Mean(s)));
+        }
+        let full = trials.iter().filter(|t| t.outcome == Outcome3d::Full).count() as u64;
+        let row = Row::new(
+            format!("{name}: trials that filled the drums"),
+            "",
+            Ours::Proportion(stats::proportion(full, n)),
+        );
+        rows.push(if m == Method::Learner { row.paper(paper.get("learner.filled")?) } else { row });
+        let times: Vec<f64> = trials.iter().filter_map(|t| t.time_to_full_s).collect();
+        rows.extend(mean_row(format!("{name}: time to full drums (filled trials)"), "s", &times));
+        let wh_per_l = values(trials, |t| {
+            let litres = (t.volume_cm3[0] + t.volume_cm3[1]) / 1000.0;
+            if litres > 0.0 { t.charge_ah * voltage / litres } else { f64::NAN }
+        });
+        let finite: Vec<f64> = wh_per_l.into_iter().filter(|v| v.is_finite()).collect();
+        rows.extend(mean_row(format!("{name}: energy per litre (ours)"), "Wh/L", &finite));
+    }
+    section.table(
+        "evaluation",
+        "Table: excavation efficiency, balance and charge per method (mean ± std over trials, 95 % t-interval of the mean).",
+        rows,
+    );
+    let file = figures::render(
+        &view.figures_dir()?,
+        "efficiency_by_method",
+        &Chart::Bars {
+            title: "Excavation efficiency by method (95 % interval)".into(),
+            y_label: "efficiency (cm³/W)".into(),
+            bars,
+        },
+    )?;
+    section.figure(format!("figures/{file}"), "Efficiency per method.");
+    for (stem, title, y, caption, pick) in [
+        (
+            "fig13_front_drum_height",
+            "Front drum height above the surface (cf. Fig. 13)",
+            "height above surface (cm)",
+            "Front drums: mean ± 1 std over trials still running.",
+            front as Pick,
+        ),
+        (
+            "fig14_rear_drum_height",
+            "Rear drum height above the surface (cf. Fig. 14)",
+            "height above surface (cm)",
+            "Rear drums: mean ± 1 std over trials still running.",
+            rear,
+        ),
+        (
+            "fig15_efficiency",
+            "Efficiency over the trenching task (cf. Fig. 15)",
+            "efficiency (cm³/W)",
+            "Efficiency over time, mean ± 1 std.",
+            efficiency_of,
+        ),
+        (
+            "fig16_cumulative_volume",
+            "Cumulative volume excavated (cf. Fig. 16)",
+            "cumulative volume (cm³)",
+            "Cumulative volume over time, mean ± 1 std.",
+            cumulative,
+        ),
+    ] {
+        let file = method_figure(view, &e, stem, title, y, pick)?;
+        section.figure(format!("figures/{file}"), caption);
+    }
+    ordering(&e, &effs, auto_power, section);
+    Ok(())
+}
+
+/// The paper's ordering claim, and what our numbers say about why it holds or not.
+fn ordering(e: &Evaluation3d, effs: &[(Method, MeanStat)], auto_power: f64, section: &mut Section) {
+    let get = |m: Method| effs.iter().find(|(k, _)| *k == m).map(|(_, s)| *s);
+    let (Some(l), Some(a), Some(t)) =
+        (get(Method::Learner), get(Method::AutoDig), get(Method::Teleoperation))
+    else {
+        section.claim(
+            "efficiency: learner > auto dig > teleoperation (Sec. VI-B)",
+            None,
+            "a method has no trials in this profile",
+        );
+        return;
+    };
+    let holds = l.mean > a.mean && a.mean > t.mean;
+    let separated = l.ci95[0] > a.ci95[1] && a.ci95[0] > t.ci95[1];
+    section.claim(
+        "efficiency: learner > auto dig > teleoperation (Sec. VI-B)",
+        Some(holds),
+        format!(
+            "{:.2} [{:.2}, {:.2}] / {:.2} [{:.2}, {:.2}] / {:.2} [{:.2}, {:.2}] cm³/W{}",
+            l.mean,
+            l.ci95[0],
+            l.ci95[1],
+            a.mean,
+            a.ci95[0],
+            a.ci95[1],
+            t.mean,
+            t.ci95[0],
+            t.ci95[1],
+            if holds && !separated { " (the intervals overlap)" } else { "" }
+        ),
+    );
+    let learner_power = mean(&values(&e.learner.trials, |t| t.mean_power_w));
+    let time = |m: Method| {
+        mean(&e.of(m).trials.iter().filter_map(|t| t.time_to_full_s).collect::<Vec<_>>())
+    };
+    let energy = |m: Method| {
+        mean(&values(&e.of(m).trials, |t| {
+            t.charge_ah / ((t.volume_cm3[0] + t.volume_cm3[1]) / 1e6).max(1e-12)
+        }))
+    };
+    let mut text = format!(
+        "Why: the learner's mean bus power is {:.0} W against auto dig's {:.0} W ({:+.0} %), its \
+         time to full drums {:.1} s against {:.1} s, its charge per cubic metre {:.2} Ah against \
+         {:.2} Ah. ",
+        learner_power,
+        auto_power,
+        100.0 * (learner_power / auto_power - 1.0),
+        time(Method::Learner),
+        time(Method::AutoDig),
+        energy(Method::Learner),
+        energy(Method::AutoDig),
+    );
+    if l.mean <= a.mean {
+        text.push_str(
+            "Table 1's rewards pay for captured regolith and for full drums but nothing for \
+             power; with the discount the learner fills as soon as it can, and in our simulator the \
+             scoops' intake grows with the engaged area, so the fastest fill is to dig deep, which \
+             draws more excavation current. The paper's efficiency divides volume by power, not by \
+             energy, and averages it over each method's own cycle (about half the final volume over \
+             the mean power): a method that fills sooner at higher power scores lower even when it \
+             spends less energy per litre. The paper's learner skimmed the surface while moving \
+             (Sec. VI-A); in our simulator skimming is not the fastest way to fill, so the learner \
+             has no reason to find it.",
+        );
+    } else {
+        text.push_str(
+            "The learner scores above auto dig: it reaches the fill level at a lower mean power than \
+             the current-servoed routine.",
+        );
+    }
+    section.text(text);
+}
