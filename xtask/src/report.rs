@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, anyhow};
 use serde::{Deserialize, Serialize};
@@ -273,7 +273,10 @@ fn timing<C>(view: &RunView<'_, C>) -> anyhow::Result<String> {
     let mut out = String::from(
         "| stage | wall | CPU | peak memory | counts |\n| --- | --- | --- | --- | --- |\n",
     );
-    for dir in view.stage_dirs.values() {
+    // Folders are numbered in pipeline order; the map is by name.
+    let mut dirs: Vec<&PathBuf> = view.stage_dirs.values().collect();
+    dirs.sort();
+    for dir in dirs {
         if let Some(done) = read_done(dir)? {
             let counts: Vec<String> =
                 done.counts.iter().map(|(k, v)| format!("{k} {}", fmt_value(*v))).collect();

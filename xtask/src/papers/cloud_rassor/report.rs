@@ -233,13 +233,24 @@ fn learning_2d(view: &RunView<'_, Config>, section: &mut Section) -> anyhow::Res
     section.figure(format!("figures/{file}"), "2D: reward per episode over training.");
     let greedy: Vec<f64> = t.runs.iter().map(|r| r.greedy.mean_return()).collect();
     let random: Vec<f64> = t.runs.iter().map(|r| r.random.mean_return()).collect();
+    let mean_length =
+        |e: &excavo_rl::Evaluation| mean(&e.lengths.iter().map(|l| *l as f64).collect::<Vec<_>>());
+    let greedy_len: Vec<f64> = t.runs.iter().map(|r| mean_length(&r.greedy)).collect();
+    let random_len: Vec<f64> = t.runs.iter().map(|r| mean_length(&r.random)).collect();
     let (first_len, last_len) = first_and_last(&lengths);
+    let (first_ret, last_ret) = first_and_last(&returns);
     let mut rows = Vec::new();
     rows.extend(mean_row("greedy policy: mean return per seed".into(), "", &greedy));
     rows.extend(mean_row("random policy: mean return per seed".into(), "", &random));
+    rows.extend(mean_row("greedy policy: steps per episode".into(), "", &greedy_len));
+    rows.extend(mean_row("random policy: steps per episode".into(), "", &random_len));
     if let (Some(a), Some(b)) = (first_len, last_len) {
         rows.push(Row::new("steps per episode, first fifth of training", "", Ours::Mean(a)));
         rows.push(Row::new("steps per episode, last fifth of training", "", Ours::Mean(b)));
+    }
+    if let (Some(a), Some(b)) = (first_ret, last_ret) {
+        rows.push(Row::new("reward per episode, first fifth of training", "", Ours::Mean(a)));
+        rows.push(Row::new("reward per episode, last fifth of training", "", Ours::Mean(b)));
     }
     let visited: Vec<f64> = t.runs.iter().map(|r| r.states_visited as f64).collect();
     rows.extend(mean_row("states with learned values (of 256)".into(), "", &visited));
@@ -250,12 +261,45 @@ fn learning_2d(view: &RunView<'_, Config>, section: &mut Section) -> anyhow::Res
         Some(better == greedy.len()),
         format!("greedy above random in {better} of {} seeds", greedy.len()),
     );
+    if let (Some(a), Some(b)) = (first_ret, last_ret) {
+        section.claim(
+            "reward per episode rises over 2D training (Fig. 7)",
+            Some(b.mean > a.mean),
+            format!("{:.0} -> {:.0}", a.mean, b.mean),
+        );
+    }
     if let (Some(a), Some(b)) = (first_len, last_len) {
+        let rises = b.mean > a.mean;
         section.claim(
             "steps per episode rise over 2D training (Fig. 6)",
-            Some(b.mean > a.mean),
+            Some(rises),
             format!("{:.0} -> {:.0} steps", a.mean, b.mean),
         );
+        let (g, r) = (mean(&greedy_len), mean(&random_len));
+        if !rises {
+            let mut why = format!(
+                "Why: a uniformly random policy's episodes last {r:.0} steps and the greedy \
+                 policy's {g:.0} (the limit is {}), while training episodes late in training \
+                 last {:.0}. ",
+                c.task.max_steps, b.mean
+            );
+            if g > 2.0 * b.mean {
+                why += "The learned policy itself stays in the trench far longer than the \
+                        training episodes do: it digs as deep as the bins let it see, near the \
+                        depth at which a driving drum sticks, so one exploratory action there \
+                        ends the episode. The training curve measures exploration at the final \
+                        epsilon, not the policy. ";
+            } else {
+                why += "The learned policy ends its episodes sooner than a random one: it \
+                        trades time in the site for regolith per step. ";
+            }
+            if r > a.mean {
+                why += "Nor do our early episodes start short: a random policy seldom buries a \
+                        drum deep enough to stick, so it wanders the site for a long time, where \
+                        the paper's early learner got stuck.";
+            }
+            section.text(why);
+        }
     }
     Ok(())
 }
@@ -631,44 +675,100 @@ fn ordering(e: &Evaluation3d, effs: &[(Method, MeanStat)], auto_power: f64, sect
             if holds && !separated { " (the intervals overlap)" } else { "" }
         ),
     );
-    let learner_power = mean(&values(&e.learner.trials, |t| t.mean_power_w));
-    let time = |m: Method| {
-        mean(&e.of(m).trials.iter().filter_map(|t| t.time_to_full_s).collect::<Vec<_>>())
+    section.text(why(e, l.mean > a.mean, auto_power));
+}
+
+/// The measured differences between the learner and auto dig behind the ordering, and what
+/// they mean. Every clause is guarded by the data it needs.
+fn why(e: &Evaluation3d, learner_wins: bool, auto_power: f64) -> String {
+    let (learner, auto) = (&e.learner.trials, &e.auto_dig.trials);
+    let full = |trials: &[TrialMetrics]| -> Vec<TrialMetrics> {
+        trials.iter().filter(|t| t.outcome == Outcome3d::Full).cloned().collect()
     };
-    let energy = |m: Method| {
-        mean(&values(&e.of(m).trials, |t| {
-            t.charge_ah / ((t.volume_cm3[0] + t.volume_cm3[1]) / 1e6).max(1e-12)
+    let (lf, af) = (full(learner), full(auto));
+    let power = |trials: &[TrialMetrics]| mean(&values(trials, |t| t.mean_power_w));
+    let learner_power = power(learner);
+    let mut text = format!(
+        "Why: the learner's mean bus power is {learner_power:.0} W against auto dig's \
+         {auto_power:.0} W ({:+.0} %). Trials that filled the drums: learner {} of {}, auto dig \
+         {} of {}. ",
+        100.0 * (learner_power / auto_power - 1.0),
+        lf.len(),
+        learner.len(),
+        af.len(),
+        auto.len()
+    );
+    let time = |trials: &[TrialMetrics]| mean(&values(trials, |t| t.duration_s));
+    let wh_per_l = |trials: &[TrialMetrics]| {
+        mean(&values(trials, |t| {
+            t.mean_power_w * t.duration_s / 3600.0 / ((t.volume_cm3[0] + t.volume_cm3[1]) / 1e3)
         }))
     };
-    let mut text = format!(
-        "Why: the learner's mean bus power is {:.0} W against auto dig's {:.0} W ({:+.0} %), its \
-         time to full drums {:.1} s against {:.1} s, its charge per cubic metre {:.2} Ah against \
-         {:.2} Ah. ",
-        learner_power,
-        auto_power,
-        100.0 * (learner_power / auto_power - 1.0),
-        time(Method::Learner),
-        time(Method::AutoDig),
-        energy(Method::Learner),
-        energy(Method::AutoDig),
-    );
-    if l.mean <= a.mean {
-        text.push_str(
-            "Table 1's rewards pay for captured regolith and for full drums but nothing for \
-             power; with the discount the learner fills as soon as it can, and in our simulator the \
-             scoops' intake grows with the engaged area, so the fastest fill is to dig deep, which \
-             draws more excavation current. The paper's efficiency divides volume by power, not by \
-             energy, and averages it over each method's own cycle (about half the final volume over \
-             the mean power): a method that fills sooner at higher power scores lower even when it \
-             spends less energy per litre. The paper's learner skimmed the surface while moving \
-             (Sec. VI-A); in our simulator skimming is not the fastest way to fill, so the learner \
-             has no reason to find it.",
-        );
-    } else {
-        text.push_str(
-            "The learner scores above auto dig: it reaches the fill level at a lower mean power than \
-             the current-servoed routine.",
+    let eff = |trials: &[TrialMetrics]| mean(&values(trials, |t| t.efficiency_cm3_per_w));
+    // For a fill at a steady rate, the time average of V(t) / P_mean(t) is about V_end / 2 P.
+    let steady = |trials: &[TrialMetrics]| {
+        mean(&values(trials, |t| 0.5 * (t.volume_cm3[0] + t.volume_cm3[1]) / t.mean_power_w))
+    };
+    if !lf.is_empty() && !af.is_empty() {
+        text += &format!(
+            "Over the filled trials: {:.1} s against {:.1} s to full drums, {:.0} W against \
+             {:.0} W, {:.3} Wh/L against {:.3} Wh/L, efficiency {:.1} against {:.1} cm³/W. For a \
+             fill at a steady rate the paper's efficiency (a time average of cumulative volume \
+             over mean power) is about V_end / 2P regardless of how long the fill takes: {:.1} \
+             against {:.1} cm³/W here. It ranks methods by their mean power at a fixed fill \
+             level, not by energy per litre. ",
+            time(&lf),
+            time(&af),
+            power(&lf),
+            power(&af),
+            wh_per_l(&lf),
+            wh_per_l(&af),
+            eff(&lf),
+            eff(&af),
+            steady(&lf),
+            steady(&af)
         );
     }
-    section.text(text);
+    let pair =
+        |trials: &[TrialMetrics], i: usize| mean(&values(trials, |t| t.mean_drum_height_cm[i]));
+    let balance = mean(&values(learner, |t| t.balance_deviation_pct));
+    text += &format!(
+        "Mean drum heights above the surface, front / rear: learner {:.1} / {:.1} cm, auto dig \
+         {:.1} / {:.1} cm; the learner's balance deviation is {balance:.0} %. ",
+        pair(learner, 0),
+        pair(learner, 1),
+        pair(auto, 0),
+        pair(auto, 1)
+    );
+    if learner_wins {
+        text += "The learner scores above auto dig: it reaches its volume at a lower mean power \
+                 than the current-servoed routine.";
+        return text;
+    }
+    if learner_power > auto_power {
+        text += "The learner loses on this metric because it draws more power. Table 1's rewards \
+                 pay for captured regolith and full drums and nothing for power, and nothing in \
+                 the task asks for a balanced fill. ";
+    }
+    if balance > 50.0 {
+        text += "It digs with one drum pair at a time, buried deep while the other is raised: the \
+                 stage the paper describes before its learner converged to skimming the surface \
+                 while moving (Sec. VI, on Fig. 18: 'the learner tends to prioritize one set of \
+                 drums at a time'). ";
+    }
+    if lf.len() < learner.len() {
+        let failing: std::collections::BTreeSet<usize> = learner
+            .iter()
+            .filter(|t| t.outcome != Outcome3d::Full)
+            .filter_map(|t| t.policy)
+            .collect();
+        let failing: Vec<String> = failing.iter().map(|i| i.to_string()).collect();
+        text += &format!(
+            "The learner's trials that did not fill came from the policies of training runs \
+             {} (in order of the seeds): under-trained policies, whose unfinished \
+             fills lower the mean. ",
+            failing.join(", ")
+        );
+    }
+    text.trim_end().to_string()
 }
