@@ -1,6 +1,7 @@
 //! Every paper's stages run through the library functions alone, as a crate user calls them
-//! (nothing here depends on xtask): the egli-m545 and zhu-rocks collections and the cloud-rassor
-//! simulator check, at smoke scale, each writing its log and a summary that matches the log.
+//! (nothing here depends on xtask): the egli-m545 and zhu-rocks collections, the cloud-rassor
+//! simulator check, training stages and trials, at smoke scale, each writing its outputs and a
+//! summary that matches them.
 
 use excavo_plan::baselines::PoseBounds;
 use excavo_plan::collection::{self, CollectionConfig, PolicyMix};
@@ -91,4 +92,87 @@ fn cloud_rassor_simulator_check_through_the_library() {
     assert_eq!(two.samples_read_back as u64, two.steps);
     assert_eq!(three.samples_read_back as u64, three.steps);
     assert!(three.used_ah > 0.0);
+}
+
+#[test]
+fn cloud_rassor_training_resumes_from_its_checkpoint_and_its_policies_drive_the_trials() {
+    use excavo_rl::Agent;
+    use excavo_rl::schedule::Schedule;
+    use excavo_rl::tabular::{QLearner, QLearningConfig};
+    use excavo_rl::tasks::training::{self, DqnTraining3d, QTraining2d};
+    use excavo_rl::tasks::trench2d::{Trench2d, Trench2dConfig};
+    use excavo_rl::tasks::trench3d::Trench3dConfig;
+    use excavo_rl::tasks::trials::{self, EvaluationConfig, Method, TrialCounts};
+
+    let q_learning = QLearningConfig {
+        epsilon: Schedule::Linear { start: 1.0, end: 0.05, duration: 20.0 },
+        ..QLearningConfig::default()
+    };
+    let config = QTraining2d {
+        task: Trench2dConfig::default(),
+        q_learning: q_learning.clone(),
+        steps: 6_000,
+        seeds: vec![3, 4],
+        eval_episodes: 2,
+        checkpoint_every: 1_000,
+    };
+    let whole = temp("rassor-whole");
+    let uninterrupted = training::train_q_2d(&config, &whole, &mut |_| {}).unwrap();
+    // A stage killed after 2,500 steps of seed 3: its checkpoint is on disk, no result yet.
+    let killed = temp("rassor-killed");
+    let ckpt = killed.join("q2d-seed-3.ckpt.json");
+    let partial = |alpha: f64| {
+        let env = Trench2d::new(config.task.clone()).unwrap();
+        let q = QLearningConfig { seed: 3, alpha, ..q_learning.clone() };
+        let mut learner = QLearner::new(q, env.clone(), env).unwrap();
+        learner.learn(2_500, &mut ()).unwrap();
+        learner.save_checkpoint(&ckpt).unwrap();
+    };
+    // One of another config is refused, and stays for its owner to look at.
+    partial(0.5);
+    let one_seed = QTraining2d { seeds: vec![3], ..config.clone() };
+    let err = training::train_q_2d(&one_seed, &killed, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("another task or trainer config"), "{err}");
+    assert!(ckpt.exists());
+    partial(config.q_learning.alpha);
+    let mut reported = Vec::new();
+    let resumed = training::train_q_2d(&one_seed, &killed, &mut |p| reported.push(p.done)).unwrap();
+    assert_eq!(resumed.runs[0], uninterrupted.runs[0], "the resumed seed ends as the whole one");
+    assert!(reported.iter().all(|d| *d >= 2_500), "resumed at its checkpoint: {reported:?}");
+    assert!(!ckpt.exists(), "the finished seed's checkpoint goes");
+    // Finished seeds are read back, not retrained.
+    assert_eq!(training::train_q_2d(&config, &whole, &mut |_| {}).unwrap(), uninterrupted);
+
+    let task = Trench3dConfig { max_steps: 40, ..Trench3dConfig::default() };
+    let dqn = excavo_rl::dqn::DqnConfig {
+        total_steps: 200,
+        learning_starts: 50,
+        ..excavo_rl::dqn::DqnConfig::cloud_rassor()
+    };
+    let dqn = DqnTraining3d {
+        task: task.clone(),
+        dqn,
+        seeds: vec![0],
+        eval_episodes: 1,
+        checkpoint_every: 100,
+    };
+    let trained = training::train_dqn_3d(&dqn, &whole, &mut |_| {}).unwrap();
+    let weights = whole.join(&trained.runs[0].weights);
+    let q = training::load_q_network(&weights, &dqn.dqn.hidden).unwrap();
+    let mut policies = vec![training::greedy_policy(q)];
+    let evaluation = EvaluationConfig {
+        trials: TrialCounts { learner: 1, auto_dig: 1, teleoperation: 1 },
+        first_seed: 0,
+        series_dt_s: 0.5,
+        auto_dig: Default::default(),
+        operator: Default::default(),
+    };
+    let e = trials::evaluate(&task, &evaluation, &mut policies, &whole, &mut |_| {}).unwrap();
+    for m in Method::ALL {
+        assert_eq!(e.of(m).trials.len(), 1, "{m:?}");
+        assert!(whole.join(format!("{}-0.mcap", m.name())).exists());
+    }
+    assert_eq!(e.learner.trials[0].policy, Some(0));
+    std::fs::remove_dir_all(&whole).unwrap();
+    std::fs::remove_dir_all(&killed).unwrap();
 }

@@ -242,8 +242,7 @@ fn sample(
 #[test]
 fn metrics_match_a_hand_computation() {
     // Four frames of 0.5 s, 28 V.
-    let mut config = excavo_sim::regolith::Config3d::default();
-    config.dt = 0.5;
+    let config = excavo_sim::regolith::Config3d { dt: 0.5, ..Default::default() };
     let log = Rassor3dLog {
         sim: Some(SimRecord3d { config, seed: 0 }),
         samples: vec![

@@ -167,13 +167,16 @@ pub fn random_episodes<E: Env<Action = usize>>(
     run_episodes(env, episodes, first_seed, |_| Ok(rng.0.random_range(0..n)))
 }
 
+/// One seed's work: its index and a sink for its env steps done, to its result.
+type SeedWork<'a, R> = dyn Fn(usize, &mut dyn FnMut(u64)) -> Result<R> + Sync + 'a;
+
 /// Runs `work(i, report)` for every seed index on up to the machine's cores, forwarding each
 /// seed's env steps to `progress` as one total; returns the results in index order.
 fn per_seed<R: Send>(
     seeds: usize,
     total_steps: u64,
     progress: &mut dyn FnMut(Progress),
-    work: &(dyn Fn(usize, &mut dyn FnMut(u64)) -> Result<R> + Sync),
+    work: &SeedWork<'_, R>,
 ) -> Result<Vec<R>> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(seeds).max(1);
     let (tx, rx) = mpsc::channel::<(usize, u64)>();
@@ -212,6 +215,20 @@ fn per_seed<R: Send>(
         }
     });
     results.into_iter().map(|r| r.expect("every seed ran")).collect()
+}
+
+/// A checkpoint left by a run of another config is an error, never a silent resume.
+fn same_config(ckpt: &Path, same: bool) -> Result<()> {
+    if same {
+        Ok(())
+    } else {
+        Err(Error::BadCheckpoint {
+            path: ckpt.to_path_buf(),
+            reason: "made with another task or trainer config than this stage's; remove it to \
+                     start the seed afresh"
+                .into(),
+        })
+    }
 }
 
 fn seed_file(dir: &Path, task: &str, seed: u64, ext: &str) -> PathBuf {
@@ -266,10 +283,12 @@ pub fn train_q_2d(
             return Ok(run);
         }
         let ckpt = seed_file(dir, "q2d", seed, "ckpt.json");
+        let q = QLearningConfig { seed, ..config.q_learning.clone() };
         let mut learner = if ckpt.exists() {
-            QLearner::<Trench2d>::load_checkpoint(&ckpt)?
+            let learner = QLearner::<Trench2d>::load_checkpoint(&ckpt)?;
+            same_config(&ckpt, learner.config == q && learner.env().config() == &config.task)?;
+            learner
         } else {
-            let q = QLearningConfig { seed, ..config.q_learning.clone() };
             let env = Trench2d::new(config.task.clone())?;
             QLearner::new(q, env.clone(), env)?
         };
@@ -321,10 +340,12 @@ pub fn train_dqn_3d(
             return Ok(run);
         }
         let ckpt = seed_file(dir, "dqn3d", seed, "ckpt.json");
+        let c = DqnConfig { seed, ..config.dqn.clone() };
         let mut dqn = if ckpt.exists() {
-            Dqn::<Trench3d>::load_checkpoint(&ckpt)?
+            let dqn = Dqn::<Trench3d>::load_checkpoint(&ckpt)?;
+            same_config(&ckpt, dqn.config() == &c && dqn.env().config() == &config.task)?;
+            dqn
         } else {
-            let c = DqnConfig { seed, ..config.dqn.clone() };
             Dqn::new(c, Trench3d::new(config.task.clone())?, Trench3d::new(config.task.clone())?)?
         };
         learn_with_checkpoints(&mut dqn, steps, config.checkpoint_every, &ckpt, report)?;

@@ -202,8 +202,8 @@ pub fn trial_metrics(
             balance_sum += (volume[0] - volume[1]).abs() / (0.5 * total);
             balance_n += 1;
         }
-        for k in 0..2 {
-            heights[k].push(100.0 * r.drum_heights[k]);
+        for (series, h) in heights.iter_mut().zip(r.drum_heights) {
+            series.push(100.0 * h);
         }
         if time_to_full.is_none() && r.fill.iter().all(|f| *f >= target) {
             time_to_full = Some(t);
@@ -251,6 +251,8 @@ pub fn trial_metrics(
 }
 
 /// What drives a trial.
+// One is built per trial and moved once: the size of the largest variant does not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum Controller<'a> {
     /// A policy over the task's observations (the learner, greedy).
     Policy(&'a mut dyn FnMut(&[f32]) -> Result<usize>),

@@ -116,13 +116,12 @@ fn simulator_check(
     Ok(())
 }
 
+/// A curve's `(x, mean)` points and its `(x, low, high)` band.
+type MeanBand = (Vec<(f64, f64)>, Vec<(f64, f64, f64)>);
+
 /// Per seed, the mean of `value(episode)` over the episodes ending in each of `bins` equal
 /// ranges of env steps; then the mean over seeds and a band of one standard deviation.
-fn binned_curve(
-    runs: &[Vec<(u64, f64)>],
-    total_steps: u64,
-    bins: usize,
-) -> (Vec<(f64, f64)>, Vec<(f64, f64, f64)>) {
+fn binned_curve(runs: &[Vec<(u64, f64)>], total_steps: u64, bins: usize) -> MeanBand {
     let width = (total_steps as f64 / bins as f64).max(1.0);
     let mut per_bin: Vec<Vec<f64>> = vec![Vec::new(); bins];
     for run in runs {
@@ -414,10 +413,7 @@ fn learning_3d(
 }
 
 /// Mean and standard deviation over the trials still running at each time of the grid.
-fn over_time(
-    series: &[TrialSeries],
-    pick: impl Fn(&TrialSeries) -> &Vec<f64>,
-) -> (Vec<(f64, f64)>, Vec<(f64, f64, f64)>) {
+fn over_time(series: &[TrialSeries], pick: impl Fn(&TrialSeries) -> &Vec<f64>) -> MeanBand {
     let longest = series.iter().map(|s| s.time_s.len()).max().unwrap_or(0);
     let (mut points, mut band) = (Vec::new(), Vec::new());
     for k in 0..longest {
@@ -731,14 +727,17 @@ fn why(e: &Evaluation3d, learner_wins: bool, auto_power: f64) -> String {
     }
     let pair =
         |trials: &[TrialMetrics], i: usize| mean(&values(trials, |t| t.mean_drum_height_cm[i]));
-    let balance = mean(&values(learner, |t| t.balance_deviation_pct));
+    let balance = |trials: &[TrialMetrics]| mean(&values(trials, |t| t.balance_deviation_pct));
+    let (learner_balance, filled_balance) = (balance(learner), balance(&lf));
     text += &format!(
         "Mean drum heights above the surface, front / rear: learner {:.1} / {:.1} cm, auto dig \
-         {:.1} / {:.1} cm; the learner's balance deviation is {balance:.0} %. ",
+         {:.1} / {:.1} cm; the learner's balance deviation is {learner_balance:.0} % ({} in its \
+         filled trials). ",
         pair(learner, 0),
         pair(learner, 1),
         pair(auto, 0),
-        pair(auto, 1)
+        pair(auto, 1),
+        if lf.is_empty() { "none".to_string() } else { format!("{filled_balance:.0} %") }
     );
     if learner_wins {
         text += "The learner scores above auto dig: it reaches its volume at a lower mean power \
@@ -747,28 +746,43 @@ fn why(e: &Evaluation3d, learner_wins: bool, auto_power: f64) -> String {
     }
     if learner_power > auto_power {
         text += "The learner loses on this metric because it draws more power. Table 1's rewards \
-                 pay for captured regolith and full drums and nothing for power, and nothing in \
-                 the task asks for a balanced fill. ";
+                 pay for captured regolith and full drums and nothing for power, the discount \
+                 makes a sooner fill worth more, and nothing in the task asks for a balanced \
+                 fill. ";
+        let deeper = |i: usize| !lf.is_empty() && pair(&lf, i) < pair(auto, i);
+        if deeper(0) && deeper(1) {
+            text += "In its filled trials both its pairs run deeper than auto dig's: it fills \
+                     fastest by burying the drums, at a higher excavation current. ";
+        }
     }
-    if balance > 50.0 {
-        text += "It digs with one drum pair at a time, buried deep while the other is raised: the \
-                 stage the paper describes before its learner converged to skimming the surface \
-                 while moving (Sec. VI, on Fig. 18: 'the learner tends to prioritize one set of \
-                 drums at a time'). ";
+    if !lf.is_empty() && filled_balance > 50.0 {
+        text += "Even where it fills, it digs with one drum pair at a time: the stage the paper \
+                 describes before its learner converged to skimming the surface while moving \
+                 (Sec. VI, on Fig. 18: 'the learner tends to prioritize one set of drums at a \
+                 time'). ";
     }
-    if lf.len() < learner.len() {
-        let failing: std::collections::BTreeSet<usize> = learner
-            .iter()
-            .filter(|t| t.outcome != Outcome3d::Full)
-            .filter_map(|t| t.policy)
-            .collect();
-        let failing: Vec<String> = failing.iter().map(|i| i.to_string()).collect();
+    let unfilled: Vec<TrialMetrics> =
+        learner.iter().filter(|t| t.outcome != Outcome3d::Full).cloned().collect();
+    if !unfilled.is_empty() {
+        let policies: std::collections::BTreeSet<usize> =
+            unfilled.iter().filter_map(|t| t.policy).collect();
+        let policies: Vec<String> = policies.iter().map(|i| i.to_string()).collect();
+        let volume = |i: usize| mean(&values(&unfilled, |t| t.volume_cm3[i]));
+        let (front, rear) = (volume(0), volume(1));
         text += &format!(
-            "The learner's trials that did not fill came from the policies of training runs \
-             {} (in order of the seeds): under-trained policies, whose unfinished \
-             fills lower the mean. ",
-            failing.join(", ")
+            "The {} learner trials that did not fill came from the greedy policies of training \
+             runs {} (in the order of the seeds) and ended with {front:.0} / {rear:.0} cm³ in the \
+             front / rear pairs on average",
+            unfilled.len(),
+            policies.join(", ")
         );
+        text += if front.min(rear) < 0.1 * front.max(rear) {
+            ": those policies fill one pair and never go on to the other, a fixed point of the \
+             greedy policy that training's exploration kept it from; their long, \
+             unfinished trials lower the learner's mean."
+        } else {
+            "; their unfinished trials lower the learner's mean."
+        };
     }
     text.trim_end().to_string()
 }
