@@ -776,10 +776,26 @@ fn why(e: &Evaluation3d, learner_wins: bool, auto_power: f64) -> String {
             unfilled.len(),
             policies.join(", ")
         );
+        let count = |o: Outcome3d| unfilled.iter().filter(|t| t.outcome == o).count();
+        let timed_out = count(Outcome3d::TimeLimit);
+        let ends: Vec<String> = [
+            (timed_out, "at the time limit"),
+            (count(Outcome3d::OutOfBounds), "out of bounds"),
+            (count(Outcome3d::Tilted), "tilted"),
+        ]
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, what)| format!("{n} {what}"))
+        .collect();
+        text += &format!(" ({})", ends.join(", "));
         text += if front.min(rear) < 0.1 * front.max(rear) {
-            ": those policies fill one pair and never go on to the other, a fixed point of the \
-             greedy policy that training's exploration kept it from; their long, \
-             unfinished trials lower the learner's mean."
+            ": those policies fill one pair and never go on to the other"
+        } else {
+            ""
+        };
+        text += if timed_out == unfilled.len() {
+            ", a fixed point of the greedy policy that training's exploration kept it from; \
+             their long, unfinished trials lower the learner's mean."
         } else {
             "; their unfinished trials lower the learner's mean."
         };
