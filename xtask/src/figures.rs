@@ -154,6 +154,8 @@ where
             c.configure_mesh()
                 .x_desc(x_label.as_str())
                 .y_desc(y_label.as_str())
+                .x_label_formatter(&|v| tick(*v))
+                .y_label_formatter(&|v| tick(*v))
                 .label_style(("sans-serif", 14))
                 .draw()
                 .map_err(err)?;
@@ -238,6 +240,21 @@ where
     Ok(())
 }
 
+/// An axis tick: thousands and millions abbreviated, at most three decimals, no trailing
+/// zeros (plotters' default prints 12000000.0, which runs into its neighbours).
+fn tick(v: f64) -> String {
+    let (scaled, suffix) = match v.abs() {
+        a if a >= 1e6 => (v / 1e6, "M"),
+        a if a >= 1e4 => (v / 1e3, "k"),
+        _ => (v, ""),
+    };
+    let text = format!("{scaled:.3}");
+    let text =
+        if text.contains('.') { text.trim_end_matches('0').trim_end_matches('.') } else { &text };
+    let text = if text == "-0" { "0" } else { text };
+    format!("{text}{suffix}")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -273,5 +290,17 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
         assert_eq!(&png[1..4], b"PNG");
         assert!(svg.contains("<svg") && svg.contains("share"), "the axis label is drawn");
+    }
+
+    #[test]
+    fn ticks_are_short() {
+        assert_eq!(tick(12_000_000.0), "12M");
+        assert_eq!(tick(2_500_000.0), "2.5M");
+        assert_eq!(tick(40_000.0), "40k");
+        assert_eq!(tick(1_200.0), "1200");
+        assert_eq!(tick(-2.5), "-2.5");
+        assert_eq!(tick(0.125), "0.125");
+        assert_eq!(tick(-0.0001), "0");
+        assert_eq!(tick(0.0), "0");
     }
 }
