@@ -400,3 +400,18 @@ fn the_papers_circle_start_is_reachable_without_violations() {
     }
     assert!(best < 0.1, "closest allowed configuration is {best} m away");
 }
+
+#[test]
+fn a_collected_recording_builds_the_actuator_dataset() {
+    use super::actuator_data::{self, FEATURES, SplitConfig, TARGETS};
+    let (samples, _) = collect_samples(&M545Config::default(), 5, 60.0);
+    let d = actuator_data::build(&samples, &SplitConfig::default()).unwrap();
+    // 20 blocks of 300 samples, 200 rows each: 16 train, 2 validation, 2 test.
+    assert_eq!((d.train.len(), d.validation.len(), d.test.len()), (3200, 400, 400));
+    assert_eq!(d.train.inputs.len(), 3200 * FEATURES);
+    assert!(d.train.inputs.iter().chain(&d.test.inputs).all(|v| v.is_finite()));
+    // The machine moves: every joint's velocity changes vary.
+    let raw: Vec<f64> = d.targets.std.iter().map(|s| f64::from(*s)).collect();
+    assert!(raw.iter().all(|s| *s > 1e-6 && *s != 1.0), "{raw:?}");
+    assert_eq!(d.targets.mean.len(), TARGETS);
+}
