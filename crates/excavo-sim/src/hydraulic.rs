@@ -13,10 +13,12 @@
 //! - [`M545`]: the machine; [`M545::step`] applies valve setpoints for 10 ms.
 //! - [`collect_dataset`]: the collection stage (excitation -> MCAP -> summary).
 //! - [`actuator_data`]: the actuator model's dataset of Table I (186 inputs, velocity-change
-//!   targets), split by contiguous time blocks and normalised.
+//!   targets), split by contiguous time blocks and normalised; [`actuator_baselines`]: the
+//!   identity and ridge-regression baselines the learned model is measured against.
 //! - [`ArmKinematics`]: forward kinematics of the shovel contact point, Jacobian, gravity loads,
 //!   joint-limit / self-collision / ground-collision checks.
 
+pub mod actuator_baselines;
 pub mod actuator_data;
 mod config;
 mod dataset;

@@ -415,3 +415,17 @@ fn a_collected_recording_builds_the_actuator_dataset() {
     assert!(raw.iter().all(|s| *s > 1e-6 && *s != 1.0), "{raw:?}");
     assert_eq!(d.targets.mean.len(), TARGETS);
 }
+
+#[test]
+fn ridge_beats_the_identity_on_held_out_blocks_of_a_recording() {
+    use super::actuator_baselines::{Ridge, identity_rmse, rmse};
+    use super::actuator_data::{self, SplitConfig};
+    let (samples, _) = collect_samples(&M545Config::default(), 5, 300.0);
+    let d = actuator_data::build(&samples, &SplitConfig::default()).unwrap();
+    let ridge = Ridge::fit(&d.train, 1e-4).unwrap();
+    let fitted = rmse(&d.test, &d.targets, |x, out| ridge.predict(x, out));
+    let identity = identity_rmse(&d.test, &d.targets);
+    let ratio: Vec<f64> = fitted.iter().zip(&identity).map(|(f, i)| f / i).collect();
+    eprintln!("ridge / identity RMSE on the test blocks: {ratio:?}");
+    assert!(ratio.iter().all(|r| *r < 1.0), "{ratio:?}");
+}
