@@ -8,7 +8,12 @@
 //! - [`training`]: the training stages (several seeds, checkpointed, resumable).
 //! - [`trials`]: the evaluation stage (learner, auto dig and teleoperator model over the same
 //!   task, logged to MCAP) and the paper's metrics.
+//!
+//! egli-m545:
+//! - [`m545_actuator`]: the actuator-model stage (Table I's features, the MLP against the
+//!   identity and ridge baselines on held-out blocks).
 
+pub mod m545_actuator;
 pub mod training;
 pub mod trench2d;
 pub mod trench3d;

@@ -1,0 +1,192 @@
+//! egli-m545's actuator-model stage (Sec. III-C): the MLP that maps Table I's 186 inputs to the
+//! next velocity change of the four joints, learnt from a recording of the machine, measured on
+//! held-out blocks against the identity (Table II's baseline) and a ridge regression on the same
+//! features.
+//!
+//! Minibatch Adam with early stopping on the validation blocks stands in for the paper's
+//! 20,000 full-batch epochs; a full-batch schedule is `batch_size` = the training rows. The
+//! weights go to `actuator.safetensors` with the normalisation statistics in its metadata, so
+//! that the learned simulator rebuilds exactly the inputs the model was trained on.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use excavo_nn::Tensor;
+use excavo_nn::layers::{Mlp, MlpConfig};
+use excavo_nn::optim::AdamConfig;
+use excavo_nn::train::{Dataset, FitConfig, FitReport, RegressionBatch, fit};
+use excavo_sim::hydraulic::actuator_baselines::{JointRmse, Ridge, identity_rmse, rmse};
+use excavo_sim::hydraulic::actuator_data::{
+    self, FEATURES, Normalisation, Rows, SplitConfig, TARGETS,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::{Error, Progress, Result};
+
+/// What the weights file's `task` metadata says.
+pub const TASK: &str = "M545Actuator";
+
+/// The stage's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActuatorTraining {
+    /// How the recording is split.
+    pub split: SplitConfig,
+    /// Hidden widths: the paper's 3 x 128.
+    pub hidden: Vec<usize>,
+    /// The optimiser schedule.
+    pub fit: FitConfig,
+    /// Ridge penalty of the linear baseline (per row, on normalised features): 1e-4.
+    pub ridge_lambda: f64,
+    /// Seed of the MLP's initialisation.
+    pub seed: u64,
+}
+
+impl Default for ActuatorTraining {
+    fn default() -> Self {
+        Self {
+            split: SplitConfig::default(),
+            hidden: vec![128, 128, 128],
+            fit: FitConfig {
+                epochs: 200,
+                batch_size: 256,
+                seed: 0,
+                adam: AdamConfig::new(1e-3),
+                lr_decay_gamma: 0.5,
+                lr_decay_epochs: 50,
+                clip_grad_norm: None,
+                patience: Some(20),
+            },
+            ridge_lambda: 1e-4,
+            seed: 0,
+        }
+    }
+}
+
+/// What the stage measured (deterministic for its config and recording).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ActuatorReport {
+    /// Rows of the training, validation and test splits.
+    pub rows: [usize; 3],
+    /// Test RMSE per joint of the identity (no velocity change).
+    pub identity_rmse: JointRmse,
+    /// Test RMSE of the ridge regression.
+    pub ridge_rmse: JointRmse,
+    /// Test RMSE of the MLP.
+    pub mlp_rmse: JointRmse,
+    /// The MLP's epochs.
+    pub fit: FitReport,
+    /// The weights' file name in the stage folder.
+    pub weights: String,
+}
+
+struct RowsData<'a>(&'a Rows);
+
+impl Dataset<RegressionBatch> for RowsData<'_> {
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    fn batch(&self, indices: &[usize]) -> excavo_nn::Result<RegressionBatch> {
+        let mut x = Vec::with_capacity(indices.len() * FEATURES);
+        let mut y = Vec::with_capacity(indices.len() * TARGETS);
+        for &i in indices {
+            x.extend_from_slice(&self.0.inputs[i * FEATURES..(i + 1) * FEATURES]);
+            y.extend_from_slice(&self.0.targets[i * TARGETS..(i + 1) * TARGETS]);
+        }
+        Ok(RegressionBatch {
+            x: Tensor::from_vec(&[indices.len(), FEATURES], x)?,
+            y: Tensor::from_vec(&[indices.len(), TARGETS], y)?,
+        })
+    }
+}
+
+/// The stage: reads the recording at `log`, builds the dataset, fits the ridge baseline and the
+/// MLP (checkpointed to `dir/actuator.ckpt`, resumed from it), and measures all three on the
+/// test blocks. `progress` counts epochs.
+pub fn train_actuator_model(
+    config: &ActuatorTraining,
+    log: &Path,
+    dir: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<ActuatorReport> {
+    if !(config.ridge_lambda.is_finite() && config.ridge_lambda > 0.0) {
+        return Err(Error::InvalidConfig {
+            field: "ridge_lambda".into(),
+            reason: format!("must be > 0, got {}", config.ridge_lambda),
+        });
+    }
+    config.fit.validate()?;
+    let samples = excavo_sim::hydraulic::read_log(&excavo_sim::mcap_log::read_file(log)?)?.samples;
+    let data = actuator_data::build(&samples, &config.split)?;
+    let identity = identity_rmse(&data.test, &data.targets);
+    let ridge = Ridge::fit(&data.train, config.ridge_lambda)?;
+    let ridge_rmse = rmse(&data.test, &data.targets, |x, out| ridge.predict(x, out));
+
+    let mut mlp = MlpConfig::relu(FEATURES, &config.hidden, TARGETS)
+        .init(&mut crate::rng_from_seed(config.seed))?;
+    let epochs = config.fit.epochs as u64;
+    let report = fit(
+        &mut mlp,
+        &RowsData(&data.train),
+        Some(&RowsData(&data.validation)),
+        &config.fit,
+        Some(&dir.join("actuator.ckpt")),
+        &mut |e| progress(Progress::new(e.epoch as u64 + 1, epochs, "epochs")),
+    )?;
+    let mlp_rmse = mlp_test_rmse(&mlp, &data.test, &data.targets)?;
+    let weights = "actuator.safetensors".to_string();
+    let mut meta = BTreeMap::new();
+    meta.insert("task".into(), TASK.into());
+    meta.insert("hidden".into(), to_json(&config.hidden)?);
+    meta.insert("inputs".into(), to_json(&data.inputs)?);
+    meta.insert("targets".into(), to_json(&data.targets)?);
+    excavo_nn::io::save(&mlp, &dir.join(&weights), &meta)?;
+    Ok(ActuatorReport {
+        rows: [data.train.len(), data.validation.len(), data.test.len()],
+        identity_rmse: identity,
+        ridge_rmse,
+        mlp_rmse,
+        fit: report,
+        weights,
+    })
+}
+
+fn to_json<T: Serialize>(value: &T) -> Result<String> {
+    serde_json::to_string(value)
+        .map_err(|e| Error::InvalidConfig { field: "metadata".into(), reason: e.to_string() })
+}
+
+/// The MLP's test RMSE, predicting the whole split in one batch.
+fn mlp_test_rmse(mlp: &Mlp, rows: &Rows, targets: &Normalisation) -> Result<JointRmse> {
+    let x = Tensor::from_vec(&[rows.len(), FEATURES], rows.inputs.clone())?;
+    let pred = mlp.forward(&x)?;
+    let mut k = 0;
+    Ok(rmse(rows, targets, |_, out| {
+        out.copy_from_slice(&pred.data()[k * TARGETS..(k + 1) * TARGETS]);
+        k += 1;
+    }))
+}
+
+/// Loads a model written by [`train_actuator_model`] (`hidden` as trained) with its input and
+/// target normalisation; a file of another task or architecture is an error.
+pub fn load_actuator_model(
+    path: &Path,
+    hidden: &[usize],
+) -> Result<(Mlp, Normalisation, Normalisation)> {
+    let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
+    let mut mlp = MlpConfig::relu(FEATURES, hidden, TARGETS).init(&mut crate::rng_from_seed(0))?;
+    let meta = excavo_nn::io::load(&mut mlp, path)?;
+    if meta.get("task").map(String::as_str) != Some(TASK) {
+        return Err(bad(format!("not an {TASK} model (task {:?})", meta.get("task"))));
+    }
+    let stats = |name: &str| -> Result<Normalisation> {
+        let text = meta.get(name).ok_or_else(|| bad(format!("no `{name}` metadata")))?;
+        serde_json::from_str(text).map_err(|e| bad(format!("`{name}` metadata: {e}")))
+    };
+    let (inputs, targets) = (stats("inputs")?, stats("targets")?);
+    if inputs.mean.len() != FEATURES || targets.mean.len() != TARGETS {
+        return Err(bad("normalisation of another feature layout".into()));
+    }
+    Ok((mlp, inputs, targets))
+}
