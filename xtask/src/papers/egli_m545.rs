@@ -1,6 +1,8 @@
-//! egli-m545's pipeline: the excitation dataset (Sec. III-B) recorded from the ground-truth M545.
-//! The actuator model, the TRPO policy and Table IV build on it.
+//! egli-m545's pipeline: the excitation dataset (Sec. III-B) recorded from the ground-truth M545,
+//! and the actuator model learnt from it (Sec. III-C, Table II). The TRPO policy and Table IV
+//! build on them.
 
+use excavo_rl::tasks::m545_actuator::{self, ActuatorReport, ActuatorTraining};
 use excavo_sim::hydraulic::{self, DatasetConfig, DatasetSummary};
 use serde::{Deserialize, Serialize};
 
@@ -19,6 +21,9 @@ pub(crate) struct EgliM545;
 pub(crate) struct Config {
     /// The data collection.
     pub(crate) collect: DatasetConfig,
+    /// The actuator model (the library defaults where a key is left out).
+    #[serde(default)]
+    pub(crate) train_actuator: ActuatorTraining,
 }
 
 impl Paper for EgliM545 {
@@ -31,18 +36,31 @@ impl Paper for EgliM545 {
     }
 
     fn validate(config: &Config) -> anyhow::Result<()> {
-        Ok(config.collect.validate()?)
+        config.collect.validate()?;
+        config.train_actuator.split.validate()?;
+        config.train_actuator.fit.validate()?;
+        Ok(())
     }
 
     fn stages() -> Vec<Stage<Config>> {
-        vec![Stage {
-            name: "collect",
-            inputs: &[],
-            shardable: false,
-            config: |c| Ok(serde_json::to_value(&c.collect)?),
-            run: collect,
-            merge: None,
-        }]
+        vec![
+            Stage {
+                name: "collect",
+                inputs: &[],
+                shardable: false,
+                config: |c| Ok(serde_json::to_value(&c.collect)?),
+                run: collect,
+                merge: None,
+            },
+            Stage {
+                name: "train-actuator",
+                inputs: &["collect"],
+                shardable: false,
+                config: |c| Ok(serde_json::to_value(&c.train_actuator)?),
+                run: train_actuator,
+                merge: None,
+            },
+        ]
     }
 
     fn report(view: &RunView<'_, Config>) -> anyhow::Result<Section> {
@@ -144,8 +162,78 @@ impl Paper for EgliM545 {
                 view.config.collect.excitation.limit_margin[3],
             ),
         );
+        actuator_section(view, &mut section)?;
         Ok(section)
     }
+}
+
+/// The actuator model's errors beside the identity's (Table II) and a linear model's.
+fn actuator_section(view: &RunView<'_, Config>, section: &mut Section) -> anyhow::Result<()> {
+    let r: ActuatorReport = view.summary("train-actuator")?;
+    let c = &view.config.train_actuator;
+    section.heading("Actuator model (Sec. III-C, Table II)");
+    section.text(format!(
+        "An MLP 186 -> {:?} -> 4 (ReLU) from Table I's inputs to the next velocity change, trained \
+         by minibatch Adam (batch {}, lr {}, at most {} epochs, early stopping on the validation \
+         blocks) on {} rows; validation {} rows, test {} rows, in {} contiguous blocks of the \
+         recording. Beside it, on the same test rows: the identity (no velocity change, Table II's \
+         baseline) and a ridge regression on the same features (lambda {}). RMSE of the \
+         velocity change over 0.01 s. The paper prints Table II \
+         as an image only: its numbers are not in our copy.",
+        c.hidden,
+        c.fit.batch_size,
+        c.fit.adam.lr,
+        c.fit.epochs,
+        r.rows[0],
+        r.rows[1],
+        r.rows[2],
+        c.split.blocks,
+        c.ridge_lambda,
+    ));
+    let value = |v: f64| Ours::Value { value: v };
+    let mut rows = Vec::new();
+    for (j, joint) in JOINTS.iter().enumerate() {
+        // The telescope is prismatic.
+        let unit = if j == 2 { "mm/s" } else { "mrad/s" };
+        let milli = |v: f64| value(1e3 * v);
+        rows.push(Row::new(format!("{joint}: identity RMSE"), unit, milli(r.identity_rmse[j])));
+        rows.push(Row::new(format!("{joint}: ridge RMSE"), unit, milli(r.ridge_rmse[j])));
+        rows.push(Row::new(format!("{joint}: MLP RMSE"), unit, milli(r.mlp_rmse[j])));
+        rows.push(Row::new(
+            format!("{joint}: MLP / identity"),
+            "",
+            value(r.mlp_rmse[j] / r.identity_rmse[j]),
+        ));
+        rows.push(Row::new(
+            format!("{joint}: MLP / ridge"),
+            "",
+            value(r.mlp_rmse[j] / r.ridge_rmse[j]),
+        ));
+    }
+    rows.push(Row::new(
+        "epochs run (best)",
+        "",
+        Ours::Text { text: format!("{} ({})", r.fit.epochs.len(), r.fit.best_epoch + 1) },
+    ));
+    section.table(
+        "actuator",
+        "Table: actuator-model errors on the held-out test blocks (cf. Table II).",
+        rows,
+    );
+    let below = |a: &[f64; 4], b: &[f64; 4]| (0..4).filter(|&j| a[j] < b[j]).count();
+    let vs_identity = below(&r.mlp_rmse, &r.identity_rmse);
+    section.claim(
+        "the model performs better than an identity mapping of the current velocities (Table II)",
+        Some(vs_identity == 4),
+        format!("the MLP's test RMSE is below the identity's for {vs_identity} of 4 joints"),
+    );
+    let vs_ridge = below(&r.mlp_rmse, &r.ridge_rmse);
+    section.claim(
+        "the MLP earns its place against a linear model on the same inputs (ours, not the paper's)",
+        Some(vs_ridge == 4),
+        format!("the MLP's test RMSE is below the ridge regression's for {vs_ridge} of 4 joints"),
+    );
+    Ok(())
 }
 
 /// The joints in order.
@@ -158,4 +246,13 @@ fn collect(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutpu
     let log = env.file("m545.mcap");
     let summary = hydraulic::collect_dataset(&config.collect, &log, env.sink())?;
     StageOutput::new(&summary, &[("samples", summary.samples as f64)])
+}
+
+fn train_actuator(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutput> {
+    let collected = env.inputs.get("collect").cloned().ok_or_else(|| anyhow::anyhow!("collect"))?;
+    let log = collected.join("m545.mcap");
+    let dir = env.file("");
+    let report =
+        m545_actuator::train_actuator_model(&config.train_actuator, &log, &dir, env.sink())?;
+    StageOutput::new(&report, &[("epochs", report.fit.epochs.len() as f64)])
 }
