@@ -265,6 +265,11 @@ fn metrics_match_a_hand_computation() {
     // Balance from 100 cm^3 on: |100-0|/50, |100-100|/100, |300-300|/300, 0 -> 2 / 4 = 50 %.
     assert!((m.balance_deviation_pct - 50.0).abs() < 1e-9, "{}", m.balance_deviation_pct);
     assert_eq!(m.time_to_full_s, Some(1.5));
+    // Derived: 600 cm^3 in all; 400 J over 2 s at 28 V; 400 J / 3600 per 0.6 L; 600 / (2 * 200).
+    assert_eq!(m.total_volume_cm3(), 600.0);
+    assert!((m.mean_current_a() - 200.0 / 28.0).abs() < 1e-9);
+    assert!((m.energy_wh_per_litre().unwrap() - 400.0 / 3600.0 / 0.6).abs() < 1e-12);
+    assert!((m.steady_fill_efficiency() - 1.5).abs() < 1e-12);
     assert!((m.mean_drum_height_cm[0] - (-1.0)).abs() < 1e-12);
     assert!((m.mean_drum_height_cm[1] - 0.0).abs() < 1e-12);
     // Series every 1 s: at t = 1 and t = 2.

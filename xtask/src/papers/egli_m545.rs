@@ -37,8 +37,7 @@ impl Paper for EgliM545 {
 
     fn validate(config: &Config) -> anyhow::Result<()> {
         config.collect.validate()?;
-        config.train_actuator.split.validate()?;
-        config.train_actuator.fit.validate()?;
+        config.train_actuator.validate()?;
         Ok(())
     }
 
@@ -251,7 +250,7 @@ fn collect(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutpu
 fn train_actuator(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutput> {
     let collected = env.inputs.get("collect").cloned().ok_or_else(|| anyhow::anyhow!("collect"))?;
     let log = collected.join("m545.mcap");
-    let dir = env.file("");
+    let dir = env.dir.clone();
     let report =
         m545_actuator::train_actuator_model(&config.train_actuator, &log, &dir, env.sink())?;
     StageOutput::new(&report, &[("epochs", report.fit.epochs.len() as f64)])

@@ -63,6 +63,27 @@ impl Default for ActuatorTraining {
     }
 }
 
+impl ActuatorTraining {
+    /// Checks every part, naming the field at fault.
+    pub fn validate(&self) -> Result<()> {
+        self.split.validate()?;
+        self.fit.validate()?;
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return Err(Error::InvalidConfig {
+                field: "hidden".into(),
+                reason: format!("needs at least one layer, none of width 0: {:?}", self.hidden),
+            });
+        }
+        if !(self.ridge_lambda.is_finite() && self.ridge_lambda > 0.0) {
+            return Err(Error::InvalidConfig {
+                field: "ridge_lambda".into(),
+                reason: format!("must be > 0, got {}", self.ridge_lambda),
+            });
+        }
+        Ok(())
+    }
+}
+
 /// What the stage measured (deterministic for its config and recording).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ActuatorReport {
@@ -110,13 +131,7 @@ pub fn train_actuator_model(
     dir: &Path,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<ActuatorReport> {
-    if !(config.ridge_lambda.is_finite() && config.ridge_lambda > 0.0) {
-        return Err(Error::InvalidConfig {
-            field: "ridge_lambda".into(),
-            reason: format!("must be > 0, got {}", config.ridge_lambda),
-        });
-    }
-    config.fit.validate()?;
+    config.validate()?;
     let samples = excavo_sim::hydraulic::read_log(&excavo_sim::mcap_log::read_file(log)?)?.samples;
     let data = actuator_data::build(&samples, &config.split)?;
     let identity = identity_rmse(&data.test, &data.targets);

@@ -146,6 +146,31 @@ pub struct TrialMetrics {
     pub std_drum_height_cm: [f64; 2],
 }
 
+impl TrialMetrics {
+    /// Regolith taken by both drum pairs (cm^3).
+    pub fn total_volume_cm3(&self) -> f64 {
+        self.volume_cm3[0] + self.volume_cm3[1]
+    }
+
+    /// Mean bus current (A): the charge drawn over the trial's duration, the paper's "charge
+    /// over the same period of time".
+    pub fn mean_current_a(&self) -> f64 {
+        3600.0 * self.charge_ah / self.duration_s
+    }
+
+    /// Bus energy per litre taken (Wh/L; ours, not the paper's), `None` before any regolith.
+    pub fn energy_wh_per_litre(&self) -> Option<f64> {
+        let litres = self.total_volume_cm3() / 1e3;
+        (litres > 0.0).then(|| self.mean_power_w * self.duration_s / 3600.0 / litres)
+    }
+
+    /// What the time-averaged efficiency is for a fill at a steady rate, `V_end / 2P`
+    /// (cm^3/W): the average of `r t / P` over `[0, T]`, whatever `T`.
+    pub fn steady_fill_efficiency(&self) -> f64 {
+        0.5 * self.total_volume_cm3() / self.mean_power_w
+    }
+}
+
 /// One trial's series on a regular time grid.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrialSeries {
@@ -363,9 +388,9 @@ pub fn evaluate(
             let log = dir.join(format!("{}-{seed}.mcap", method.name()));
             let (_, _) = env.reset(Some(seed))?;
             let start_arms = env.readings().map_or([0.0; 2], |r| r.arms);
-            let policy = (method == Method::Learner).then(|| i as usize % policies.len());
+            let policy = i as usize % policies.len().max(1);
             let controller = match method {
-                Method::Learner => Controller::Policy(&mut *policies[policy.unwrap_or(0)]),
+                Method::Learner => Controller::Policy(&mut *policies[policy]),
                 Method::AutoDig => {
                     Controller::AutoDig(AutoDig::new(config.auto_dig.clone(), start_arms, limits)?)
                 }
@@ -380,7 +405,7 @@ pub fn evaluate(
             let recorded = read_log_3d(&read_file(&log)?)?.whole()?;
             let (mut metrics, series) =
                 trial_metrics(&recorded, seed, outcome, task.fill_target_kg, config.series_dt_s)?;
-            metrics.policy = policy;
+            metrics.policy = (method == Method::Learner).then_some(policy);
             let slot = out.of_mut(method);
             slot.trials.push(metrics);
             slot.series.push(series);

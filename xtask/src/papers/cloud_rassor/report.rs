@@ -195,6 +195,28 @@ fn mean_row(quantity: String, unit: &str, values: &[f64]) -> Option<Row> {
     stats::mean_stat(values).map(|s| Row::new(quantity, unit, Ours::Mean(s)))
 }
 
+/// The rows of `what` over the first and the last fifth of training; the pair, for a claim.
+fn fifth_rows(
+    rows: &mut Vec<Row>,
+    what: &str,
+    (first, last): (Option<MeanStat>, Option<MeanStat>),
+) -> Option<(MeanStat, MeanStat)> {
+    let (a, b) = (first?, last?);
+    rows.push(Row::new(format!("{what}, first fifth of training"), "", Ours::Mean(a)));
+    rows.push(Row::new(format!("{what}, last fifth of training"), "", Ours::Mean(b)));
+    Some((a, b))
+}
+
+/// The claim that the learnt greedy policy returns more than a random one, seed by seed.
+fn beats_random(section: &mut Section, claim: &str, greedy: &[f64], random: &[f64]) {
+    let better = greedy.iter().zip(random).filter(|(g, r)| g > r).count();
+    section.claim(
+        claim,
+        Some(better == greedy.len()),
+        format!("greedy above random in {better} of {} seeds", greedy.len()),
+    );
+}
+
 fn learning_2d(view: &RunView<'_, Config>, section: &mut Section) -> anyhow::Result<()> {
     let t: Training<SeedRun2d> = view.summary("train-2d")?;
     let c = &view.config.train_2d;
@@ -236,38 +258,30 @@ fn learning_2d(view: &RunView<'_, Config>, section: &mut Section) -> anyhow::Res
         |e: &excavo_rl::Evaluation| mean(&e.lengths.iter().map(|l| *l as f64).collect::<Vec<_>>());
     let greedy_len: Vec<f64> = t.runs.iter().map(|r| mean_length(&r.greedy)).collect();
     let random_len: Vec<f64> = t.runs.iter().map(|r| mean_length(&r.random)).collect();
-    let (first_len, last_len) = first_and_last(&lengths);
-    let (first_ret, last_ret) = first_and_last(&returns);
     let mut rows = Vec::new();
     rows.extend(mean_row("greedy policy: mean return per seed".into(), "", &greedy));
     rows.extend(mean_row("random policy: mean return per seed".into(), "", &random));
     rows.extend(mean_row("greedy policy: steps per episode".into(), "", &greedy_len));
     rows.extend(mean_row("random policy: steps per episode".into(), "", &random_len));
-    if let (Some(a), Some(b)) = (first_len, last_len) {
-        rows.push(Row::new("steps per episode, first fifth of training", "", Ours::Mean(a)));
-        rows.push(Row::new("steps per episode, last fifth of training", "", Ours::Mean(b)));
-    }
-    if let (Some(a), Some(b)) = (first_ret, last_ret) {
-        rows.push(Row::new("reward per episode, first fifth of training", "", Ours::Mean(a)));
-        rows.push(Row::new("reward per episode, last fifth of training", "", Ours::Mean(b)));
-    }
+    let steps = fifth_rows(&mut rows, "steps per episode", first_and_last(&lengths));
+    let reward = fifth_rows(&mut rows, "reward per episode", first_and_last(&returns));
     let visited: Vec<f64> = t.runs.iter().map(|r| r.states_visited as f64).collect();
     rows.extend(mean_row("states with learned values (of 256)".into(), "", &visited));
     section.table("train_2d", "Table: 2D Q-learning, per seed.", rows);
-    let better = greedy.iter().zip(&random).filter(|(g, r)| g > r).count();
-    section.claim(
+    beats_random(
+        section,
         "Q-learning learns to trench in the 2D simulator (greedy beats random)",
-        Some(better == greedy.len()),
-        format!("greedy above random in {better} of {} seeds", greedy.len()),
+        &greedy,
+        &random,
     );
-    if let (Some(a), Some(b)) = (first_ret, last_ret) {
+    if let Some((a, b)) = reward {
         section.claim(
             "reward per episode rises over 2D training (Fig. 7)",
             Some(b.mean > a.mean),
             format!("{:.0} -> {:.0}", a.mean, b.mean),
         );
     }
-    if let (Some(a), Some(b)) = (first_len, last_len) {
+    if let Some((a, b)) = steps {
         let rises = b.mean > a.mean;
         section.claim(
             "steps per episode rise over 2D training (Fig. 6)",
@@ -363,13 +377,8 @@ fn learning_3d(
         section.figure(format!("figures/{file}"), caption);
     }
     let episodes: Vec<f64> = t.runs.iter().map(|r| r.episodes.len() as f64).collect();
-    let mean_len: Vec<f64> = t
-        .runs
-        .iter()
-        .map(|r| {
-            r.episodes.iter().map(|e| e.length as f64).sum::<f64>() / r.episodes.len().max(1) as f64
-        })
-        .collect();
+    let mean_len: Vec<f64> =
+        lengths.iter().map(|run| mean(&run.iter().map(|p| p.1).collect::<Vec<_>>())).collect();
     let greedy: Vec<f64> = t.runs.iter().map(|r| r.greedy.mean_return()).collect();
     let random: Vec<f64> = t.runs.iter().map(|r| r.random.mean_return()).collect();
     let full: u64 = t
@@ -378,7 +387,6 @@ fn learning_3d(
         .map(|r| r.stats.iter().filter(|s| s.outcome == Outcome3d::Full).count() as u64)
         .sum();
     let all: u64 = t.runs.iter().map(|r| r.stats.len() as u64).sum();
-    let (first_len, last_len) = first_and_last(&lengths);
     let mut rows = vec![
         Row::new("env steps per seed", "", value(total as f64)).paper(paper.get("dqn.steps")?),
     ];
@@ -391,9 +399,7 @@ fn learning_3d(
         "",
         Ours::Proportion(stats::proportion(full, all)),
     ));
-    if let (Some(a), Some(b)) = (first_len, last_len) {
-        rows.push(Row::new("steps per episode, first fifth of training", "", Ours::Mean(a)));
-        rows.push(Row::new("steps per episode, last fifth of training", "", Ours::Mean(b)));
+    if let Some((a, b)) = fifth_rows(&mut rows, "steps per episode", first_and_last(&lengths)) {
         section.claim(
             "steps per episode fall over 3D training as the learner fills the drums sooner (Fig. 11)",
             Some(b.mean < a.mean),
@@ -403,11 +409,11 @@ fn learning_3d(
     rows.extend(mean_row("greedy policy: mean return per seed".into(), "", &greedy));
     rows.extend(mean_row("random policy: mean return per seed".into(), "", &random));
     section.table("train_3d", "Table: 3D DQN training, per seed.", rows);
-    let better = greedy.iter().zip(&random).filter(|(g, r)| g > r).count();
-    section.claim(
+    beats_random(
+        section,
         "DQN learns the 3D trenching task (greedy beats random)",
-        Some(better == greedy.len()),
-        format!("greedy above random in {better} of {} seeds", greedy.len()),
+        &greedy,
+        &random,
     );
     Ok(())
 }
@@ -490,7 +496,6 @@ fn evaluation(
 ) -> anyhow::Result<()> {
     let e: Evaluation3d = view.summary("evaluate")?;
     let task = &view.config.train_3d.task;
-    let voltage = task.sim.power.voltage;
     section.heading("Evaluation: learner, auto dig and teleoperation (Sec. VI-B, Figs. 13-16)");
     section.text(format!(
         "Every method performs the same task: fill both drum pairs to {} kg each on a flat dig \
@@ -520,7 +525,7 @@ fn evaluation(
     let mut bars = Vec::new();
     let mut effs = Vec::new();
     let auto_power = mean(&values(&e.auto_dig.trials, |t| t.mean_power_w));
-    let auto_ah_per_s = mean(&values(&e.auto_dig.trials, |t| t.charge_ah / t.duration_s));
+    let auto_current = mean(&values(&e.auto_dig.trials, TrialMetrics::mean_current_a));
     for m in Method::ALL {
         let trials = &e.of(m).trials;
         if trials.is_empty() {
@@ -555,12 +560,12 @@ fn evaluation(
         if let Some(s) = stats::mean_stat(&values(trials, |t| t.charge_ah)) {
             rows.push(Row::new(format!("{name}: charge per trial"), "Ah", Ours::Mean(s)));
         }
-        if m != Method::AutoDig && auto_ah_per_s > 0.0 {
-            let rate = mean(&values(trials, |t| t.charge_ah / t.duration_s));
+        if m != Method::AutoDig && auto_current > 0.0 {
+            let current = mean(&values(trials, TrialMetrics::mean_current_a));
             let row = Row::new(
                 format!("{name}: charge over the same period, relative to auto dig"),
                 "%",
-                value(100.0 * (rate / auto_ah_per_s - 1.0)),
+                value(100.0 * (current / auto_current - 1.0)),
             );
             rows.push(if m == Method::Learner {
                 row.paper(paper.get("charge.learner_vs_auto_dig")?)
@@ -580,12 +585,9 @@ fn evaluation(
         rows.push(if m == Method::Learner { row.paper(paper.get("learner.filled")?) } else { row });
         let times: Vec<f64> = trials.iter().filter_map(|t| t.time_to_full_s).collect();
         rows.extend(mean_row(format!("{name}: time to full drums (filled trials)"), "s", &times));
-        let wh_per_l = values(trials, |t| {
-            let litres = (t.volume_cm3[0] + t.volume_cm3[1]) / 1000.0;
-            if litres > 0.0 { t.charge_ah * voltage / litres } else { f64::NAN }
-        });
-        let finite: Vec<f64> = wh_per_l.into_iter().filter(|v| v.is_finite()).collect();
-        rows.extend(mean_row(format!("{name}: energy per litre (ours)"), "Wh/L", &finite));
+        let wh_per_l: Vec<f64> =
+            trials.iter().filter_map(TrialMetrics::energy_wh_per_litre).collect();
+        rows.extend(mean_row(format!("{name}: energy per litre (ours)"), "Wh/L", &wh_per_l));
     }
     section.table(
         "evaluation",
@@ -696,15 +698,11 @@ fn why(e: &Evaluation3d, learner_wins: bool, auto_power: f64) -> String {
     );
     let time = |trials: &[TrialMetrics]| mean(&values(trials, |t| t.duration_s));
     let wh_per_l = |trials: &[TrialMetrics]| {
-        mean(&values(trials, |t| {
-            t.mean_power_w * t.duration_s / 3600.0 / ((t.volume_cm3[0] + t.volume_cm3[1]) / 1e3)
-        }))
+        mean(&trials.iter().filter_map(TrialMetrics::energy_wh_per_litre).collect::<Vec<_>>())
     };
     let eff = |trials: &[TrialMetrics]| mean(&values(trials, |t| t.efficiency_cm3_per_w));
-    // For a fill at a steady rate, the time average of V(t) / P_mean(t) is about V_end / 2 P.
-    let steady = |trials: &[TrialMetrics]| {
-        mean(&values(trials, |t| 0.5 * (t.volume_cm3[0] + t.volume_cm3[1]) / t.mean_power_w))
-    };
+    let steady =
+        |trials: &[TrialMetrics]| mean(&values(trials, TrialMetrics::steady_fill_efficiency));
     if !lf.is_empty() && !af.is_empty() {
         text += &format!(
             "Over the filled trials: {:.1} s against {:.1} s to full drums, {:.0} W against \
