@@ -15,6 +15,9 @@
 //! - [`actuator_data`]: the actuator model's dataset of Table I (186 inputs, velocity-change
 //!   targets), split by contiguous time blocks and normalised; [`actuator_baselines`]: the
 //!   identity and ridge-regression baselines the learned model is measured against.
+//! - [`tracking`]: the evaluation — the step and the six spline-timed circles at 100 Hz, any
+//!   [`tracking::TrackingController`] on any [`tracking::TrackedArm`], Table IV's measures;
+//!   [`ik_controller`]: the machine's conventional controller, the paper's baseline.
 //! - [`ArmKinematics`]: forward kinematics of the shovel contact point, Jacobian, gravity loads,
 //!   joint-limit / self-collision / ground-collision checks.
 
@@ -23,12 +26,14 @@ pub mod actuator_data;
 mod config;
 mod dataset;
 mod excitation;
+pub mod ik_controller;
 mod kinematics;
 mod linkage;
 mod machine;
 mod record;
 #[cfg(test)]
 mod tests;
+pub mod tracking;
 
 pub use config::{
     ActuatorConfig, ActuatorsConfig, EngineConfig, FourBarConfig, GeometryConfig, LinkageConfig,

@@ -28,6 +28,7 @@
 pub mod error;
 pub mod hydraulic;
 pub mod mcap_log;
+mod qp;
 pub mod regolith;
 pub mod rocks;
 pub mod stage;

@@ -429,3 +429,40 @@ fn ridge_beats_the_identity_on_held_out_blocks_of_a_recording() {
     eprintln!("ridge / identity RMSE on the test blocks: {ratio:?}");
     assert!(ratio.iter().all(|r| *r < 1.0), "{ratio:?}");
 }
+
+#[test]
+fn the_six_circles_lie_in_the_allowed_workspace() {
+    use super::tracking::{joints_for, six_circles};
+    let kin = ArmKinematics::new(M545Config::default().geometry);
+    for circle in six_circles() {
+        let mut seed = OperatingConditions::default().initial_joints;
+        for t in circle.targets.iter().step_by(50) {
+            let q = joints_for(&kin, t.position, seed)
+                .unwrap_or_else(|| panic!("{} at {:?} unreachable", circle.name, t.position));
+            seed = q;
+        }
+    }
+}
+
+#[test]
+fn the_ik_baseline_tracks_a_slow_circle_on_the_machine_within_centimetres() {
+    use super::ik_controller::{FeedForwardTable, IkConfig, IkController};
+    use super::tracking::{Trajectory, joints_for, track};
+    let config = M545Config::default();
+    let (samples, _) = collect_samples(&config, 5, 300.0);
+    let table = FeedForwardTable::identify(&samples).unwrap();
+    // Transport delay plus lags, 0.4-0.9 s: what bounds the loop gains.
+    assert!(table.delay_steps.iter().all(|d| (20..=99).contains(d)), "{:?}", table.delay_steps);
+    let kin = ArmKinematics::new(config.geometry.clone());
+    let circle = Trajectory::circle("slow", [4.75, 0.19], 0.5, 0.05, 2.0).unwrap();
+    let q0 =
+        joints_for(&kin, circle.start(), OperatingConditions::default().initial_joints).unwrap();
+    let conditions = OperatingConditions { initial_joints: q0, ..OperatingConditions::default() };
+    let mut machine = machine_with(config, conditions);
+    let mut ik = IkController::new(kin, table, IkConfig::default());
+    let trace = track(&mut machine, &mut ik, &circle).unwrap();
+    let m = trace.metrics();
+    eprintln!("{m:?}");
+    assert_eq!(trace.violation_steps, 0);
+    assert!(m.e_avg_m < 0.04 && m.e_max_m < 0.12, "{m:?}");
+}

@@ -4,7 +4,6 @@
 
 use std::path::Path;
 
-use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
 };
@@ -272,7 +271,7 @@ impl Arm {
             a[(i, i)] = 1.0;
             a[(n + i, i)] = -1.0;
         }
-        let a = dense_to_csc(&a);
+        let a = crate::qp::dense_to_csc(&a);
         let mut best = f64::INFINITY;
         let mut stalled = 0;
         let mut report = IkReport { iterations: 0, position_error: 0.0, angle_error: 0.0 };
@@ -317,7 +316,7 @@ impl Arm {
                     room.max(0.0).min(s.max_step)
                 })
                 .collect();
-            let p = dense_to_csc_upper(&p);
+            let p = crate::qp::dense_to_csc_upper(&p);
             let cones = [NonnegativeConeT(2 * n)];
             let mut solver =
                 DefaultSolver::new(&p, lin.as_slice(), &a, &b, &cones, settings.clone()).map_err(
@@ -365,32 +364,6 @@ pub fn bucket_isometry(pose: &BucketPose) -> Isometry3<f64> {
         Translation3::new(pose.x, pose.y, pose.z),
         UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pose.pitch),
     )
-}
-
-fn dense_to_csc(m: &DMatrix<f64>) -> CscMatrix<f64> {
-    csc_filtered(m, |_, _| true)
-}
-
-fn dense_to_csc_upper(m: &DMatrix<f64>) -> CscMatrix<f64> {
-    csc_filtered(m, |r, c| r <= c)
-}
-
-fn csc_filtered(m: &DMatrix<f64>, keep: impl Fn(usize, usize) -> bool) -> CscMatrix<f64> {
-    let (rows, cols) = m.shape();
-    let mut colptr = vec![0];
-    let mut rowval = Vec::new();
-    let mut nzval = Vec::new();
-    for c in 0..cols {
-        for r in 0..rows {
-            let v = m[(r, c)];
-            if v != 0.0 && keep(r, c) {
-                rowval.push(r);
-                nzval.push(v);
-            }
-        }
-        colptr.push(rowval.len());
-    }
-    CscMatrix::new(rows, cols, colptr, rowval, nzval)
 }
 
 #[cfg(test)]
