@@ -54,8 +54,10 @@ impl Trajectory {
         mean_speed: f64,
         hold_s: f64,
     ) -> Result<Self> {
-        if !(radius_m > 0.0 && mean_speed > 0.0 && hold_s >= 0.0)
-            || !(radius_m.is_finite() && mean_speed.is_finite() && hold_s.is_finite())
+        let ok = |v: f64, min: f64| v.is_finite() && v >= min;
+        if !(ok(radius_m, f64::MIN_POSITIVE)
+            && ok(mean_speed, f64::MIN_POSITIVE)
+            && ok(hold_s, 0.0))
         {
             return Err(Error::invalid_config(
                 "trajectory.circle",
