@@ -12,8 +12,17 @@
 //! egli-m545:
 //! - [`m545_actuator`]: the actuator-model stage (Table I's features, the MLP against the
 //!   identity and ridge baselines on held-out blocks).
+//! - [`m545_sim`]: the learned simulator (the actuator model at 100 Hz on its own predictions,
+//!   batched over arms) and the open-loop rollout of Fig. 6.
+//! - [`m545_reach`]: the reaching task TRPO trains in (Table III's observations, eq. (2) with
+//!   its curriculum, terminations, the paper's noise), one arm or a batch.
+//! - [`m545_policy`]: the policy stage (TRPO with the curriculum per seed, resumable; reaching
+//!   in the learned simulator afterwards).
 
 pub mod m545_actuator;
+pub mod m545_policy;
+pub mod m545_reach;
+pub mod m545_sim;
 pub mod training;
 pub mod trench2d;
 pub mod trench3d;

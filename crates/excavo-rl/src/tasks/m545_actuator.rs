@@ -17,10 +17,11 @@ use excavo_nn::optim::AdamConfig;
 use excavo_nn::train::{Dataset, FitConfig, FitReport, RegressionBatch, fit};
 use excavo_sim::hydraulic::actuator_baselines::{JointRmse, Ridge, identity_rmse, rmse};
 use excavo_sim::hydraulic::actuator_data::{
-    self, FEATURES, Normalisation, Rows, SplitConfig, TARGETS,
+    self, FEATURES, Normalisation, Rows, Split, SplitConfig, TARGETS,
 };
 use serde::{Deserialize, Serialize};
 
+use crate::tasks::m545_sim::{ActuatorModel, HISTORY_LEN, OpenLoopRollout, open_loop_rollout};
 use crate::{Error, Progress, Result};
 
 /// What the weights file's `task` metadata says.
@@ -40,6 +41,9 @@ pub struct ActuatorTraining {
     pub ridge_lambda: f64,
     /// Seed of the MLP's initialisation.
     pub seed: u64,
+    /// Length of the open-loop rollout of Fig. 6 (s), in the first test block (shortened to fit
+    /// it).
+    pub rollout_s: f64,
 }
 
 impl Default for ActuatorTraining {
@@ -59,6 +63,7 @@ impl Default for ActuatorTraining {
             },
             ridge_lambda: 1e-4,
             seed: 0,
+            rollout_s: 15.0,
         }
     }
 }
@@ -80,8 +85,31 @@ impl ActuatorTraining {
                 reason: format!("must be > 0, got {}", self.ridge_lambda),
             });
         }
+        if !(self.rollout_s.is_finite() && self.rollout_s > 0.0) {
+            return Err(Error::InvalidConfig {
+                field: "rollout_s".into(),
+                reason: format!("must be > 0, got {}", self.rollout_s),
+            });
+        }
         Ok(())
     }
+}
+
+/// The open-loop rollout's errors (the trace is `rollout.json` in the stage folder).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RolloutSummary {
+    /// Recording time of the first sample (s).
+    pub start_s: f64,
+    /// Length (s).
+    pub duration_s: f64,
+    /// Per joint, RMSE of the model's positions against the machine's.
+    pub position_rmse: [f64; 4],
+    /// Per joint, RMSE of the velocities.
+    pub velocity_rmse: [f64; 4],
+    /// Per joint, position error at the end.
+    pub final_position_error: [f64; 4],
+    /// Per joint, the machine's travel over the rollout (sum of |dq|).
+    pub machine_travel: [f64; 4],
 }
 
 /// What the stage measured (deterministic for its config and recording).
@@ -99,6 +127,8 @@ pub struct ActuatorReport {
     pub fit: FitReport,
     /// The weights' file name in the stage folder.
     pub weights: String,
+    /// Fig. 6: the MLP rolled forward on its own predictions against the machine.
+    pub rollout: RolloutSummary,
 }
 
 struct RowsData<'a>(&'a Rows);
@@ -157,6 +187,8 @@ pub fn train_actuator_model(
     meta.insert("inputs".into(), to_json(&data.inputs)?);
     meta.insert("targets".into(), to_json(&data.targets)?);
     excavo_nn::io::save(&mlp, &dir.join(&weights), &meta)?;
+    let model = ActuatorModel::new(mlp, config.hidden.clone(), data.inputs, data.targets)?;
+    let rollout = rollout_in_first_test_block(&model, &samples, &data.blocks, config.rollout_s)?;
     Ok(ActuatorReport {
         rows: [data.train.len(), data.validation.len(), data.test.len()],
         identity_rmse: identity,
@@ -164,7 +196,47 @@ pub fn train_actuator_model(
         mlp_rmse,
         fit: report,
         weights,
+        rollout: rollout.summary(&samples),
     })
+    .and_then(|r| {
+        excavo_sim::stage::write_json(&dir.join("rollout.json"), &rollout.trace)?;
+        Ok(r)
+    })
+}
+
+struct Rollout {
+    start: usize,
+    trace: OpenLoopRollout,
+}
+
+impl Rollout {
+    fn summary(&self, samples: &[excavo_sim::hydraulic::M545Sample]) -> RolloutSummary {
+        let t = &self.trace;
+        RolloutSummary {
+            start_s: samples[self.start].time_s,
+            duration_s: t.time_s.last().copied().unwrap_or(0.0),
+            position_rmse: t.position_rmse(),
+            velocity_rmse: t.velocity_rmse(),
+            final_position_error: t.final_position_error(),
+            machine_travel: t.machine_travel(),
+        }
+    }
+}
+
+/// Fig. 6 on held-out data: from the first test block's first sample with a full history, as
+/// long as `seconds` or the block allows.
+fn rollout_in_first_test_block(
+    model: &ActuatorModel,
+    samples: &[excavo_sim::hydraulic::M545Sample],
+    blocks: &[Split],
+    seconds: f64,
+) -> Result<Rollout> {
+    let block_len = samples.len() / blocks.len();
+    let b = blocks.iter().position(|s| *s == Split::Test).unwrap_or(0);
+    let start = b * block_len + HISTORY_LEN;
+    let room = (b + 1) * block_len - start - 1;
+    let steps = ((seconds / excavo_sim::hydraulic::STEP_S).round() as usize).min(room);
+    Ok(Rollout { start, trace: open_loop_rollout(model, samples, start, steps)? })
 }
 
 fn to_json<T: Serialize>(value: &T) -> Result<String> {

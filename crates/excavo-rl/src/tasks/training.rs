@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use super::trench2d::{Trench2d, Trench2dConfig};
 use super::trench3d::{EpisodeStats, Trench3d, Trench3dConfig};
-use crate::agent::{Agent, OnProgress, run_episodes};
+use crate::agent::{Agent, run_episodes};
 use crate::checkpoint::{load_json, save_json};
 use crate::dqn::{Dqn, DqnConfig};
 use crate::log::EpisodeRecord;
@@ -168,11 +168,11 @@ pub fn random_episodes<E: Env<Action = usize>>(
 }
 
 /// One seed's work: its index and a sink for its env steps done, to its result.
-type SeedWork<'a, R> = dyn Fn(usize, &mut dyn FnMut(u64)) -> Result<R> + Sync + 'a;
+pub(crate) type SeedWork<'a, R> = dyn Fn(usize, &mut dyn FnMut(u64)) -> Result<R> + Sync + 'a;
 
 /// Runs `work(i, report)` for every seed index on up to the machine's cores, forwarding each
 /// seed's env steps to `progress` as one total; returns the results in index order.
-fn per_seed<R: Send>(
+pub(crate) fn per_seed<R: Send>(
     seeds: usize,
     total_steps: u64,
     progress: &mut dyn FnMut(Progress),
@@ -218,7 +218,7 @@ fn per_seed<R: Send>(
 }
 
 /// A checkpoint left by a run of another config is an error, never a silent resume.
-fn same_config(ckpt: &Path, same: bool) -> Result<()> {
+pub(crate) fn same_config(ckpt: &Path, same: bool) -> Result<()> {
     if same {
         Ok(())
     } else {
@@ -231,7 +231,7 @@ fn same_config(ckpt: &Path, same: bool) -> Result<()> {
     }
 }
 
-fn seed_file(dir: &Path, task: &str, seed: u64, ext: &str) -> PathBuf {
+pub(crate) fn seed_file(dir: &Path, task: &str, seed: u64, ext: &str) -> PathBuf {
     dir.join(format!("{task}-seed-{seed}.{ext}"))
 }
 
@@ -247,9 +247,38 @@ where
     A: Agent,
     A::Env: Serialize,
 {
+    learn_with_curriculum(agent, steps, every, ckpt, report, &mut |_, _| {})
+}
+
+/// [`learn_with_checkpoints`] with `before(iteration, env)` run before every iteration (a
+/// curriculum).
+pub(crate) fn learn_with_curriculum<A>(
+    agent: &mut A,
+    steps: u64,
+    every: u64,
+    ckpt: &Path,
+    report: &mut dyn FnMut(u64),
+    before: &mut dyn FnMut(u64, &mut A::Env),
+) -> Result<()>
+where
+    A: Agent,
+    A::Env: Serialize,
+{
+    struct Hooks<'a, E> {
+        report: &'a mut dyn FnMut(u64),
+        before: &'a mut dyn FnMut(u64, &mut E),
+    }
+    impl<E> crate::Callback<E> for Hooks<'_, E> {
+        fn on_progress(&mut self, p: &Progress) {
+            (self.report)(p.done);
+        }
+        fn before_iteration(&mut self, iteration: u64, env: &mut E) {
+            (self.before)(iteration, env);
+        }
+    }
     while agent.steps() < steps {
         let until = (agent.steps() / every + 1).saturating_mul(every).min(steps);
-        agent.learn(until, &mut OnProgress(|p: &Progress| report(p.done)))?;
+        agent.learn(until, &mut Hooks { report: &mut *report, before: &mut *before })?;
         if agent.steps() < until {
             // A trainer that stops early (DQN at its configured total) is done.
             break;
@@ -263,7 +292,7 @@ where
 }
 
 /// A finished seed's result if its file exists (a resumed stage skips it).
-fn finished<R: DeserializeOwned>(path: &Path) -> Result<Option<R>> {
+pub(crate) fn finished<R: DeserializeOwned>(path: &Path) -> Result<Option<R>> {
     if path.exists() { load_json(path).map(Some) } else { Ok(None) }
 }
 
@@ -314,7 +343,7 @@ pub fn train_q_2d(
     Ok(Training { runs })
 }
 
-fn remove_if_exists(path: &Path) -> Result<()> {
+pub(crate) fn remove_if_exists(path: &Path) -> Result<()> {
     match std::fs::remove_file(path) {
         Ok(()) => Ok(()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),

@@ -35,7 +35,7 @@ pub enum ArmViolation {
 }
 
 /// Kinematics of one M545 arm.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ArmKinematics {
     geometry: GeometryConfig,
 }

@@ -1,0 +1,261 @@
+//! egli-m545's policy stage (Sec. III-D): TRPO + GAE in the learned simulator with the reward
+//! curriculum, per seed (one thread each up to the cores), checkpointed and resumable; then the
+//! mean-action policy's reaching in the learned simulator without noise.
+//!
+//! Files per seed `s`: `trpo-seed-<s>.ckpt.json` while it runs, `trpo-seed-<s>.json` (its
+//! [`PolicyRun`]) and `policy-seed-<s>.safetensors` (the mean network; [`load_policy`]).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use excavo_nn::layers::{Mlp, MlpConfig};
+use serde::{Deserialize, Serialize};
+
+use super::m545_reach::{M545Reach, NoiseConfig, OBS_DIM, ReachConfig};
+use super::m545_sim::ActuatorModel;
+use super::training::{
+    finished, learn_with_curriculum, per_seed, remove_if_exists, same_config, seed_file,
+};
+use crate::agent::Agent;
+use crate::checkpoint::save_json;
+use crate::trpo::{Trpo, TrpoConfig};
+use crate::{Env, Error, Progress, Result};
+
+/// What the policy file's `task` metadata says.
+pub const TASK: &str = "M545Reach";
+
+/// The stage's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyTraining {
+    /// The task (its defaults where a key is left out; the rpm and temperature ranges are
+    /// replaced by the dataset's).
+    #[serde(default)]
+    pub reach: ReachConfig,
+    /// TRPO's settings (its seed is replaced by each of `seeds`).
+    pub trpo: TrpoConfig,
+    /// The seeds.
+    pub seeds: Vec<u64>,
+    /// Env steps between checkpoints.
+    pub checkpoint_every: u64,
+    /// Noise-free reaching episodes per seed after training.
+    pub eval_episodes: u64,
+}
+
+impl PolicyTraining {
+    /// Checks every part.
+    pub fn validate(&self) -> Result<()> {
+        self.reach.validate()?;
+        self.trpo.validate()?;
+        if self.seeds.is_empty() || self.checkpoint_every == 0 || self.eval_episodes == 0 {
+            return Err(Error::InvalidConfig {
+                field: "seeds/checkpoint_every/eval_episodes".into(),
+                reason: "need at least one seed, checkpoint_every > 0 and eval_episodes > 0".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// One TRPO iteration of the learning curve.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// Env steps at its end.
+    pub step: u64,
+    /// Mean return of the training episodes that ended in it (`None` when none did).
+    pub mean_return: Option<f64>,
+    /// Their mean length (agent steps).
+    pub mean_length: Option<f64>,
+    /// Mean return of the periodic mean-action evaluation, where one ran.
+    pub eval_return: Option<f64>,
+    /// The curriculum factors `k_c1`, `k_c2` the iteration trained with.
+    pub factors: (f64, f64),
+}
+
+/// The mean-action policy reaching in the learned simulator (no noise, final curriculum).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReachEvaluation {
+    /// Episodes.
+    pub episodes: u64,
+    /// Mean distance to the goal at the episode's end (m).
+    pub mean_final_distance_m: f64,
+    /// Episodes ending within 0.1 m of the goal.
+    pub within_10cm: u64,
+    /// Episodes ended by a limit or collision.
+    pub terminated: u64,
+    /// Mean return.
+    pub mean_return: f64,
+}
+
+/// One seed's run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PolicyRun {
+    /// The seed.
+    pub seed: u64,
+    /// The learning curve, one point per iteration.
+    pub curve: Vec<CurvePoint>,
+    /// Reaching after training.
+    pub reach: ReachEvaluation,
+    /// The policy's file name in the stage folder.
+    pub weights: String,
+}
+
+/// The stage's result, per seed in the config's order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PolicyReport {
+    /// The runs.
+    pub runs: Vec<PolicyRun>,
+}
+
+/// The curriculum hook: the env takes the iteration's factors.
+fn curriculum(iteration: u64, env: &mut M545Reach) {
+    env.set_iteration(iteration);
+}
+
+/// The stage: TRPO per seed over the actuator model at `actuator` (hidden widths
+/// `actuator_hidden`), episodes drawing rpm and oil temperature from the given ranges (the
+/// data's).
+pub fn train_policy(
+    config: &PolicyTraining,
+    actuator: &Path,
+    actuator_hidden: &[usize],
+    rpm_range: [f64; 2],
+    oil_temp_range_c: [f64; 2],
+    dir: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<PolicyReport> {
+    config.validate()?;
+    let model = ActuatorModel::load(actuator, actuator_hidden)?;
+    let reach = ReachConfig { rpm_range, oil_temp_range_c, ..config.reach.clone() };
+    reach.validate()?;
+    let steps = config.trpo.total_steps;
+    let total = steps * config.seeds.len() as u64;
+    let work = |i: usize, report: &mut dyn FnMut(u64)| -> Result<PolicyRun> {
+        let seed = config.seeds[i];
+        let result = seed_file(dir, "trpo", seed, "json");
+        if let Some(run) = finished(&result)? {
+            report(steps);
+            return Ok(run);
+        }
+        let ckpt = seed_file(dir, "trpo", seed, "ckpt.json");
+        let c = TrpoConfig { seed, ..config.trpo.clone() };
+        let mut trpo = if ckpt.exists() {
+            let t = Trpo::<M545Reach>::load_checkpoint(&ckpt)?;
+            same_config(&ckpt, t.config() == &c && t.env().config() == &reach)?;
+            t
+        } else {
+            let env = M545Reach::new(reach.clone(), model.clone(), seed)?;
+            let eval = M545Reach::new(reach.clone(), model.clone(), seed)?;
+            Trpo::new(c, env, eval)?
+        };
+        learn_with_curriculum(
+            &mut trpo,
+            steps,
+            config.checkpoint_every,
+            &ckpt,
+            report,
+            &mut curriculum,
+        )?;
+        let curve = learning_curve(trpo.log(), &reach);
+        let policy = trpo.policy().mean.clone();
+        let reach_eval = evaluate_reaching(&policy, &reach, &model, config.eval_episodes)?;
+        let weights = format!("policy-seed-{seed}.safetensors");
+        let mut meta = BTreeMap::new();
+        meta.insert("task".to_string(), TASK.to_string());
+        meta.insert("hidden".to_string(), format!("{:?}", config.trpo.hidden));
+        excavo_nn::io::save(&policy, &dir.join(&weights), &meta)?;
+        let run = PolicyRun { seed, curve, reach: reach_eval, weights };
+        save_json(&result, &run)?;
+        remove_if_exists(&ckpt)?;
+        Ok(run)
+    };
+    let runs = per_seed(config.seeds.len(), total, progress, &work)?;
+    Ok(PolicyReport { runs })
+}
+
+/// One point per update: the episodes that ended since the previous one.
+fn learning_curve(log: &crate::log::TrainingLog, reach: &ReachConfig) -> Vec<CurvePoint> {
+    let mut out = Vec::with_capacity(log.updates.len());
+    let mut e = 0;
+    for (i, u) in log.updates.iter().enumerate() {
+        let (mut sum, mut len, mut n) = (0.0, 0.0, 0u32);
+        while e < log.episodes.len() && log.episodes[e].step <= u.step {
+            sum += log.episodes[e].ret;
+            len += log.episodes[e].length as f64;
+            n += 1;
+            e += 1;
+        }
+        let mean = |x: f64| (n > 0).then(|| x / f64::from(n));
+        out.push(CurvePoint {
+            step: u.step,
+            mean_return: mean(sum),
+            mean_length: mean(len),
+            eval_return: u.values.iter().find(|(k, _)| k == "eval_return").map(|(_, v)| *v),
+            factors: reach.curriculum.factors(i as u64),
+        });
+    }
+    out
+}
+
+/// `episodes` noise-free episodes of the mean action at the final curriculum factors, from seed
+/// 1,000,000 on.
+pub fn evaluate_reaching(
+    policy: &Mlp,
+    reach: &ReachConfig,
+    model: &ActuatorModel,
+    episodes: u64,
+) -> Result<ReachEvaluation> {
+    let quiet = ReachConfig { noise: NoiseConfig::none(), ..reach.clone() };
+    let mut env = M545Reach::new(quiet, model.clone(), 0)?;
+    env.set_iteration(u64::MAX);
+    let (mut dist, mut within, mut terminated, mut ret) = (0.0, 0, 0, 0.0);
+    for k in 0..episodes {
+        let (mut obs, _) = env.reset(Some(super::training::EVAL_FIRST_SEED + k))?;
+        loop {
+            let mut action = policy_action(policy, &obs)?;
+            env.action_space().clip(&mut action);
+            let step = env.step(&action)?;
+            ret += step.reward;
+            if step.done() {
+                let d = step.info.get("distance_m").copied().unwrap_or(f64::NAN);
+                dist += d;
+                within += u64::from(d < 0.1);
+                terminated += u64::from(step.terminated);
+                break;
+            }
+            obs = step.obs;
+        }
+    }
+    let n = episodes as f64;
+    Ok(ReachEvaluation {
+        episodes,
+        mean_final_distance_m: dist / n,
+        within_10cm: within,
+        terminated,
+        mean_return: ret / n,
+    })
+}
+
+/// The policy's mean action for one scaled observation.
+pub fn policy_action(policy: &Mlp, obs: &[f32]) -> Result<Vec<f32>> {
+    let x = excavo_nn::Tensor::from_vec(&[1, obs.len()], obs.to_vec())?;
+    let a = policy.forward(&x)?.into_vec();
+    if a.iter().any(|v| !v.is_finite()) {
+        return Err(Error::NonFinite { what: "policy output", step: 0 });
+    }
+    Ok(a)
+}
+
+/// Loads a policy written by [`train_policy`] (`hidden` as trained); a file of another task or
+/// architecture is an error.
+pub fn load_policy(path: &Path, hidden: &[usize]) -> Result<Mlp> {
+    let mut mlp = MlpConfig::relu(OBS_DIM, hidden, 4).init(&mut crate::rng_from_seed(0))?;
+    let meta = excavo_nn::io::load(&mut mlp, path)?;
+    if meta.get("task").map(String::as_str) != Some(TASK) {
+        return Err(Error::BadCheckpoint {
+            path: path.to_path_buf(),
+            reason: format!("not an {TASK} policy (task {:?})", meta.get("task")),
+        });
+    }
+    Ok(mlp)
+}

@@ -1,0 +1,541 @@
+//! egli-m545's training task (Sec. III-D): reach a random shovel position in the learned
+//! simulator within 10 s, the agent at 10 Hz over the actuator model at 100 Hz.
+//!
+//! - Observations (Table III, 64): joint positions; velocities at t, t - 0.1, t - 0.2 s;
+//!   setpoints at t - 0.1 ... t - 1.0 s; engine rpm; oil temperature; shovel position and
+//!   velocity (2D); desired shovel position (2D). [`raw_observation`] builds them from a 100 Hz
+//!   history, on the learned simulator and on the machine alike; [`scale_observation`] maps
+//!   them to the network's input by fixed constants (ours: the paper does not say how it
+//!   normalises).
+//! - Actions: the four valve setpoints, clipped to [-1, 1].
+//! - Reward eq. (2) ([`reward`]) with the curriculum factors of [`Curriculum`]; -1.0 and the end
+//!   of the episode on a joint-limit violation, self-collision or ground collision (checked at
+//!   every 100 Hz step).
+//! - Uniform noise on observations and actions with the paper's amplitudes ([`NoiseConfig`]).
+//!
+//! [`M545Reach`] is one arm as an [`Env`]; [`ReachBatch`] steps many arms through one batched
+//! model evaluation per 10 ms.
+
+use excavo_sim::hydraulic::{ArmKinematics, GeometryConfig, M545Config, M545Sample};
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+
+use crate::env::check_continuous;
+use crate::tasks::m545_sim::{ActuatorModel, SampleHistory, step_arms};
+use crate::{Env, Error, Info, Result, SerdeRng, Space, Step};
+
+/// Observation components (Table III).
+pub const OBS_DIM: usize = 4 + 12 + 40 + 2 + 2 + 2 + 2;
+/// Setpoint lags in the observation (t - 0.1 ... t - 1.0 s).
+pub const SETPOINT_LAGS: usize = 10;
+/// 100 Hz samples per 0.1 s: the lag unit of the observation and the agent's period.
+pub const LAG_SAMPLES: usize = 10;
+/// What the env reports as its name.
+pub const NAME: &str = "M545Reach";
+
+/// The noise of Sec. III-D: uniform, zero mean, these half-widths.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NoiseConfig {
+    /// Joint positions (rad, rad, m, rad): 0.04, 0.05, 0.034, 0.08.
+    pub joint_pos: [f64; 4],
+    /// Joint velocities: 0.04.
+    pub joint_vel: f64,
+    /// Engine rpm: 50.
+    pub rpm: f64,
+    /// Shovel contact position (m): 0.02.
+    pub shovel_pos: f64,
+    /// Shovel contact velocity (m/s): 0.1.
+    pub shovel_vel: f64,
+    /// Valve setpoints (actions): 0.075.
+    pub action: f64,
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        Self {
+            joint_pos: [0.04, 0.05, 0.034, 0.08],
+            joint_vel: 0.04,
+            rpm: 50.0,
+            shovel_pos: 0.02,
+            shovel_vel: 0.1,
+            action: 0.075,
+        }
+    }
+}
+
+impl NoiseConfig {
+    /// No noise (for evaluation).
+    pub fn none() -> Self {
+        Self {
+            joint_pos: [0.0; 4],
+            joint_vel: 0.0,
+            rpm: 0.0,
+            shovel_pos: 0.0,
+            shovel_vel: 0.0,
+            action: 0.0,
+        }
+    }
+
+    /// Half-width per raw observation component (setpoint history, temperature and the goal
+    /// get none: the paper names no noise for them).
+    pub fn observation_half_widths(&self) -> [f64; OBS_DIM] {
+        let mut w = [0.0; OBS_DIM];
+        w[..4].copy_from_slice(&self.joint_pos);
+        w[4..16].fill(self.joint_vel);
+        w[56] = self.rpm;
+        w[58..60].fill(self.shovel_pos);
+        w[60..62].fill(self.shovel_vel);
+        w
+    }
+}
+
+/// The curriculum factors `k_c1` and `k_c2`: linear from 1 to `k_max` over `k1_iterations` and
+/// `k2_iterations` TRPO iterations (the paper's 10, 200 and 400), constant after.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Curriculum {
+    /// Final value of both factors.
+    pub k_max: f64,
+    /// Iterations over which `k_c1` grows.
+    pub k1_iterations: u64,
+    /// Iterations over which `k_c2` grows.
+    pub k2_iterations: u64,
+}
+
+impl Default for Curriculum {
+    fn default() -> Self {
+        Self { k_max: 10.0, k1_iterations: 200, k2_iterations: 400 }
+    }
+}
+
+impl Curriculum {
+    /// `(k_c1, k_c2)` before iteration `iteration` (0-based).
+    pub fn factors(&self, iteration: u64) -> (f64, f64) {
+        let ramp = |n: u64| {
+            let f = if n == 0 { 1.0 } else { (iteration as f64 / n as f64).min(1.0) };
+            1.0 + (self.k_max - 1.0) * f
+        };
+        (ramp(self.k1_iterations), ramp(self.k2_iterations))
+    }
+}
+
+/// Reward eq. (2): `0.005 (0.5 + exp(-k1 |x* - x|)) - 0.0005 k2 |u| - 0.025 k2 |u - u_prev|`.
+pub fn reward(
+    goal: [f64; 2],
+    contact: [f64; 2],
+    u: &[f64; 4],
+    u_prev: &[f64; 4],
+    k: (f64, f64),
+) -> f64 {
+    let dist = (goal[0] - contact[0]).hypot(goal[1] - contact[1]);
+    let norm = |v: [f64; 4]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let du = std::array::from_fn(|j| u[j] - u_prev[j]);
+    0.005 * (0.5 + (-k.0 * dist).exp()) - 0.0005 * k.1 * norm(*u) - 0.025 * k.1 * norm(du)
+}
+
+/// The task's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReachConfig {
+    /// Episode length (s): 10.
+    pub episode_s: f64,
+    /// Engine speeds drawn per episode, uniformly (the data's range).
+    pub rpm_range: [f64; 2],
+    /// Oil temperatures drawn per episode, uniformly (the data's range).
+    pub oil_temp_range_c: [f64; 2],
+    /// Start and goal configurations are drawn this share of each joint's range inside its
+    /// limits (ours).
+    pub start_margin: f64,
+    /// Goals are at most this far from the start (m; ours: the paper says "a valid random goal").
+    pub max_goal_distance_m: f64,
+    /// Observation and action noise.
+    pub noise: NoiseConfig,
+    /// The reward's curriculum.
+    pub curriculum: Curriculum,
+    /// The arm the controller believes it has (the nominal M545's).
+    pub geometry: GeometryConfig,
+}
+
+impl Default for ReachConfig {
+    fn default() -> Self {
+        Self {
+            episode_s: 10.0,
+            rpm_range: [1700.0, 1800.0],
+            oil_temp_range_c: [40.0, 60.0],
+            start_margin: 0.1,
+            max_goal_distance_m: 2.0,
+            noise: NoiseConfig::default(),
+            curriculum: Curriculum::default(),
+            geometry: M545Config::default().geometry,
+        }
+    }
+}
+
+impl ReachConfig {
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad =
+            |field: &str, reason: String| Err(Error::InvalidConfig { field: field.into(), reason });
+        if !(self.episode_s.is_finite() && self.episode_s >= 0.1) {
+            return bad("episode_s", format!("must be >= 0.1, got {}", self.episode_s));
+        }
+        for (field, r) in
+            [("rpm_range", self.rpm_range), ("oil_temp_range_c", self.oil_temp_range_c)]
+        {
+            if !(r[0].is_finite() && r[1].is_finite() && r[0] <= r[1]) {
+                return bad(field, format!("needs finite low <= high, got {r:?}"));
+            }
+        }
+        if !(0.0..0.5).contains(&self.start_margin) {
+            return bad("start_margin", format!("must be in [0, 0.5), got {}", self.start_margin));
+        }
+        if !(self.max_goal_distance_m.is_finite() && self.max_goal_distance_m > 0.0) {
+            return bad(
+                "max_goal_distance_m",
+                format!("must be > 0, got {}", self.max_goal_distance_m),
+            );
+        }
+        let n = &self.noise;
+        let widths = n.observation_half_widths();
+        if widths.iter().chain([&n.action]).any(|w| !(w.is_finite() && *w >= 0.0)) {
+            return bad("noise", "half-widths must be finite and >= 0".into());
+        }
+        if !(self.curriculum.k_max.is_finite() && self.curriculum.k_max >= 1.0) {
+            return bad("curriculum.k_max", format!("must be >= 1, got {}", self.curriculum.k_max));
+        }
+        Ok(())
+    }
+
+    /// Agent steps per episode.
+    pub fn episode_steps(&self) -> u64 {
+        (self.episode_s * 10.0).round() as u64
+    }
+}
+
+/// Table III's observation (raw units) at the last sample of `history` (at least 101 samples at
+/// 100 Hz), with the shovel position and velocity from `kinematics` and the goal `goal`.
+pub fn raw_observation(
+    history: &[M545Sample],
+    kinematics: &ArmKinematics,
+    goal: [f64; 2],
+) -> [f64; OBS_DIM] {
+    let n = history.len();
+    let now = &history[n - 1];
+    let mut o = [0.0; OBS_DIM];
+    o[..4].copy_from_slice(&now.joint_pos);
+    for lag in 0..3 {
+        let s = &history[n - 1 - lag * LAG_SAMPLES];
+        o[4 + 4 * lag..8 + 4 * lag].copy_from_slice(&s.joint_vel);
+    }
+    for lag in 1..=SETPOINT_LAGS {
+        let s = &history[n - 1 - lag * LAG_SAMPLES];
+        o[16 + 4 * (lag - 1)..20 + 4 * (lag - 1)].copy_from_slice(&s.valve_cmd);
+    }
+    o[56] = now.engine_rpm;
+    o[57] = now.oil_temp_c;
+    let q = now.joint_pos;
+    let x = kinematics.shovel_position(&q);
+    let j = kinematics.jacobian(&q);
+    let dx = [0, 1].map(|r| (0..4).map(|c| j[r][c] * now.joint_vel[c]).sum::<f64>());
+    o[58..60].copy_from_slice(&x);
+    o[60..62].copy_from_slice(&dx);
+    o[62..64].copy_from_slice(&goal);
+    o
+}
+
+/// The network's input: raw positions, velocities and setpoints as they are; rpm about 1800 in
+/// hundreds; temperature about 50 deg C in tens; shovel and goal positions about (4.5, 0) m in
+/// units of 2 m.
+pub fn scale_observation(raw: &[f64; OBS_DIM], out: &mut [f32]) {
+    for (k, (o, r)) in out.iter_mut().zip(raw).enumerate() {
+        let v = match k {
+            56 => (r - 1800.0) / 100.0,
+            57 => (r - 50.0) / 10.0,
+            58 | 62 => (r - 4.5) / 2.0,
+            59 | 63 => r / 2.0,
+            _ => *r,
+        };
+        *o = v as f32;
+    }
+}
+
+/// One episode's state, apart from the model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct ReachState {
+    history: SampleHistory,
+    goal: [f64; 2],
+    prev_action: [f64; 4],
+    /// The action being applied (agent's, clipped).
+    action: [f64; 4],
+    elapsed: u64,
+    terminated: bool,
+    rng: SerdeRng,
+}
+
+impl ReachState {
+    fn new(seed: u64) -> Self {
+        Self {
+            history: SampleHistory::at_rest([0.0; 4], 1800.0, 50.0),
+            goal: [0.0; 2],
+            prev_action: [0.0; 4],
+            action: [0.0; 4],
+            elapsed: 0,
+            terminated: false,
+            rng: SerdeRng::from_seed(seed),
+        }
+    }
+
+    /// A configuration inside the margin-shrunk limits that violates nothing.
+    fn sample_joints(&mut self, config: &ReachConfig, kin: &ArmKinematics) -> Result<[f64; 4]> {
+        let g = &config.geometry;
+        for _ in 0..10_000 {
+            let q: [f64; 4] = std::array::from_fn(|j| {
+                let m = config.start_margin * (g.joint_max[j] - g.joint_min[j]);
+                self.rng.0.random_range(g.joint_min[j] + m..=g.joint_max[j] - m)
+            });
+            if kin.violation(&q).is_none() {
+                return Ok(q);
+            }
+        }
+        Err(Error::InvalidConfig {
+            field: "reach.start_margin".into(),
+            reason: "no allowed configuration found in 10,000 draws".into(),
+        })
+    }
+
+    fn reset(&mut self, config: &ReachConfig, kin: &ArmKinematics) -> Result<()> {
+        let rpm = self.rng.0.random_range(config.rpm_range[0]..=config.rpm_range[1]);
+        let temp = self.rng.0.random_range(config.oil_temp_range_c[0]..=config.oil_temp_range_c[1]);
+        let q0 = self.sample_joints(config, kin)?;
+        let x0 = kin.shovel_position(&q0);
+        let goal = loop {
+            let g = kin.shovel_position(&self.sample_joints(config, kin)?);
+            if (g[0] - x0[0]).hypot(g[1] - x0[1]) <= config.max_goal_distance_m {
+                break g;
+            }
+        };
+        self.history = SampleHistory::at_rest(q0, rpm, temp);
+        self.goal = goal;
+        self.prev_action = [0.0; 4];
+        self.action = [0.0; 4];
+        self.elapsed = 0;
+        self.terminated = false;
+        Ok(())
+    }
+
+    fn observe(&mut self, config: &ReachConfig, kin: &ArmKinematics) -> Vec<f32> {
+        let mut raw = raw_observation(self.history.samples(), kin, self.goal);
+        for (r, w) in raw.iter_mut().zip(config.noise.observation_half_widths()) {
+            if w > 0.0 {
+                *r += self.rng.0.random_range(-w..=w);
+            }
+        }
+        let mut out = vec![0.0; OBS_DIM];
+        scale_observation(&raw, &mut out);
+        out
+    }
+
+    /// Takes the agent's action: clipped, noise added, applied from now.
+    fn begin(&mut self, config: &ReachConfig, action: &[f32]) -> Result<()> {
+        check_continuous(NAME, action, 4)?;
+        self.prev_action = self.action;
+        self.action = std::array::from_fn(|j| f64::from(action[j]).clamp(-1.0, 1.0));
+        let w = config.noise.action;
+        let applied = self.action.map(|a| {
+            let noise = if w > 0.0 { self.rng.0.random_range(-w..=w) } else { 0.0 };
+            (a + noise).clamp(-1.0, 1.0)
+        });
+        self.history.command(applied);
+        Ok(())
+    }
+
+    fn check(&mut self, kin: &ArmKinematics) {
+        if kin.violation(&self.history.now().joint_pos).is_some() {
+            self.terminated = true;
+        }
+    }
+
+    fn finish(&mut self, config: &ReachConfig, kin: &ArmKinematics, k: (f64, f64)) -> Step {
+        self.elapsed += 1;
+        let contact = kin.shovel_position(&self.history.now().joint_pos);
+        let r = if self.terminated {
+            -1.0
+        } else {
+            reward(self.goal, contact, &self.action, &self.prev_action, k)
+        };
+        let mut info = Info::new();
+        info.insert("distance_m", (self.goal[0] - contact[0]).hypot(self.goal[1] - contact[1]));
+        Step {
+            obs: self.observe(config, kin),
+            reward: r,
+            terminated: self.terminated,
+            truncated: !self.terminated && self.elapsed >= config.episode_steps(),
+            info,
+        }
+    }
+}
+
+/// One arm reaching in the learned simulator.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct M545Reach {
+    config: ReachConfig,
+    model: ActuatorModel,
+    kinematics: ArmKinematics,
+    state: ReachState,
+    factors: (f64, f64),
+    #[serde(skip)]
+    features: Vec<f32>,
+}
+
+impl M545Reach {
+    /// The task over `model`; `seed` seeds its draws until a reset gives another.
+    pub fn new(config: ReachConfig, model: ActuatorModel, seed: u64) -> Result<Self> {
+        config.validate()?;
+        let kinematics = ArmKinematics::new(config.geometry.clone());
+        Ok(Self {
+            config,
+            model,
+            kinematics,
+            state: ReachState::new(seed),
+            factors: (1.0, 1.0),
+            features: Vec::new(),
+        })
+    }
+
+    /// Sets the curriculum to iteration `iteration`'s factors.
+    pub fn set_iteration(&mut self, iteration: u64) {
+        self.factors = self.config.curriculum.factors(iteration);
+    }
+
+    /// The curriculum factors in use.
+    pub fn factors(&self) -> (f64, f64) {
+        self.factors
+    }
+
+    /// The goal of the episode.
+    pub fn goal(&self) -> [f64; 2] {
+        self.state.goal
+    }
+
+    /// The current shovel contact position.
+    pub fn contact(&self) -> [f64; 2] {
+        self.kinematics.shovel_position(&self.state.history.now().joint_pos)
+    }
+
+    /// The task's settings.
+    pub fn config(&self) -> &ReachConfig {
+        &self.config
+    }
+}
+
+impl Env for M545Reach {
+    type Action = [f32];
+
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn observation_space(&self) -> Space {
+        Space::Box { low: vec![f32::NEG_INFINITY; OBS_DIM], high: vec![f32::INFINITY; OBS_DIM] }
+    }
+
+    fn action_space(&self) -> Space {
+        Space::Box { low: vec![-1.0; 4], high: vec![1.0; 4] }
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<(Vec<f32>, Info)> {
+        if let Some(s) = seed {
+            self.state.rng = SerdeRng::from_seed(s);
+        }
+        self.state.reset(&self.config, &self.kinematics)?;
+        Ok((self.state.observe(&self.config, &self.kinematics), Info::new()))
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Step> {
+        self.state.begin(&self.config, action)?;
+        for _ in 0..LAG_SAMPLES {
+            step_arms(&self.model, &mut [&mut self.state.history], &mut self.features)?;
+            self.state.check(&self.kinematics);
+            if self.state.terminated {
+                break;
+            }
+        }
+        Ok(self.state.finish(&self.config, &self.kinematics, self.factors))
+    }
+}
+
+/// Many arms reaching together, one batched model evaluation per 10 ms for all of them; a
+/// finished arm is reset at once (its step reports the end).
+#[derive(Clone, Debug)]
+pub struct ReachBatch {
+    config: ReachConfig,
+    model: ActuatorModel,
+    kinematics: ArmKinematics,
+    states: Vec<ReachState>,
+    factors: (f64, f64),
+    features: Vec<f32>,
+}
+
+impl ReachBatch {
+    /// `n` arms; arm `i` draws from seed `seed + i`.
+    pub fn new(config: ReachConfig, model: ActuatorModel, n: usize, seed: u64) -> Result<Self> {
+        config.validate()?;
+        let kinematics = ArmKinematics::new(config.geometry.clone());
+        let mut states: Vec<ReachState> =
+            (0..n).map(|i| ReachState::new(seed.wrapping_add(i as u64))).collect();
+        for s in &mut states {
+            s.reset(&config, &kinematics)?;
+        }
+        Ok(Self { config, model, kinematics, states, factors: (1.0, 1.0), features: Vec::new() })
+    }
+
+    /// The arms' observations.
+    pub fn observe(&mut self) -> Vec<Vec<f32>> {
+        let (c, k) = (&self.config, &self.kinematics);
+        self.states.iter_mut().map(|s| s.observe(c, k)).collect()
+    }
+
+    /// Steps arm `i` with `actions[i]`.
+    pub fn step(&mut self, actions: &[Vec<f32>]) -> Result<Vec<Step>> {
+        if actions.len() != self.states.len() {
+            return Err(Error::InvalidAction {
+                env: NAME,
+                reason: format!("{} actions for {} arms", actions.len(), self.states.len()),
+            });
+        }
+        for (s, a) in self.states.iter_mut().zip(actions) {
+            s.begin(&self.config, a)?;
+        }
+        for _ in 0..LAG_SAMPLES {
+            let mut live: Vec<&mut SampleHistory> =
+                self.states.iter_mut().filter(|s| !s.terminated).map(|s| &mut s.history).collect();
+            if live.is_empty() {
+                break;
+            }
+            step_arms(&self.model, &mut live, &mut self.features)?;
+            for s in self.states.iter_mut().filter(|s| !s.terminated) {
+                s.check(&self.kinematics);
+            }
+        }
+        let mut steps = Vec::with_capacity(self.states.len());
+        for s in &mut self.states {
+            let step = s.finish(&self.config, &self.kinematics, self.factors);
+            if step.done() {
+                s.reset(&self.config, &self.kinematics)?;
+            }
+            steps.push(step);
+        }
+        Ok(steps)
+    }
+
+    /// Number of arms.
+    pub fn len(&self) -> usize {
+        self.states.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.states.is_empty()
+    }
+}

@@ -1,0 +1,223 @@
+//! egli-m545's reaching task and policy stage over an actuator model learnt from a short
+//! recording: eq. (2) and the curriculum by hand, Table III's layout, the noise amplitudes,
+//! terminations, the batch matching single arms, and the TRPO stage's resume.
+
+use std::path::PathBuf;
+
+use excavo_rl::tasks::m545_actuator::{ActuatorTraining, train_actuator_model};
+use excavo_rl::tasks::m545_policy::{PolicyTraining, load_policy, train_policy};
+use excavo_rl::tasks::m545_reach::{
+    Curriculum, M545Reach, NoiseConfig, OBS_DIM, ReachBatch, ReachConfig, raw_observation, reward,
+};
+use excavo_rl::tasks::m545_sim::{ActuatorModel, HISTORY_LEN, SampleHistory};
+use excavo_rl::trpo::TrpoConfig;
+use excavo_rl::{Env, rng_from_seed};
+use excavo_sim::hydraulic::{
+    ArmKinematics, DatasetConfig, ExcitationConfig, M545Config, M545Sample, collect_dataset,
+};
+use rand::RngExt;
+
+/// A small actuator model from 60 s of the machine, in its own folder.
+fn fixture(name: &str) -> (PathBuf, ActuatorModel) {
+    let dir = std::env::temp_dir().join(format!("excavo-m545-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("m545.mcap");
+    let data = DatasetConfig {
+        seed: 3,
+        machine: Default::default(),
+        conditions: Default::default(),
+        excitation: ExcitationConfig { duration_s: 120.0, ..ExcitationConfig::default() },
+    };
+    collect_dataset(&data, &log, &mut |_| {}).unwrap();
+    let mut config = ActuatorTraining { hidden: vec![32, 32], ..ActuatorTraining::default() };
+    config.split.blocks = 5;
+    config.fit.epochs = 30;
+    config.fit.patience = None;
+    let report = train_actuator_model(&config, &log, &dir, &mut |_| {}).unwrap();
+    assert!(report.rollout.duration_s > 5.0, "{:?}", report.rollout);
+    let model = ActuatorModel::load(&dir.join(&report.weights), &[32, 32]).unwrap();
+    (dir, model)
+}
+
+#[test]
+fn reward_and_curriculum_by_hand() {
+    let (g, x) = ([5.0, 0.0], [4.0, 0.0]);
+    let u = [0.6, 0.0, 0.8, 0.0];
+    let prev = [0.0, 0.0, 0.8, 0.0];
+    // 0.005 (0.5 + e^-1) - 0.0005 * 1.0 - 0.025 * 0.6
+    let expected = 0.005 * (0.5 + (-1.0f64).exp()) - 0.0005 - 0.025 * 0.6;
+    assert!((reward(g, x, &u, &prev, (1.0, 1.0)) - expected).abs() < 1e-15);
+    let expected = 0.005 * (0.5 + (-2.0f64).exp()) - 0.0005 * 3.0 - 0.025 * 3.0 * 0.6;
+    assert!((reward(g, x, &u, &prev, (2.0, 3.0)) - expected).abs() < 1e-15);
+    // At the goal with the valves closed: the constant 0.0075 per step.
+    assert!((reward(g, g, &[0.0; 4], &[0.0; 4], (10.0, 10.0)) - 0.0075).abs() < 1e-15);
+    let c = Curriculum::default();
+    assert_eq!(c.factors(0), (1.0, 1.0));
+    assert_eq!(c.factors(100), (5.5, 3.25));
+    assert_eq!(c.factors(200), (10.0, 5.5));
+    assert_eq!(c.factors(400), (10.0, 10.0));
+    assert_eq!(c.factors(10_000), (10.0, 10.0));
+}
+
+#[test]
+fn table_3_observation_layout_at_known_indices() {
+    let kin = ArmKinematics::new(M545Config::default().geometry);
+    let q = [0.3, -1.4, 0.5, -0.4];
+    let history: Vec<M545Sample> = (0..HISTORY_LEN)
+        .map(|i| {
+            let f = i as f64;
+            M545Sample {
+                time_s: f * 0.01,
+                joint_pos: q,
+                joint_vel: [f, 0.0, 0.0, 0.0],
+                valve_cmd: [-f, 0.0, 0.0, 0.0],
+                engine_rpm: 1750.0,
+                oil_temp_c: 45.0,
+            }
+        })
+        .collect();
+    let o = raw_observation(&history, &kin, [5.0, -1.0]);
+    assert_eq!(OBS_DIM, 64);
+    assert_eq!(&o[..4], &q);
+    // Velocities at t, t - 0.1 s, t - 0.2 s: samples 100, 90, 80.
+    assert_eq!([o[4], o[8], o[12]], [100.0, 90.0, 80.0]);
+    // Setpoints at t - 0.1 s ... t - 1.0 s: samples 90 ... 0.
+    assert_eq!([o[16], o[20], o[16 + 4 * 9]], [-90.0, -80.0, 0.0]);
+    assert_eq!([o[56], o[57]], [1750.0, 45.0]);
+    assert_eq!(&o[58..60], &kin.shovel_position(&q));
+    let j = kin.jacobian(&q);
+    assert!((o[60] - j[0][0] * 100.0).abs() < 1e-9, "shovel velocity = J qdot");
+    assert_eq!(&o[62..], &[5.0, -1.0]);
+}
+
+#[test]
+fn the_task_noise_terminations_and_batch_behave_as_specified() {
+    let (dir, model) = fixture("reach");
+    // The paper's amplitudes.
+    let w = NoiseConfig::default().observation_half_widths();
+    assert_eq!(&w[..4], &[0.04, 0.05, 0.034, 0.08]);
+    assert!(w[4..16].iter().all(|v| *v == 0.04));
+    assert!(w[16..56].iter().all(|v| *v == 0.0));
+    assert_eq!([w[56], w[58], w[59], w[60], w[61]], [50.0, 0.02, 0.02, 0.1, 0.1]);
+    assert_eq!(NoiseConfig::default().action, 0.075);
+    // Noisy and quiet envs reset to the same state: observations differ within the widths
+    // (scaled as the env scales them: rpm / 100, positions / 2).
+    let noisy_cfg = ReachConfig::default();
+    let quiet_cfg = ReachConfig { noise: NoiseConfig::none(), ..ReachConfig::default() };
+    let mut noisy = M545Reach::new(noisy_cfg.clone(), model.clone(), 0).unwrap();
+    let mut quiet = M545Reach::new(quiet_cfg.clone(), model.clone(), 0).unwrap();
+    let (a, _) = noisy.reset(Some(7)).unwrap();
+    let (b, _) = quiet.reset(Some(7)).unwrap();
+    let scale = |k: usize| match k {
+        56 => 100.0,
+        58 | 59 => 2.0,
+        _ => 1.0,
+    };
+    let mut moved = 0;
+    for k in 0..OBS_DIM {
+        let d = f64::from((a[k] - b[k]).abs());
+        assert!(d <= w[k] / scale(k) + 1e-5, "component {k}: {d} > {}", w[k]);
+        moved += usize::from(d > 0.0);
+    }
+    assert!(moved >= 20, "noise reaches the noisy components ({moved})");
+    // Random full-scale commands end episodes on limits and collisions with -1.0; closed valves
+    // run into the time limit at 100 agent steps.
+    let mut rng = rng_from_seed(1);
+    let (mut terminated, mut truncated, mut episode, mut length) = (0, 0, 0, 0);
+    quiet.reset(Some(1)).unwrap();
+    while episode < 20 {
+        let action: Vec<f32> = if episode % 2 == 0 {
+            (0..4).map(|_| if rng.random_bool(0.5) { 1.0 } else { -1.0 }).collect()
+        } else {
+            vec![0.0; 4]
+        };
+        let step = quiet.step(&action).unwrap();
+        length += 1;
+        if step.terminated {
+            assert_eq!(step.reward, -1.0);
+            terminated += 1;
+        }
+        if step.truncated {
+            assert_eq!(length, 100);
+            truncated += 1;
+        }
+        if step.done() {
+            quiet.reset(None).unwrap();
+            episode += 1;
+            length = 0;
+        }
+    }
+    assert!(terminated > 0 && truncated > 0, "{terminated} terminated, {truncated} truncated");
+    assert!(quiet.step(&[f32::NAN, 0.0, 0.0, 0.0]).is_err(), "non-finite action");
+    assert!(quiet.step(&[0.0; 3]).is_err(), "wrong length");
+    // A batch of arms steps as the single arms do (one batched model evaluation).
+    let mut batch = ReachBatch::new(quiet_cfg.clone(), model.clone(), 3, 10).unwrap();
+    let mut singles: Vec<M545Reach> =
+        (0..3).map(|i| M545Reach::new(quiet_cfg.clone(), model.clone(), 10 + i).unwrap()).collect();
+    let mut single_obs: Vec<Vec<f32>> =
+        singles.iter_mut().map(|e| e.reset(None).unwrap().0).collect();
+    assert_eq!(batch.observe(), single_obs);
+    for t in 0..30 {
+        let actions: Vec<Vec<f32>> =
+            (0..3).map(|i| vec![0.3 * ((t + i) as f32).sin(); 4]).collect();
+        let steps = batch.step(&actions).unwrap();
+        for i in 0..3 {
+            let s = singles[i].step(&actions[i]).unwrap();
+            let diff =
+                s.obs.iter().zip(&steps[i].obs).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+            assert!(
+                diff < 1e-4 && (s.reward - steps[i].reward).abs() < 1e-9,
+                "arm {i} step {t}: {diff}"
+            );
+            single_obs[i] = if s.done() { singles[i].reset(None).unwrap().0 } else { s.obs };
+        }
+    }
+    let _ = SampleHistory::at_rest([0.0; 4], 1800.0, 50.0);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_policy_stage_trains_saves_and_resumes() {
+    let (dir, _) = fixture("policy");
+    let config = PolicyTraining {
+        reach: ReachConfig::default(),
+        trpo: TrpoConfig {
+            total_steps: 512,
+            n_steps: 256,
+            hidden: vec![16, 16],
+            eval_every: 256,
+            eval_episodes: 2,
+            ..TrpoConfig::egli_m545()
+        },
+        seeds: vec![0, 1],
+        checkpoint_every: 256,
+        eval_episodes: 3,
+    };
+    let run = |progress: &mut dyn FnMut(excavo_rl::Progress)| {
+        train_policy(
+            &config,
+            &dir.join("actuator.safetensors"),
+            &[32, 32],
+            [1750.0, 1800.0],
+            [40.0, 45.0],
+            &dir,
+            progress,
+        )
+        .unwrap()
+    };
+    let report = run(&mut |_| {});
+    assert_eq!(report.runs.len(), 2);
+    for r in &report.runs {
+        assert_eq!(r.curve.len(), 2, "two iterations");
+        assert!(r.curve.iter().all(|p| p.eval_return.is_some()));
+        assert_eq!(r.reach.episodes, 3);
+        load_policy(&dir.join(&r.weights), &[16, 16]).unwrap();
+    }
+    assert_ne!(report.runs[0].curve, report.runs[1].curve, "seeds differ");
+    assert!(load_policy(&dir.join(&report.runs[0].weights), &[128, 128]).is_err());
+    assert!(load_policy(&dir.join("actuator.safetensors"), &[32, 32]).is_err(), "another task");
+    // Finished seeds are kept; a deleted result retrains to the same numbers.
+    std::fs::remove_file(dir.join("trpo-seed-1.json")).unwrap();
+    assert_eq!(run(&mut |_| {}), report);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
