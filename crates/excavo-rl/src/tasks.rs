@@ -18,11 +18,14 @@
 //!   its curriculum, terminations, the paper's noise), one arm or a batch.
 //! - [`m545_policy`]: the policy stage (TRPO with the curriculum per seed, resumable; reaching
 //!   in the learned simulator afterwards).
+//! - [`m545_tracking`]: the evaluation stage (policies and the IK baseline on a fresh machine
+//!   variant, the step and six circles, Table IV, the same policies in the learned simulator).
 
 pub mod m545_actuator;
 pub mod m545_policy;
 pub mod m545_reach;
 pub mod m545_sim;
+pub mod m545_tracking;
 pub mod training;
 pub mod trench2d;
 pub mod trench3d;

@@ -1,8 +1,15 @@
 //! egli-m545's pipeline: the excitation dataset (Sec. III-B) recorded from the ground-truth M545,
-//! and the actuator model learnt from it (Sec. III-C, Table II). The TRPO policy and Table IV
-//! build on them.
+//! the actuator model learnt from it (Sec. III-C, Table II, Fig. 6), the TRPO policy trained in
+//! the learned simulator (Sec. III-D), and its deployment on a fresh machine variant beside the
+//! IK baseline (Sec. IV, Figs. 7-8, Table IV). The report is in `egli_m545/report.rs`.
+
+mod report;
+
+use std::path::PathBuf;
 
 use excavo_rl::tasks::m545_actuator::{self, ActuatorReport, ActuatorTraining};
+use excavo_rl::tasks::m545_policy::{self, PolicyReport, PolicyTraining};
+use excavo_rl::tasks::m545_tracking::{self, TrackingEvaluation};
 use excavo_sim::hydraulic::{self, DatasetConfig, DatasetSummary};
 use serde::{Deserialize, Serialize};
 
@@ -24,6 +31,11 @@ pub(crate) struct Config {
     /// The actuator model (the library defaults where a key is left out).
     #[serde(default)]
     pub(crate) train_actuator: ActuatorTraining,
+    /// The policy in the learned simulator.
+    pub(crate) train_policy: PolicyTraining,
+    /// Deployment on the machine variant (the library defaults where a key is left out).
+    #[serde(default)]
+    pub(crate) evaluate: TrackingEvaluation,
 }
 
 impl Paper for EgliM545 {
@@ -38,6 +50,7 @@ impl Paper for EgliM545 {
     fn validate(config: &Config) -> anyhow::Result<()> {
         config.collect.validate()?;
         config.train_actuator.validate()?;
+        config.train_policy.validate()?;
         Ok(())
     }
 
@@ -57,6 +70,33 @@ impl Paper for EgliM545 {
                 shardable: false,
                 config: |c| Ok(serde_json::to_value(&c.train_actuator)?),
                 run: train_actuator,
+                merge: None,
+            },
+            Stage {
+                name: "train-policy",
+                inputs: &["collect", "train-actuator"],
+                shardable: false,
+                config: |c| {
+                    Ok(serde_json::json!({
+                        "policy": c.train_policy,
+                        "actuator_hidden": c.train_actuator.hidden,
+                    }))
+                },
+                run: train_policy,
+                merge: None,
+            },
+            Stage {
+                name: "evaluate",
+                inputs: &["collect", "train-actuator", "train-policy"],
+                shardable: false,
+                config: |c| {
+                    Ok(serde_json::json!({
+                        "evaluate": c.evaluate,
+                        "reach": c.train_policy.reach,
+                        "hidden": [c.train_actuator.hidden, c.train_policy.trpo.hidden],
+                    }))
+                },
+                run: evaluate,
                 merge: None,
             },
         ]
@@ -162,6 +202,9 @@ impl Paper for EgliM545 {
             ),
         );
         actuator_section(view, &mut section)?;
+        report::rollout_section(view, &mut section)?;
+        report::policy_section(view, &mut section)?;
+        report::tracking_section(view, &mut section)?;
         Ok(section)
     }
 }
@@ -236,7 +279,7 @@ fn actuator_section(view: &RunView<'_, Config>, section: &mut Section) -> anyhow
 }
 
 /// The joints in order.
-const JOINTS: [&str; 4] = ["boom", "dipper", "telescope", "shovel"];
+pub(crate) const JOINTS: [&str; 4] = ["boom", "dipper", "telescope", "shovel"];
 
 /// The share of a joint's range that counts as "covering its motion range".
 const COVERAGE_CLAIM: f64 = 0.8;
@@ -254,4 +297,59 @@ fn train_actuator(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<Sta
     let report =
         m545_actuator::train_actuator_model(&config.train_actuator, &log, &dir, env.sink())?;
     StageOutput::new(&report, &[("epochs", report.fit.epochs.len() as f64)])
+}
+
+fn input(env: &StageEnv<'_>, name: &str) -> anyhow::Result<PathBuf> {
+    env.inputs.get(name).cloned().ok_or_else(|| anyhow::anyhow!("no input stage {name}"))
+}
+
+fn read_summary<T: serde::de::DeserializeOwned>(dir: &std::path::Path) -> anyhow::Result<T> {
+    let path = dir.join("summary.json");
+    let bytes = std::fs::read(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(serde_json::from_slice(&bytes)?)
+}
+
+fn train_policy(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutput> {
+    let data: DatasetSummary = read_summary(&input(env, "collect")?)?;
+    let actuator_dir = input(env, "train-actuator")?;
+    let actuator: ActuatorReport = read_summary(&actuator_dir)?;
+    let dir = env.dir.clone();
+    let report = m545_policy::train_policy(
+        &config.train_policy,
+        &actuator_dir.join(&actuator.weights),
+        &config.train_actuator.hidden,
+        data.rpm_range,
+        data.oil_temp_range_c,
+        &dir,
+        env.sink(),
+    )?;
+    StageOutput::new(&report, &[("seeds", report.runs.len() as f64)])
+}
+
+fn evaluate(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutput> {
+    let data: DatasetSummary = read_summary(&input(env, "collect")?)?;
+    let actuator_dir = input(env, "train-actuator")?;
+    let actuator: ActuatorReport = read_summary(&actuator_dir)?;
+    let policy_dir = input(env, "train-policy")?;
+    let policies: PolicyReport = read_summary(&policy_dir)?;
+    let files: Vec<(u64, PathBuf)> =
+        policies.runs.iter().map(|r| (r.seed, policy_dir.join(&r.weights))).collect();
+    let reach = excavo_rl::tasks::m545_reach::ReachConfig {
+        rpm_range: data.rpm_range,
+        oil_temp_range_c: data.oil_temp_range_c,
+        ..config.train_policy.reach.clone()
+    };
+    let dir = env.dir.clone();
+    let report = m545_tracking::evaluate_tracking(
+        &config.evaluate,
+        &reach,
+        &actuator_dir.join(&actuator.weights),
+        &config.train_actuator.hidden,
+        &files,
+        &config.train_policy.trpo.hidden,
+        &input(env, "collect")?.join("m545.mcap"),
+        &dir,
+        env.sink(),
+    )?;
+    StageOutput::new(&report, &[("controllers", (1 + 2 * report.learned.len()) as f64)])
 }

@@ -207,8 +207,9 @@ pub struct TrackingMetrics {
     pub e_max_m: f64,
     /// Largest contact speed (m/s).
     pub v_max_m_s: f64,
-    /// `e_max / v_max` (s): the lag the largest error amounts to at the largest speed.
-    pub rho_s: f64,
+    /// `e_max / v_max` (s): the lag the largest error amounts to at the largest speed; `None`
+    /// when the contact never moved.
+    pub rho_s: Option<f64>,
 }
 
 /// How the step of Fig. 7 was followed.
@@ -241,7 +242,7 @@ impl TrackingTrace {
         let v_max_m_s = (from.max(1)..self.contact.len())
             .map(|k| distance(self.contact[k], self.contact[k - 1]) / STEP_S)
             .fold(0.0, f64::max);
-        let rho_s = if v_max_m_s > 0.0 { e_max_m / v_max_m_s } else { f64::INFINITY };
+        let rho_s = (v_max_m_s > 0.0).then(|| e_max_m / v_max_m_s);
         TrackingMetrics { e_avg_m, e_max_m, v_max_m_s, rho_s }
     }
 

@@ -1,0 +1,250 @@
+//! egli-m545's evaluation stage (Sec. IV, Table IV): the learned policies, trained only in the
+//! learned simulator, deployed at 100 Hz on a fresh variant of the ground-truth M545 (not the
+//! machine the data came from), beside the machine's IK controller; the 1 m step of Fig. 7 and
+//! the six circles of Fig. 8; and the same policies on the same references in the learned
+//! simulator, which measures the sim-to-real gap.
+//!
+//! The policy's observations on the machine come from its sensors alone (quantised joint
+//! positions, differentiated velocities, rpm, temperature) and the setpoints it sent, through
+//! the same [`raw_observation`] as in training.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use excavo_nn::layers::Mlp;
+use excavo_sim::hydraulic::ik_controller::{FeedForwardTable, IkConfig, IkController};
+use excavo_sim::hydraulic::tracking::{
+    StepResponse, TargetSample, TrackedArm, TrackingController, TrackingMetrics, TrackingTrace,
+    Trajectory, joints_for, six_circles, track,
+};
+use excavo_sim::hydraulic::{
+    ArmKinematics, M545, M545Config, M545Readings, M545Sample, OperatingConditions,
+    VariationConfig,
+};
+use serde::{Deserialize, Serialize};
+
+use super::m545_policy::{load_policy, policy_action};
+use super::m545_reach::{OBS_DIM, ReachConfig, raw_observation, scale_observation};
+use super::m545_sim::{ActuatorModel, LearnedArm, SampleHistory};
+use crate::{Error, Progress, Result};
+
+/// The stage's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackingEvaluation {
+    /// Seed of the deployed machine variant.
+    pub variant_seed: u64,
+    /// How far the variant is from the nominal machine.
+    pub variation: VariationConfig,
+    /// The IK baseline's gains.
+    pub ik: IkConfig,
+    /// Where the step starts (m, cabin frame); it goes 1 m in x.
+    pub step_start: [f64; 2],
+    /// Seconds held before the step and run after it.
+    pub step_hold_s: f64,
+    /// Seconds after the step.
+    pub step_duration_s: f64,
+}
+
+impl Default for TrackingEvaluation {
+    fn default() -> Self {
+        Self {
+            variant_seed: 545,
+            variation: VariationConfig::default(),
+            ik: IkConfig::default(),
+            step_start: [4.5, 0.0],
+            step_hold_s: 2.0,
+            step_duration_s: 10.0,
+        }
+    }
+}
+
+/// A controller's runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ControllerRuns {
+    /// Who ("IK", "learned seed 0", ...).
+    pub controller: String,
+    /// The step's response.
+    pub step: StepResponse,
+    /// Table IV's measures of each circle.
+    pub circles: Vec<TrackingMetrics>,
+    /// Their mean (Table IV averages over the six circles).
+    pub mean: TrackingMetrics,
+    /// Steps in a forbidden state over all runs.
+    pub violation_steps: u64,
+}
+
+/// What the stage measured; traces of every run are in `traces.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrackingReport {
+    /// The IK baseline on the machine.
+    pub ik: ControllerRuns,
+    /// Each policy on the machine.
+    pub learned: Vec<ControllerRuns>,
+    /// Each policy in the learned simulator.
+    pub learned_sim: Vec<ControllerRuns>,
+    /// The feed-forward table's identified delays (samples).
+    pub table_delays: [usize; 4],
+}
+
+/// The policy as a 100 Hz controller: Table III's observation from the readings and its own
+/// past setpoints, the mean action, clipped.
+pub struct PolicyController {
+    policy: Mlp,
+    kinematics: ArmKinematics,
+    history: SampleHistory,
+    fresh: bool,
+    obs: Vec<f32>,
+}
+
+impl PolicyController {
+    /// The policy with the arm geometry it was trained with.
+    pub fn new(policy: Mlp, reach: &ReachConfig) -> Result<Self> {
+        if policy.d_in() != OBS_DIM {
+            return Err(Error::InvalidConfig {
+                field: "policy".into(),
+                reason: format!("takes {} inputs, Table III has {OBS_DIM}", policy.d_in()),
+            });
+        }
+        Ok(Self {
+            policy,
+            kinematics: ArmKinematics::new(reach.geometry.clone()),
+            history: SampleHistory::at_rest([0.0; 4], 1800.0, 50.0),
+            fresh: true,
+            obs: vec![0.0; OBS_DIM],
+        })
+    }
+}
+
+impl TrackingController for PolicyController {
+    fn reset(&mut self, r: &M545Readings) {
+        self.history = SampleHistory::at_rest(r.joint_pos, r.engine_rpm, r.oil_temp_c);
+        self.fresh = true;
+    }
+
+    fn command(
+        &mut self,
+        r: &M545Readings,
+        target: &TargetSample,
+    ) -> excavo_sim::Result<[f64; 4]> {
+        if !self.fresh {
+            self.history.push(M545Sample::new(r, self.history.now().valve_cmd));
+        }
+        self.fresh = false;
+        let raw = raw_observation(self.history.samples(), &self.kinematics, target.position);
+        scale_observation(&raw, &mut self.obs);
+        let a = policy_action(&self.policy, &self.obs)
+            .map_err(|e| excavo_sim::Error::invalid_config("policy", e.to_string()))?;
+        let u = std::array::from_fn(|j| f64::from(a[j]).clamp(-1.0, 1.0));
+        self.history.command(u);
+        Ok(u)
+    }
+}
+
+/// The references: the step, then the six circles.
+fn references(config: &TrackingEvaluation) -> Vec<Trajectory> {
+    let step =
+        Trajectory::step(config.step_start, [1.0, 0.0], config.step_hold_s, config.step_duration_s);
+    std::iter::once(step).chain(six_circles()).collect()
+}
+
+/// Runs every reference with a fresh arm from `make(start)` and summarises.
+fn run_all(
+    name: &str,
+    refs: &[Trajectory],
+    make: &mut dyn FnMut(&Trajectory) -> Result<Box<dyn TrackedArm>>,
+    controller: &mut dyn TrackingController,
+    traces: &mut BTreeMap<String, TrackingTrace>,
+) -> Result<ControllerRuns> {
+    let mut out = Vec::new();
+    let mut violation_steps = 0;
+    for r in refs {
+        let mut arm = make(r)?;
+        let trace = track(arm.as_mut(), controller, r)?;
+        violation_steps += trace.violation_steps;
+        out.push(trace.clone());
+        traces.insert(format!("{name} / {}", r.name), trace);
+    }
+    let circles: Vec<TrackingMetrics> = out[1..].iter().map(TrackingTrace::metrics).collect();
+    let n = circles.len().max(1) as f64;
+    let avg = |f: fn(&TrackingMetrics) -> f64| circles.iter().map(f).sum::<f64>() / n;
+    Ok(ControllerRuns {
+        controller: name.to_string(),
+        step: out[0].step_response(),
+        mean: TrackingMetrics {
+            e_avg_m: avg(|m| m.e_avg_m),
+            e_max_m: avg(|m| m.e_max_m),
+            v_max_m_s: avg(|m| m.v_max_m_s),
+            rho_s: circles.iter().map(|m| m.rho_s).sum::<Option<f64>>().map(|s| s / n),
+        },
+        circles,
+        violation_steps,
+    })
+}
+
+/// The stage: identifies the IK baseline's table from the recording at `log`, draws the machine
+/// variant, and runs the IK controller and every policy (`(seed, file)`, `policy_hidden` wide)
+/// on it, and every policy in the learned simulator over the actuator model at `actuator`.
+/// `progress` counts controller runs.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_tracking(
+    config: &TrackingEvaluation,
+    reach: &ReachConfig,
+    actuator: &Path,
+    actuator_hidden: &[usize],
+    policies: &[(u64, PathBuf)],
+    policy_hidden: &[usize],
+    log: &Path,
+    dir: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<TrackingReport> {
+    let samples = excavo_sim::hydraulic::read_log(&excavo_sim::mcap_log::read_file(log)?)?.samples;
+    let table = FeedForwardTable::identify(&samples)?;
+    let nominal = M545Config::default();
+    let variant = nominal
+        .sample_variant(&config.variation, &mut excavo_sim::rng_from_seed(config.variant_seed))?;
+    let model = ActuatorModel::load(actuator, actuator_hidden)?;
+    let refs = references(config);
+    let total = (1 + 2 * policies.len()) as u64;
+    let mut traces = BTreeMap::new();
+    let seed_q = OperatingConditions::default().initial_joints;
+    let start_of = |kin: &ArmKinematics, r: &Trajectory| {
+        joints_for(kin, r.start(), seed_q).ok_or_else(|| Error::InvalidConfig {
+            field: "trajectory".into(),
+            reason: format!("{} starts at {:?}, outside the workspace", r.name, r.start()),
+        })
+    };
+    let variant_kin = ArmKinematics::new(variant.geometry.clone());
+    let mut on_machine = |r: &Trajectory| -> Result<Box<dyn TrackedArm>> {
+        let conditions =
+            OperatingConditions { initial_joints: start_of(&variant_kin, r)?, ..Default::default() };
+        Ok(Box::new(M545::new(variant.clone(), conditions)?))
+    };
+    let sim_config = M545Config { geometry: reach.geometry.clone(), ..nominal.clone() };
+    let sim_kin = ArmKinematics::new(reach.geometry.clone());
+    let temp = 0.5 * (reach.oil_temp_range_c[0] + reach.oil_temp_range_c[1]);
+    let rpm = reach.rpm_range[1];
+    let mut in_sim = |r: &Trajectory| -> Result<Box<dyn TrackedArm>> {
+        let q = start_of(&sim_kin, r)?;
+        Ok(Box::new(LearnedArm::new(model.clone(), &sim_config, q, rpm, temp)))
+    };
+    let mut ik = IkController::new(variant_kin.clone(), table.clone(), config.ik.clone());
+    let ik_runs = run_all("IK", &refs, &mut on_machine, &mut ik, &mut traces)?;
+    let mut done = 1;
+    progress(Progress::new(done, total, "controllers"));
+    let (mut learned, mut learned_sim) = (Vec::new(), Vec::new());
+    for (seed, file) in policies {
+        let policy = load_policy(file, policy_hidden)?;
+        let mut controller = PolicyController::new(policy, reach)?;
+        let name = format!("learned seed {seed}");
+        learned.push(run_all(&name, &refs, &mut on_machine, &mut controller, &mut traces)?);
+        done += 1;
+        progress(Progress::new(done, total, "controllers"));
+        let name = format!("learned seed {seed} in the learned simulator");
+        learned_sim.push(run_all(&name, &refs, &mut in_sim, &mut controller, &mut traces)?);
+        done += 1;
+        progress(Progress::new(done, total, "controllers"));
+    }
+    excavo_sim::stage::write_json(&dir.join("traces.json"), &traces)?;
+    Ok(TrackingReport { ik: ik_runs, learned, learned_sim, table_delays: table.delay_steps })
+}

@@ -1,0 +1,338 @@
+//! egli-m545's report sections beyond the dataset and Table II: the open-loop rollout (Fig. 6),
+//! the policy's learning curves, and deployment (Figs. 7-8, Table IV, the sim-to-real gap).
+
+use std::collections::BTreeMap;
+
+use excavo_rl::tasks::m545_actuator::ActuatorReport;
+use excavo_rl::tasks::m545_policy::PolicyReport;
+use excavo_rl::tasks::m545_sim::OpenLoopRollout;
+use excavo_rl::tasks::m545_tracking::{ControllerRuns, TrackingReport};
+use excavo_sim::hydraulic::tracking::{SETTLING_BAND_M, TrackingTrace};
+
+use super::{Config, JOINTS};
+use crate::figures::{self, Chart, Series};
+use crate::papers::{PaperName, numbers};
+use crate::pipeline::RunView;
+use crate::report::{Ours, Row, Section};
+use crate::stats::mean_stat;
+
+fn value(v: f64) -> Ours {
+    Ours::Value { value: v }
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(
+    view: &RunView<'_, Config>,
+    stage: &str,
+    file: &str,
+) -> anyhow::Result<T> {
+    let path = view.stage_dir(stage)?.join(file);
+    let bytes = std::fs::read(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(serde_json::from_slice(&bytes)?)
+}
+
+/// Fig. 6: the model rolled forward on its own predictions against the machine.
+pub(super) fn rollout_section(
+    view: &RunView<'_, Config>,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let r: ActuatorReport = view.summary("train-actuator")?;
+    let trace: OpenLoopRollout = read_json(view, "train-actuator", "rollout.json")?;
+    let s = &r.rollout;
+    section.heading("Open-loop rollout of the actuator model (Fig. 6)");
+    section.text(format!(
+        "From the recorded state at t = {:.1} s (the first held-out test block), the model gets the \
+         recorded setpoints, engine speed and oil temperature and is rolled forward {:.1} s on its \
+         own predicted velocities and positions; the machine's recording beside it.",
+        s.start_s, s.duration_s
+    ));
+    let mut rows = Vec::new();
+    for (j, joint) in JOINTS.iter().enumerate() {
+        let unit = if j == 2 { "mm" } else { "mrad" };
+        rows.push(Row::new(format!("{joint}: position RMSE"), unit, value(1e3 * s.position_rmse[j])));
+        rows.push(Row::new(
+            format!("{joint}: position error at the end"),
+            unit,
+            value(1e3 * s.final_position_error[j]),
+        ));
+        rows.push(Row::new(
+            format!("{joint}: machine's travel in the rollout"),
+            unit,
+            value(1e3 * s.machine_travel[j]),
+        ));
+    }
+    section.table("rollout", "Table: open-loop rollout errors (cf. Fig. 6).", rows);
+    let dir = view.figures_dir()?;
+    for (j, joint) in JOINTS.iter().enumerate() {
+        let line = |name: &str, colour: usize, data: &[[f64; 4]]| Series {
+            name: name.into(),
+            colour,
+            points: trace.time_s.iter().zip(data).map(|(t, q)| (*t, q[j])).collect(),
+            band: None,
+        };
+        let file = figures::render(
+            &dir,
+            &format!("rollout_{joint}"),
+            &Chart::Lines {
+                title: format!("Open-loop rollout: {joint}"),
+                x_label: "time (s)".into(),
+                y_label: if j == 2 { "position (m)".into() } else { "position (rad)".into() },
+                series: vec![
+                    line("machine", 0, &trace.machine_pos),
+                    line("model (own predictions)", 1, &trace.model_pos),
+                ],
+            },
+        )?;
+        section.figure(format!("figures/{file}"), format!("{joint}: model against machine, same setpoints (Fig. 6)."));
+    }
+    let travel_share: Vec<f64> =
+        (0..4).map(|j| s.final_position_error[j] / s.machine_travel[j].max(1e-9)).collect();
+    let worst = travel_share.iter().copied().fold(0.0, f64::max);
+    section.claim(
+        "the accumulated error of the rollout is small over a large range of motion (Fig. 6)",
+        Some(worst < 0.2),
+        format!(
+            "over {:.1} s the end error is at most {:.0} % of the joint's travel (threshold 20 %; \
+             per joint {:.0} / {:.0} / {:.0} / {:.0} %)",
+            s.duration_s,
+            100.0 * worst,
+            100.0 * travel_share[0],
+            100.0 * travel_share[1],
+            100.0 * travel_share[2],
+            100.0 * travel_share[3]
+        ),
+    );
+    Ok(())
+}
+
+/// The policy's training: learning curves and reaching in the learned simulator.
+pub(super) fn policy_section(
+    view: &RunView<'_, Config>,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let r: PolicyReport = view.summary("train-policy")?;
+    let c = &view.config.train_policy;
+    section.heading("Policy training in the learned simulator (Sec. III-D)");
+    section.text(format!(
+        "TRPO + GAE, policy and value MLPs {:?} ReLU, gamma {}, rollouts of {} steps, {} steps per \
+         seed ({} iterations); the curriculum k_c1, k_c2 from 1 to {} over {} and {} iterations; \
+         episodes of {} s at 10 Hz over the actuator model at 100 Hz, goals at most {} m from the \
+         start; noise as the paper's. Seeds: {:?}. Reaching is measured afterwards with the mean \
+         action, without noise, at the final curriculum, over {} episodes per seed.",
+        c.trpo.hidden,
+        c.trpo.gamma,
+        c.trpo.n_steps,
+        c.trpo.total_steps,
+        c.trpo.total_steps.div_ceil(c.trpo.n_steps as u64),
+        c.reach.curriculum.k_max,
+        c.reach.curriculum.k1_iterations,
+        c.reach.curriculum.k2_iterations,
+        c.reach.episode_s,
+        c.reach.max_goal_distance_m,
+        c.seeds,
+        c.eval_episodes,
+    ));
+    let dists: Vec<f64> = r.runs.iter().map(|x| x.reach.mean_final_distance_m).collect();
+    let within: Vec<f64> = r
+        .runs
+        .iter()
+        .map(|x| 100.0 * x.reach.within_10cm as f64 / x.reach.episodes.max(1) as f64)
+        .collect();
+    let term: Vec<f64> = r
+        .runs
+        .iter()
+        .map(|x| 100.0 * x.reach.terminated as f64 / x.reach.episodes.max(1) as f64)
+        .collect();
+    let stat = |v: &[f64]| mean_stat(v).map_or(Ours::Text { text: "-".into() }, Ours::Mean);
+    let rows = vec![
+        Row::new("mean distance to the goal at the episode's end (per-seed means)", "m", stat(&dists)),
+        Row::new("episodes ending within 10 cm of the goal", "%", stat(&within)),
+        Row::new("episodes ended by a limit or collision", "%", stat(&term)),
+    ];
+    section.table("policy", "Table: reaching in the learned simulator after training.", rows);
+    let dir = view.figures_dir()?;
+    let series = r
+        .runs
+        .iter()
+        .enumerate()
+        .map(|(i, run)| Series {
+            name: format!("seed {}", run.seed),
+            colour: i,
+            points: run
+                .curve
+                .iter()
+                .filter_map(|p| p.eval_return.map(|v| (p.step as f64, v)))
+                .collect(),
+            band: None,
+        })
+        .collect();
+    let file = figures::render(
+        &dir,
+        "policy_learning_curve",
+        &Chart::Lines {
+            title: "TRPO in the learned simulator".into(),
+            x_label: "env steps".into(),
+            y_label: "mean-action evaluation return (k = 1)".into(),
+            series,
+        },
+    )?;
+    section.figure(
+        format!("figures/{file}"),
+        "Evaluation return of the mean action over training (the evaluation env keeps k_c1 = k_c2 = 1, so the curve is comparable across the curriculum).",
+    );
+    Ok(())
+}
+
+fn runs_rows(prefix: &str, runs: &[&ControllerRuns], paper_key: Option<&str>) -> anyhow::Result<Vec<Row>> {
+    let paper = numbers(PaperName::EgliM545)?;
+    let stat = |f: fn(&ControllerRuns) -> Option<f64>| {
+        let v: Vec<f64> = runs.iter().filter_map(|r| f(r)).collect();
+        mean_stat(&v).map_or(Ours::Text { text: "- (never moved)".into() }, Ours::Mean)
+    };
+    let mut rows = vec![
+        Row::new(format!("{prefix}: |e|avg"), "cm", stat(|r| Some(100.0 * r.mean.e_avg_m))),
+        Row::new(format!("{prefix}: |e|max"), "cm", stat(|r| Some(100.0 * r.mean.e_max_m))),
+        Row::new(format!("{prefix}: |v|max"), "cm/s", stat(|r| Some(100.0 * r.mean.v_max_m_s))),
+        Row::new(format!("{prefix}: rho"), "s", stat(|r| r.mean.rho_s)),
+    ];
+    if let Some(key) = paper_key {
+        for (row, field) in rows.iter_mut().zip(["e_avg_cm", "e_max_cm", "v_max_cm_s", "rho_s"]) {
+            row.paper = Some(paper.get(&format!("table4.{key}.{field}"))?);
+        }
+    }
+    Ok(rows)
+}
+
+/// Deployment: Table IV, the step, the sim-to-real gap, Figs. 7-8.
+pub(super) fn tracking_section(
+    view: &RunView<'_, Config>,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let r: TrackingReport = view.summary("evaluate")?;
+    let c = &view.config.evaluate;
+    section.heading("Deployment on the machine (Sec. IV, Table IV)");
+    section.text(format!(
+        "The policies, trained only in the learned simulator, run at 100 Hz on a fresh variant of \
+         the ground-truth M545 (variant seed {}, geometry spread {}, hydraulics spread {}; the data \
+         came from the nominal machine), their observations built from its sensors. The IK \
+         baseline has the variant's geometry and a feed-forward table identified from the \
+         excitation recording (delays {:?} samples at 100 Hz), and is given the spline's \
+         velocities. Six circles of radius 0.5 m at a mean speed of 0.1 m/s (peak 0.1875 m/s), \
+         each after a 2 s hold at its start; errors on the true contact point. Learned rows: mean \
+         over policy seeds of each seed's six-circle average, with the seeds' 95 % interval.",
+        c.variant_seed, c.variation.geometry, c.variation.hydraulics, r.table_delays
+    ));
+    let learned: Vec<&ControllerRuns> = r.learned.iter().collect();
+    let sim: Vec<&ControllerRuns> = r.learned_sim.iter().collect();
+    let mut rows = runs_rows("learned, on the machine", &learned, Some("learned"))?;
+    rows.extend(runs_rows("IK baseline, on the machine", &[&r.ik], Some("ik"))?);
+    rows.extend(runs_rows("learned, in the learned simulator", &sim, None)?);
+    let violations: u64 = r.learned.iter().map(|x| x.violation_steps).sum();
+    rows.push(Row::new("learned: steps in a forbidden state (all seeds, all runs)", "", value(violations as f64)));
+    rows.push(Row::new("IK: steps in a forbidden state", "", value(r.ik.violation_steps as f64)));
+    section.table("table4", "Table: trajectory tracking over the six circles (cf. Table IV).", rows);
+
+    let mut step_rows = Vec::new();
+    let fmt_settle = |s: Option<f64>| s.map_or("never".to_string(), |t| format!("{t:.2}"));
+    for runs in std::iter::once(&r.ik).chain(&r.learned) {
+        step_rows.push(Row::new(format!("{}: overshoot", runs.controller), "cm", value(100.0 * runs.step.overshoot_m)));
+        step_rows.push(Row::new(
+            format!("{}: settling time into ±{:.0} cm", runs.controller, 100.0 * SETTLING_BAND_M),
+            "s",
+            Ours::Text { text: fmt_settle(runs.step.settling_time_s) },
+        ));
+        step_rows.push(Row::new(format!("{}: error at the end", runs.controller), "cm", value(100.0 * runs.step.final_error_m)));
+    }
+    section.table("step", "Table: the 1 m step in x (cf. Fig. 7).", step_rows);
+
+    let traces: BTreeMap<String, TrackingTrace> = read_json(view, "evaluate", "traces.json")?;
+    let dir = view.figures_dir()?;
+    if let Some(first) = r.learned.first() {
+        let step_of = |name: &str| traces.get(&format!("{name} / step"));
+        let mut series = Vec::new();
+        if let Some(t) = step_of(&first.controller) {
+            series.push(Series {
+                name: "target".into(),
+                colour: 7,
+                points: t.time_s.iter().zip(&t.target).map(|(s, p)| (*s, p[0])).collect(),
+                band: None,
+            });
+        }
+        for (i, name) in [first.controller.as_str(), "IK"].iter().enumerate() {
+            if let Some(t) = step_of(name) {
+                series.push(Series {
+                    name: name.to_string(),
+                    colour: i,
+                    points: t.time_s.iter().zip(&t.contact).map(|(s, p)| (*s, p[0])).collect(),
+                    band: None,
+                });
+            }
+        }
+        let file = figures::render(
+            &dir,
+            "step_response",
+            &Chart::Lines {
+                title: "1 m position step in x".into(),
+                x_label: "time (s)".into(),
+                y_label: "shovel x (m)".into(),
+                series,
+            },
+        )?;
+        section.figure(format!("figures/{file}"), "Shovel x during the step on the machine (cf. Fig. 7, top).");
+        let mut series = Vec::new();
+        for (k, circle) in (1..=6).map(|i| format!("circle {i}")).enumerate() {
+            let path = |name: &str, colour: usize, label: &str, target: bool| {
+                traces.get(&format!("{name} / {circle}")).map(|t| Series {
+                    name: if k == 0 { label.to_string() } else { String::new() },
+                    colour,
+                    points: (t.hold_steps..t.contact.len())
+                        .map(|i| {
+                            let p = if target { t.target[i] } else { t.contact[i] };
+                            (p[0], p[1])
+                        })
+                        .collect(),
+                    band: None,
+                })
+            };
+            series.extend(path(&first.controller, 7, "target", true));
+            series.extend(path(&first.controller, 0, &first.controller, false));
+            series.extend(path("IK", 1, "IK", false));
+        }
+        let file = figures::render(
+            &dir,
+            "circles",
+            &Chart::Lines {
+                title: "Six circles on the machine".into(),
+                x_label: "shovel x (m)".into(),
+                y_label: "shovel z (m)".into(),
+                series,
+            },
+        )?;
+        section.figure(format!("figures/{file}"), "Paths of the shovel over the six targets (cf. Fig. 8, top).");
+    }
+
+    let mean_of = |runs: &[ControllerRuns], f: fn(&ControllerRuns) -> f64| {
+        runs.iter().map(f).sum::<f64>() / runs.len().max(1) as f64
+    };
+    let learned_e = mean_of(&r.learned, |x| x.mean.e_avg_m);
+    let sim_e = mean_of(&r.learned_sim, |x| x.mean.e_avg_m);
+    section.claim(
+        "the IK controller tracks the circles more accurately than the learned controller (Table IV: 1.4 vs 7.8 cm)",
+        Some(r.ik.mean.e_avg_m < learned_e),
+        format!(
+            "|e|avg IK {:.1} cm, learned {:.1} cm (mean over {} seeds)",
+            100.0 * r.ik.mean.e_avg_m,
+            100.0 * learned_e,
+            r.learned.len()
+        ),
+    );
+    section.claim(
+        "the learned controller transfers from the learned simulator to the machine (ours: the paper could not measure the gap)",
+        Some(learned_e < 2.0 * sim_e.max(0.01)),
+        format!(
+            "|e|avg on the machine {:.1} cm against {:.1} cm in the learned simulator (holds when at most twice, or within 2 cm)",
+            100.0 * learned_e,
+            100.0 * sim_e
+        ),
+    );
+    Ok(())
+}
