@@ -11,7 +11,7 @@ use std::path::Path;
 use excavo_nn::layers::{Mlp, MlpConfig};
 use serde::{Deserialize, Serialize};
 
-use super::m545_reach::{M545Reach, NoiseConfig, OBS_DIM, ReachConfig};
+use super::m545_reach::{M545Reach, NoiseConfig, OBS_DIM, ObsScaling, ReachConfig};
 use super::m545_sim::ActuatorModel;
 use super::training::{
     finished, learn_with_curriculum, per_seed, remove_if_exists, same_config, seed_file,
@@ -70,6 +70,8 @@ pub struct CurvePoint {
     pub eval_return: Option<f64>,
     /// The curriculum factors `k_c1`, `k_c2` the iteration trained with.
     pub factors: (f64, f64),
+    /// The policy's standard deviation (first action component) after the update.
+    pub policy_std: Option<f64>,
 }
 
 /// The mean-action policy reaching in the learned simulator (no noise, final curriculum).
@@ -163,6 +165,10 @@ pub fn train_policy(
         let mut meta = BTreeMap::new();
         meta.insert("task".to_string(), TASK.to_string());
         meta.insert("hidden".to_string(), format!("{:?}", config.trpo.hidden));
+        let scaling = serde_json::to_string(trpo.env().scaling()).map_err(|e| {
+            Error::InvalidConfig { field: "obs_scaling".into(), reason: e.to_string() }
+        })?;
+        meta.insert("obs_scaling".to_string(), scaling);
         excavo_nn::io::save(&policy, &dir.join(&weights), &meta)?;
         let run = PolicyRun { seed, curve, reach: reach_eval, weights };
         save_json(&result, &run)?;
@@ -192,6 +198,7 @@ fn learning_curve(log: &crate::log::TrainingLog, reach: &ReachConfig) -> Vec<Cur
             mean_length: mean(len),
             eval_return: u.values.iter().find(|(k, _)| k == "eval_return").map(|(_, v)| *v),
             factors: reach.curriculum.factors(i as u64),
+            policy_std: u.values.iter().find(|(k, _)| k == "std").map(|(_, v)| *v),
         });
     }
     out
@@ -246,16 +253,20 @@ pub fn policy_action(policy: &Mlp, obs: &[f32]) -> Result<Vec<f32>> {
     Ok(a)
 }
 
-/// Loads a policy written by [`train_policy`] (`hidden` as trained); a file of another task or
-/// architecture is an error.
-pub fn load_policy(path: &Path, hidden: &[usize]) -> Result<Mlp> {
+/// Loads a policy written by [`train_policy`] (`hidden` as trained) with the observation
+/// scaling it was trained through; a file of another task or architecture is an error.
+pub fn load_policy(path: &Path, hidden: &[usize]) -> Result<(Mlp, ObsScaling)> {
+    let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
     let mut mlp = MlpConfig::relu(OBS_DIM, hidden, 4).init(&mut crate::rng_from_seed(0))?;
     let meta = excavo_nn::io::load(&mut mlp, path)?;
     if meta.get("task").map(String::as_str) != Some(TASK) {
-        return Err(Error::BadCheckpoint {
-            path: path.to_path_buf(),
-            reason: format!("not an {TASK} policy (task {:?})", meta.get("task")),
-        });
+        return Err(bad(format!("not an {TASK} policy (task {:?})", meta.get("task"))));
     }
-    Ok(mlp)
+    let text = meta.get("obs_scaling").ok_or_else(|| bad("no `obs_scaling` metadata".into()))?;
+    let scaling: ObsScaling =
+        serde_json::from_str(text).map_err(|e| bad(format!("`obs_scaling` metadata: {e}")))?;
+    if scaling.mean.len() != OBS_DIM || scaling.std.len() != OBS_DIM {
+        return Err(bad("observation scaling of another layout".into()));
+    }
+    Ok((mlp, scaling))
 }

@@ -4,8 +4,8 @@
 //! - Observations (Table III, 64): joint positions; velocities at t, t - 0.1, t - 0.2 s;
 //!   setpoints at t - 0.1 ... t - 1.0 s; engine rpm; oil temperature; shovel position and
 //!   velocity (2D); desired shovel position (2D). [`raw_observation`] builds them from a 100 Hz
-//!   history, on the learned simulator and on the machine alike; [`scale_observation`] maps
-//!   them to the network's input by fixed constants (ours: the paper does not say how it
+//!   history, on the learned simulator and on the machine alike; [`ObsScaling`] maps them to
+//!   the network's input with the dataset's statistics (ours: the paper does not say how it
 //!   normalises).
 //! - Actions: the four valve setpoints, clipped to [-1, 1].
 //! - Reward eq. (2) ([`reward`]) with the curriculum factors of [`Curriculum`]; -1.0 and the end
@@ -16,6 +16,7 @@
 //! [`M545Reach`] is one arm as an [`Env`]; [`ReachBatch`] steps many arms through one batched
 //! model evaluation per 10 ms.
 
+use excavo_sim::hydraulic::actuator_data::Normalisation;
 use excavo_sim::hydraulic::{ArmKinematics, GeometryConfig, M545Config, M545Sample};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -153,6 +154,9 @@ pub struct ReachConfig {
     pub noise: NoiseConfig,
     /// The reward's curriculum.
     pub curriculum: Curriculum,
+    /// Weight of eq. (2)'s two penalty terms (1: the paper's reward; 0: the goal term alone,
+    /// an ablation).
+    pub penalty_weight: f64,
     /// The arm the controller believes it has (the nominal M545's).
     pub geometry: GeometryConfig,
 }
@@ -167,6 +171,7 @@ impl Default for ReachConfig {
             max_goal_distance_m: 2.0,
             noise: NoiseConfig::default(),
             curriculum: Curriculum::default(),
+            penalty_weight: 1.0,
             geometry: M545Config::default().geometry,
         }
     }
@@ -200,6 +205,9 @@ impl ReachConfig {
         let widths = n.observation_half_widths();
         if widths.iter().chain([&n.action]).any(|w| !(w.is_finite() && *w >= 0.0)) {
             return bad("noise", "half-widths must be finite and >= 0".into());
+        }
+        if !(self.penalty_weight.is_finite() && self.penalty_weight >= 0.0) {
+            return bad("penalty_weight", format!("must be >= 0, got {}", self.penalty_weight));
         }
         if !(self.curriculum.k_max.is_finite() && self.curriculum.k_max >= 1.0) {
             return bad("curriculum.k_max", format!("must be >= 1, got {}", self.curriculum.k_max));
@@ -244,19 +252,68 @@ pub fn raw_observation(
     o
 }
 
-/// The network's input: raw positions, velocities and setpoints as they are; rpm about 1800 in
-/// hundreds; temperature about 50 deg C in tens; shovel and goal positions about (4.5, 0) m in
-/// units of 2 m.
-pub fn scale_observation(raw: &[f64; OBS_DIM], out: &mut [f32]) {
-    for (k, (o, r)) in out.iter_mut().zip(raw).enumerate() {
-        let v = match k {
-            56 => (r - 1800.0) / 100.0,
-            57 => (r - 50.0) / 10.0,
-            58 | 62 => (r - 4.5) / 2.0,
-            59 | 63 => r / 2.0,
-            _ => *r,
-        };
-        *o = v as f32;
+/// How raw observations become the network's input: `(raw - mean) / std` per component.
+///
+/// The paper normalises the actuator model's inputs and does not say what it does for the
+/// policy's; ours takes each Table III component's statistics from the dataset through the
+/// actuator model's input normalisation (joint positions, velocities, setpoints, rpm and
+/// temperature are Table I columns), fixed scales for the shovel and goal (centre (4.5, 0) m,
+/// 1.5 m; velocities 0.2 m/s), and never divides by less than the component's noise amplitude,
+/// so that the training noise stays within one unit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObsScaling {
+    /// Per-component offsets.
+    pub mean: Vec<f32>,
+    /// Per-component scales.
+    pub std: Vec<f32>,
+}
+
+impl ObsScaling {
+    /// The scaling of a model trained on data with input statistics `inputs` (Table I layout).
+    pub fn from_inputs(inputs: &Normalisation, noise: &NoiseConfig) -> Result<Self> {
+        use excavo_sim::hydraulic::actuator_data::{FEATURES, VELOCITY_LAGS};
+        if inputs.mean.len() != FEATURES {
+            return Err(Error::InvalidConfig {
+                field: "obs_scaling".into(),
+                reason: format!("needs Table I's {FEATURES} statistics, got {}", inputs.mean.len()),
+            });
+        }
+        let velocity = 4;
+        let setpoint = 4 + 4 * VELOCITY_LAGS;
+        // (Table III component, Table I column) pairs.
+        let mut column = [usize::MAX; OBS_DIM];
+        for j in 0..4 {
+            column[j] = j;
+            for lag in 0..3 {
+                column[4 + 4 * lag + j] = velocity + j;
+            }
+            for lag in 0..SETPOINT_LAGS {
+                column[16 + 4 * lag + j] = setpoint + j;
+            }
+        }
+        column[56] = FEATURES - 2;
+        column[57] = FEATURES - 1;
+        let floor = noise.observation_half_widths();
+        let mut mean = vec![0.0f32; OBS_DIM];
+        let mut std = vec![1.0f32; OBS_DIM];
+        for k in 0..OBS_DIM {
+            let (m, sd) = match (k, column[k]) {
+                (_, c) if c != usize::MAX => (f64::from(inputs.mean[c]), f64::from(inputs.std[c])),
+                (58 | 62, _) => (4.5, 1.5),
+                (59 | 63, _) => (0.0, 1.5),
+                _ => (0.0, 0.2),
+            };
+            mean[k] = m as f32;
+            std[k] = sd.max(floor[k]).max(1e-6) as f32;
+        }
+        Ok(Self { mean, std })
+    }
+
+    /// The network's input for `raw`.
+    pub fn apply(&self, raw: &[f64; OBS_DIM], out: &mut [f32]) {
+        for (k, (o, r)) in out.iter_mut().zip(raw).enumerate() {
+            *o = ((r - f64::from(self.mean[k])) / f64::from(self.std[k])) as f32;
+        }
     }
 }
 
@@ -324,7 +381,12 @@ impl ReachState {
         Ok(())
     }
 
-    fn observe(&mut self, config: &ReachConfig, kin: &ArmKinematics) -> Vec<f32> {
+    fn observe(
+        &mut self,
+        config: &ReachConfig,
+        kin: &ArmKinematics,
+        scaling: &ObsScaling,
+    ) -> Vec<f32> {
         let mut raw = raw_observation(self.history.samples(), kin, self.goal);
         for (r, w) in raw.iter_mut().zip(config.noise.observation_half_widths()) {
             if w > 0.0 {
@@ -332,7 +394,7 @@ impl ReachState {
             }
         }
         let mut out = vec![0.0; OBS_DIM];
-        scale_observation(&raw, &mut out);
+        scaling.apply(&raw, &mut out);
         out
     }
 
@@ -356,18 +418,30 @@ impl ReachState {
         }
     }
 
-    fn finish(&mut self, config: &ReachConfig, kin: &ArmKinematics, k: (f64, f64)) -> Step {
+    fn finish(
+        &mut self,
+        config: &ReachConfig,
+        kin: &ArmKinematics,
+        scaling: &ObsScaling,
+        k: (f64, f64),
+    ) -> Step {
         self.elapsed += 1;
         let contact = kin.shovel_position(&self.history.now().joint_pos);
         let r = if self.terminated {
             -1.0
         } else {
-            reward(self.goal, contact, &self.action, &self.prev_action, k)
+            reward(
+                self.goal,
+                contact,
+                &self.action,
+                &self.prev_action,
+                (k.0, k.1 * config.penalty_weight),
+            )
         };
         let mut info = Info::new();
         info.insert("distance_m", (self.goal[0] - contact[0]).hypot(self.goal[1] - contact[1]));
         Step {
-            obs: self.observe(config, kin),
+            obs: self.observe(config, kin, scaling),
             reward: r,
             terminated: self.terminated,
             truncated: !self.terminated && self.elapsed >= config.episode_steps(),
@@ -382,6 +456,7 @@ pub struct M545Reach {
     config: ReachConfig,
     model: ActuatorModel,
     kinematics: ArmKinematics,
+    scaling: ObsScaling,
     state: ReachState,
     factors: (f64, f64),
     #[serde(skip)]
@@ -393,10 +468,12 @@ impl M545Reach {
     pub fn new(config: ReachConfig, model: ActuatorModel, seed: u64) -> Result<Self> {
         config.validate()?;
         let kinematics = ArmKinematics::new(config.geometry.clone());
+        let scaling = ObsScaling::from_inputs(model.input_statistics(), &config.noise)?;
         Ok(Self {
             config,
             model,
             kinematics,
+            scaling,
             state: ReachState::new(seed),
             factors: (1.0, 1.0),
             features: Vec::new(),
@@ -427,6 +504,11 @@ impl M545Reach {
     pub fn config(&self) -> &ReachConfig {
         &self.config
     }
+
+    /// The observation scaling the policy sees through.
+    pub fn scaling(&self) -> &ObsScaling {
+        &self.scaling
+    }
 }
 
 impl Env for M545Reach {
@@ -449,7 +531,7 @@ impl Env for M545Reach {
             self.state.rng = SerdeRng::from_seed(s);
         }
         self.state.reset(&self.config, &self.kinematics)?;
-        Ok((self.state.observe(&self.config, &self.kinematics), Info::new()))
+        Ok((self.state.observe(&self.config, &self.kinematics, &self.scaling), Info::new()))
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step> {
@@ -461,7 +543,7 @@ impl Env for M545Reach {
                 break;
             }
         }
-        Ok(self.state.finish(&self.config, &self.kinematics, self.factors))
+        Ok(self.state.finish(&self.config, &self.kinematics, &self.scaling, self.factors))
     }
 }
 
@@ -472,6 +554,7 @@ pub struct ReachBatch {
     config: ReachConfig,
     model: ActuatorModel,
     kinematics: ArmKinematics,
+    scaling: ObsScaling,
     states: Vec<ReachState>,
     factors: (f64, f64),
     features: Vec<f32>,
@@ -487,13 +570,22 @@ impl ReachBatch {
         for s in &mut states {
             s.reset(&config, &kinematics)?;
         }
-        Ok(Self { config, model, kinematics, states, factors: (1.0, 1.0), features: Vec::new() })
+        let scaling = ObsScaling::from_inputs(model.input_statistics(), &config.noise)?;
+        Ok(Self {
+            config,
+            model,
+            kinematics,
+            scaling,
+            states,
+            factors: (1.0, 1.0),
+            features: Vec::new(),
+        })
     }
 
     /// The arms' observations.
     pub fn observe(&mut self) -> Vec<Vec<f32>> {
-        let (c, k) = (&self.config, &self.kinematics);
-        self.states.iter_mut().map(|s| s.observe(c, k)).collect()
+        let (c, k, sc) = (&self.config, &self.kinematics, &self.scaling);
+        self.states.iter_mut().map(|s| s.observe(c, k, sc)).collect()
     }
 
     /// Steps arm `i` with `actions[i]`.
@@ -520,7 +612,7 @@ impl ReachBatch {
         }
         let mut steps = Vec::with_capacity(self.states.len());
         for s in &mut self.states {
-            let step = s.finish(&self.config, &self.kinematics, self.factors);
+            let step = s.finish(&self.config, &self.kinematics, &self.scaling, self.factors);
             if step.done() {
                 s.reset(&self.config, &self.kinematics)?;
             }

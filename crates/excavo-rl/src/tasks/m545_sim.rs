@@ -100,6 +100,11 @@ impl ActuatorModel {
         Self::new(mlp, hidden.to_vec(), inputs, targets)
     }
 
+    /// The statistics of the model's inputs (the dataset's training rows).
+    pub fn input_statistics(&self) -> &Normalisation {
+        &self.inputs
+    }
+
     /// Velocity changes (physical units, `rows x 4`) for raw feature rows (`rows x 186`,
     /// normalised in place).
     pub fn predict(&self, features: &mut Vec<f32>) -> Result<Vec<f32>> {

@@ -18,13 +18,12 @@ use excavo_sim::hydraulic::tracking::{
     Trajectory, joints_for, six_circles, track,
 };
 use excavo_sim::hydraulic::{
-    ArmKinematics, M545, M545Config, M545Readings, M545Sample, OperatingConditions,
-    VariationConfig,
+    ArmKinematics, M545, M545Config, M545Readings, M545Sample, OperatingConditions, VariationConfig,
 };
 use serde::{Deserialize, Serialize};
 
 use super::m545_policy::{load_policy, policy_action};
-use super::m545_reach::{OBS_DIM, ReachConfig, raw_observation, scale_observation};
+use super::m545_reach::{OBS_DIM, ObsScaling, ReachConfig, raw_observation};
 use super::m545_sim::{ActuatorModel, LearnedArm, SampleHistory};
 use crate::{Error, Progress, Result};
 
@@ -79,6 +78,9 @@ pub struct ControllerRuns {
 pub struct TrackingReport {
     /// The IK baseline on the machine.
     pub ik: ControllerRuns,
+    /// The IK baseline in the learned simulator (how well the simulator answers a controller
+    /// that never learnt from it).
+    pub ik_sim: ControllerRuns,
     /// Each policy on the machine.
     pub learned: Vec<ControllerRuns>,
     /// Each policy in the learned simulator.
@@ -91,6 +93,7 @@ pub struct TrackingReport {
 /// past setpoints, the mean action, clipped.
 pub struct PolicyController {
     policy: Mlp,
+    scaling: ObsScaling,
     kinematics: ArmKinematics,
     history: SampleHistory,
     fresh: bool,
@@ -98,8 +101,8 @@ pub struct PolicyController {
 }
 
 impl PolicyController {
-    /// The policy with the arm geometry it was trained with.
-    pub fn new(policy: Mlp, reach: &ReachConfig) -> Result<Self> {
+    /// The policy with the observation scaling and arm geometry it was trained with.
+    pub fn new(policy: Mlp, scaling: ObsScaling, reach: &ReachConfig) -> Result<Self> {
         if policy.d_in() != OBS_DIM {
             return Err(Error::InvalidConfig {
                 field: "policy".into(),
@@ -108,6 +111,7 @@ impl PolicyController {
         }
         Ok(Self {
             policy,
+            scaling,
             kinematics: ArmKinematics::new(reach.geometry.clone()),
             history: SampleHistory::at_rest([0.0; 4], 1800.0, 50.0),
             fresh: true,
@@ -122,17 +126,13 @@ impl TrackingController for PolicyController {
         self.fresh = true;
     }
 
-    fn command(
-        &mut self,
-        r: &M545Readings,
-        target: &TargetSample,
-    ) -> excavo_sim::Result<[f64; 4]> {
+    fn command(&mut self, r: &M545Readings, target: &TargetSample) -> excavo_sim::Result<[f64; 4]> {
         if !self.fresh {
             self.history.push(M545Sample::new(r, self.history.now().valve_cmd));
         }
         self.fresh = false;
         let raw = raw_observation(self.history.samples(), &self.kinematics, target.position);
-        scale_observation(&raw, &mut self.obs);
+        self.scaling.apply(&raw, &mut self.obs);
         let a = policy_action(&self.policy, &self.obs)
             .map_err(|e| excavo_sim::Error::invalid_config("policy", e.to_string()))?;
         let u = std::array::from_fn(|j| f64::from(a[j]).clamp(-1.0, 1.0));
@@ -216,8 +216,10 @@ pub fn evaluate_tracking(
     };
     let variant_kin = ArmKinematics::new(variant.geometry.clone());
     let mut on_machine = |r: &Trajectory| -> Result<Box<dyn TrackedArm>> {
-        let conditions =
-            OperatingConditions { initial_joints: start_of(&variant_kin, r)?, ..Default::default() };
+        let conditions = OperatingConditions {
+            initial_joints: start_of(&variant_kin, r)?,
+            ..Default::default()
+        };
         Ok(Box::new(M545::new(variant.clone(), conditions)?))
     };
     let sim_config = M545Config { geometry: reach.geometry.clone(), ..nominal.clone() };
@@ -230,12 +232,15 @@ pub fn evaluate_tracking(
     };
     let mut ik = IkController::new(variant_kin.clone(), table.clone(), config.ik.clone());
     let ik_runs = run_all("IK", &refs, &mut on_machine, &mut ik, &mut traces)?;
+    let mut ik_nominal = IkController::new(sim_kin.clone(), table.clone(), config.ik.clone());
+    let ik_sim =
+        run_all("IK in the learned simulator", &refs, &mut in_sim, &mut ik_nominal, &mut traces)?;
     let mut done = 1;
     progress(Progress::new(done, total, "controllers"));
     let (mut learned, mut learned_sim) = (Vec::new(), Vec::new());
     for (seed, file) in policies {
-        let policy = load_policy(file, policy_hidden)?;
-        let mut controller = PolicyController::new(policy, reach)?;
+        let (policy, scaling) = load_policy(file, policy_hidden)?;
+        let mut controller = PolicyController::new(policy, scaling, reach)?;
         let name = format!("learned seed {seed}");
         learned.push(run_all(&name, &refs, &mut on_machine, &mut controller, &mut traces)?);
         done += 1;
@@ -246,5 +251,11 @@ pub fn evaluate_tracking(
         progress(Progress::new(done, total, "controllers"));
     }
     excavo_sim::stage::write_json(&dir.join("traces.json"), &traces)?;
-    Ok(TrackingReport { ik: ik_runs, learned, learned_sim, table_delays: table.delay_steps })
+    Ok(TrackingReport {
+        ik: ik_runs,
+        ik_sim,
+        learned,
+        learned_sim,
+        table_delays: table.delay_steps,
+    })
 }

@@ -48,7 +48,11 @@ pub(super) fn rollout_section(
     let mut rows = Vec::new();
     for (j, joint) in JOINTS.iter().enumerate() {
         let unit = if j == 2 { "mm" } else { "mrad" };
-        rows.push(Row::new(format!("{joint}: position RMSE"), unit, value(1e3 * s.position_rmse[j])));
+        rows.push(Row::new(
+            format!("{joint}: position RMSE"),
+            unit,
+            value(1e3 * s.position_rmse[j]),
+        ));
         rows.push(Row::new(
             format!("{joint}: position error at the end"),
             unit,
@@ -82,7 +86,10 @@ pub(super) fn rollout_section(
                 ],
             },
         )?;
-        section.figure(format!("figures/{file}"), format!("{joint}: model against machine, same setpoints (Fig. 6)."));
+        section.figure(
+            format!("figures/{file}"),
+            format!("{joint}: model against machine, same setpoints (Fig. 6)."),
+        );
     }
     let travel_share: Vec<f64> =
         (0..4).map(|j| s.final_position_error[j] / s.machine_travel[j].max(1e-9)).collect();
@@ -144,7 +151,11 @@ pub(super) fn policy_section(
         .collect();
     let stat = |v: &[f64]| mean_stat(v).map_or(Ours::Text { text: "-".into() }, Ours::Mean);
     let rows = vec![
-        Row::new("mean distance to the goal at the episode's end (per-seed means)", "m", stat(&dists)),
+        Row::new(
+            "mean distance to the goal at the episode's end (per-seed means)",
+            "m",
+            stat(&dists),
+        ),
         Row::new("episodes ending within 10 cm of the goal", "%", stat(&within)),
         Row::new("episodes ended by a limit or collision", "%", stat(&term)),
     ];
@@ -182,7 +193,11 @@ pub(super) fn policy_section(
     Ok(())
 }
 
-fn runs_rows(prefix: &str, runs: &[&ControllerRuns], paper_key: Option<&str>) -> anyhow::Result<Vec<Row>> {
+fn runs_rows(
+    prefix: &str,
+    runs: &[&ControllerRuns],
+    paper_key: Option<&str>,
+) -> anyhow::Result<Vec<Row>> {
     let paper = numbers(PaperName::EgliM545)?;
     let stat = |f: fn(&ControllerRuns) -> Option<f64>| {
         let v: Vec<f64> = runs.iter().filter_map(|r| f(r)).collect();
@@ -226,21 +241,38 @@ pub(super) fn tracking_section(
     let mut rows = runs_rows("learned, on the machine", &learned, Some("learned"))?;
     rows.extend(runs_rows("IK baseline, on the machine", &[&r.ik], Some("ik"))?);
     rows.extend(runs_rows("learned, in the learned simulator", &sim, None)?);
+    rows.extend(runs_rows("IK baseline, in the learned simulator", &[&r.ik_sim], None)?);
     let violations: u64 = r.learned.iter().map(|x| x.violation_steps).sum();
-    rows.push(Row::new("learned: steps in a forbidden state (all seeds, all runs)", "", value(violations as f64)));
+    rows.push(Row::new(
+        "learned: steps in a forbidden state (all seeds, all runs)",
+        "",
+        value(violations as f64),
+    ));
     rows.push(Row::new("IK: steps in a forbidden state", "", value(r.ik.violation_steps as f64)));
-    section.table("table4", "Table: trajectory tracking over the six circles (cf. Table IV).", rows);
+    section.table(
+        "table4",
+        "Table: trajectory tracking over the six circles (cf. Table IV).",
+        rows,
+    );
 
     let mut step_rows = Vec::new();
     let fmt_settle = |s: Option<f64>| s.map_or("never".to_string(), |t| format!("{t:.2}"));
     for runs in std::iter::once(&r.ik).chain(&r.learned) {
-        step_rows.push(Row::new(format!("{}: overshoot", runs.controller), "cm", value(100.0 * runs.step.overshoot_m)));
+        step_rows.push(Row::new(
+            format!("{}: overshoot", runs.controller),
+            "cm",
+            value(100.0 * runs.step.overshoot_m),
+        ));
         step_rows.push(Row::new(
             format!("{}: settling time into ±{:.0} cm", runs.controller, 100.0 * SETTLING_BAND_M),
             "s",
             Ours::Text { text: fmt_settle(runs.step.settling_time_s) },
         ));
-        step_rows.push(Row::new(format!("{}: error at the end", runs.controller), "cm", value(100.0 * runs.step.final_error_m)));
+        step_rows.push(Row::new(
+            format!("{}: error at the end", runs.controller),
+            "cm",
+            value(100.0 * runs.step.final_error_m),
+        ));
     }
     section.table("step", "Table: the 1 m step in x (cf. Fig. 7).", step_rows);
 
@@ -277,7 +309,10 @@ pub(super) fn tracking_section(
                 series,
             },
         )?;
-        section.figure(format!("figures/{file}"), "Shovel x during the step on the machine (cf. Fig. 7, top).");
+        section.figure(
+            format!("figures/{file}"),
+            "Shovel x during the step on the machine (cf. Fig. 7, top).",
+        );
         let mut series = Vec::new();
         for (k, circle) in (1..=6).map(|i| format!("circle {i}")).enumerate() {
             let path = |name: &str, colour: usize, label: &str, target: bool| {
@@ -307,7 +342,10 @@ pub(super) fn tracking_section(
                 series,
             },
         )?;
-        section.figure(format!("figures/{file}"), "Paths of the shovel over the six targets (cf. Fig. 8, top).");
+        section.figure(
+            format!("figures/{file}"),
+            "Paths of the shovel over the six targets (cf. Fig. 8, top).",
+        );
     }
 
     let mean_of = |runs: &[ControllerRuns], f: fn(&ControllerRuns) -> f64| {
