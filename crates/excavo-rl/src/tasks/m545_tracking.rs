@@ -259,3 +259,43 @@ pub fn evaluate_tracking(
         table_delays: table.delay_steps,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use excavo_nn::layers::MlpConfig;
+    use excavo_sim::hydraulic::actuator_data::{FEATURES, Normalisation};
+
+    use super::*;
+
+    fn scaling() -> ObsScaling {
+        ObsScaling { mean: vec![0.0; OBS_DIM], std: vec![1.0; OBS_DIM] }
+    }
+
+    #[test]
+    fn bad_models_policies_and_goals_are_typed_errors() {
+        let rng = &mut crate::rng_from_seed(0);
+        // A policy of another input size.
+        let wrong = MlpConfig::relu(10, &[8], 4).init(rng).unwrap();
+        let err = PolicyController::new(wrong, scaling(), &ReachConfig::default()).err().unwrap();
+        assert!(err.to_string().contains("Table III"), "{err}");
+        // A policy whose output is not finite: an error, never a command.
+        let mut nan = MlpConfig::relu(OBS_DIM, &[8], 4).init(rng).unwrap();
+        let n = crate::params::values(&nan).len();
+        crate::params::set_values(&mut nan, &vec![f32::NAN; n]);
+        let mut c = PolicyController::new(nan, scaling(), &ReachConfig::default()).unwrap();
+        let machine = M545::new(M545Config::default(), OperatingConditions::default()).unwrap();
+        c.reset(machine.readings());
+        let target = TargetSample { position: [5.0, 0.0], velocity: [0.0; 2] };
+        assert!(c.command(machine.readings(), &target).is_err());
+        // An actuator model whose statistics are not Table I's.
+        let mlp = MlpConfig::relu(FEATURES, &[8], 4).init(rng).unwrap();
+        let stats = |n: usize| Normalisation { mean: vec![0.0; n], std: vec![1.0; n] };
+        assert!(ActuatorModel::new(mlp.clone(), vec![8], stats(10), stats(4)).is_err());
+        assert!(ActuatorModel::new(mlp, vec![8], stats(FEATURES), stats(4)).is_ok());
+        // A goal outside the workspace has no joint positions.
+        let kin = ArmKinematics::new(M545Config::default().geometry);
+        assert!(
+            joints_for(&kin, [20.0, 0.0], OperatingConditions::default().initial_joints).is_none()
+        );
+    }
+}

@@ -16,6 +16,9 @@ use crate::pipeline::RunView;
 use crate::report::{Ours, Row, Section};
 use crate::stats::mean_stat;
 
+/// A policy whose six-circle |e|avg in the learned simulator is below this tracks there.
+const SIM_TRACKING_M: f64 = 0.2;
+
 fn value(v: f64) -> Ours {
     Ours::Value { value: v }
 }
@@ -363,13 +366,18 @@ pub(super) fn tracking_section(
             r.learned.len()
         ),
     );
+    // The gap is only meaningful for a policy that tracks where it was trained.
+    let tracks_in_sim = sim_e < SIM_TRACKING_M;
     section.claim(
         "the learned controller transfers from the learned simulator to the machine (ours: the paper could not measure the gap)",
-        Some(learned_e < 2.0 * sim_e.max(0.01)),
+        tracks_in_sim.then_some(learned_e <= (2.0 * sim_e).max(sim_e + 0.02)),
         format!(
-            "|e|avg on the machine {:.1} cm against {:.1} cm in the learned simulator (holds when at most twice, or within 2 cm)",
+            "|e|avg on the machine {:.1} cm against {:.1} cm in the learned simulator (holds when at \
+             most twice, or within 2 cm; undecided while the policy does not track in the learned \
+             simulator, |e|avg >= {:.0} cm)",
             100.0 * learned_e,
-            100.0 * sim_e
+            100.0 * sim_e,
+            100.0 * SIM_TRACKING_M
         ),
     );
     Ok(())
