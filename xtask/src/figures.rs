@@ -167,12 +167,15 @@ where
                     c.draw_series(std::iter::once(Polygon::new(poly, colour.mix(0.2))))
                         .map_err(err)?;
                 }
-                c.draw_series(LineSeries::new(s.points.iter().copied(), colour.stroke_width(2)))
-                    .map_err(err)?
-                    .label(s.name.clone())
-                    .legend(move |(x, y)| {
+                let drawn = c
+                    .draw_series(LineSeries::new(s.points.iter().copied(), colour.stroke_width(2)))
+                    .map_err(err)?;
+                // An unnamed series continues a named one (one legend entry for several paths).
+                if !s.name.is_empty() {
+                    drawn.label(s.name.clone()).legend(move |(x, y)| {
                         PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
                     });
+                }
             }
             if series.len() > 1 || series.iter().any(|s| !s.name.is_empty()) {
                 c.configure_series_labels()

@@ -105,18 +105,20 @@ fn the_task_noise_terminations_and_batch_behave_as_specified() {
     let noisy_cfg = ReachConfig::default();
     let quiet_cfg = ReachConfig { noise: NoiseConfig::none(), ..ReachConfig::default() };
     let mut noisy = M545Reach::new(noisy_cfg.clone(), model.clone(), 0).unwrap();
-    let mut quiet = M545Reach::new(quiet_cfg.clone(), model.clone(), 0).unwrap();
+    let scaling = noisy.scaling().clone();
+    let mut quiet = M545Reach::new(quiet_cfg.clone(), model.clone(), 0)
+        .unwrap()
+        .with_scaling(scaling.clone())
+        .unwrap();
     let (a, _) = noisy.reset(Some(7)).unwrap();
     let (b, _) = quiet.reset(Some(7)).unwrap();
-    let scale = |k: usize| match k {
-        56 => 100.0,
-        58 | 59 => 2.0,
-        _ => 1.0,
-    };
     let mut moved = 0;
     for k in 0..OBS_DIM {
         let d = f64::from((a[k] - b[k]).abs());
-        assert!(d <= w[k] / scale(k) + 1e-5, "component {k}: {d} > {}", w[k]);
+        let bound = w[k] / f64::from(scaling.std[k]);
+        assert!(d <= bound + 1e-5, "component {k}: {d} > {bound}");
+        // No scale is below the noise amplitude: the noise stays within one unit.
+        assert!(bound <= 1.0 + 1e-6, "component {k}");
         moved += usize::from(d > 0.0);
     }
     assert!(moved >= 20, "noise reaches the noisy components ({moved})");

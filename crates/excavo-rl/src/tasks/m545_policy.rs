@@ -160,7 +160,9 @@ pub fn train_policy(
         )?;
         let curve = learning_curve(trpo.log(), &reach);
         let policy = trpo.policy().mean.clone();
-        let reach_eval = evaluate_reaching(&policy, &reach, &model, config.eval_episodes)?;
+        let scaling = trpo.env().scaling().clone();
+        let reach_eval =
+            evaluate_reaching(&policy, &scaling, &reach, &model, config.eval_episodes)?;
         let weights = format!("policy-seed-{seed}.safetensors");
         let mut meta = BTreeMap::new();
         meta.insert("task".to_string(), TASK.to_string());
@@ -205,15 +207,16 @@ fn learning_curve(log: &crate::log::TrainingLog, reach: &ReachConfig) -> Vec<Cur
 }
 
 /// `episodes` noise-free episodes of the mean action at the final curriculum factors, from seed
-/// 1,000,000 on.
+/// 1,000,000 on, the observations scaled as in training.
 pub fn evaluate_reaching(
     policy: &Mlp,
+    scaling: &ObsScaling,
     reach: &ReachConfig,
     model: &ActuatorModel,
     episodes: u64,
 ) -> Result<ReachEvaluation> {
     let quiet = ReachConfig { noise: NoiseConfig::none(), ..reach.clone() };
-    let mut env = M545Reach::new(quiet, model.clone(), 0)?;
+    let mut env = M545Reach::new(quiet, model.clone(), 0)?.with_scaling(scaling.clone())?;
     env.set_iteration(u64::MAX);
     let (mut dist, mut within, mut terminated, mut ret) = (0.0, 0, 0, 0.0);
     for k in 0..episodes {

@@ -509,6 +509,19 @@ impl M545Reach {
     pub fn scaling(&self) -> &ObsScaling {
         &self.scaling
     }
+
+    /// The task seen through `scaling` instead of its own (a noise-free evaluation of a policy
+    /// trained with noise keeps the training's scaling).
+    pub fn with_scaling(mut self, scaling: ObsScaling) -> Result<Self> {
+        if scaling.mean.len() != OBS_DIM || scaling.std.len() != OBS_DIM {
+            return Err(Error::InvalidConfig {
+                field: "obs_scaling".into(),
+                reason: format!("needs {OBS_DIM} components, got {}", scaling.mean.len()),
+            });
+        }
+        self.scaling = scaling;
+        Ok(self)
+    }
 }
 
 impl Env for M545Reach {

@@ -126,7 +126,15 @@ impl TrackingController for PolicyController {
         self.fresh = true;
     }
 
-    fn command(&mut self, r: &M545Readings, target: &TargetSample) -> excavo_sim::Result<[f64; 4]> {
+    fn command(
+        &mut self,
+        r: &M545Readings,
+        reference: &[TargetSample],
+    ) -> excavo_sim::Result<[f64; 4]> {
+        // The paper's policy gets the current position command only.
+        let Some(target) = reference.first() else {
+            return Err(excavo_sim::Error::invalid_config("policy.reference", "is empty"));
+        };
         if !self.fresh {
             self.history.push(M545Sample::new(r, self.history.now().valve_cmd));
         }
@@ -286,7 +294,7 @@ mod tests {
         let machine = M545::new(M545Config::default(), OperatingConditions::default()).unwrap();
         c.reset(machine.readings());
         let target = TargetSample { position: [5.0, 0.0], velocity: [0.0; 2] };
-        assert!(c.command(machine.readings(), &target).is_err());
+        assert!(c.command(machine.readings(), &[target]).is_err());
         // An actuator model whose statistics are not Table I's.
         let mlp = MlpConfig::relu(FEATURES, &[8], 4).init(rng).unwrap();
         let stats = |n: usize| Normalisation { mean: vec![0.0; n], std: vec![1.0; n] };

@@ -152,6 +152,10 @@ pub struct IkConfig {
     pub ki: [f64; 4],
     /// First-order filter of the measured velocity (0 = none, towards 1 = heavier).
     pub velocity_filter: f64,
+    /// Whether the feed-forward looks one identified delay ahead on the reference (the
+    /// controller is given the whole spline); off by default: it gave no measurable gain on the
+    /// slow circle of the tests (2.57 against 2.52 cm mean error).
+    pub preview: bool,
 }
 
 impl Default for IkConfig {
@@ -166,6 +170,7 @@ impl Default for IkConfig {
             kp: [0.2; 4],
             ki: [0.05; 4],
             velocity_filter: 0.8,
+            preview: false,
         }
     }
 }
@@ -249,6 +254,17 @@ impl IkController {
     }
 }
 
+/// Component `i` of `J^T (J J^T + 1e-4 I)^-1 v`.
+fn pseudo_inverse_row(j: &[[f64; 4]; 2], i: usize, v: [f64; 2]) -> f64 {
+    let dot = |a: &[f64; 4], b: &[f64; 4]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let l2 = 1e-4;
+    let a =
+        [[dot(&j[0], &j[0]) + l2, dot(&j[0], &j[1])], [dot(&j[1], &j[0]), dot(&j[1], &j[1]) + l2]];
+    let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
+    let y = [(a[1][1] * v[0] - a[0][1] * v[1]) / det, (a[0][0] * v[1] - a[1][0] * v[0]) / det];
+    j[0][i] * y[0] + j[1][i] * y[1]
+}
+
 /// `min 1/2 x'Px + q'x` s.t. the first `equalities` rows of `A x = b` hold exactly and the rest as
 /// `A x <= b`.
 fn solve(
@@ -286,7 +302,10 @@ impl TrackingController for IkController {
         self.integral = [0.0; 4];
     }
 
-    fn command(&mut self, readings: &M545Readings, target: &TargetSample) -> Result<[f64; 4]> {
+    fn command(&mut self, readings: &M545Readings, reference: &[TargetSample]) -> Result<[f64; 4]> {
+        let Some(target) = reference.first() else {
+            return Err(Error::invalid_config("ik.reference", "is empty"));
+        };
         let c = self.config.clone();
         let q = readings.joint_pos;
         let x = self.kinematics.shovel_position(&q);
@@ -296,12 +315,24 @@ impl TrackingController for IkController {
         ];
         let qd = self.joint_velocities(&q, v)?;
         self.last_joint_velocity = qd;
+        let jac = self.kinematics.jacobian(&q);
         let mut u = [0.0; 4];
         for i in 0..4 {
             self.velocity[i] = c.velocity_filter * self.velocity[i]
                 + (1.0 - c.velocity_filter) * readings.joint_vel[i];
             let err = qd[i] - self.velocity[i];
-            let ff = self.table.setpoint(i, qd[i]);
+            // Feed-forward one identified delay ahead: the spline's velocity change by then,
+            // through the damped pseudo-inverse, added to this step's joint velocity.
+            let mut ahead = qd[i];
+            if c.preview {
+                let later = reference[self.table.delay_steps[i].min(reference.len() - 1)];
+                let dv = [
+                    later.velocity[0] - target.velocity[0],
+                    later.velocity[1] - target.velocity[1],
+                ];
+                ahead += pseudo_inverse_row(&jac, i, dv);
+            }
+            let ff = self.table.setpoint(i, ahead);
             let raw = ff + c.kp[i] * err + c.ki[i] * self.integral[i];
             // Anti-windup: integrate only while the valve is not saturated.
             if raw.abs() < 1.0 {

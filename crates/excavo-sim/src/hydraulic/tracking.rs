@@ -151,8 +151,10 @@ impl TrackedArm for M545 {
 pub trait TrackingController {
     /// Called once before a trajectory, with the arm's readings at rest.
     fn reset(&mut self, readings: &M545Readings);
-    /// The setpoints for the next 10 ms.
-    fn command(&mut self, readings: &M545Readings, target: &TargetSample) -> Result<[f64; 4]>;
+    /// The setpoints for the next 10 ms. `reference[0]` is this step's target, the rest the
+    /// reference's future steps (a trajectory controller may look ahead; a position-command
+    /// controller reads only the first).
+    fn command(&mut self, readings: &M545Readings, reference: &[TargetSample]) -> Result<[f64; 4]>;
 }
 
 /// One run of a trajectory: per step (hold included) the target, the contact reached and the
@@ -185,9 +187,11 @@ pub fn track(
     let mut readings = arm.readings();
     controller.reset(&readings);
     let mut trace = TrackingTrace { hold_steps: trajectory.hold_steps, ..Default::default() };
-    let hold = std::iter::repeat_n(first, trajectory.hold_steps);
-    for (k, target) in hold.chain(trajectory.targets.iter().copied()).enumerate() {
-        let u = controller.command(&readings, &target)?;
+    let reference: Vec<TargetSample> = std::iter::repeat_n(first, trajectory.hold_steps)
+        .chain(trajectory.targets.iter().copied())
+        .collect();
+    for (k, target) in reference.iter().enumerate() {
+        let u = controller.command(&readings, &reference[k..])?;
         readings = arm.step(u)?;
         trace.time_s.push((k + 1) as f64 * STEP_S);
         trace.target.push(target.position);

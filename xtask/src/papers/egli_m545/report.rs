@@ -16,6 +16,9 @@ use crate::pipeline::RunView;
 use crate::report::{Ours, Row, Section};
 use crate::stats::mean_stat;
 
+/// A reaching policy ends its episodes on average closer to the goal than this.
+const REACHED_M: f64 = 0.2;
+
 /// A policy whose six-circle |e|avg in the learned simulator is below this tracks there.
 const SIM_TRACKING_M: f64 = 0.2;
 
@@ -163,6 +166,19 @@ pub(super) fn policy_section(
         Row::new("episodes ended by a limit or collision", "%", stat(&term)),
     ];
     section.table("policy", "Table: reaching in the learned simulator after training.", rows);
+    let mean_dist = dists.iter().sum::<f64>() / dists.len().max(1) as f64;
+    section.claim(
+        "TRPO learns to reach the goal in the learned simulator (Sec. III-D; ours: the paper shows no training result)",
+        Some(mean_dist < REACHED_M),
+        format!(
+            "the mean-action policy ends {:.2} m from the goal on average over {} seeds (holds below \
+             {:.1} m); {:.0} % of its episodes end by a limit or collision",
+            mean_dist,
+            dists.len(),
+            REACHED_M,
+            term.iter().sum::<f64>() / term.len().max(1) as f64
+        ),
+    );
     let dir = view.figures_dir()?;
     let series = r
         .runs
@@ -287,7 +303,7 @@ pub(super) fn tracking_section(
         if let Some(t) = step_of(&first.controller) {
             series.push(Series {
                 name: "target".into(),
-                colour: 7,
+                colour: 5,
                 points: t.time_s.iter().zip(&t.target).map(|(s, p)| (*s, p[0])).collect(),
                 band: None,
             });
@@ -331,7 +347,7 @@ pub(super) fn tracking_section(
                     band: None,
                 })
             };
-            series.extend(path(&first.controller, 7, "target", true));
+            series.extend(path(&first.controller, 5, "target", true));
             series.extend(path(&first.controller, 0, &first.controller, false));
             series.extend(path("IK", 1, "IK", false));
         }
@@ -356,6 +372,18 @@ pub(super) fn tracking_section(
     };
     let learned_e = mean_of(&r.learned, |x| x.mean.e_avg_m);
     let sim_e = mean_of(&r.learned_sim, |x| x.mean.e_avg_m);
+    let paper = numbers(PaperName::EgliM545)?;
+    let paper_e = paper.get("table4.learned.e_avg_cm")?.value.unwrap_or(f64::NAN) / 100.0;
+    section.claim(
+        "the learned controller tracks the six circles on the machine (Table IV: |e|avg 7.8 cm)",
+        Some(learned_e <= 2.0 * paper_e),
+        format!(
+            "|e|avg {:.1} cm over {} seeds (holds within twice the paper's, {:.1} cm)",
+            100.0 * learned_e,
+            r.learned.len(),
+            200.0 * paper_e
+        ),
+    );
     section.claim(
         "the IK controller tracks the circles more accurately than the learned controller (Table IV: 1.4 vs 7.8 cm)",
         Some(r.ik.mean.e_avg_m < learned_e),
