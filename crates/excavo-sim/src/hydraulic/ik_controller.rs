@@ -1,4 +1,4 @@
-//! The M545's conventional controller, egli-m545's baseline (Sec. IV, [4]): hierarchical
+//! The M545's conventional controller, egli-m545's baseline (Sec. IV, ref. 4): hierarchical
 //! inverse kinematics as two QPs with the joint limits as constraints, a velocity PID per joint
 //! and a feed-forward look-up table from desired joint velocity to valve setpoint, identified
 //! from the excitation dataset.
