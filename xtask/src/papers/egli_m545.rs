@@ -51,6 +51,7 @@ impl Paper for EgliM545 {
         config.collect.validate()?;
         config.train_actuator.validate()?;
         config.train_policy.validate()?;
+        config.evaluate.validate()?;
         Ok(())
     }
 

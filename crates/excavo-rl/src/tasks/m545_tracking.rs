@@ -58,6 +58,28 @@ impl Default for TrackingEvaluation {
     }
 }
 
+impl TrackingEvaluation {
+    /// Checks the step's settings (the variation is checked when the variant is drawn).
+    pub fn validate(&self) -> Result<()> {
+        let ok = self.step_start.iter().all(|v| v.is_finite())
+            && self.step_hold_s.is_finite()
+            && self.step_hold_s >= 0.0
+            && self.step_duration_s.is_finite()
+            && self.step_duration_s >= 0.1;
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::InvalidConfig {
+                field: "evaluate.step_*".into(),
+                reason: format!(
+                    "a finite start, a hold >= 0 s and a duration >= 0.1 s, got {:?}, {}, {}",
+                    self.step_start, self.step_hold_s, self.step_duration_s
+                ),
+            })
+        }
+    }
+}
+
 /// A controller's runs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ControllerRuns {
@@ -150,10 +172,10 @@ impl TrackingController for PolicyController {
 }
 
 /// The references: the step, then the six circles.
-fn references(config: &TrackingEvaluation) -> Vec<Trajectory> {
+fn references(config: &TrackingEvaluation) -> Result<Vec<Trajectory>> {
     let step =
         Trajectory::step(config.step_start, [1.0, 0.0], config.step_hold_s, config.step_duration_s);
-    std::iter::once(step).chain(six_circles()).collect()
+    Ok(std::iter::once(step).chain(six_circles()?).collect())
 }
 
 /// Runs every reference with a fresh arm from `make(start)` and summarises.
@@ -206,13 +228,14 @@ pub fn evaluate_tracking(
     dir: &Path,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<TrackingReport> {
+    config.validate()?;
     let samples = excavo_sim::hydraulic::read_log(&excavo_sim::mcap_log::read_file(log)?)?.samples;
     let table = FeedForwardTable::identify(&samples)?;
     let nominal = M545Config::default();
     let variant = nominal
         .sample_variant(&config.variation, &mut excavo_sim::rng_from_seed(config.variant_seed))?;
     let model = ActuatorModel::load(actuator, actuator_hidden)?;
-    let refs = references(config);
+    let refs = references(config)?;
     let total = (1 + 2 * policies.len()) as u64;
     let mut traces = BTreeMap::new();
     let seed_q = OperatingConditions::default().initial_joints;

@@ -434,7 +434,7 @@ fn ridge_beats_the_identity_on_held_out_blocks_of_a_recording() {
 fn the_six_circles_lie_in_the_allowed_workspace() {
     use super::tracking::{joints_for, six_circles};
     let kin = ArmKinematics::new(M545Config::default().geometry);
-    for circle in six_circles() {
+    for circle in six_circles().unwrap() {
         let mut seed = OperatingConditions::default().initial_joints;
         for t in circle.targets.iter().step_by(50) {
             let q = joints_for(&kin, t.position, seed)

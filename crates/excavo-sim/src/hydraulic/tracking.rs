@@ -106,15 +106,14 @@ impl Trajectory {
 /// The paper's six circles across the workspace (Sec. IV: "circular trajectories in different
 /// parts of the excavator's workspace"; positions and radius ours), at the paper's mean speed of
 /// 0.1 m/s, each after a 2 s hold at its start.
-pub fn six_circles() -> Vec<Trajectory> {
+pub fn six_circles() -> Result<Vec<Trajectory>> {
     const CENTRES: [[f64; 2]; 6] =
         [[4.2, 0.6], [5.2, 0.6], [6.2, 0.6], [4.2, -0.6], [5.2, -0.6], [6.2, -0.6]];
     CENTRES
         .iter()
         .enumerate()
         .map(|(i, c)| Trajectory::circle(format!("circle {}", i + 1), *c, 0.5, 0.1, 2.0))
-        .collect::<Result<_>>()
-        .unwrap_or_default()
+        .collect()
 }
 
 /// An arm a controller can drive at 100 Hz: the ground-truth [`M545`], or a learned simulator.
