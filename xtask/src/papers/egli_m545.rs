@@ -328,22 +328,16 @@ fn train_policy(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<Stage
 }
 
 fn evaluate(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutput> {
-    let data: DatasetSummary = read_summary(&input(env, "collect")?)?;
     let actuator_dir = input(env, "train-actuator")?;
     let actuator: ActuatorReport = read_summary(&actuator_dir)?;
     let policy_dir = input(env, "train-policy")?;
     let policies: PolicyReport = read_summary(&policy_dir)?;
     let files: Vec<(u64, PathBuf)> =
         policies.runs.iter().map(|r| (r.seed, policy_dir.join(&r.weights))).collect();
-    let reach = excavo_rl::tasks::m545_reach::ReachConfig {
-        rpm_range: data.rpm_range,
-        oil_temp_range_c: data.oil_temp_range_c,
-        ..config.train_policy.reach.clone()
-    };
     let dir = env.dir.clone();
     let report = m545_tracking::evaluate_tracking(
         &config.evaluate,
-        &reach,
+        &policies.reach,
         &actuator_dir.join(&actuator.weights),
         &config.train_actuator.hidden,
         &files,

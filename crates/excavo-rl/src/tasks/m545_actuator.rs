@@ -189,6 +189,7 @@ pub fn train_actuator_model(
     excavo_nn::io::save(&mlp, &dir.join(&weights), &meta)?;
     let model = ActuatorModel::new(mlp, config.hidden.clone(), data.inputs, data.targets)?;
     let rollout = rollout_in_first_test_block(&model, &samples, &data.blocks, config.rollout_s)?;
+    excavo_sim::stage::write_json(&dir.join("rollout.json"), &rollout.trace)?;
     Ok(ActuatorReport {
         rows: [data.train.len(), data.validation.len(), data.test.len()],
         identity_rmse: identity,
@@ -197,10 +198,6 @@ pub fn train_actuator_model(
         fit: report,
         weights,
         rollout: rollout.summary(&samples),
-    })
-    .and_then(|r| {
-        excavo_sim::stage::write_json(&dir.join("rollout.json"), &rollout.trace)?;
-        Ok(r)
     })
 }
 

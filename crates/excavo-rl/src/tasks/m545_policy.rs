@@ -105,6 +105,9 @@ pub struct PolicyRun {
 /// The stage's result, per seed in the config's order.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PolicyReport {
+    /// The task as trained (the config's, with the data's rpm and temperature ranges): what
+    /// deployment builds the policies' observations and the learned simulator from.
+    pub reach: ReachConfig,
     /// The runs.
     pub runs: Vec<PolicyRun>,
 }
@@ -178,7 +181,7 @@ pub fn train_policy(
         Ok(run)
     };
     let runs = per_seed(config.seeds.len(), total, progress, &work)?;
-    Ok(PolicyReport { runs })
+    Ok(PolicyReport { reach, runs })
 }
 
 /// One point per update: the episodes that ended since the previous one.

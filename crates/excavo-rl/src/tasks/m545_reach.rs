@@ -450,6 +450,14 @@ impl ReachState {
     }
 }
 
+/// What one arm and a batch both derive from the config and the model: the checked config's
+/// kinematics and the observation scaling.
+fn prepare(config: &ReachConfig, model: &ActuatorModel) -> Result<(ArmKinematics, ObsScaling)> {
+    config.validate()?;
+    let scaling = ObsScaling::from_inputs(model.input_statistics(), &config.noise)?;
+    Ok((ArmKinematics::new(config.geometry.clone()), scaling))
+}
+
 /// One arm reaching in the learned simulator.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct M545Reach {
@@ -466,9 +474,7 @@ pub struct M545Reach {
 impl M545Reach {
     /// The task over `model`; `seed` seeds its draws until a reset gives another.
     pub fn new(config: ReachConfig, model: ActuatorModel, seed: u64) -> Result<Self> {
-        config.validate()?;
-        let kinematics = ArmKinematics::new(config.geometry.clone());
-        let scaling = ObsScaling::from_inputs(model.input_statistics(), &config.noise)?;
+        let (kinematics, scaling) = prepare(&config, &model)?;
         Ok(Self {
             config,
             model,
@@ -576,14 +582,12 @@ pub struct ReachBatch {
 impl ReachBatch {
     /// `n` arms; arm `i` draws from seed `seed + i`.
     pub fn new(config: ReachConfig, model: ActuatorModel, n: usize, seed: u64) -> Result<Self> {
-        config.validate()?;
-        let kinematics = ArmKinematics::new(config.geometry.clone());
+        let (kinematics, scaling) = prepare(&config, &model)?;
         let mut states: Vec<ReachState> =
             (0..n).map(|i| ReachState::new(seed.wrapping_add(i as u64))).collect();
         for s in &mut states {
             s.reset(&config, &kinematics)?;
         }
-        let scaling = ObsScaling::from_inputs(model.input_statistics(), &config.noise)?;
         Ok(Self {
             config,
             model,

@@ -75,7 +75,11 @@ impl FeedForwardTable {
                 let var = (suu / n - (su / n).powi(2)) * (svv / n - (sv / n).powi(2));
                 if var > 0.0 { cov / var.sqrt() } else { 0.0 }
             };
-            let best = (0..=MAX_DELAY).max_by(|a, b| corr(*a).total_cmp(&corr(*b))).unwrap_or(0);
+            // One pass over the recording per delay (not one per comparison).
+            let correlations: Vec<f64> = (0..=MAX_DELAY).map(corr).collect();
+            let best = (0..=MAX_DELAY)
+                .max_by(|a, b| correlations[*a].total_cmp(&correlations[*b]))
+                .unwrap_or(0);
             delay_steps[j] = best;
             let mut sum = vec![0.0; TABLE_BINS];
             let mut count = vec![0usize; TABLE_BINS];
