@@ -20,7 +20,7 @@ use crate::{Error, Result, params};
 pub use excavo_nn::io::f32_bits as bits;
 
 /// A flat f32 vector stored as bit patterns.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Floats(#[serde(with = "bits")] pub Vec<f32>);
 
 /// Adam's state in a checkpoint: excavo-nn's one format.

@@ -57,6 +57,24 @@ pub trait Env {
 
     /// Advances one step.
     fn step(&mut self, action: &Self::Action) -> Result<Step>;
+
+    /// Advances each of `envs` one step with its action in `actions` (no resets): what a
+    /// trainer with several copies of an env calls. The default steps them one by one; an env
+    /// whose step is one batched computation over all copies (the learned M545 simulator's
+    /// actuator model) overrides it, with the results of stepping them one by one up to
+    /// floating-point summation order.
+    fn step_all(envs: &mut [Self], actions: &[&Self::Action]) -> Result<Vec<Step>>
+    where
+        Self: Sized,
+    {
+        if envs.len() != actions.len() {
+            return Err(Error::InvalidAction {
+                env: envs.first().map_or("step_all", |e| e.name()),
+                reason: format!("{} actions for {} envs", actions.len(), envs.len()),
+            });
+        }
+        envs.iter_mut().zip(actions).map(|(env, action)| env.step(action)).collect()
+    }
 }
 
 /// Checks a discrete action against `Discrete(n)`.

@@ -9,7 +9,7 @@ use excavo_nn::layers::{Activation, Mlp, MlpCache, MlpConfig};
 use excavo_nn::{Module, Tensor};
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::{ChaCha8Rng, Result, params};
+use crate::{ChaCha8Rng, Error, Result, params};
 
 const LN_2PI: f64 = 1.837_877_066_409_345_3;
 
@@ -74,17 +74,39 @@ impl GaussianPolicy {
 
     /// Samples an action for one observation; returns it with its log-probability.
     pub fn sample(&self, obs: &[f32], rng: &mut ChaCha8Rng) -> Result<(Vec<f32>, f64)> {
-        let mean = self.means(&Tensor::from_vec(&[1, obs.len()], obs.to_vec())?)?;
-        let action: Vec<f32> = mean
-            .data()
-            .iter()
-            .zip(&self.log_std)
-            .map(|(m, ls)| {
-                let eps: f32 = StandardNormal.sample(rng);
-                m + ls.exp() * eps
-            })
+        let eps: Vec<f32> = (0..self.act_dim()).map(|_| StandardNormal.sample(rng)).collect();
+        self.sample_with(obs, &eps)
+    }
+
+    /// The action `mean + std * eps` for one observation and standard-normal noise `eps` drawn
+    /// by the caller (who may hold it over several steps); returns it with its log-probability.
+    pub fn sample_with(&self, obs: &[f32], eps: &[f32]) -> Result<(Vec<f32>, f64)> {
+        let (action, logp) =
+            self.sample_rows(&Tensor::from_vec(&[1, obs.len()], obs.to_vec())?, eps)?;
+        Ok((action, logp[0]))
+    }
+
+    /// [`Self::sample_with`] for every row of `obs` (`[n, obs_dim]`) with the rows of `eps`
+    /// (`n * act_dim`): the actions, row after row, and their log-probabilities.
+    pub fn sample_rows(&self, obs: &Tensor, eps: &[f32]) -> Result<(Vec<f32>, Vec<f64>)> {
+        let d = self.act_dim();
+        if eps.len() != obs.rows() * d {
+            return Err(Error::InvalidConfig {
+                field: "eps".into(),
+                reason: format!(
+                    "{} noise values for {} rows of {d} actions",
+                    eps.len(),
+                    obs.rows()
+                ),
+            });
+        }
+        let mean = self.means(obs)?;
+        let std: Vec<f32> = self.log_std.iter().map(|ls| ls.exp()).collect();
+        let action: Vec<f32> =
+            mean.data().iter().zip(eps).enumerate().map(|(k, (m, e))| m + std[k % d] * e).collect();
+        let logp = (0..obs.rows())
+            .map(|i| log_prob(mean.row(i), &self.log_std, &action[i * d..(i + 1) * d]))
             .collect();
-        let logp = log_prob(mean.data(), &self.log_std, &action);
         Ok((action, logp))
     }
 

@@ -13,12 +13,13 @@ use excavo_nn::layers::{Activation, Mlp, MlpConfig};
 use excavo_nn::optim::{Adam, AdamConfig};
 use excavo_nn::{Module, Tensor, loss};
 use rand::seq::SliceRandom;
+use rand_distr::{Distribution, StandardNormal};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{Agent, Callback, Evaluation, progress, run_episodes};
 use crate::checkpoint::{AdamState, Floats, load_json, restore_mlp, save_json};
-use crate::gae::gae;
+use crate::gae::{Advantages, gae};
 use crate::log::{EpisodeRecord, TrainingLog, UpdateRecord};
 use crate::policy::{GaussianPolicy, log_prob, mean_kl};
 use crate::{Env, Error, Result, SerdeRng, Space, params};
@@ -29,8 +30,14 @@ use crate::{Env, Error, Result, SerdeRng, Space, params};
 pub struct TrpoConfig {
     /// Env steps to train for.
     pub total_steps: u64,
-    /// Steps per rollout (one policy update each).
+    /// Steps per env per rollout (one policy update each; a rollout is `n_steps * n_envs`
+    /// steps, as in stable-baselines3).
     pub n_steps: usize,
+    /// Copies of the env collecting together (stable-baselines3's vectorised envs): copy `i`
+    /// starts from seed `seed + i`, and the copies step through [`Env::step_all`], which an env
+    /// such as the learned M545 simulator batches.
+    #[serde(default = "one_usize")]
+    pub n_envs: usize,
     /// Minibatch size of the value regression.
     pub batch_size: usize,
     /// Discount.
@@ -59,8 +66,20 @@ pub struct TrpoConfig {
     pub activation: Activation,
     /// Initial log standard deviation.
     pub log_std_init: f32,
+    /// The policy step (gradient, Fisher-vector products, line search) uses every this-many-th
+    /// row of the rollout, the value regression all of them (sb3-contrib's; 1 = every row).
+    #[serde(default = "one_usize")]
+    pub sub_sampling_factor: usize,
     /// Orthogonal initialisation (stable-baselines3's `ortho_init`).
     pub orthogonal_init: bool,
+    /// Agent steps each draw of the exploration noise is held: 1 draws afresh every step
+    /// (sb3-contrib's default); `n > 1` holds one draw for `n` steps and draws again at every
+    /// episode start. That is gSDE (Raffin et al. 2022; sb3-contrib's `use_sde` with
+    /// `sde_sample_freq = n`) with constant features: the per-step distribution, and so every
+    /// log-probability and KL that TRPO computes, is unchanged, while the exploration is smooth
+    /// in time, which a reward on action changes or a plant with a dead zone needs.
+    #[serde(default = "one")]
+    pub exploration_hold: u64,
     /// Evaluate the mean action every this many steps and at the end (0 = never).
     pub eval_every: u64,
     /// Episodes per evaluation.
@@ -78,6 +97,7 @@ impl Default for TrpoConfig {
         Self {
             total_steps: 200_000,
             n_steps: 2048,
+            n_envs: 1,
             batch_size: 128,
             gamma: 0.99,
             gae_lambda: 0.95,
@@ -92,7 +112,9 @@ impl Default for TrpoConfig {
             hidden: vec![64, 64],
             activation: Activation::Tanh,
             log_std_init: 0.0,
+            sub_sampling_factor: 1,
             orthogonal_init: true,
+            exploration_hold: 1,
             eval_every: 20_480,
             eval_episodes: 10,
             seed: 0,
@@ -151,8 +173,30 @@ impl TrpoConfig {
         if self.hidden.contains(&0) {
             return bad("hidden", "widths must be > 0");
         }
+        if self.n_envs == 0 || self.n_envs > 4096 {
+            return bad("n_envs", "must be in 1..=4096");
+        }
+        if self.sub_sampling_factor == 0
+            || self.sub_sampling_factor.saturating_mul(2) > self.n_steps * self.n_envs
+        {
+            return bad(
+                "sub_sampling_factor",
+                "must be >= 1 and leave at least 2 rows of a rollout",
+            );
+        }
+        if self.exploration_hold == 0 {
+            return bad("exploration_hold", "must be >= 1 (1: a fresh draw every step)");
+        }
         Ok(())
     }
+}
+
+fn one() -> u64 {
+    1
+}
+
+fn one_usize() -> usize {
+    1
 }
 
 /// Solves `A x = b` for symmetric positive definite `A` given as a product, by at most
@@ -204,7 +248,7 @@ struct Rollout {
 /// A TRPO run over env `E` (box actions and observations).
 pub struct Trpo<E> {
     config: TrpoConfig,
-    env: E,
+    envs: Vec<E>,
     eval_env: E,
     policy: GaussianPolicy,
     value: Mlp,
@@ -212,16 +256,38 @@ pub struct Trpo<E> {
     rng: SerdeRng,
     step: u64,
     iteration: u64,
-    obs: Vec<f32>,
+    /// Where each env's episode stands, in the order of `envs`.
+    streams: Vec<Stream>,
+    log: TrainingLog,
+}
+
+/// One env copy's episode in progress.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Stream {
+    obs: Floats,
+    /// The exploration noise in use and the steps it has been held (0: draw before the next).
+    noise: Floats,
+    noise_age: u64,
     episode_return: f64,
     episode_length: u64,
-    log: TrainingLog,
+}
+
+impl Stream {
+    fn new(obs: Vec<f32>) -> Self {
+        Self {
+            obs: Floats(obs),
+            noise: Floats(Vec::new()),
+            noise_age: 0,
+            episode_return: 0.0,
+            episode_length: 0,
+        }
+    }
 }
 
 #[derive(Serialize, Deserialize)]
 struct TrpoState<E> {
     config: TrpoConfig,
-    env: E,
+    envs: Vec<E>,
     eval_env: E,
     policy: Floats,
     value: Floats,
@@ -229,9 +295,7 @@ struct TrpoState<E> {
     rng: SerdeRng,
     step: u64,
     iteration: u64,
-    obs: Floats,
-    episode_return: f64,
-    episode_length: u64,
+    streams: Vec<Stream>,
     log: TrainingLog,
 }
 
@@ -277,26 +341,32 @@ fn networks(
 }
 
 impl<E: Env<Action = [f32]>> Trpo<E> {
-    /// A fresh run; `eval_env` serves the periodic evaluations of the mean action.
-    pub fn new(config: TrpoConfig, mut env: E, eval_env: E) -> Result<Self> {
+    /// A fresh run over `config.n_envs` copies of `env` (clones of it); `eval_env` serves the
+    /// periodic evaluations of the mean action.
+    pub fn new(config: TrpoConfig, env: E, eval_env: E) -> Result<Self>
+    where
+        E: Clone,
+    {
         config.validate()?;
         let (obs_dim, act_dim) = dims(&env)?;
         let mut rng = SerdeRng::from_seed(config.seed);
         let (policy, value) = networks(&config, obs_dim, act_dim, &mut rng)?;
-        let (obs, _) = env.reset(Some(config.seed))?;
+        let mut envs = vec![env; config.n_envs];
+        let mut streams = Vec::with_capacity(envs.len());
+        for (i, env) in envs.iter_mut().enumerate() {
+            streams.push(Stream::new(env.reset(Some(config.seed.wrapping_add(i as u64)))?.0));
+        }
         Ok(Self {
             adam: Adam::new(value_adam(config.learning_rate)),
             config,
-            env,
+            envs,
             eval_env,
             policy,
             value,
             rng,
             step: 0,
             iteration: 0,
-            obs,
-            episode_return: 0.0,
-            episode_length: 0,
+            streams,
             log: TrainingLog::default(),
         })
     }
@@ -312,62 +382,132 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
     }
 
     fn value_of(&self, obs: &[f32]) -> Result<f32> {
-        let v = self.value.forward(&Tensor::from_vec(&[1, obs.len()], obs.to_vec())?)?;
-        Ok(v.data()[0])
+        Ok(self.values_of(obs)?[0])
     }
 
+    /// Values of a batch of observations (rows of `obs`).
+    fn values_of(&self, obs: &[f32]) -> Result<Vec<f32>> {
+        let dim = self.streams[0].obs.0.len();
+        Ok(self
+            .value
+            .forward(&Tensor::from_vec(&[obs.len() / dim, dim], obs.to_vec())?)?
+            .into_vec())
+    }
+
+    /// `n_steps` steps of every env, time-major (row `t * n_envs + i` is env `i` at step `t`).
     fn collect(&mut self) -> Result<Rollout> {
-        let n = self.config.n_steps;
-        let space = self.env.action_space();
+        let (n, m) = (self.config.n_steps, self.envs.len());
+        let d = self.policy.act_dim();
+        let space = self.envs[0].action_space();
         let mut r = Rollout::default();
+        let mut obs = Vec::new();
         let mut clipped = Vec::new();
         for _ in 0..n {
-            let (action, logp) = self.policy.sample(&self.obs, &mut self.rng.0)?;
-            let value = self.value_of(&self.obs)?;
+            for stream in &mut self.streams {
+                if stream.noise_age % self.config.exploration_hold == 0 {
+                    stream.noise.0.clear();
+                    let rng = &mut self.rng.0;
+                    stream.noise.0.extend((0..d).map(|_| -> f32 { StandardNormal.sample(rng) }));
+                    stream.noise_age = 0;
+                }
+                stream.noise_age += 1;
+            }
+            obs.clear();
+            obs.extend(self.streams.iter().flat_map(|s| s.obs.0.iter().copied()));
+            let noise: Vec<f32> = self.streams.iter().flat_map(|s| s.noise.0.clone()).collect();
+            let dim = obs.len() / m;
+            let (actions, logps) =
+                self.policy.sample_rows(&Tensor::from_vec(&[m, dim], obs.clone())?, &noise)?;
+            let values = self.values_of(&obs)?;
             clipped.clear();
-            clipped.extend_from_slice(&action);
-            space.clip(&mut clipped);
-            let step = self.env.step(&clipped)?;
-            if step.obs.iter().any(|v| !v.is_finite()) || !step.reward.is_finite() {
-                return Err(Error::NonFinite { what: "observation or reward", step: self.step });
+            clipped.extend_from_slice(&actions);
+            for row in clipped.chunks_exact_mut(d) {
+                space.clip(row);
             }
-            self.step += 1;
-            self.episode_return += step.reward;
-            self.episode_length += 1;
-            let mut reward = step.reward as f32;
-            if step.truncated && !step.terminated {
-                reward += self.config.gamma * self.value_of(&step.obs)?;
+            let rows: Vec<&[f32]> = clipped.chunks_exact(d).collect();
+            let steps = E::step_all(&mut self.envs, &rows)?;
+            for (i, step) in steps.into_iter().enumerate() {
+                if step.obs.iter().any(|v| !v.is_finite()) || !step.reward.is_finite() {
+                    return Err(Error::NonFinite {
+                        what: "observation or reward",
+                        step: self.step,
+                    });
+                }
+                self.step += 1;
+                let stream = &mut self.streams[i];
+                stream.episode_return += step.reward;
+                stream.episode_length += 1;
+                let mut reward = step.reward as f32;
+                if step.truncated && !step.terminated {
+                    reward += self.config.gamma * self.value_of(&step.obs)?;
+                }
+                r.rewards.push(reward);
+                r.done.push(step.done());
+                let stream = &mut self.streams[i];
+                if step.done() {
+                    self.log.episodes.push(EpisodeRecord {
+                        step: self.step,
+                        ret: stream.episode_return,
+                        length: stream.episode_length,
+                    });
+                    stream.episode_return = 0.0;
+                    stream.episode_length = 0;
+                    stream.noise_age = 0;
+                    stream.obs.0 = self.envs[i].reset(None)?.0;
+                } else {
+                    stream.obs.0 = step.obs;
+                }
             }
-            r.obs.extend_from_slice(&self.obs);
-            r.actions.extend_from_slice(&action);
-            r.rewards.push(reward);
-            r.done.push(step.done());
-            r.values.push(value);
-            r.logp.push(logp);
-            if step.done() {
-                self.log.episodes.push(EpisodeRecord {
-                    step: self.step,
-                    ret: self.episode_return,
-                    length: self.episode_length,
-                });
-                self.episode_return = 0.0;
-                self.episode_length = 0;
-                self.obs = self.env.reset(None)?.0;
-            } else {
-                self.obs = step.obs;
-            }
+            r.obs.extend_from_slice(&obs);
+            r.actions.extend_from_slice(&actions);
+            r.values.extend_from_slice(&values);
+            r.logp.extend_from_slice(&logps);
         }
         Ok(r)
+    }
+
+    /// GAE per env over the time-major rollout, laid out as the rollout.
+    fn advantages(&self, r: &Rollout) -> Result<Advantages> {
+        let m = self.envs.len();
+        let last: Vec<f32> = self.streams.iter().flat_map(|s| s.obs.0.iter().copied()).collect();
+        let last_values = self.values_of(&last)?;
+        let n = r.rewards.len();
+        let mut out = Advantages { advantages: vec![0.0; n], returns: vec![0.0; n] };
+        for (i, last_value) in last_values.into_iter().enumerate() {
+            let column = |v: &[f32]| v.iter().skip(i).step_by(m).copied().collect::<Vec<f32>>();
+            let done: Vec<bool> = r.done.iter().skip(i).step_by(m).copied().collect();
+            let est = gae(
+                &column(&r.rewards),
+                &column(&r.values),
+                &done,
+                last_value,
+                self.config.gamma,
+                self.config.gae_lambda,
+            );
+            for (t, (a, ret)) in est.advantages.into_iter().zip(est.returns).enumerate() {
+                out.advantages[t * m + i] = a;
+                out.returns[t * m + i] = ret;
+            }
+        }
+        Ok(out)
     }
 
     /// The policy step and the value regression; returns the logged values.
     fn update(&mut self, r: &Rollout) -> Result<Vec<(String, f64)>> {
         let c = self.config.clone();
         let n = r.rewards.len();
-        let obs_dim = self.obs.len();
-        let last_value = self.value_of(&self.obs)?;
-        let est = gae(&r.rewards, &r.values, &r.done, last_value, c.gamma, c.gae_lambda);
-        let mut adv = est.advantages.clone();
+        let obs_dim = self.streams[0].obs.0.len();
+        let est = self.advantages(r)?;
+        // The policy step sees every `sub_sampling_factor`-th row (sb3-contrib's sub-sampling).
+        let d = self.policy.act_dim();
+        let rows: Vec<usize> = (0..n).step_by(c.sub_sampling_factor).collect();
+        let pick = |v: &[f32], w: usize| -> Vec<f32> {
+            rows.iter().flat_map(|&i| v[i * w..(i + 1) * w].iter().copied()).collect()
+        };
+        let (actions, p_obs, mut adv) =
+            (pick(&r.actions, d), pick(&r.obs, obs_dim), pick(&est.advantages, 1));
+        let n_value = n;
+        let n = rows.len();
         if c.normalize_advantage {
             let mean = adv.iter().map(|a| f64::from(*a)).sum::<f64>() / n as f64;
             // torch.std: the unbiased estimate.
@@ -378,17 +518,14 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
                 *a = ((f64::from(*a) - mean) / (std + 1e-8)) as f32;
             }
         }
-        let obs = Tensor::from_vec(&[n, obs_dim], r.obs.clone())?;
+        let obs = Tensor::from_vec(&[n, obs_dim], p_obs)?;
         // Policy: natural gradient step with a KL line search.
         let old_mean = self.policy.means(&obs)?;
         let old_log_std = self.policy.log_std.clone();
         let old_logp: Vec<f64> = (0..n)
-            .map(|i| {
-                let d = old_log_std.len();
-                log_prob(old_mean.row(i), &old_log_std, &r.actions[i * d..(i + 1) * d])
-            })
+            .map(|i| log_prob(old_mean.row(i), &old_log_std, &actions[i * d..(i + 1) * d]))
             .collect();
-        let (objective, grad) = self.policy.surrogate_grad(&obs, &r.actions, &adv, &old_logp)?;
+        let (objective, grad) = self.policy.surrogate_grad(&obs, &actions, &adv, &old_logp)?;
         if grad.iter().any(|g| !g.is_finite()) {
             return Err(Error::NonFinite { what: "policy gradient", step: self.step });
         }
@@ -417,13 +554,12 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
             // KL(new || old), as sb3-contrib measures it (its Hessian at the old policy is the
             // same Fisher matrix as KL(old || new)'s).
             kl = mean_kl(&new_mean, &self.policy.log_std, &old_mean, &old_log_std);
-            let d = old_log_std.len();
             new_objective = (0..n)
                 .map(|i| {
                     let lp = log_prob(
                         new_mean.row(i),
                         &self.policy.log_std,
-                        &r.actions[i * d..(i + 1) * d],
+                        &actions[i * d..(i + 1) * d],
                     );
                     (lp - old_logp[i]).exp() * f64::from(adv[i])
                 })
@@ -441,7 +577,7 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
             new_objective = objective;
         }
         // Value regression on the GAE returns.
-        let mut order: Vec<usize> = (0..n).collect();
+        let mut order: Vec<usize> = (0..n_value).collect();
         let mut value_loss = 0.0;
         let mut batches = 0;
         for _ in 0..c.n_critic_updates {
@@ -482,7 +618,9 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
     fn learn(&mut self, until: u64, callback: &mut dyn Callback<E>) -> Result<()> {
         let until = until.min(self.config.total_steps);
         while self.step < until {
-            callback.before_iteration(self.iteration, &mut self.env);
+            for env in &mut self.envs {
+                callback.before_iteration(self.iteration, env);
+            }
             let steps_before = self.step;
             let rollout = self.collect()?;
             let values = self.update(&rollout)?;
@@ -520,7 +658,7 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
     }
 
     fn env(&self) -> &E {
-        &self.env
+        &self.envs[0]
     }
 
     fn save_checkpoint(&self, path: &Path) -> Result<()>
@@ -529,7 +667,7 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
     {
         let state = TrpoState {
             config: self.config.clone(),
-            env: &self.env,
+            envs: self.envs.iter().collect(),
             eval_env: &self.eval_env,
             policy: Floats(self.policy.flat()),
             value: Floats(params::values(&self.value)),
@@ -537,9 +675,7 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
             rng: self.rng.clone(),
             step: self.step,
             iteration: self.iteration,
-            obs: Floats(self.obs.clone()),
-            episode_return: self.episode_return,
-            episode_length: self.episode_length,
+            streams: self.streams.clone(),
             log: self.log.clone(),
         };
         save_json(path, &state)
@@ -551,7 +687,16 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
     {
         let state: TrpoState<E> = load_json(path)?;
         state.config.validate()?;
-        let (obs_dim, act_dim) = dims(&state.env)?;
+        let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
+        if state.envs.len() != state.config.n_envs || state.streams.len() != state.envs.len() {
+            return Err(bad(format!(
+                "{} envs and {} episode states for n_envs = {}",
+                state.envs.len(),
+                state.streams.len(),
+                state.config.n_envs
+            )));
+        }
+        let (obs_dim, act_dim) = dims(&state.envs[0])?;
         let (mut policy, mut value) =
             networks(&state.config, obs_dim, act_dim, &mut SerdeRng::from_seed(0))?;
         if state.policy.0.len() != policy.n_params() {
@@ -566,19 +711,27 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
         }
         policy.set_flat(&state.policy.0);
         restore_mlp(&mut value, &state.value, path, "value")?;
+        for (i, s) in state.streams.iter().enumerate() {
+            if s.obs.0.len() != obs_dim || (s.noise_age > 0 && s.noise.0.len() != act_dim) {
+                return Err(bad(format!(
+                    "env {i}: an observation of {} and held noise of {} components for {obs_dim} \
+                     and {act_dim}",
+                    s.obs.0.len(),
+                    s.noise.0.len()
+                )));
+            }
+        }
         Ok(Self {
             adam: Adam::resume(value_adam(state.config.learning_rate), state.adam, &value)?,
             config: state.config,
-            env: state.env,
+            envs: state.envs,
             eval_env: state.eval_env,
             policy,
             value,
             rng: state.rng,
             step: state.step,
             iteration: state.iteration,
-            obs: state.obs.0,
-            episode_return: state.episode_return,
-            episode_length: state.episode_length,
+            streams: state.streams,
             log: state.log,
         })
     }

@@ -148,12 +148,104 @@ fn trpo_learns_pendulum() {
     );
 }
 
+/// A constant observation and an episode of `EPISODE` steps; it keeps every action it is given.
+#[derive(Clone)]
+struct ActionRecorder {
+    actions: std::sync::Arc<std::sync::Mutex<Vec<Vec<f32>>>>,
+    t: usize,
+}
+
+impl ActionRecorder {
+    const EPISODE: usize = 7;
+}
+
+impl Env for ActionRecorder {
+    type Action = [f32];
+
+    fn name(&self) -> &'static str {
+        "action-recorder"
+    }
+
+    fn observation_space(&self) -> Space {
+        Space::Box { low: vec![-1.0], high: vec![1.0] }
+    }
+
+    fn action_space(&self) -> Space {
+        Space::Box { low: vec![-1e6; 2], high: vec![1e6; 2] }
+    }
+
+    fn reset(&mut self, _seed: Option<u64>) -> excavo_rl::Result<(Vec<f32>, Info)> {
+        self.t = 0;
+        Ok((vec![0.5], Info::new()))
+    }
+
+    fn step(&mut self, action: &[f32]) -> excavo_rl::Result<Step> {
+        self.actions.lock().unwrap().push(action.to_vec());
+        self.t += 1;
+        Ok(Step {
+            obs: vec![0.5],
+            reward: 0.0,
+            terminated: false,
+            truncated: self.t == Self::EPISODE,
+            info: Info::new(),
+        })
+    }
+}
+
+/// With `exploration_hold = 3` one noise draw serves three steps and every episode starts with
+/// a fresh one; with 1 every step draws. The observation is constant and the policy fixed within
+/// a rollout, so equal actions mean equal noise.
+#[test]
+fn trpo_holds_its_exploration_noise_for_the_configured_steps() {
+    let episodes = 4;
+    let run = |hold: u64| {
+        let actions = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let env =
+            |a: &std::sync::Arc<_>| ActionRecorder { actions: std::sync::Arc::clone(a), t: 0 };
+        let config = TrpoConfig {
+            total_steps: (ActionRecorder::EPISODE * episodes) as u64,
+            n_steps: ActionRecorder::EPISODE * episodes,
+            exploration_hold: hold,
+            eval_every: 0,
+            ..TrpoConfig::pendulum()
+        };
+        let eval = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let mut agent = Trpo::new(config, env(&actions), env(&eval)).unwrap();
+        agent.learn(u64::MAX, &mut ()).unwrap();
+        let actions = actions.lock().unwrap().clone();
+        assert_eq!(actions.len(), ActionRecorder::EPISODE * episodes);
+        actions
+    };
+    let held = run(3);
+    for (i, pair) in held.windows(2).enumerate() {
+        let t = (i + 1) % ActionRecorder::EPISODE;
+        let same = pair[0] == pair[1];
+        assert_eq!(same, t % 3 != 0, "steps {i} and {} (step {t} of its episode)", i + 1);
+    }
+    let fresh = run(1);
+    assert!(fresh.windows(2).all(|p| p[0] != p[1]), "a fresh draw every step");
+    for bad in [
+        TrpoConfig { exploration_hold: 0, ..TrpoConfig::pendulum() },
+        TrpoConfig { n_envs: 0, ..TrpoConfig::pendulum() },
+        TrpoConfig { sub_sampling_factor: 0, ..TrpoConfig::pendulum() },
+        TrpoConfig { sub_sampling_factor: 2048, ..TrpoConfig::pendulum() },
+    ] {
+        assert!(matches!(
+            Trpo::new(bad, pendulum_v1(), pendulum_v1()),
+            Err(Error::InvalidConfig { .. })
+        ));
+    }
+}
+
 #[test]
 fn trpo_resumes_bit_identically_and_runs_the_curriculum_hook() {
+    // Noise held over 3 steps: the checkpoint (at 1024 steps, inside a hold and an episode)
+    // carries the held draw.
     let config = TrpoConfig {
         total_steps: 4 * 512,
         n_steps: 512,
         eval_every: 1024,
+        exploration_hold: 3,
         ..TrpoConfig::pendulum()
     };
     let mut seen = Vec::new();
@@ -175,6 +267,61 @@ fn trpo_resumes_bit_identically_and_runs_the_curriculum_hook() {
     assert_eq!(later, [2, 3]);
     assert_eq!(resumed.log(), whole.log());
     assert_eq!(resumed.policy().flat(), whole.policy().flat());
+}
+
+/// Four pendulums collecting together, with noise held over two steps and the policy step on
+/// every second row, still swing up and hold (the options egli-m545's policy trains with, on
+/// the known problem first).
+#[test]
+fn trpo_learns_pendulum_with_four_envs_held_noise_and_sub_sampling() {
+    let config = TrpoConfig {
+        total_steps: 200_000,
+        n_steps: 512,
+        n_envs: 4,
+        exploration_hold: 2,
+        sub_sampling_factor: 2,
+        ..TrpoConfig::pendulum()
+    };
+    let mut agent = trpo(config);
+    agent.learn(u64::MAX, &mut ()).unwrap();
+    let final_return = agent.log().recent_return(100).unwrap();
+    assert!(final_return > -200.0, "final return {final_return}");
+}
+
+/// Several envs: each starts from its own seed, and a resumed run ends as an uninterrupted one.
+#[test]
+fn trpo_with_several_envs_resumes_bit_identically() {
+    let config = TrpoConfig {
+        total_steps: 4 * 3 * 128,
+        n_steps: 128,
+        n_envs: 3,
+        eval_every: 0,
+        ..TrpoConfig::pendulum()
+    };
+    let mut whole = trpo(config.clone());
+    whole.learn(u64::MAX, &mut ()).unwrap();
+    assert_eq!(whole.steps(), 4 * 3 * 128);
+    let path = scratch("trpo-envs");
+    let mut first = trpo(config.clone());
+    first.learn(2 * 3 * 128, &mut ()).unwrap();
+    first.save_checkpoint(&path).unwrap();
+    let mut resumed = Trpo::<TimeLimit<Pendulum>>::load_checkpoint(&path).unwrap();
+    resumed.learn(u64::MAX, &mut ()).unwrap();
+    assert_eq!(resumed.log(), whole.log());
+    assert_eq!(resumed.policy().flat(), whole.policy().flat());
+    // Pendulum episodes are 200 steps: three envs end together, three episodes at once.
+    let ends: Vec<u64> = whole.log().episodes.iter().map(|e| e.step).collect();
+    assert_eq!(&ends[..3], &[598, 599, 600]);
+    // A checkpoint whose env list does not match its config is refused by name.
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut state: serde_json::Value = serde_json::from_str(&text).unwrap();
+    state["envs"].as_array_mut().unwrap().pop();
+    std::fs::write(&path, state.to_string()).unwrap();
+    assert!(matches!(
+        Trpo::<TimeLimit<Pendulum>>::load_checkpoint(&path),
+        Err(Error::BadCheckpoint { .. })
+    ));
+    std::fs::remove_file(&path).unwrap();
 }
 
 #[test]

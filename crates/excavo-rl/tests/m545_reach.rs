@@ -11,7 +11,7 @@ use excavo_rl::tasks::m545_reach::{
 };
 use excavo_rl::tasks::m545_sim::{ActuatorModel, HISTORY_LEN, SampleHistory};
 use excavo_rl::trpo::TrpoConfig;
-use excavo_rl::{Env, rng_from_seed};
+use excavo_rl::{Env, Error, rng_from_seed};
 use excavo_sim::hydraulic::{
     ArmKinematics, DatasetConfig, ExcitationConfig, M545Config, M545Sample, collect_dataset,
 };
@@ -174,6 +174,23 @@ fn the_task_noise_terminations_and_batch_behave_as_specified() {
             single_obs[i] = if s.done() { singles[i].reset(None).unwrap().0 } else { s.obs };
         }
     }
+    // Arms over different models are not stepped together; over equal copies they are.
+    let mut state = serde_json::to_value(&model).unwrap();
+    let first = &mut state["params"][0];
+    *first = serde_json::json!(first.as_u64().unwrap() + 1);
+    let other: ActuatorModel = serde_json::from_value(state).unwrap();
+    let mut mixed = vec![
+        M545Reach::new(quiet_cfg.clone(), model.clone(), 0).unwrap(),
+        M545Reach::new(quiet_cfg.clone(), other, 1).unwrap(),
+    ];
+    let zero = [0.0f32; 4];
+    assert!(matches!(
+        M545Reach::step_all(&mut mixed, &[&zero, &zero]),
+        Err(Error::InvalidConfig { .. })
+    ));
+    mixed[1] = M545Reach::new(quiet_cfg.clone(), model.clone(), 1).unwrap();
+    assert_eq!(M545Reach::step_all(&mut mixed, &[&zero, &zero]).unwrap().len(), 2);
+    assert!(M545Reach::step_all(&mut mixed, &[&zero]).is_err(), "one action for two arms");
     let _ = SampleHistory::at_rest([0.0; 4], 1800.0, 50.0);
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -13,8 +13,11 @@
 //!   every 100 Hz step).
 //! - Uniform noise on observations and actions with the paper's amplitudes ([`NoiseConfig`]).
 //!
-//! [`M545Reach`] is one arm as an [`Env`]; [`ReachBatch`] steps many arms through one batched
-//! model evaluation per 10 ms.
+//! [`M545Reach`] is one arm as an [`Env`]; copies of it that share their actuator model step
+//! together through one batched model evaluation per 10 ms ([`Env::step_all`], which a
+//! trainer with several envs calls); [`ReachBatch`] is such copies with automatic reset.
+
+use std::sync::Arc;
 
 use excavo_sim::hydraulic::actuator_data::Normalisation;
 use excavo_sim::hydraulic::{ArmKinematics, GeometryConfig, M545Config, M545Sample};
@@ -459,10 +462,12 @@ fn prepare(config: &ReachConfig, model: &ActuatorModel) -> Result<(ArmKinematics
 }
 
 /// One arm reaching in the learned simulator.
+///
+/// Clones share the actuator model (and step together through [`Env::step_all`]).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct M545Reach {
     config: ReachConfig,
-    model: ActuatorModel,
+    model: Arc<ActuatorModel>,
     kinematics: ArmKinematics,
     scaling: ObsScaling,
     state: ReachState,
@@ -472,8 +477,14 @@ pub struct M545Reach {
 }
 
 impl M545Reach {
-    /// The task over `model`; `seed` seeds its draws until a reset gives another.
-    pub fn new(config: ReachConfig, model: ActuatorModel, seed: u64) -> Result<Self> {
+    /// The task over `model` (an [`ActuatorModel`], or an `Arc` of one to share it); `seed`
+    /// seeds its draws until a reset gives another.
+    pub fn new(
+        config: ReachConfig,
+        model: impl Into<Arc<ActuatorModel>>,
+        seed: u64,
+    ) -> Result<Self> {
+        let model = model.into();
         let (kinematics, scaling) = prepare(&config, &model)?;
         Ok(Self {
             config,
@@ -528,6 +539,24 @@ impl M545Reach {
         self.scaling = scaling;
         Ok(self)
     }
+
+    /// Makes every env of `envs` hold the first's model, refusing envs over another model (a
+    /// copy equal in value, as a resumed checkpoint's are, is shared from then on).
+    fn share_model(envs: &mut [Self]) -> Result<Arc<ActuatorModel>> {
+        let model = Arc::clone(&envs[0].model);
+        for env in &mut envs[1..] {
+            if !Arc::ptr_eq(&env.model, &model) {
+                if *env.model != *model {
+                    return Err(Error::InvalidConfig {
+                        field: "step_all".into(),
+                        reason: "the envs stepped together have different actuator models".into(),
+                    });
+                }
+                env.model = Arc::clone(&model);
+            }
+        }
+        Ok(model)
+    }
 }
 
 impl Env for M545Reach {
@@ -554,97 +583,93 @@ impl Env for M545Reach {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step> {
-        self.state.begin(&self.config, action)?;
+        let mut steps = Self::step_all(std::slice::from_mut(self), &[action])?;
+        Ok(steps.remove(0))
+    }
+
+    /// One batched model evaluation per 10 ms for every arm still in its episode.
+    fn step_all(envs: &mut [Self], actions: &[&[f32]]) -> Result<Vec<Step>> {
+        if envs.len() != actions.len() {
+            return Err(Error::InvalidAction {
+                env: NAME,
+                reason: format!("{} actions for {} arms", actions.len(), envs.len()),
+            });
+        }
+        if envs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let model = Self::share_model(envs)?;
+        for (env, action) in envs.iter_mut().zip(actions) {
+            env.state.begin(&env.config, action)?;
+        }
+        let mut features = std::mem::take(&mut envs[0].features);
         for _ in 0..LAG_SAMPLES {
-            step_arms(&self.model, &mut [&mut self.state.history], &mut self.features)?;
-            self.state.check(&self.kinematics);
-            if self.state.terminated {
+            let mut live: Vec<&mut SampleHistory> = envs
+                .iter_mut()
+                .filter(|e| !e.state.terminated)
+                .map(|e| &mut e.state.history)
+                .collect();
+            if live.is_empty() {
                 break;
             }
+            step_arms(&model, &mut live, &mut features)?;
+            for env in envs.iter_mut().filter(|e| !e.state.terminated) {
+                env.state.check(&env.kinematics);
+            }
         }
-        Ok(self.state.finish(&self.config, &self.kinematics, &self.scaling, self.factors))
+        envs[0].features = features;
+        Ok(envs
+            .iter_mut()
+            .map(|e| e.state.finish(&e.config, &e.kinematics, &e.scaling, e.factors))
+            .collect())
     }
 }
 
-/// Many arms reaching together, one batched model evaluation per 10 ms for all of them; a
+/// Many arms reaching together ([`Env::step_all`] over copies of one [`M545Reach`]); a
 /// finished arm is reset at once (its step reports the end).
 #[derive(Clone, Debug)]
 pub struct ReachBatch {
-    config: ReachConfig,
-    model: ActuatorModel,
-    kinematics: ArmKinematics,
-    scaling: ObsScaling,
-    states: Vec<ReachState>,
-    factors: (f64, f64),
-    features: Vec<f32>,
+    arms: Vec<M545Reach>,
 }
 
 impl ReachBatch {
     /// `n` arms; arm `i` draws from seed `seed + i`.
     pub fn new(config: ReachConfig, model: ActuatorModel, n: usize, seed: u64) -> Result<Self> {
-        let (kinematics, scaling) = prepare(&config, &model)?;
-        let mut states: Vec<ReachState> =
-            (0..n).map(|i| ReachState::new(seed.wrapping_add(i as u64))).collect();
-        for s in &mut states {
-            s.reset(&config, &kinematics)?;
+        let first = M545Reach::new(config, model, seed)?;
+        let mut arms = vec![first; n];
+        for (i, arm) in arms.iter_mut().enumerate() {
+            arm.reset(Some(seed.wrapping_add(i as u64)))?;
         }
-        Ok(Self {
-            config,
-            model,
-            kinematics,
-            scaling,
-            states,
-            factors: (1.0, 1.0),
-            features: Vec::new(),
-        })
+        Ok(Self { arms })
     }
 
     /// The arms' observations.
     pub fn observe(&mut self) -> Vec<Vec<f32>> {
-        let (c, k, sc) = (&self.config, &self.kinematics, &self.scaling);
-        self.states.iter_mut().map(|s| s.observe(c, k, sc)).collect()
+        self.arms
+            .iter_mut()
+            .map(|a| a.state.observe(&a.config, &a.kinematics, &a.scaling))
+            .collect()
     }
 
     /// Steps arm `i` with `actions[i]`.
     pub fn step(&mut self, actions: &[Vec<f32>]) -> Result<Vec<Step>> {
-        if actions.len() != self.states.len() {
-            return Err(Error::InvalidAction {
-                env: NAME,
-                reason: format!("{} actions for {} arms", actions.len(), self.states.len()),
-            });
-        }
-        for (s, a) in self.states.iter_mut().zip(actions) {
-            s.begin(&self.config, a)?;
-        }
-        for _ in 0..LAG_SAMPLES {
-            let mut live: Vec<&mut SampleHistory> =
-                self.states.iter_mut().filter(|s| !s.terminated).map(|s| &mut s.history).collect();
-            if live.is_empty() {
-                break;
-            }
-            step_arms(&self.model, &mut live, &mut self.features)?;
-            for s in self.states.iter_mut().filter(|s| !s.terminated) {
-                s.check(&self.kinematics);
-            }
-        }
-        let mut steps = Vec::with_capacity(self.states.len());
-        for s in &mut self.states {
-            let step = s.finish(&self.config, &self.kinematics, &self.scaling, self.factors);
+        let actions: Vec<&[f32]> = actions.iter().map(Vec::as_slice).collect();
+        let steps = M545Reach::step_all(&mut self.arms, &actions)?;
+        for (arm, step) in self.arms.iter_mut().zip(&steps) {
             if step.done() {
-                s.reset(&self.config, &self.kinematics)?;
+                arm.reset(None)?;
             }
-            steps.push(step);
         }
         Ok(steps)
     }
 
     /// Number of arms.
     pub fn len(&self) -> usize {
-        self.states.len()
+        self.arms.len()
     }
 
     /// Whether there are none.
     pub fn is_empty(&self) -> bool {
-        self.states.is_empty()
+        self.arms.is_empty()
     }
 }

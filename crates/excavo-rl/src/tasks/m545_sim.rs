@@ -27,7 +27,7 @@ use crate::{Error, Result, params};
 pub const HISTORY_LEN: usize = 101;
 
 /// The learned actuator model with the normalisation it was trained with.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ActuatorModel {
     mlp: Mlp,
     hidden: Vec<usize>,

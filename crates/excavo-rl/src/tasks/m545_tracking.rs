@@ -89,7 +89,8 @@ pub struct ControllerRuns {
     pub step: StepResponse,
     /// Table IV's measures of each circle.
     pub circles: Vec<TrackingMetrics>,
-    /// Their mean (Table IV averages over the six circles).
+    /// Their mean (Table IV averages over the six circles; `rho_s` over those the contact moved
+    /// in).
     pub mean: TrackingMetrics,
     /// Steps in a forbidden state over all runs.
     pub violation_steps: u64,
@@ -205,7 +206,11 @@ fn run_all(
             e_avg_m: avg(|m| m.e_avg_m),
             e_max_m: avg(|m| m.e_max_m),
             v_max_m_s: avg(|m| m.v_max_m_s),
-            rho_s: circles.iter().map(|m| m.rho_s).sum::<Option<f64>>().map(|s| s / n),
+            rho_s: {
+                // Over the circles the contact moved in (a still one has no finite lag).
+                let moved: Vec<f64> = circles.iter().filter_map(|m| m.rho_s).collect();
+                (!moved.is_empty()).then(|| moved.iter().sum::<f64>() / moved.len() as f64)
+            },
         },
         circles,
         violation_steps,
