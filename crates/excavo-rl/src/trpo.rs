@@ -131,10 +131,13 @@ impl TrpoConfig {
 
     /// egli-m545's networks: separate policy and value MLPs of 2 x 128 ReLU, gamma 0.99, the
     /// rest sb3-contrib's defaults with 10 conjugate-gradient steps; 500 iterations of 2048
-    /// steps, so that the reward curriculum (complete at iteration 400) ends well inside.
+    /// steps (16 arms x 128, which the learned simulator steps as one batch), so that the
+    /// reward curriculum (complete at iteration 400) ends well inside.
     pub fn egli_m545() -> Self {
         Self {
             total_steps: 500 * 2048,
+            n_steps: 128,
+            n_envs: 16,
             hidden: vec![128, 128],
             activation: Activation::Relu,
             ..Self::pendulum()

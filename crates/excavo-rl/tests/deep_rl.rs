@@ -220,7 +220,7 @@ fn trpo_holds_its_exploration_noise_for_the_configured_steps() {
     for (i, pair) in held.windows(2).enumerate() {
         let t = (i + 1) % ActionRecorder::EPISODE;
         let same = pair[0] == pair[1];
-        assert_eq!(same, t % 3 != 0, "steps {i} and {} (step {t} of its episode)", i + 1);
+        assert_eq!(same, !t.is_multiple_of(3), "steps {i} and {} (step {t} of its episode)", i + 1);
     }
     let fresh = run(1);
     assert!(fresh.windows(2).all(|p| p[0] != p[1]), "a fresh draw every step");

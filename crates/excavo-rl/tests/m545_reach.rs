@@ -202,7 +202,8 @@ fn the_policy_stage_trains_saves_and_resumes() {
         reach: ReachConfig::default(),
         trpo: TrpoConfig {
             total_steps: 512,
-            n_steps: 256,
+            n_steps: 64,
+            n_envs: 4,
             hidden: vec![16, 16],
             eval_every: 256,
             eval_episodes: 2,

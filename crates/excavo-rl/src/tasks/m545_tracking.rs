@@ -15,7 +15,7 @@ use excavo_nn::layers::Mlp;
 use excavo_sim::hydraulic::ik_controller::{FeedForwardTable, IkConfig, IkController};
 use excavo_sim::hydraulic::tracking::{
     StepResponse, TargetSample, TrackedArm, TrackingController, TrackingMetrics, TrackingTrace,
-    Trajectory, joints_for, six_circles, track,
+    Trajectory, ZeroSetpoints, joints_for, six_circles, track,
 };
 use excavo_sim::hydraulic::{
     ArmKinematics, M545, M545Config, M545Readings, M545Sample, OperatingConditions, VariationConfig,
@@ -110,6 +110,22 @@ pub struct TrackingReport {
     pub learned_sim: Vec<ControllerRuns>,
     /// The feed-forward table's identified delays (samples).
     pub table_delays: [usize; 4],
+    /// Holding still: every setpoint zero from each reference's start for its duration.
+    pub rest: RestDrift,
+}
+
+/// How far the contact moves with every setpoint zero ([`ZeroSetpoints`]), per reference (the
+/// step, then the circles), from its start configuration for as long as the reference lasts:
+/// on the machine, and in the learned simulator, where it is the actuator model's error at rest
+/// integrated twice (velocity change to velocity to position).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RestDrift {
+    /// The references' lengths (s, hold included).
+    pub duration_s: Vec<f64>,
+    /// Contact displacement on the machine (m).
+    pub machine_m: Vec<f64>,
+    /// Contact displacement in the learned simulator (m).
+    pub learned_sim_m: Vec<f64>,
 }
 
 /// The policy as a 100 Hz controller: Table III's observation from the readings and its own
@@ -286,6 +302,19 @@ pub fn evaluate_tracking(
         done += 1;
         progress(Progress::new(done, total, "controllers"));
     }
+    let hold = |make: &mut dyn FnMut(&Trajectory) -> Result<Box<dyn TrackedArm>>| {
+        refs.iter()
+            .map(|r| Ok(track(make(r)?.as_mut(), &mut ZeroSetpoints, r)?.displacement_m()))
+            .collect::<Result<Vec<f64>>>()
+    };
+    let rest = RestDrift {
+        duration_s: refs
+            .iter()
+            .map(|r| (r.hold_steps + r.targets.len()) as f64 * excavo_sim::hydraulic::STEP_S)
+            .collect(),
+        machine_m: hold(&mut on_machine)?,
+        learned_sim_m: hold(&mut in_sim)?,
+    };
     excavo_sim::stage::write_json(&dir.join("traces.json"), &traces)?;
     Ok(TrackingReport {
         ik: ik_runs,
@@ -293,6 +322,7 @@ pub fn evaluate_tracking(
         learned,
         learned_sim,
         table_delays: table.delay_steps,
+        rest,
     })
 }
 

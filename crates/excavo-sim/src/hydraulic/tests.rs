@@ -466,3 +466,19 @@ fn the_ik_baseline_tracks_a_slow_circle_on_the_machine_within_centimetres() {
     assert_eq!(trace.violation_steps, 0);
     assert!(m.e_avg_m < 0.04 && m.e_max_m < 0.12, "{m:?}");
 }
+
+#[test]
+fn zero_setpoints_hold_the_machine_still() {
+    use super::tracking::{Trajectory, ZeroSetpoints, joints_for, track};
+    let config = M545Config::default();
+    let kin = ArmKinematics::new(config.geometry.clone());
+    let step = Trajectory::step([4.5, 0.0], [1.0, 0.0], 2.0, 10.0);
+    let q0 = joints_for(&kin, step.start(), OperatingConditions::default().initial_joints).unwrap();
+    let conditions = OperatingConditions { initial_joints: q0, ..OperatingConditions::default() };
+    let mut machine = machine_with(config, conditions);
+    let trace = track(&mut machine, &mut ZeroSetpoints, &step).unwrap();
+    assert!(trace.commands.iter().all(|u| *u == [0.0; 4]));
+    // Closed valves hold the arm: under a millimetre in 12 s.
+    assert!(trace.displacement_m() < 1e-3, "moved {} m", trace.displacement_m());
+    assert_eq!(trace.violation_steps, 0);
+}

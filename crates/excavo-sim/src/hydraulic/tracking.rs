@@ -156,6 +156,24 @@ pub trait TrackingController {
     fn command(&mut self, readings: &M545Readings, reference: &[TargetSample]) -> Result<[f64; 4]>;
 }
 
+/// Every setpoint zero, whatever the reference: the valves closed. On the machine the arm holds
+/// still (inside the valves' dead zone); in a learned simulator whatever it does is its model's
+/// error at rest, integrated.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ZeroSetpoints;
+
+impl TrackingController for ZeroSetpoints {
+    fn reset(&mut self, _readings: &M545Readings) {}
+
+    fn command(
+        &mut self,
+        _readings: &M545Readings,
+        _reference: &[TargetSample],
+    ) -> Result<[f64; 4]> {
+        Ok([0.0; 4])
+    }
+}
+
 /// One run of a trajectory: per step (hold included) the target, the contact reached and the
 /// setpoints sent.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -235,6 +253,14 @@ fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 impl TrackingTrace {
+    /// Distance from the contact after the first step to the contact after the last (m).
+    pub fn displacement_m(&self) -> f64 {
+        match (self.contact.first(), self.contact.last()) {
+            (Some(a), Some(b)) => distance(*a, *b),
+            _ => 0.0,
+        }
+    }
+
     /// Table IV's measures over the steps after the hold.
     pub fn metrics(&self) -> TrackingMetrics {
         let from = self.hold_steps.min(self.contact.len());

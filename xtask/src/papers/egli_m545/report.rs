@@ -22,6 +22,11 @@ const REACHED_M: f64 = 0.2;
 /// A policy whose six-circle |e|avg in the learned simulator is below this tracks there.
 const SIM_TRACKING_M: f64 = 0.2;
 
+/// "1 seed", "4 seeds".
+fn seeds(n: usize) -> String {
+    if n == 1 { "1 seed".into() } else { format!("{n} seeds") }
+}
+
 fn value(v: f64) -> Ours {
     Ours::Value { value: v }
 }
@@ -126,16 +131,17 @@ pub(super) fn policy_section(
     let c = &view.config.train_policy;
     section.heading("Policy training in the learned simulator (Sec. III-D)");
     section.text(format!(
-        "TRPO + GAE, policy and value MLPs {:?} ReLU, gamma {}, rollouts of {} steps, {} steps per \
-         seed ({} iterations); the curriculum k_c1, k_c2 from 1 to {} over {} and {} iterations; \
+        "TRPO + GAE, policy and value MLPs {:?} ReLU, gamma {}, rollouts of {} steps ({} arms \
+         stepping together), {} steps per seed ({} iterations); the curriculum k_c1, k_c2 from 1 to {} over {} and {} iterations; \
          episodes of {} s at 10 Hz over the actuator model at 100 Hz, goals at most {} m from the \
          start; noise as the paper's. Seeds: {:?}. Reaching is measured afterwards with the mean \
          action, without noise, at the final curriculum, over {} episodes per seed.",
         c.trpo.hidden,
         c.trpo.gamma,
-        c.trpo.n_steps,
+        c.trpo.n_steps * c.trpo.n_envs,
+        c.trpo.n_envs,
         c.trpo.total_steps,
-        c.trpo.total_steps.div_ceil(c.trpo.n_steps as u64),
+        c.trpo.total_steps.div_ceil((c.trpo.n_steps * c.trpo.n_envs) as u64),
         c.reach.curriculum.k_max,
         c.reach.curriculum.k1_iterations,
         c.reach.curriculum.k2_iterations,
@@ -167,14 +173,27 @@ pub(super) fn policy_section(
     ];
     section.table("policy", "Table: reaching in the learned simulator after training.", rows);
     let mean_dist = dists.iter().sum::<f64>() / dists.len().max(1) as f64;
+    let stds: Vec<f64> =
+        r.runs.iter().filter_map(|x| x.curve.last().and_then(|p| p.policy_std)).collect();
+    let why = if mean_dist < REACHED_M {
+        String::new()
+    } else {
+        format!(
+            "; the policies' standard deviation ended at {:.3} (mean over seeds): eq. (2) charges \
+             the sampled actions' changes, which exploration alone makes cost more than the goal \
+             term pays, and the learned simulator drifts even with every setpoint zero (the \
+             holding-still table under deployment)",
+            stds.iter().sum::<f64>() / stds.len().max(1) as f64
+        )
+    };
     section.claim(
         "TRPO learns to reach the goal in the learned simulator (Sec. III-D; ours: the paper shows no training result)",
         Some(mean_dist < REACHED_M),
         format!(
-            "the mean-action policy ends {:.2} m from the goal on average over {} seeds (holds below \
-             {:.1} m); {:.0} % of its episodes end by a limit or collision",
+            "the mean-action policy ends {:.2} m from the goal on average over {} (holds below \
+             {:.1} m); {:.0} % of its episodes end by a limit or collision{why}",
             mean_dist,
-            dists.len(),
+            seeds(dists.len()),
             REACHED_M,
             term.iter().sum::<f64>() / term.len().max(1) as f64
         ),
@@ -295,6 +314,26 @@ pub(super) fn tracking_section(
     }
     section.table("step", "Table: the 1 m step in x (cf. Fig. 7).", step_rows);
 
+    let rest = &r.rest;
+    let cm = |v: &[f64]| v.iter().map(|x| 100.0 * x).collect::<Vec<f64>>();
+    let mean_of = |v: &[f64]| mean_stat(&cm(v)).map_or(value(f64::NAN), Ours::Mean);
+    section.text(format!(
+        "Holding still: every setpoint zero from each reference's start for as long as it lasts \
+         ({:.0}-{:.0} s). The machine holds in its valves' dead zone; in the learned simulator \
+         the contact moves by the actuator model's error at rest, integrated twice: the world \
+         the policies were trained in.",
+        rest.duration_s.iter().copied().fold(f64::INFINITY, f64::min),
+        rest.duration_s.iter().copied().fold(0.0, f64::max),
+    ));
+    section.table(
+        "rest",
+        "Table: contact displacement with every setpoint zero (ours; over the step and the six circles' starts).",
+        vec![
+            Row::new("on the machine", "cm", mean_of(&rest.machine_m)),
+            Row::new("in the learned simulator", "cm", mean_of(&rest.learned_sim_m)),
+        ],
+    );
+
     let traces: BTreeMap<String, TrackingTrace> = read_json(view, "evaluate", "traces.json")?;
     let dir = view.figures_dir()?;
     if let Some(first) = r.learned.first() {
@@ -374,13 +413,26 @@ pub(super) fn tracking_section(
     let sim_e = mean_of(&r.learned_sim, |x| x.mean.e_avg_m);
     let paper = numbers(PaperName::EgliM545)?;
     let paper_e = paper.get("table4.learned.e_avg_cm")?.value.unwrap_or(f64::NAN) / 100.0;
+    let tracks = learned_e <= 2.0 * paper_e;
+    let mean_cm = |v: &[f64]| 100.0 * v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let why = if tracks {
+        String::new()
+    } else {
+        format!(
+            "; with every setpoint zero the learned simulator the policies trained in moves the \
+             contact {:.0} cm on average where the machine moves {:.1} cm (the holding-still \
+             table): its error at rest, integrated twice, is a drift the policies learn to fight",
+            mean_cm(&r.rest.learned_sim_m),
+            mean_cm(&r.rest.machine_m)
+        )
+    };
     section.claim(
         "the learned controller tracks the six circles on the machine (Table IV: |e|avg 7.8 cm)",
-        Some(learned_e <= 2.0 * paper_e),
+        Some(tracks),
         format!(
-            "|e|avg {:.1} cm over {} seeds (holds within twice the paper's, {:.1} cm)",
+            "|e|avg {:.1} cm over {} (holds within twice the paper's, {:.1} cm){why}",
             100.0 * learned_e,
-            r.learned.len(),
+            seeds(r.learned.len()),
             200.0 * paper_e
         ),
     );
@@ -388,10 +440,10 @@ pub(super) fn tracking_section(
         "the IK controller tracks the circles more accurately than the learned controller (Table IV: 1.4 vs 7.8 cm)",
         Some(r.ik.mean.e_avg_m < learned_e),
         format!(
-            "|e|avg IK {:.1} cm, learned {:.1} cm (mean over {} seeds)",
+            "|e|avg IK {:.1} cm, learned {:.1} cm (mean over {})",
             100.0 * r.ik.mean.e_avg_m,
             100.0 * learned_e,
-            r.learned.len()
+            seeds(r.learned.len())
         ),
     );
     // The gap is only meaningful for a policy that tracks where it was trained.
