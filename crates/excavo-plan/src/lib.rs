@@ -16,6 +16,7 @@
 //!   later the real arm).
 //! - [`collection`]: the dataset-collection stage (the paper's policies in the rock world,
 //!   recorded to MCAP, shardable by trajectory).
+//! - [`dataset`]: the stratified 8:1:1 split by trajectory and loss (1) in physical units.
 //!
 //! **Never depends on** excavo-rl or excavo-hw; it sees models only through [`DynamicsModel`] and
 //! the world only through a plant. Planners are seeded: the same seed gives the same decisions.
@@ -25,6 +26,7 @@ pub mod baselines;
 mod brute_force;
 pub mod collection;
 pub mod cost;
+pub mod dataset;
 mod error;
 pub mod learned;
 mod mcts;
