@@ -29,6 +29,23 @@ pub struct FeedForwardConfig {
 }
 
 impl FeedForwardConfig {
+    /// excavo's zhu-rocks FF baseline: the seq2seq model's encoders ([`Seq2SeqConfig::zhu_rocks`])
+    /// and a width unit of 60 instead of the paper's 512, so that, excluding the encoders, the
+    /// RNN is about 1/3 of FF with `l = 1` (the paper's comparison; with our RNN's hidden 128, a
+    /// unit of 512 would make it 1/190).
+    ///
+    /// [`Seq2SeqConfig::zhu_rocks`]: super::Seq2SeqConfig::zhu_rocks
+    pub fn zhu_rocks(history: usize, horizon: usize, images: bool) -> Self {
+        let rnn = super::Seq2SeqConfig::zhu_rocks(horizon, images);
+        Self {
+            history,
+            horizon,
+            frame: rnn.frame,
+            action_feature: rnn.action_feature,
+            width_unit: 60,
+        }
+    }
+
     /// The hidden widths for this config.
     pub fn widths(&self) -> Vec<usize> {
         let (lk, k, u) = (self.history + self.horizon, self.horizon, self.width_unit);
@@ -148,3 +165,37 @@ crate::module!(FeedForwardDynamics {
     child "action" => action,
     child "mlp" => mlp,
 });
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Module;
+    use crate::models::Seq2SeqConfig;
+
+    /// Trainable scalars outside the per-frame encoders (`frame.*`).
+    fn beyond_encoders(m: &dyn Module) -> usize {
+        let mut n = 0;
+        m.visit_params("", &mut |name, p| {
+            if !name.starts_with("frame.") {
+                n += p.value.numel();
+            }
+        });
+        n
+    }
+
+    #[test]
+    fn the_rnn_is_about_a_third_of_ff_with_one_history_step_beyond_the_encoders() {
+        let rng = &mut crate::rng_from_seed(0);
+        let rnn = Seq2SeqConfig::zhu_rocks(7, false).init(rng).unwrap();
+        let ff = FeedForwardConfig::zhu_rocks(1, 5, false).init(rng).unwrap();
+        let (r, f) = (beyond_encoders(&rnn), beyond_encoders(&ff));
+        eprintln!(
+            "beyond the encoders: RNN {r}, FF(l = 1, k = 5) {f}, ratio {:.3}",
+            r as f64 / f as f64
+        );
+        let ratio = r as f64 / f as f64;
+        assert!((0.28..0.38).contains(&ratio), "RNN {r} / FF {f} = {ratio}");
+        // The encoders are the same modules in both.
+        assert_eq!(rnn.num_params() - r, ff.num_params() - f);
+    }
+}
