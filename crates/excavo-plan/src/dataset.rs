@@ -1,6 +1,15 @@
-//! zhu-rocks' dataset for dynamics learning (Sec. IV, VI-B): the 8:1:1 split of the collected
-//! trajectories, and loss (1) in the paper's physical units.
+//! zhu-rocks' dataset for dynamics learning (Sec. IV, VI-B): training windows cut from the
+//! collected trajectories with the paper's padding, the 8:1:1 split of the trajectories, and
+//! loss (1) in the paper's physical units.
 //!
+//! - [`padded`] pads a trajectory's start as the paper does: `l - 1` copies of the first state,
+//!   joined to it by `l - 1` null actions (the bucket stays put). [`windows`] cuts every window
+//!   of `l` history states, the `k` actions after them and the `k` states they lead to from that
+//!   padded stream. A window never runs past the last state, so a trajectory of `n` states gives
+//!   `n - 1 - k + 1 = n - k` windows, and one of at most `k` states gives none (it is counted).
+//!   The decoder reads only the `k` actions after the history (Fig. 4), and those always follow
+//!   a real state: the pads' null actions are in the stream the windows are cut from, never in a
+//!   window's actions.
 //! - [`stratified_split`] splits by trajectory, never by window, stratified by collection policy
 //!   and path depth: each policy's trajectories are shuffled within their depths (seeded), dealt
 //!   out depth by depth in turn, and the first ones of that order go to test, the next to
@@ -17,9 +26,114 @@ use std::collections::BTreeMap;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
+use excavo_sim::rocks::Trajectory;
+
 use crate::collection::{CollectionPolicy, TrajectoryRecord};
 use crate::path::Depth;
 use crate::{Error, Result};
+
+/// The null action's index in the one-hot encoding (after the nine primitives).
+pub const NULL_ACTION: usize = excavo_nn::models::N_ACTIONS - 1;
+
+/// A window's shape: `l` history states, `k` predicted ones.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WindowShape {
+    /// History length `l`.
+    pub history: usize,
+    /// Prediction horizon `k`.
+    pub horizon: usize,
+}
+
+impl WindowShape {
+    /// Checks that both are at least 1.
+    pub fn validate(&self) -> Result<()> {
+        if self.history == 0 || self.horizon == 0 {
+            return Err(Error::InvalidConfig {
+                field: "window".into(),
+                reason: format!("l and k must be >= 1, got {} and {}", self.history, self.horizon),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A trajectory's padded stream: `states[i]` indexes the trajectory's steps (`l - 1` zeros in
+/// front), and `actions[i]` leads from `states[i]` to `states[i + 1]`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Padded {
+    /// Step indices, padded.
+    pub states: Vec<usize>,
+    /// Action indices (`NULL_ACTION` for the pads), one fewer than the states.
+    pub actions: Vec<usize>,
+}
+
+/// The padded stream of `trajectory` for history `l` (module docs). A step after the first
+/// without its action is a damaged record: an error naming the trajectory and step.
+pub fn padded(trajectory: &Trajectory, history: usize) -> Result<Padded> {
+    let pad = history.saturating_sub(1);
+    let mut states = vec![0; pad];
+    let mut actions = vec![NULL_ACTION; pad];
+    for (i, step) in trajectory.steps.iter().enumerate() {
+        states.push(i);
+        if i > 0 {
+            let Some(a) = step.action else {
+                return Err(Error::InvalidConfig {
+                    field: "trajectory".into(),
+                    reason: format!("trajectory {} step {i} has no action", trajectory.id),
+                });
+            };
+            actions.push(a.index());
+        }
+    }
+    Ok(Padded { states, actions })
+}
+
+/// One training point of trajectory `trajectory`: step indices of its history (oldest first,
+/// padded), the actions after it and the steps they lead to.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Window {
+    /// Index of the trajectory in the list the windows were cut from.
+    pub trajectory: usize,
+    /// `l` step indices.
+    pub history: Vec<usize>,
+    /// `k` action indices.
+    pub actions: Vec<usize>,
+    /// `k` step indices: the prediction targets.
+    pub targets: Vec<usize>,
+}
+
+/// The windows of a list of trajectories.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Windows {
+    /// Every window, trajectory by trajectory, in time order.
+    pub windows: Vec<Window>,
+    /// Ids of the trajectories too short for one window (at most `k` states).
+    pub too_short: Vec<u32>,
+}
+
+/// Every window of `shape` in `trajectories` (module docs).
+pub fn windows(trajectories: &[Trajectory], shape: WindowShape) -> Result<Windows> {
+    shape.validate()?;
+    let (l, k) = (shape.history, shape.horizon);
+    let mut out = Windows::default();
+    for (t, trajectory) in trajectories.iter().enumerate() {
+        let p = padded(trajectory, l)?;
+        if p.states.len() < l + k {
+            out.too_short.push(trajectory.id);
+            continue;
+        }
+        for start in 0..=p.states.len() - l - k {
+            out.windows.push(Window {
+                trajectory: t,
+                history: p.states[start..start + l].to_vec(),
+                actions: p.actions[start + l - 1..start + l - 1 + k].to_vec(),
+                targets: p.states[start + l..start + l + k].to_vec(),
+            });
+        }
+    }
+    Ok(out)
+}
 
 /// How the trajectories are divided.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -183,6 +297,8 @@ impl PhysicalErrors {
 
 #[cfg(test)]
 mod tests {
+    use excavo_sim::rocks::{BucketPose, BucketState, Primitive, TrajectoryStep};
+
     use super::*;
 
     fn records(per_policy: &[(CollectionPolicy, usize)]) -> Vec<TrajectoryRecord> {
@@ -203,6 +319,73 @@ mod tests {
             }
         }
         out
+    }
+
+    fn trajectory(id: u32, actions: &[Primitive]) -> Trajectory {
+        let state = |i: usize| BucketState {
+            pose: BucketPose { x: 0.5 - 0.01 * i as f64, y: 0.0, z: 0.1, pitch: 0.0 },
+            force: [i as f64, 0.0, 0.0],
+        };
+        let mut steps = vec![TrajectoryStep {
+            time: 0.0,
+            action: None,
+            jammed: false,
+            state: state(0),
+            image: None,
+        }];
+        for (i, a) in actions.iter().enumerate() {
+            steps.push(TrajectoryStep {
+                time: (i + 1) as f64,
+                action: Some(*a),
+                jammed: false,
+                state: state(i + 1),
+                image: None,
+            });
+        }
+        Trajectory { id, seed: 0, policy: "random".into(), steps, jammed: false, mass: 0.0 }
+    }
+
+    #[test]
+    fn windows_pad_the_start_with_null_actions_and_stop_at_the_last_state() {
+        use Primitive::*;
+        let acts = [XPlus, XMinus, ZPlus, ZMinus, PitchPlus, PitchMinus];
+        let long = trajectory(4, &acts); // 7 states
+        let (l, k) = (3, 2);
+        let p = padded(&long, l).unwrap();
+        // l - 1 = 2 copies of the first state, joined to it by 2 null actions, then the trajectory.
+        assert_eq!(p.states, [0, 0, 0, 1, 2, 3, 4, 5, 6]);
+        assert_eq!(p.actions[..2], [NULL_ACTION; 2]);
+        assert_eq!(p.actions.iter().filter(|a| **a == NULL_ACTION).count(), l - 1);
+        assert_eq!(p.actions[2..], acts.map(Primitive::index));
+        let short = trajectory(9, &[XPlus, XPlus]); // 3 states: one window at k = 2
+        let tiny = trajectory(10, &[XPlus]); // 2 states: none
+        let trajectories = [long.clone(), short, tiny];
+        let w = windows(&trajectories, WindowShape { history: l, horizon: k }).unwrap();
+        // n - k windows per trajectory: 7 - 2 = 5, 3 - 2 = 1; the 2-state one is counted.
+        assert_eq!(w.windows.len(), 5 + 1);
+        assert_eq!(w.too_short, [10]);
+        // The first window: the first state three times, the first two actions, states 1 and 2.
+        let first = &w.windows[0];
+        assert_eq!((first.history.clone(), first.targets.clone()), (vec![0, 0, 0], vec![1, 2]));
+        assert_eq!(first.actions, [XPlus.index(), XMinus.index()]);
+        // The last stops at the last state: history 2, 3, 4, targets 5, 6.
+        let last = &w.windows[4];
+        assert_eq!((last.history.clone(), last.targets.clone()), (vec![2, 3, 4], vec![5, 6]));
+        assert_eq!(last.actions, [PitchPlus.index(), PitchMinus.index()]);
+        // Targets follow their actions: target j is reached by action j from the step before.
+        for win in &w.windows {
+            let steps = &trajectories[win.trajectory].steps;
+            for (j, t) in win.targets.iter().enumerate() {
+                assert_eq!(steps[*t].action.map(Primitive::index), Some(win.actions[j]));
+            }
+            assert!(!win.actions.contains(&NULL_ACTION), "the decoder never reads a pad");
+        }
+        // l = 1: no padding.
+        assert_eq!(padded(&long, 1).unwrap().states.len(), 7);
+        let mut broken = long;
+        broken.steps[3].action = None;
+        assert!(windows(&[broken], WindowShape { history: l, horizon: k }).is_err());
+        assert!(windows(&[], WindowShape { history: 0, horizon: 1 }).is_err());
     }
 
     #[test]

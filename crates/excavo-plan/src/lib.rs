@@ -16,7 +16,8 @@
 //!   later the real arm).
 //! - [`collection`]: the dataset-collection stage (the paper's policies in the rock world,
 //!   recorded to MCAP, shardable by trajectory).
-//! - [`dataset`]: the stratified 8:1:1 split by trajectory and loss (1) in physical units.
+//! - [`dataset`]: training windows with the paper's padding, the stratified 8:1:1 split by
+//!   trajectory and loss (1) in physical units.
 //!
 //! **Never depends on** excavo-rl or excavo-hw; it sees models only through [`DynamicsModel`] and
 //! the world only through a plant. Planners are seeded: the same seed gives the same decisions.
