@@ -29,6 +29,34 @@ impl StateScaling {
         Self { mean: [0.0; 7], std: [1.0; 7] }
     }
 
+    /// The statistics of `states` (the training split's, each recorded state once): means and
+    /// population standard deviations, a deviation below 1e-9 replaced by 1 (a dimension the
+    /// data never varies, such as y in the x-z plane, passes through unscaled). Fewer than two
+    /// states or a non-finite one is an error.
+    pub fn fit<'a>(states: impl IntoIterator<Item = &'a BucketState>) -> Result<Self> {
+        let (mut n, mut sum, mut sq) = (0usize, [0.0f64; 7], [0.0f64; 7]);
+        for (i, s) in states.into_iter().enumerate() {
+            let v = state_array(s);
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(Error::InvalidHistory(format!("state {i} is not finite: {s:?}")));
+            }
+            for d in 0..7 {
+                sum[d] += v[d];
+                sq[d] += v[d] * v[d];
+            }
+            n += 1;
+        }
+        if n < 2 {
+            return Err(Error::InvalidHistory(format!("{n} states give no statistics")));
+        }
+        let mean = sum.map(|x| x / n as f64);
+        let std = std::array::from_fn(|d| {
+            let var = (sq[d] / n as f64 - mean[d] * mean[d]).max(0.0);
+            if var.sqrt() < 1e-9 { 1.0 } else { var.sqrt() }
+        });
+        Ok(Self { mean, std })
+    }
+
     /// Checks the deviations are positive and everything finite.
     pub fn validate(&self) -> Result<()> {
         if self.mean.iter().chain(&self.std).any(|v| !v.is_finite())
@@ -229,5 +257,31 @@ impl DynamicsModel for FeedForwardModel {
         }
         check_predictions(self.name(), &out, sequences.len())?;
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scaling_is_fit_from_states_and_passes_constant_dimensions_through() {
+        let state = |x: f64, fz: f64| BucketState {
+            pose: BucketPose { x, y: 0.0, z: 0.1, pitch: 0.2 },
+            force: [0.0, 0.0, fz],
+        };
+        let states = [state(0.4, 1.0), state(0.6, 3.0)];
+        let s = StateScaling::fit(&states).unwrap();
+        // x: mean 0.5, population std 0.1; fz: mean 2, std 1; y, z, pitch, fx, fy constant.
+        assert!((s.mean[0] - 0.5).abs() < 1e-12 && (s.std[0] - 0.1).abs() < 1e-12);
+        assert!((s.mean[6] - 2.0).abs() < 1e-12 && (s.std[6] - 1.0).abs() < 1e-12);
+        assert_eq!((s.mean[2], s.std[2]), (0.1, 1.0));
+        assert_eq!(s.std[1], 1.0);
+        s.validate().unwrap();
+        assert!(StateScaling::fit(&states[..1]).is_err(), "one state");
+        assert!(StateScaling::fit(&[state(f64::NAN, 0.0), state(0.0, 0.0)]).is_err());
+        // A round trip through the normalisation.
+        let back = s.denormalise(&s.normalise(&states[1]));
+        assert!((back.pose.x - 0.6).abs() < 1e-6 && (back.force[2] - 3.0).abs() < 1e-6);
     }
 }
