@@ -26,9 +26,13 @@ use std::collections::BTreeMap;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
+use excavo_nn::Tensor;
+use excavo_nn::models::{DynamicsBatch, Frames};
+use excavo_nn::train::{Dataset, DynamicsTrainBatch};
 use excavo_sim::rocks::Trajectory;
 
 use crate::collection::{CollectionPolicy, TrajectoryRecord};
+use crate::learned::{StateScaling, state_array};
 use crate::path::Depth;
 use crate::{Error, Result};
 
@@ -133,6 +137,180 @@ pub fn windows(trajectories: &[Trajectory], shape: WindowShape) -> Result<Window
         }
     }
     Ok(out)
+}
+
+/// The windows of one split over the trajectories they were cut from, as minibatches for
+/// excavo-nn's training loop: frames and targets normalised by the training split's
+/// [`StateScaling`], images as `[3, S, S]` floats when the model reads them, and loss (1)'s
+/// weights.
+pub struct DynamicsData<'a> {
+    trajectories: &'a [Trajectory],
+    windows: Vec<Window>,
+    scaling: StateScaling,
+    images: bool,
+}
+
+impl<'a> DynamicsData<'a> {
+    /// The windows `windows` (cut from `trajectories`); with `images`, every state they
+    /// reference must carry its image.
+    pub fn new(
+        trajectories: &'a [Trajectory],
+        windows: Vec<Window>,
+        scaling: StateScaling,
+        images: bool,
+    ) -> Result<Self> {
+        scaling.validate()?;
+        for (i, w) in windows.iter().enumerate() {
+            let Some(t) = trajectories.get(w.trajectory) else {
+                return Err(Error::InvalidConfig {
+                    field: "windows".into(),
+                    reason: format!(
+                        "window {i} names trajectory {} of {}",
+                        w.trajectory,
+                        trajectories.len()
+                    ),
+                });
+            };
+            let steps = w.history.iter().chain(&w.targets);
+            if let Some(s) = steps.clone().find(|s| **s >= t.steps.len()) {
+                return Err(Error::InvalidConfig {
+                    field: "windows".into(),
+                    reason: format!(
+                        "window {i} names step {s} of trajectory {}'s {}",
+                        t.id,
+                        t.steps.len()
+                    ),
+                });
+            }
+            if images && w.history.iter().any(|s| t.steps[*s].image.is_none()) {
+                return Err(Error::InvalidHistory(format!(
+                    "trajectory {} lacks images the model reads",
+                    t.id
+                )));
+            }
+        }
+        Ok(Self { trajectories, windows, scaling, images })
+    }
+
+    /// The windows, in batch index order.
+    pub fn windows(&self) -> &[Window] {
+        &self.windows
+    }
+
+    /// The model input of the windows at `indices`.
+    pub fn input(&self, indices: &[usize]) -> Result<DynamicsBatch> {
+        let mut poses = Vec::new();
+        let mut wrenches = Vec::new();
+        let mut images = Vec::new();
+        let mut actions = Vec::new();
+        let mut size = (0, 0);
+        for &i in indices {
+            let w = &self.windows[i];
+            let steps = &self.trajectories[w.trajectory].steps;
+            for &s in &w.history {
+                let n = self.scaling.normalise(&steps[s].state);
+                poses.extend_from_slice(&n[..4]);
+                wrenches.extend_from_slice(&n[4..]);
+                if self.images
+                    && let Some(im) = &steps[s].image
+                {
+                    size = (im.height, im.width);
+                    images.extend(im.to_chw());
+                }
+            }
+            actions.extend_from_slice(&w.actions);
+        }
+        let rows = poses.len() / 4;
+        let images = if self.images {
+            Some(Tensor::from_vec(&[rows, 3, size.0, size.1], images)?)
+        } else {
+            None
+        };
+        Ok(DynamicsBatch {
+            batch: indices.len(),
+            frames: Frames {
+                images,
+                poses: Tensor::from_vec(&[rows, 4], poses)?,
+                wrenches: Tensor::from_vec(&[rows, 3], wrenches)?,
+            },
+            actions,
+        })
+    }
+
+    /// The true states window `i` predicts, in physical units, one row per step.
+    pub fn truth(&self, i: usize) -> Vec<[f64; 7]> {
+        let w = &self.windows[i];
+        let steps = &self.trajectories[w.trajectory].steps;
+        w.targets.iter().map(|s| state_array(&steps[*s].state)).collect()
+    }
+
+    /// Loss (1) and the mean errors per horizon step (index `j`) and over all steps (last), in
+    /// physical units, of the normalised predictions `predict` makes for batches of
+    /// `batch_size` windows (rows `b * k + j`, as the models give them).
+    pub fn physical_errors(
+        &self,
+        batch_size: usize,
+        predict: &mut dyn FnMut(&DynamicsBatch) -> Result<Tensor>,
+    ) -> Result<Vec<PhysicalErrors>> {
+        let k = self.windows.first().map_or(0, |w| w.targets.len());
+        let mut pred: Vec<Vec<[f64; 7]>> = vec![Vec::new(); k];
+        let mut truth: Vec<Vec<[f64; 7]>> = vec![Vec::new(); k];
+        let all: Vec<usize> = (0..self.windows.len()).collect();
+        for chunk in all.chunks(batch_size.max(1)) {
+            let out = predict(&self.input(chunk)?)?;
+            if out.shape() != [chunk.len() * k, 7] {
+                return Err(Error::InvalidConfig {
+                    field: "predict".into(),
+                    reason: format!(
+                        "gave {:?} for {} windows of {k} steps",
+                        out.shape(),
+                        chunk.len()
+                    ),
+                });
+            }
+            for (b, &i) in chunk.iter().enumerate() {
+                for (j, t) in self.truth(i).into_iter().enumerate() {
+                    pred[j].push(state_array(&self.scaling.denormalise(out.row(b * k + j))));
+                    truth[j].push(t);
+                }
+            }
+        }
+        let mut per_step: Vec<PhysicalErrors> = pred
+            .iter()
+            .zip(&truth)
+            .map(|(p, t)| PhysicalErrors::of(p, t))
+            .collect::<Result<_>>()?;
+        let (p, t): (Vec<[f64; 7]>, Vec<[f64; 7]>) = (pred.concat(), truth.concat());
+        per_step.push(PhysicalErrors::of(&p, &t)?);
+        Ok(per_step)
+    }
+}
+
+impl Dataset<DynamicsTrainBatch> for DynamicsData<'_> {
+    fn len(&self) -> usize {
+        self.windows.len()
+    }
+
+    fn batch(&self, indices: &[usize]) -> excavo_nn::Result<DynamicsTrainBatch> {
+        let input = self.input(indices).map_err(|e| excavo_nn::Error::InvalidConfig {
+            field: "dynamics batch".into(),
+            reason: e.to_string(),
+        })?;
+        let mut target = Vec::with_capacity(indices.len() * 7 * 8);
+        for &i in indices {
+            let w = &self.windows[i];
+            let steps = &self.trajectories[w.trajectory].steps;
+            for s in &w.targets {
+                target.extend_from_slice(&self.scaling.normalise(&steps[*s].state));
+            }
+        }
+        let rows = target.len() / 7;
+        Ok(DynamicsTrainBatch {
+            input,
+            target: Tensor::from_vec(&[rows, 7], target)?,
+            weights: LOSS_WEIGHTS.map(|w| w as f32).to_vec(),
+        })
+    }
 }
 
 /// How the trajectories are divided.
@@ -297,6 +475,7 @@ impl PhysicalErrors {
 
 #[cfg(test)]
 mod tests {
+    use excavo_nn::models::DynamicsBatch;
     use excavo_sim::rocks::{BucketPose, BucketState, Primitive, TrajectoryStep};
 
     use super::*;
@@ -386,6 +565,59 @@ mod tests {
         broken.steps[3].action = None;
         assert!(windows(&[broken], WindowShape { history: l, horizon: k }).is_err());
         assert!(windows(&[], WindowShape { history: 0, horizon: 1 }).is_err());
+    }
+
+    #[test]
+    fn dynamics_data_batches_normalised_windows_and_measures_in_physical_units() {
+        use Primitive::*;
+        let trajectories = [
+            trajectory(0, &[XPlus, XMinus, ZPlus, ZMinus]),
+            trajectory(1, &[PitchPlus, PitchMinus, XPlus]),
+        ];
+        let shape = WindowShape { history: 2, horizon: 2 };
+        let w = windows(&trajectories, shape).unwrap();
+        assert_eq!(w.windows.len(), 3 + 2);
+        let states = trajectories.iter().flat_map(|t| t.steps.iter().map(|s| &s.state));
+        let scaling = StateScaling::fit(states).unwrap();
+        let data = DynamicsData::new(&trajectories, w.windows.clone(), scaling, false).unwrap();
+        let b = data.batch(&[0, 4]).unwrap();
+        assert_eq!(b.input.batch, 2);
+        assert_eq!(b.input.frames.poses.shape(), [4, 4]);
+        assert_eq!(
+            b.input.actions,
+            [XPlus.index(), XMinus.index(), PitchMinus.index(), XPlus.index()]
+        );
+        assert_eq!(b.target.shape(), [4, 7]);
+        assert_eq!(b.weights, LOSS_WEIGHTS.map(|w| w as f32));
+        // Window 0's first target is state 1: x = 0.49.
+        let x = f64::from(b.target.row(0)[0]) * scaling.std[0] + scaling.mean[0];
+        assert!((x - 0.49).abs() < 1e-6, "{x}");
+        // Batches of one window: the predictor finds its window by its input.
+        let index_of = |batch: &DynamicsBatch| {
+            (0..data.len()).find(|i| data.input(&[*i]).unwrap() == *batch).unwrap()
+        };
+        // A perfect predictor has no error; one 1 cm off in x everywhere costs 10 * 0.01^2.
+        let mut exact = |batch: &DynamicsBatch| Ok(data.batch(&[index_of(batch)]).unwrap().target);
+        let zero = data.physical_errors(1, &mut exact).unwrap();
+        assert_eq!(zero.len(), 2 + 1, "two steps and all");
+        assert!(zero.iter().all(|e| e.loss < 1e-9 && e.position_mm < 1e-3), "{zero:?}");
+        let mut off = |batch: &DynamicsBatch| {
+            let mut t = data.batch(&[index_of(batch)]).unwrap().target;
+            for r in 0..t.rows() {
+                t.data_mut()[r * 7] += (0.01 / scaling.std[0]) as f32;
+            }
+            Ok(t)
+        };
+        let e = data.physical_errors(1, &mut off).unwrap();
+        let all = e.last().unwrap();
+        assert!((all.loss - 10.0 * 0.01 * 0.01).abs() < 1e-6, "{}", all.loss);
+        assert!((all.position_mm - 10.0).abs() < 1e-3);
+        assert_eq!(all.steps, 5 * 2);
+        // Windows naming steps that do not exist, or images the data lacks, are refused.
+        let mut bad = w.windows.clone();
+        bad[0].targets[0] = 99;
+        assert!(DynamicsData::new(&trajectories, bad, scaling, false).is_err());
+        assert!(DynamicsData::new(&trajectories, w.windows, scaling, true).is_err());
     }
 
     #[test]

@@ -70,12 +70,12 @@ impl StateScaling {
         Ok(())
     }
 
-    fn normalise(&self, s: &BucketState) -> [f32; 7] {
+    pub(crate) fn normalise(&self, s: &BucketState) -> [f32; 7] {
         let raw = state_array(s);
         std::array::from_fn(|i| ((raw[i] - self.mean[i]) / self.std[i]) as f32)
     }
 
-    fn denormalise(&self, row: &[f32]) -> BucketState {
+    pub(crate) fn denormalise(&self, row: &[f32]) -> BucketState {
         let v: [f64; 7] = std::array::from_fn(|i| f64::from(row[i]) * self.std[i] + self.mean[i]);
         BucketState {
             pose: BucketPose::from_array([v[0], v[1], v[2], v[3]]),
@@ -117,7 +117,7 @@ impl StateScaling {
     }
 }
 
-fn state_array(s: &BucketState) -> [f64; 7] {
+pub(crate) fn state_array(s: &BucketState) -> [f64; 7] {
     let p = s.pose.to_array();
     [p[0], p[1], p[2], p[3], s.force[0], s.force[1], s.force[2]]
 }
