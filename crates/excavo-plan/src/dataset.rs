@@ -117,11 +117,15 @@ pub struct Windows {
 }
 
 /// Every window of `shape` in `trajectories` (module docs).
-pub fn windows(trajectories: &[Trajectory], shape: WindowShape) -> Result<Windows> {
+pub fn windows<T: std::borrow::Borrow<Trajectory>>(
+    trajectories: &[T],
+    shape: WindowShape,
+) -> Result<Windows> {
     shape.validate()?;
     let (l, k) = (shape.history, shape.horizon);
     let mut out = Windows::default();
     for (t, trajectory) in trajectories.iter().enumerate() {
+        let trajectory = trajectory.borrow();
         let p = padded(trajectory, l)?;
         if p.states.len() < l + k {
             out.too_short.push(trajectory.id);
@@ -419,6 +423,110 @@ pub fn stratified_split(
         ids.sort_unstable();
     }
     Ok(split)
+}
+
+/// The dataset stage's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetConfig {
+    /// The window shape the split's windows are counted at (the paper's Table I: l = k = 7).
+    pub window: WindowShape,
+    /// The split.
+    #[serde(default)]
+    pub split: SplitConfig,
+}
+
+/// What the dataset stage decided, once per run for every model trained on it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DatasetReport {
+    /// Trajectories the collection announced.
+    pub expected: usize,
+    /// Complete trajectories read back from the log.
+    pub read: usize,
+    /// The damage the reader stopped at, if any (the trajectories before it are used).
+    pub damage: Option<String>,
+    /// The split.
+    pub split: TrajectorySplit,
+    /// State statistics of the training split (each recorded state once).
+    pub scaling: StateScaling,
+    /// Windows of `window` per split: train, validation, test.
+    pub windows: [usize; 3],
+    /// Trajectories too short for one window.
+    pub too_short: Vec<u32>,
+}
+
+/// The trajectories of the split's `ids`, in id order, from `trajectories`.
+pub fn select<'a>(trajectories: &'a [Trajectory], ids: &[u32]) -> Vec<&'a Trajectory> {
+    trajectories.iter().filter(|t| ids.binary_search(&t.id).is_ok()).collect()
+}
+
+/// The stage: reads the collection's log at `log` (keeping every complete trajectory before
+/// any damage), splits the trajectories listed in `records` (the collection's summary, which
+/// knows each one's policy and depth) and fits the state statistics on the training split. A
+/// trajectory in the log without a record, or whose policy disagrees with it, is an error.
+pub fn prepare_dataset(
+    log: &std::path::Path,
+    records: &[TrajectoryRecord],
+    config: &DatasetConfig,
+) -> Result<(DatasetReport, Vec<Trajectory>)> {
+    config.window.validate()?;
+    let salvaged = excavo_sim::rocks::read_log_file(log)?;
+    let trajectories = salvaged.value.trajectories;
+    if trajectories.is_empty() {
+        return Err(Error::InvalidConfig {
+            field: "dataset".into(),
+            reason: format!(
+                "{} holds no complete trajectory{}",
+                log.display(),
+                salvaged.damage.map(|e| format!(" ({e})")).unwrap_or_default()
+            ),
+        });
+    }
+    let by_id: BTreeMap<u32, &TrajectoryRecord> = records.iter().map(|r| (r.id, r)).collect();
+    let mut kept = Vec::with_capacity(trajectories.len());
+    for t in &trajectories {
+        match by_id.get(&t.id) {
+            Some(r) if r.policy.name() == t.policy => kept.push((*r).clone()),
+            Some(r) => {
+                return Err(Error::InvalidConfig {
+                    field: "dataset".into(),
+                    reason: format!(
+                        "trajectory {} was recorded by {}, its record says {}",
+                        t.id,
+                        t.policy,
+                        r.policy.name()
+                    ),
+                });
+            }
+            None => {
+                return Err(Error::InvalidConfig {
+                    field: "dataset".into(),
+                    reason: format!("trajectory {} of the log has no record", t.id),
+                });
+            }
+        }
+    }
+    let split = stratified_split(&kept, &config.split)?;
+    let train = select(&trajectories, &split.train);
+    let scaling = StateScaling::fit(train.iter().flat_map(|t| t.steps.iter().map(|s| &s.state)))?;
+    let mut counts = [0; 3];
+    let mut too_short = Vec::new();
+    for (n, ids) in counts.iter_mut().zip([&split.train, &split.validation, &split.test]) {
+        let w = windows(&select(&trajectories, ids), config.window)?;
+        *n = w.windows.len();
+        too_short.extend(w.too_short);
+    }
+    too_short.sort_unstable();
+    let report = DatasetReport {
+        expected: records.len(),
+        read: trajectories.len(),
+        damage: salvaged.damage.map(|e| e.to_string()),
+        split,
+        scaling,
+        windows: counts,
+        too_short,
+    };
+    Ok((report, trajectories))
 }
 
 /// The weights `c` of loss (1): 10 on the pose (x, y, z, pitch), 1 on the force.

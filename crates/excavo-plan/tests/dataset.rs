@@ -4,8 +4,8 @@
 use excavo_nn::models::{FrameEncoderConfig, Seq2SeqConfig};
 use excavo_nn::optim::AdamConfig;
 use excavo_nn::train::{FitConfig, fit};
-use excavo_plan::collection::{CollectionConfig, record_trajectory};
-use excavo_plan::dataset::{DynamicsData, WindowShape, windows};
+use excavo_plan::collection::{CollectionConfig, collect, record_trajectory};
+use excavo_plan::dataset::{DatasetConfig, DynamicsData, WindowShape, prepare_dataset, windows};
 use excavo_plan::learned::StateScaling;
 
 fn config() -> CollectionConfig {
@@ -79,4 +79,50 @@ fn recorded_trajectories_become_windows_a_seq2seq_model_learns_from() {
     let after = data.physical_errors(4, &mut |b| Ok(model.forward(b)?)).unwrap();
     let (b, a) = (before.last().unwrap(), after.last().unwrap());
     assert!(a.loss < b.loss && a.loss.is_finite(), "loss (1) {} -> {}", b.loss, a.loss);
+}
+
+/// The stage over a collection's log: every trajectory read and split, the statistics from the
+/// training split; a damaged log keeps the trajectories before the damage and says where.
+#[test]
+fn the_dataset_stage_splits_a_collected_log_and_salvages_a_damaged_one() {
+    let c = CollectionConfig { trajectories: 6, max_actions: 3, ..config() };
+    let dir = std::env::temp_dir().join(format!("excavo-dataset-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("rocks.mcap");
+    let whole = excavo_sim::stage::Shard::new(0, 1).unwrap();
+    let summary = collect(&c, whole, &log, &mut |_| {}).unwrap();
+    let config =
+        DatasetConfig { window: WindowShape { history: 2, horizon: 2 }, split: Default::default() };
+    let (report, trajectories) = prepare_dataset(&log, &summary.trajectories, &config).unwrap();
+    assert_eq!((report.expected, report.read, report.damage.clone()), (6, 6, None));
+    assert_eq!(trajectories.len(), 6);
+    let s = &report.split;
+    assert_eq!(s.train.len() + s.validation.len() + s.test.len(), 6);
+    // Two policies of three trajectories each: one of each in validation and test.
+    assert_eq!((s.validation.len(), s.test.len()), (2, 2));
+    report.scaling.validate().unwrap();
+    assert!(report.windows[0] > 0);
+    // Cut the log short: the complete trajectories before the cut are kept, the damage named;
+    // a log with none left is an error.
+    let bytes = std::fs::read(&log).unwrap();
+    let mut partial = 0;
+    for tenth in 1..10 {
+        std::fs::write(&log, &bytes[..bytes.len() * tenth / 10]).unwrap();
+        match prepare_dataset(&log, &summary.trajectories, &config) {
+            Ok((cut, kept)) => {
+                assert!(cut.damage.is_some(), "{tenth}/10: {cut:?}");
+                assert_eq!(kept.len(), cut.read);
+                partial += usize::from(cut.read < 6);
+            }
+            Err(e) => assert!(e.to_string().contains("no complete trajectory"), "{e}"),
+        }
+    }
+    assert!(partial > 0, "some cut keeps part of the trajectories");
+    // A record that disagrees with the log is refused by name.
+    std::fs::write(&log, &bytes).unwrap();
+    let mut wrong = summary.trajectories.clone();
+    wrong[0].policy = excavo_plan::collection::CollectionPolicy::OpenLoop;
+    let err = prepare_dataset(&log, &wrong, &config).unwrap_err();
+    assert!(err.to_string().contains("trajectory 0"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }
