@@ -672,7 +672,7 @@ mod tests {
         let mut broken = long;
         broken.steps[3].action = None;
         assert!(windows(&[broken], WindowShape { history: l, horizon: k }).is_err());
-        assert!(windows(&[], WindowShape { history: 0, horizon: 1 }).is_err());
+        assert!(windows::<Trajectory>(&[], WindowShape { history: 0, horizon: 1 }).is_err());
     }
 
     #[test]
