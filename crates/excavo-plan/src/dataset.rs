@@ -425,7 +425,7 @@ pub fn stratified_split(
     Ok(split)
 }
 
-/// The dataset stage's settings.
+/// The dataset stage's settings ([`Default`]: Table I's l = k = 7 and the paper's 8:1:1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DatasetConfig {
@@ -434,6 +434,12 @@ pub struct DatasetConfig {
     /// The split.
     #[serde(default)]
     pub split: SplitConfig,
+}
+
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        Self { window: WindowShape { history: 7, horizon: 7 }, split: SplitConfig::default() }
+    }
 }
 
 /// What the dataset stage decided, once per run for every model trained on it.

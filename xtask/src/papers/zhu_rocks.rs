@@ -1,10 +1,11 @@
 //! zhu-rocks' pipeline: the dataset of Sec. VI-A recorded in the rock world (shardable by
-//! trajectory). Dynamics learning (Table I, Figs. 5-6) and the MPC evaluation (Table II) build on
-//! it.
+//! trajectory), then split and measured for dynamics learning. Dynamics learning (Table I,
+//! Figs. 5-6) and the MPC evaluation (Table II) build on it.
 
 use std::path::PathBuf;
 
 use excavo_plan::collection::{self, CollectionConfig, CollectionPolicy, CollectionSummary};
+use excavo_plan::dataset::{DatasetConfig, DatasetReport, prepare_dataset};
 use excavo_plan::path::Depth;
 use serde::{Deserialize, Serialize};
 
@@ -24,6 +25,8 @@ pub(crate) struct ZhuRocks;
 pub(crate) struct Config {
     /// The data collection.
     pub(crate) collect: CollectionConfig,
+    /// The dataset for dynamics learning.
+    pub(crate) dataset: DatasetConfig,
 }
 
 /// The collection's log in its stage folder.
@@ -40,25 +43,37 @@ impl Paper for ZhuRocks {
     }
 
     fn validate(config: &Config) -> anyhow::Result<()> {
-        Ok(config.collect.validate()?)
+        config.collect.validate()?;
+        config.dataset.window.validate()?;
+        Ok(config.dataset.split.validate()?)
     }
 
     fn stages() -> Vec<Stage<Config>> {
-        vec![Stage {
-            name: "collect",
-            inputs: &[],
-            shardable: true,
-            // The thread count changes how fast, not what: it is left out of the hash.
-            config: |c| {
-                let mut v = serde_json::to_value(&c.collect)?;
-                if let Some(o) = v.as_object_mut() {
-                    o.remove("threads");
-                }
-                Ok(v)
+        vec![
+            Stage {
+                name: "collect",
+                inputs: &[],
+                shardable: true,
+                // The thread count changes how fast, not what: it is left out of the hash.
+                config: |c| {
+                    let mut v = serde_json::to_value(&c.collect)?;
+                    if let Some(o) = v.as_object_mut() {
+                        o.remove("threads");
+                    }
+                    Ok(v)
+                },
+                run: collect,
+                merge: Some(merge),
             },
-            run: collect,
-            merge: Some(merge),
-        }]
+            Stage {
+                name: "dataset",
+                inputs: &["collect"],
+                shardable: false,
+                config: |c| Ok(serde_json::to_value(&c.dataset)?),
+                run: dataset,
+                merge: None,
+            },
+        ]
     }
 
     fn report(view: &RunView<'_, Config>) -> anyhow::Result<Section> {
@@ -198,6 +213,7 @@ impl Paper for ZhuRocks {
                 format!("missing at this scale ({n} trajectories): {}", missing.join(", "))
             },
         );
+        dataset_section(view, &s, &mut section)?;
         Ok(section)
     }
 }
@@ -224,6 +240,22 @@ fn merge(
     output(&summary)
 }
 
+fn dataset(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutput> {
+    let dir = env.inputs.get("collect").cloned().ok_or_else(|| anyhow::anyhow!("no collect"))?;
+    let bytes = std::fs::read(dir.join("summary.json"))?;
+    let collected: CollectionSummary = serde_json::from_slice(&bytes)?;
+    let (report, _) = prepare_dataset(&dir.join(LOG), &collected.trajectories, &config.dataset)?;
+    let s = &report.split;
+    StageOutput::new(
+        &report,
+        &[
+            ("train", s.train.len() as f64),
+            ("validation", s.validation.len() as f64),
+            ("test", s.test.len() as f64),
+        ],
+    )
+}
+
 fn output(summary: &CollectionSummary) -> anyhow::Result<StageOutput> {
     StageOutput::new(
         summary,
@@ -233,6 +265,78 @@ fn output(summary: &CollectionSummary) -> anyhow::Result<StageOutput> {
             ("simulated_s", summary.simulated_s()),
         ],
     )
+}
+
+/// The split and the windows (Sec. VI-B).
+fn dataset_section(
+    view: &RunView<'_, Config>,
+    collected: &CollectionSummary,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let paper = numbers(PaperName::ZhuRocks)?;
+    let d: DatasetReport = view.summary("dataset")?;
+    let c = &view.config.dataset;
+    section.heading("Dataset for dynamics learning (Sec. VI-B)");
+    section.text(format!(
+        "Split by trajectory, per collection policy and path depth (seed {}); windows of l = {} \
+         history states and k = {} predicted ones, each trajectory's start padded with l - 1 \
+         copies of its first state (docs/papers.md). State statistics from the training split.",
+        c.split.seed, c.window.history, c.window.horizon
+    ));
+    let value = |v: f64| Ours::Value { value: v };
+    let policy_of =
+        |id: &u32| collected.trajectories.iter().find(|t| t.id == *id).map(|t| t.policy);
+    let policies = |ids: &[u32]| Ours::Text {
+        text: CollectionPolicy::ALL
+            .iter()
+            .filter(|p| ids.iter().any(|id| policy_of(id) == Some(**p)))
+            .map(|p| p.name())
+            .collect::<Vec<_>>()
+            .join(", "),
+    };
+    let s = &d.split;
+    let mut rows = vec![
+        Row::new(
+            "trajectories read / recorded",
+            "",
+            Ours::Text { text: format!("{} / {}", d.read, d.expected) },
+        ),
+        Row::new(
+            "trajectories: train / validation / test",
+            "",
+            Ours::Text {
+                text: format!("{} / {} / {}", s.train.len(), s.validation.len(), s.test.len()),
+            },
+        )
+        .paper(paper.get("dataset.split")?),
+        Row::new(
+            "windows: train / validation / test",
+            "",
+            Ours::Text { text: format!("{} / {} / {}", d.windows[0], d.windows[1], d.windows[2]) },
+        ),
+        Row::new("policies in training", "", policies(&s.train)),
+        Row::new("policies in validation", "", policies(&s.validation)),
+        Row::new("policies in test", "", policies(&s.test)),
+        Row::new("trajectories too short for a window", "", value(d.too_short.len() as f64)),
+    ];
+    if !s.train_only.is_empty() {
+        rows.push(Row::new(
+            "policies too small to split (training only)",
+            "",
+            Ours::Text {
+                text: s.train_only.iter().map(|p| p.name()).collect::<Vec<_>>().join(", "),
+            },
+        ));
+    }
+    if let Some(damage) = &d.damage {
+        rows.push(Row::new(
+            "log damage (trajectories after it unused)",
+            "",
+            Ours::Text { text: damage.clone() },
+        ));
+    }
+    section.table("split", "Table: the dataset split.", rows);
+    Ok(())
 }
 
 fn depth_name(depth: Depth) -> &'static str {
