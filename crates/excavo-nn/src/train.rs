@@ -121,6 +121,28 @@ pub struct FitConfig {
 }
 
 impl FitConfig {
+    /// zhu-rocks' schedule (Sec. VI-B) for the RNN's first stage (at horizon 1) and the FF
+    /// baseline: Adam at 1e-4 decayed x0.7 every 10 epochs, 200 epochs, batch 16, gradient norm
+    /// clipped at 1; the best validation epoch kept.
+    pub fn zhu_rocks_stage1(seed: u64) -> Self {
+        Self {
+            epochs: 200,
+            batch_size: 16,
+            seed,
+            adam: AdamConfig::new(1e-4),
+            lr_decay_gamma: 0.7,
+            lr_decay_epochs: 10,
+            clip_grad_norm: Some(1.0),
+            patience: None,
+        }
+    }
+
+    /// The RNN's second stage at the full horizon: lr 1e-5 for 100 epochs, the rest as
+    /// [`Self::zhu_rocks_stage1`].
+    pub fn zhu_rocks_stage2(seed: u64) -> Self {
+        Self { epochs: 100, adam: AdamConfig::new(1e-5), ..Self::zhu_rocks_stage1(seed) }
+    }
+
     /// Checks the values.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &str, reason: &str| {

@@ -141,3 +141,32 @@ fn bad_actions_and_histories_are_errors() {
     assert!(inf.evaluate_tree(&ctx, &[0, 11], 2).is_err());
     assert!(inf.evaluate_sequences(&ctx, &[0, 1, 2, 3], 3).is_err());
 }
+
+/// One model at any (l, k): a prediction at horizon 3 starts with the horizon-1 prediction for
+/// the same first action, and a shorter history is read as given.
+#[test]
+fn the_model_predicts_at_any_history_and_horizon() {
+    let mut m = model(false);
+    let mut rng = rng_from_seed(9);
+    let frames = |rows: usize, rng: &mut excavo_nn::ChaCha8Rng| Frames {
+        images: None,
+        poses: random(&[rows, 4], rng),
+        wrenches: random(&[rows, 3], rng),
+    };
+    let f = frames(2 * 4, &mut rng);
+    let long =
+        m.forward(&DynamicsBatch { batch: 2, frames: f.clone(), actions: vec![1, 2, 3, 4, 5, 6] });
+    let long = long.unwrap();
+    m.set_shape(4, 1).unwrap();
+    let short = m.forward(&DynamicsBatch { batch: 2, frames: f, actions: vec![1, 4] }).unwrap();
+    assert_eq!(short.shape(), [2, 7]);
+    for b in 0..2 {
+        assert_eq!(short.row(b), long.row(b * 3), "window {b}");
+    }
+    m.set_shape(2, 5).unwrap();
+    let out = m
+        .forward(&DynamicsBatch { batch: 1, frames: frames(2, &mut rng), actions: vec![0; 5] })
+        .unwrap();
+    assert_eq!(out.shape(), [5, 7]);
+    assert!(m.set_shape(0, 1).is_err() && m.set_shape(1, 0).is_err());
+}

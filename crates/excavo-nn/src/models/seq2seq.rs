@@ -215,6 +215,21 @@ impl Seq2SeqDynamics {
         self.encoder.hidden()
     }
 
+    /// Reads `history` states and predicts `horizon` steps from now on: no weight depends on
+    /// either (the GRUs step, the attention spans whatever the encoder saw), so one model trains
+    /// at horizon 1, then at k, and is measured at every (l, k) (zhu-rocks' Fig. 5).
+    pub fn set_shape(&mut self, history: usize, horizon: usize) -> Result<()> {
+        if history == 0 || horizon == 0 {
+            return Err(Error::InvalidConfig {
+                field: "seq2seq".into(),
+                reason: format!("history and horizon must be > 0, got {history} and {horizon}"),
+            });
+        }
+        self.history = history;
+        self.horizon = horizon;
+        Ok(())
+    }
+
     /// Eval mode: predicted states `[B * k, 7]` (pose, force), rows `b * k + j`.
     pub fn forward(&self, batch: &DynamicsBatch) -> Result<Tensor> {
         batch.check(self.history, self.horizon)?;
