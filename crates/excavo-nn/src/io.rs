@@ -101,7 +101,19 @@ pub fn load(model: &mut dyn Module, path: &Path) -> Result<BTreeMap<String, Stri
     let st = SafeTensors::deserialize(&bytes)
         .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
     load_from(model, &st, "")?;
-    let (_, meta) = SafeTensors::read_metadata(&bytes)
+    metadata_of(&bytes, path)
+}
+
+/// The metadata of the safetensors file at `path`, without loading its tensors (to check what
+/// a file holds before building the model it needs).
+pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>> {
+    let bytes =
+        std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+    metadata_of(&bytes, path)
+}
+
+fn metadata_of(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, String>> {
+    let (_, meta) = SafeTensors::read_metadata(bytes)
         .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
     Ok(meta.metadata().clone().unwrap_or_default().into_iter().collect())
 }

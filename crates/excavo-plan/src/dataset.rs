@@ -148,22 +148,23 @@ pub fn windows<T: std::borrow::Borrow<Trajectory>>(
 /// [`StateScaling`], images as `[3, S, S]` floats when the model reads them, and loss (1)'s
 /// weights.
 pub struct DynamicsData<'a> {
-    trajectories: &'a [Trajectory],
+    trajectories: Vec<&'a Trajectory>,
     windows: Vec<Window>,
     scaling: StateScaling,
     images: bool,
 }
 
 impl<'a> DynamicsData<'a> {
-    /// The windows `windows` (cut from `trajectories`); with `images`, every state they
-    /// reference must carry its image.
+    /// The windows `windows` (cut from `trajectories`, in that order); with `images`, every
+    /// state they reference must carry its image.
     pub fn new(
-        trajectories: &'a [Trajectory],
+        trajectories: impl IntoIterator<Item = &'a Trajectory>,
         windows: Vec<Window>,
         scaling: StateScaling,
         images: bool,
     ) -> Result<Self> {
         scaling.validate()?;
+        let trajectories: Vec<&Trajectory> = trajectories.into_iter().collect();
         for (i, w) in windows.iter().enumerate() {
             let Some(t) = trajectories.get(w.trajectory) else {
                 return Err(Error::InvalidConfig {

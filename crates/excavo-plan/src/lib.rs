@@ -17,7 +17,8 @@
 //! - [`collection`]: the dataset-collection stage (the paper's policies in the rock world,
 //!   recorded to MCAP, shardable by trajectory).
 //! - [`dataset`]: training windows with the paper's padding, the stratified 8:1:1 split by
-//!   trajectory and loss (1) in physical units.
+//!   trajectory and loss (1) in physical units; [`dynamics_training`]: the RNN's two-stage
+//!   training on it, saved with its config and statistics.
 //!
 //! **Never depends on** excavo-rl or excavo-hw; it sees models only through [`DynamicsModel`] and
 //! the world only through a plant. Planners are seeded: the same seed gives the same decisions.
@@ -28,6 +29,7 @@ mod brute_force;
 pub mod collection;
 pub mod cost;
 pub mod dataset;
+pub mod dynamics_training;
 mod error;
 pub mod learned;
 mod mcts;

@@ -126,3 +126,72 @@ fn the_dataset_stage_splits_a_collected_log_and_salvages_a_damaged_one() {
     assert!(err.to_string().contains("trajectory 0"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The RNN's two stages on a collected split: horizon 1, then k; a finished run resumed from its
+/// checkpoints ends the same; the saved model loads only under its own config and statistics.
+#[test]
+fn the_rnn_trains_in_two_stages_resumes_and_saves_with_its_statistics() {
+    use excavo_plan::dynamics_training::{RnnTraining, load_rnn, save_rnn, train_rnn};
+    let c = CollectionConfig { trajectories: 6, max_actions: 5, images: false, ..config() };
+    let dir = std::env::temp_dir().join(format!("excavo-rnn-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("rocks.mcap");
+    let summary = collect(&c, excavo_sim::stage::Shard::WHOLE, &log, &mut |_| {}).unwrap();
+    let data_config =
+        DatasetConfig { window: WindowShape { history: 3, horizon: 2 }, split: Default::default() };
+    let (report, trajectories) =
+        prepare_dataset(&log, &summary.trajectories, &data_config).unwrap();
+    let small = |epochs| FitConfig {
+        epochs,
+        batch_size: 4,
+        seed: 0,
+        adam: AdamConfig::new(1e-3),
+        lr_decay_gamma: 0.7,
+        lr_decay_epochs: 10,
+        clip_grad_norm: Some(1.0),
+        patience: None,
+    };
+    let mut model = Seq2SeqConfig::zhu_rocks(2, false);
+    model.history = 3;
+    model.hidden = 16;
+    let config = RnnTraining { model: model.clone(), stage1: small(3), stage2: small(2), seed: 0 };
+    let mut seen = Vec::new();
+    let (rnn, runs) =
+        train_rnn(&config, &trajectories, &report.split, report.scaling, &dir, &mut |s, e| {
+            seen.push((s, e.epoch))
+        })
+        .unwrap();
+    assert_eq!(seen, [(1, 0), (1, 1), (1, 2), (2, 0), (2, 1)]);
+    assert_eq!((rnn.history(), rnn.horizon()), (3, 2));
+    assert!(runs.stage1.epochs.iter().all(|e| e.val_loss.is_some()), "validated");
+    // Resumed from the checkpoints: nothing left to run, the same result.
+    let (again, runs_again) =
+        train_rnn(&config, &trajectories, &report.split, report.scaling, &dir, &mut |_, _| {
+            panic!("ran again")
+        })
+        .unwrap();
+    assert_eq!(runs_again, runs);
+    let weights = |m: &excavo_nn::models::Seq2SeqDynamics| excavo_nn::io::state_dict(m);
+    assert!(weights(&again) == weights(&rnn), "the same weights and statistics");
+    let path = dir.join("rnn.safetensors");
+    save_rnn(&rnn, &config.model, &report.scaling, &path).unwrap();
+    let (loaded, scaling) = load_rnn(&path, &config.model, Some(&report.scaling)).unwrap();
+    assert_eq!((loaded.history(), loaded.horizon()), (3, 2));
+    assert_eq!(scaling, report.scaling);
+    let mut vision = config.model.clone();
+    vision.frame.image = Some(excavo_nn::layers::ImageEncoderConfig::small(64, 64));
+    let err = load_rnn(&path, &vision, None).unwrap_err().to_string();
+    assert!(err.contains("modalities"), "{err}");
+    let mut wider = config.model.clone();
+    wider.hidden = 32;
+    assert!(load_rnn(&path, &wider, None).unwrap_err().to_string().contains("sizes"));
+    let mut other = report.scaling;
+    other.mean[0] += 1.0;
+    assert!(
+        load_rnn(&path, &config.model, Some(&other))
+            .unwrap_err()
+            .to_string()
+            .contains("statistics")
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
