@@ -22,7 +22,7 @@ pub trait Callback<E> {
     fn on_progress(&mut self, _progress: &Progress) {}
 
     /// Before iteration `iteration` (a TRPO rollout, a Q-learning episode, a DQN episode) with the
-    /// env it will run on.
+    /// env it will run on; a trainer with several env copies calls it once per copy.
     fn before_iteration(&mut self, _iteration: u64, _env: &mut E) {}
 }
 
