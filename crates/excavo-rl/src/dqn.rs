@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::{Agent, Callback, Evaluation, progress, run_episodes};
 use crate::checkpoint::{AdamState, Floats, load_json, restore_mlp, save_json};
-use crate::log::{EpisodeRecord, TrainingLog, UpdateRecord};
+use crate::log::{TrainingLog, UpdateRecord};
 use crate::replay::{Batch, ReplayBuffer};
 use crate::{Env, Error, Result, SerdeRng, Space, params};
 
@@ -397,13 +397,7 @@ impl<E: Env<Action = usize>> Agent for Dqn<E> {
             self.episode_length += 1;
             self.step += 1;
             if step.done() {
-                self.log.episodes.push(EpisodeRecord {
-                    step: self.step,
-                    ret: self.episode_return,
-                    length: self.episode_length,
-                });
-                self.episode_return = 0.0;
-                self.episode_length = 0;
+                self.log.end_episode(self.step, &mut self.episode_return, &mut self.episode_length);
                 callback.before_iteration(self.log.episodes.len() as u64, &mut self.env);
                 self.obs = self.env.reset(None)?.0;
                 callback.on_progress(&progress(self.step, self.config.total_steps, &self.log));

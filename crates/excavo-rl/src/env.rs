@@ -36,6 +36,17 @@ impl Step {
     }
 }
 
+/// One action per env for [`Env::step_all`] (an error naming the env otherwise).
+pub(crate) fn check_counts<E: Env>(envs: &[E], actions: usize) -> Result<()> {
+    if envs.len() == actions {
+        return Ok(());
+    }
+    Err(Error::InvalidAction {
+        env: envs.first().map_or("step_all", |e| e.name()),
+        reason: format!("{actions} actions for {} envs", envs.len()),
+    })
+}
+
 /// A reinforcement-learning environment.
 ///
 /// `Action` is `usize` for discrete action spaces and `[f32]` for boxes.
@@ -67,12 +78,7 @@ pub trait Env {
     where
         Self: Sized,
     {
-        if envs.len() != actions.len() {
-            return Err(Error::InvalidAction {
-                env: envs.first().map_or("step_all", |e| e.name()),
-                reason: format!("{} actions for {} envs", actions.len(), envs.len()),
-            });
-        }
+        check_counts(envs, actions.len())?;
         envs.iter_mut().zip(actions).map(|(env, action)| env.step(action)).collect()
     }
 }

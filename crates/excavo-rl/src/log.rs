@@ -38,6 +38,13 @@ pub struct TrainingLog {
 }
 
 impl TrainingLog {
+    /// Records the episode that ended at env step `step` with the running `ret` and `length`,
+    /// and zeroes them for the next.
+    pub fn end_episode(&mut self, step: u64, ret: &mut f64, length: &mut u64) {
+        self.episodes.push(EpisodeRecord { step, ret: *ret, length: *length });
+        (*ret, *length) = (0.0, 0);
+    }
+
     /// Mean return of the last `n` episodes (`None` before the first).
     pub fn recent_return(&self, n: usize) -> Option<f64> {
         let tail = &self.episodes[self.episodes.len().saturating_sub(n)..];

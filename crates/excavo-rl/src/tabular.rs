@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::{Agent, Callback, Evaluation, progress, run_episodes};
 use crate::checkpoint::{load_json, save_json};
-use crate::log::{EpisodeRecord, TrainingLog};
+use crate::log::TrainingLog;
 use crate::schedule::Schedule;
 use crate::{Env, Error, Result, SerdeRng, Space};
 
@@ -218,13 +218,11 @@ impl<E: Env<Action = usize>> Agent for QLearner<E> {
             self.steps += 1;
             if step.done() {
                 self.episodes += 1;
-                self.log.episodes.push(EpisodeRecord {
-                    step: self.steps,
-                    ret: self.episode_return,
-                    length: self.episode_length,
-                });
-                self.episode_return = 0.0;
-                self.episode_length = 0;
+                self.log.end_episode(
+                    self.steps,
+                    &mut self.episode_return,
+                    &mut self.episode_length,
+                );
                 callback.on_progress(&progress(self.steps, until_steps, &self.log));
             } else {
                 self.obs = Some(step.obs);

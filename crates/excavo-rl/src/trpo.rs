@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::agent::{Agent, Callback, Evaluation, progress, run_episodes};
 use crate::checkpoint::{AdamState, Floats, load_json, restore_mlp, save_json};
 use crate::gae::{Advantages, gae};
-use crate::log::{EpisodeRecord, TrainingLog, UpdateRecord};
+use crate::log::{TrainingLog, UpdateRecord};
 use crate::policy::{GaussianPolicy, log_prob, mean_kl};
 use crate::{Env, Error, Result, SerdeRng, Space, params};
 
@@ -245,7 +245,6 @@ struct Rollout {
     rewards: Vec<f32>,
     done: Vec<bool>,
     values: Vec<f32>,
-    logp: Vec<f64>,
 }
 
 /// A TRPO run over env `E` (box actions and observations).
@@ -268,22 +267,16 @@ pub struct Trpo<E> {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct Stream {
     obs: Floats,
-    /// The exploration noise in use and the steps it has been held (0: draw before the next).
+    /// The exploration noise in use, drawn whenever `episode_length` is a multiple of
+    /// `exploration_hold`.
     noise: Floats,
-    noise_age: u64,
     episode_return: f64,
     episode_length: u64,
 }
 
 impl Stream {
     fn new(obs: Vec<f32>) -> Self {
-        Self {
-            obs: Floats(obs),
-            noise: Floats(Vec::new()),
-            noise_age: 0,
-            episode_return: 0.0,
-            episode_length: 0,
-        }
+        Self { obs: Floats(obs), noise: Floats(Vec::new()), episode_return: 0.0, episode_length: 0 }
     }
 }
 
@@ -407,19 +400,17 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
         let mut clipped = Vec::new();
         for _ in 0..n {
             for stream in &mut self.streams {
-                if stream.noise_age % self.config.exploration_hold == 0 {
-                    stream.noise.0.clear();
+                if stream.episode_length % self.config.exploration_hold == 0 {
                     let rng = &mut self.rng.0;
-                    stream.noise.0.extend((0..d).map(|_| -> f32 { StandardNormal.sample(rng) }));
-                    stream.noise_age = 0;
+                    stream.noise.0 =
+                        (0..d).map(|_| -> f32 { StandardNormal.sample(rng) }).collect();
                 }
-                stream.noise_age += 1;
             }
             obs.clear();
             obs.extend(self.streams.iter().flat_map(|s| s.obs.0.iter().copied()));
             let noise: Vec<f32> = self.streams.iter().flat_map(|s| s.noise.0.clone()).collect();
             let dim = obs.len() / m;
-            let (actions, logps) =
+            let (actions, _) =
                 self.policy.sample_rows(&Tensor::from_vec(&[m, dim], obs.clone())?, &noise)?;
             let values = self.values_of(&obs)?;
             clipped.clear();
@@ -437,25 +428,20 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
                     });
                 }
                 self.step += 1;
+                // A time limit is not a terminal state: bootstrap from the value there.
+                let bootstrap = if step.truncated && !step.terminated {
+                    self.config.gamma * self.value_of(&step.obs)?
+                } else {
+                    0.0
+                };
+                r.rewards.push(step.reward as f32 + bootstrap);
+                r.done.push(step.done());
                 let stream = &mut self.streams[i];
                 stream.episode_return += step.reward;
                 stream.episode_length += 1;
-                let mut reward = step.reward as f32;
-                if step.truncated && !step.terminated {
-                    reward += self.config.gamma * self.value_of(&step.obs)?;
-                }
-                r.rewards.push(reward);
-                r.done.push(step.done());
-                let stream = &mut self.streams[i];
                 if step.done() {
-                    self.log.episodes.push(EpisodeRecord {
-                        step: self.step,
-                        ret: stream.episode_return,
-                        length: stream.episode_length,
-                    });
-                    stream.episode_return = 0.0;
-                    stream.episode_length = 0;
-                    stream.noise_age = 0;
+                    let (ret, len) = (&mut stream.episode_return, &mut stream.episode_length);
+                    self.log.end_episode(self.step, ret, len);
                     stream.obs.0 = self.envs[i].reset(None)?.0;
                 } else {
                     stream.obs.0 = step.obs;
@@ -464,7 +450,6 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
             r.obs.extend_from_slice(&obs);
             r.actions.extend_from_slice(&actions);
             r.values.extend_from_slice(&values);
-            r.logp.extend_from_slice(&logps);
         }
         Ok(r)
     }
@@ -715,7 +700,7 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
         policy.set_flat(&state.policy.0);
         restore_mlp(&mut value, &state.value, path, "value")?;
         for (i, s) in state.streams.iter().enumerate() {
-            if s.obs.0.len() != obs_dim || (s.noise_age > 0 && s.noise.0.len() != act_dim) {
+            if s.obs.0.len() != obs_dim || (!s.noise.0.is_empty() && s.noise.0.len() != act_dim) {
                 return Err(bad(format!(
                     "env {i}: an observation of {} and held noise of {} components for {obs_dim} \
                      and {act_dim}",

@@ -589,12 +589,7 @@ impl Env for M545Reach {
 
     /// One batched model evaluation per 10 ms for every arm still in its episode.
     fn step_all(envs: &mut [Self], actions: &[&[f32]]) -> Result<Vec<Step>> {
-        if envs.len() != actions.len() {
-            return Err(Error::InvalidAction {
-                env: NAME,
-                reason: format!("{} actions for {} arms", actions.len(), envs.len()),
-            });
-        }
+        crate::env::check_counts(envs, actions.len())?;
         if envs.is_empty() {
             return Ok(Vec::new());
         }
