@@ -462,7 +462,8 @@ pub struct DatasetReport {
     pub too_short: Vec<u32>,
 }
 
-/// The trajectories of the split's `ids`, in id order, from `trajectories`.
+/// The trajectories of `trajectories` whose ids are in `ids` (ascending, as a split lists
+/// them), in their order.
 pub fn select<'a>(trajectories: &'a [Trajectory], ids: &[u32]) -> Vec<&'a Trajectory> {
     trajectories.iter().filter(|t| ids.binary_search(&t.id).is_ok()).collect()
 }
