@@ -20,6 +20,7 @@ fn planner(c: &mut Criterion) {
     let mut rng = rng_from_seed(1);
     let m = cfg.init(&mut rng).unwrap();
     let frames = Frames {
+        image_features: None,
         images: None,
         poses: random(&[7, 4], &mut rng),
         wrenches: random(&[7, 3], &mut rng),

@@ -35,6 +35,7 @@ fn planner(reps: usize) -> Vec<f64> {
     let m = seq2seq(5, false);
     let mut rng = rng_from_seed(2);
     let frames = Frames {
+        image_features: None,
         images: None,
         poses: random(&[7, 4], &mut rng),
         wrenches: random(&[7, 3], &mut rng),
@@ -95,6 +96,7 @@ impl Dataset<DynamicsTrainBatch> for Trajectories {
             input: DynamicsBatch {
                 batch: b,
                 frames: Frames {
+                    image_features: None,
                     images: Some(Tensor::from_vec(&[b * l, 3, 64, 64], img)?),
                     poses: Tensor::from_vec(&[b * l, 4], pose)?,
                     wrenches: Tensor::from_vec(&[b * l, 3], wr)?,

@@ -41,12 +41,26 @@ fn check_params<M: Module>(
     grad: &dyn Fn(&mut M),
     samples: usize,
 ) {
+    check_params_where(model, &|_| true, loss, grad, samples);
+}
+
+/// [`check_params`] for the parameters whose names `checked` accepts.
+fn check_params_where<M: Module>(
+    model: &mut M,
+    checked: &dyn Fn(&str) -> bool,
+    loss: &dyn Fn(&mut M) -> f64,
+    grad: &dyn Fn(&mut M),
+    samples: usize,
+) {
     grad(model);
     let mut analytic: Vec<(String, Vec<f32>)> = Vec::new();
     model
         .visit_params("", &mut |name, p| analytic.push((name.to_string(), p.grad.data().to_vec())));
     let mut rng = rng_from_seed(99);
     for (pi, (name, an)) in analytic.iter().enumerate() {
+        if !checked(name) {
+            continue;
+        }
         let scale = an.iter().fold(0.0f32, |m, g| m.max(g.abs())) as f64;
         let picks: Vec<usize> =
             (0..samples.min(an.len())).map(|_| rng.random_range(0..an.len())).collect();
@@ -388,6 +402,7 @@ pub(crate) fn tiny_batch(
     DynamicsBatch {
         batch: b,
         frames: Frames {
+            image_features: None,
             images: images.then(|| random_tensor(&[b * l, 3, 8, 8], rng)),
             poses: random_tensor(&[b * l, POSE_DIM], rng),
             wrenches: random_tensor(&[b * l, WRENCH_DIM], rng),
@@ -437,6 +452,63 @@ fn seq2seq_dynamics() {
         m.zero_grad();
         let (_, c) = m.forward_train(&batch).unwrap();
         m.backward(&c, &dy).unwrap();
+    };
+    check_params(&mut model, &loss, &grad, 12);
+}
+
+/// With the image encoder frozen, the other parameters' gradients still match finite
+/// differences (the image part of the fused gradient is skipped, not handed to the pose FC),
+/// and the encoder's own gradients are exactly zero.
+#[test]
+fn seq2seq_dynamics_with_a_frozen_image_encoder() {
+    let mut rng = rng_from_seed(18);
+    let cfg = Seq2SeqConfig {
+        history: 2,
+        horizon: 2,
+        frame: tiny_frame(true),
+        hidden: 5,
+        action_feature: 3,
+        attn_dim: 4,
+        head_hidden: 4,
+    };
+    let mut model = cfg.init(&mut rng).unwrap();
+    model.frame.image_frozen = true;
+    let batch = tiny_batch(4, 2, 2, true, &mut rng);
+    let w = random_tensor(&[4 * 2 * STATE_DIM], &mut rng).into_vec();
+    let dy = Tensor::from_vec(&[8, STATE_DIM], w.clone()).unwrap();
+    let loss = |m: &mut Seq2SeqDynamics| weighted_sum(&m.forward_train(&batch).unwrap().0, &w);
+    let grad = |m: &mut Seq2SeqDynamics| {
+        m.zero_grad();
+        let (_, c) = m.forward_train(&batch).unwrap();
+        m.backward(&c, &dy).unwrap();
+    };
+    check_params_where(&mut model, &|name| !name.starts_with("frame.image."), &loss, &grad, 12);
+    grad(&mut model);
+    let mut image_grads = 0;
+    model.visit_params("", &mut |name, p| {
+        if name.starts_with("frame.image.") {
+            image_grads += 1;
+            assert!(p.grad.data().iter().all(|g| *g == 0.0), "{name} has a gradient");
+        }
+    });
+    assert!(image_grads > 0);
+}
+
+#[test]
+fn image_regressor() {
+    // (Seed 19 puts a conv bias within the step of a pooling kink: fd and fd/2 agree there,
+    // yet differ from the derivative on either side.)
+    let mut rng = rng_from_seed(20);
+    let cfg = ImageRegressorConfig { encoder: tiny_frame(true).image.unwrap(), outputs: 5 };
+    let mut model = cfg.init(&mut rng).unwrap();
+    let x = random_tensor(&[4, 3, 8, 8], &mut rng);
+    let w = random_tensor(&[4 * 5], &mut rng).into_vec();
+    let dy = Tensor::from_vec(&[4, 5], w.clone()).unwrap();
+    let loss = |m: &mut ImageRegressor| weighted_sum(&m.forward_train(&x).unwrap().0, &w);
+    let grad = |m: &mut ImageRegressor| {
+        m.zero_grad();
+        let (_, c) = m.forward_train(&x).unwrap();
+        m.backward(&c, &dy);
     };
     check_params(&mut model, &loss, &grad, 12);
 }

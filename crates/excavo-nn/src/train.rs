@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::io::{load_from, to_bytes, write_atomic};
 use crate::layers::Mlp;
-use crate::models::{DynamicsBatch, FeedForwardDynamics, Seq2SeqDynamics};
+use crate::models::{DynamicsBatch, FeedForwardDynamics, ImageRegressor, Seq2SeqDynamics};
 use crate::module::Module;
 use crate::optim::{Adam, AdamConfig, AdamState, clip_grad_norm, grad_norm, step_lr};
 use crate::{Error, Result, Tensor, loss, rng_from_seed};
@@ -60,6 +60,31 @@ impl Trainable for Mlp {
 
     fn eval_batch(&self, batch: &RegressionBatch) -> Result<f32> {
         Ok(loss::mse(&self.forward(&batch.x)?, &batch.y)?.0)
+    }
+}
+
+/// Images and their regression targets, with an MSE loss.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageRegressionBatch {
+    /// `[N, 3, S, S]`.
+    pub images: Tensor,
+    /// `[N, outputs]`.
+    pub target: Tensor,
+}
+
+impl Trainable for ImageRegressor {
+    type Batch = ImageRegressionBatch;
+
+    fn train_batch(&mut self, batch: &ImageRegressionBatch) -> Result<f32> {
+        let (pred, cache) = self.forward_train(&batch.images)?;
+        let (value, grad) = loss::mse(&pred, &batch.target)?;
+        self.backward(&cache, &grad);
+        self.recycle(cache);
+        Ok(value)
+    }
+
+    fn eval_batch(&self, batch: &ImageRegressionBatch) -> Result<f32> {
+        Ok(loss::mse(&self.forward(&batch.images)?, &batch.target)?.0)
     }
 }
 

@@ -45,6 +45,7 @@ fn model(images: bool) -> Seq2SeqDynamics {
         let batch = DynamicsBatch {
             batch: 8,
             frames: Frames {
+                image_features: None,
                 images: images.then(|| random(&[32, 3, 16, 16], &mut rng)),
                 poses: random(&[32, 4], &mut rng),
                 wrenches: random(&[32, 3], &mut rng),
@@ -62,6 +63,7 @@ fn tree_predictions_equal_the_models_for_every_sequence() {
         let m = model(images);
         let mut rng = rng_from_seed(4);
         let frames = Frames {
+            image_features: None,
             images: images.then(|| random(&[4, 3, 16, 16], &mut rng)),
             poses: random(&[4, 4], &mut rng),
             wrenches: random(&[4, 3], &mut rng),
@@ -77,6 +79,7 @@ fn tree_predictions_equal_the_models_for_every_sequence() {
         let batch = DynamicsBatch {
             batch: 729,
             frames: Frames {
+                image_features: None,
                 images: frames.images.as_ref().map(|t| {
                     let reps: Vec<f32> =
                         t.data().iter().copied().cycle().take(729 * t.numel()).collect();
@@ -127,12 +130,14 @@ fn bad_actions_and_histories_are_errors() {
     let mut inf = Seq2SeqInference::new(&m).unwrap();
     let mut rng = rng_from_seed(5);
     let short = Frames {
+        image_features: None,
         images: None,
         poses: random(&[2, 4], &mut rng),
         wrenches: random(&[2, 3], &mut rng),
     };
     assert!(inf.context(&m, &short).is_err());
     let frames = Frames {
+        image_features: None,
         images: None,
         poses: random(&[4, 4], &mut rng),
         wrenches: random(&[4, 3], &mut rng),
@@ -149,6 +154,7 @@ fn the_model_predicts_at_any_history_and_horizon() {
     let mut m = model(false);
     let mut rng = rng_from_seed(9);
     let frames = |rows: usize, rng: &mut excavo_nn::ChaCha8Rng| Frames {
+        image_features: None,
         images: None,
         poses: random(&[rows, 4], rng),
         wrenches: random(&[rows, 3], rng),

@@ -232,6 +232,7 @@ impl Dataset<DynamicsTrainBatch> for ToyDynamics {
             input: DynamicsBatch {
                 batch: b,
                 frames: Frames {
+                    image_features: None,
                     images: None,
                     poses: Tensor::from_vec(&[b * L, 4], poses)?,
                     wrenches: Tensor::from_vec(&[b * L, 3], wrenches)?,

@@ -189,6 +189,7 @@ fn dynamics_batch(st: &SafeTensors<'_>, case: &str, batch: usize) -> DynamicsBat
     DynamicsBatch {
         batch,
         frames: Frames {
+            image_features: None,
             images: Some(t(st, &format!("{case}.images"))),
             poses: t(st, &format!("{case}.poses")),
             wrenches: t(st, &format!("{case}.wrenches")),

@@ -234,6 +234,7 @@ impl<'a> DynamicsData<'a> {
         Ok(DynamicsBatch {
             batch: indices.len(),
             frames: Frames {
+                image_features: None,
                 images,
                 poses: Tensor::from_vec(&[rows, 4], poses)?,
                 wrenches: Tensor::from_vec(&[rows, 3], wrenches)?,

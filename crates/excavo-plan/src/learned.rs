@@ -110,6 +110,7 @@ impl StateScaling {
             None
         };
         Ok(Frames {
+            image_features: None,
             images,
             poses: Tensor::from_vec(&[l, 4], poses)?,
             wrenches: Tensor::from_vec(&[l, 3], wrenches)?,
@@ -243,6 +244,7 @@ impl DynamicsModel for FeedForwardModel {
                 Ok(Tensor::from_vec(&shape, t.data().repeat(b))?)
             };
             let frames = Frames {
+                image_features: None,
                 images: one.images.as_ref().map(repeat).transpose()?,
                 poses: repeat(&one.poses)?,
                 wrenches: repeat(&one.wrenches)?,

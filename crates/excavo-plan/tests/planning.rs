@@ -273,6 +273,7 @@ fn feed_forward_model_predicts_what_the_network_does() {
     let poses: Vec<f32> = states.iter().flat_map(|s| s.pose.to_array().map(|v| v as f32)).collect();
     let wrenches: Vec<f32> = states.iter().flat_map(|s| s.force.map(|v| v as f32)).collect();
     let frames = Frames {
+        image_features: None,
         images: None,
         poses: excavo_nn::Tensor::from_vec(&[40, 4], poses.repeat(20)).unwrap(),
         wrenches: excavo_nn::Tensor::from_vec(&[40, 3], wrenches.repeat(20)).unwrap(),

@@ -1,5 +1,9 @@
 //! The per-time-step encoder shared by both dynamics models: image CNN, pose FC, wrench FC, each
 //! switchable, fused by an FC into the latent `z` (every FC with BatchNorm + LeakyReLU).
+//!
+//! The image CNN can be frozen (a pretrained encoder kept as it is): it then runs in eval mode
+//! and gets no gradient, and its features may be given in place of the images, computed once
+//! per frame rather than once per window that shows it.
 
 use serde::{Deserialize, Serialize};
 
@@ -39,7 +43,7 @@ impl FrameEncoderConfig {
             });
         }
         let fuse = DenseConfig::bn_leaky(fused_in, self.latent).init(rng);
-        Ok(FrameEncoder { image, pose, wrench, fuse })
+        Ok(FrameEncoder { image, pose, wrench, fuse, image_frozen: false })
     }
 }
 
@@ -48,6 +52,9 @@ impl FrameEncoderConfig {
 pub struct Frames {
     /// Camera images, when the model uses vision.
     pub images: Option<Tensor>,
+    /// A frozen image encoder's features of the same images `[n, feature_dim]`, given instead
+    /// of `images` (see [`FrameEncoder::image_frozen`]).
+    pub image_features: Option<Tensor>,
     /// Bucket poses (x, y, z, pitch).
     pub poses: Tensor,
     /// Contact forces.
@@ -65,6 +72,10 @@ pub struct FrameEncoder {
     pub wrench: Option<Dense>,
     /// Fusion FC.
     pub fuse: Dense,
+    /// Whether the image CNN is frozen: it runs in eval mode (running statistics kept), gets
+    /// no gradient, and reads [`Frames::image_features`] when they are given. Not saved: a
+    /// training choice, not part of the model.
+    pub image_frozen: bool,
 }
 
 /// What [`FrameEncoder::backward`] needs.
@@ -83,23 +94,34 @@ impl FrameEncoder {
         self.fuse.d_out()
     }
 
-    fn image_input<'a>(&self, frames: &'a Frames) -> Result<Option<&'a Tensor>> {
-        match (&self.image, &frames.images) {
-            (Some(_), Some(images)) => Ok(Some(images)),
-            (Some(_), None) => Err(Error::Shape {
-                context: "frames: the model uses images, none given".into(),
-                expected: vec![frames.poses.rows()],
-                got: vec![],
+    /// The image features in eval mode: the given ones (frozen encoder only) or the encoder's.
+    fn image_eval(&self, enc: &ImageEncoder, frames: &Frames) -> Result<Tensor> {
+        let n = frames.poses.rows();
+        match (&frames.image_features, &frames.images) {
+            (Some(f), _) if self.image_frozen => {
+                if f.shape() != [n, enc.feature_dim()] {
+                    return Err(Error::Shape {
+                        context: "frames: image features [n, feature_dim]".into(),
+                        expected: vec![n, enc.feature_dim()],
+                        got: f.shape().to_vec(),
+                    });
+                }
+                Ok(f.clone())
+            }
+            (Some(_), _) => Err(Error::InvalidConfig {
+                field: "frames.image_features".into(),
+                reason: "given to an image encoder that is not frozen".into(),
             }),
-            (None, _) => Ok(None),
+            (None, Some(images)) => enc.forward(images),
+            (None, None) => Err(missing_images(n)),
         }
     }
 
     /// Eval mode: `[n, latent]`.
     pub fn forward(&self, frames: &Frames) -> Result<Tensor> {
         let mut parts = Vec::new();
-        if let (Some(enc), Some(img)) = (&self.image, self.image_input(frames)?) {
-            parts.push(enc.forward(img)?);
+        if let Some(enc) = &self.image {
+            parts.push(self.image_eval(enc, frames)?);
         }
         if let Some(p) = &self.pose {
             parts.push(p.forward(&frames.poses)?);
@@ -113,15 +135,26 @@ impl FrameEncoder {
 
     /// Training mode.
     pub fn forward_train(&mut self, frames: &Frames) -> Result<(Tensor, FrameCache)> {
-        let img_in = self.image_input(frames)?;
         let mut parts = Vec::new();
-        let image = match (&mut self.image, img_in) {
-            (Some(enc), Some(img)) => {
-                let (y, c) = enc.forward_train(img)?;
-                parts.push(y);
-                Some(c)
+        let n = frames.poses.rows();
+        let image = if self.image_frozen {
+            if let Some(enc) = &self.image {
+                parts.push(self.image_eval(enc, frames)?);
             }
-            _ => None,
+            None
+        } else if let Some(enc) = &mut self.image {
+            if frames.image_features.is_some() {
+                return Err(Error::InvalidConfig {
+                    field: "frames.image_features".into(),
+                    reason: "given to an image encoder that is not frozen".into(),
+                });
+            }
+            let images = frames.images.as_ref().ok_or_else(|| missing_images(n))?;
+            let (y, c) = enc.forward_train(images)?;
+            parts.push(y);
+            Some(c)
+        } else {
+            None
         };
         let pose = match &mut self.pose {
             Some(p) => {
@@ -156,11 +189,13 @@ impl FrameEncoder {
     pub fn backward(&mut self, cache: &FrameCache, dz: &Tensor) {
         let d = self.fuse.backward(&cache.fuse, dz);
         let mut parts = d.split_cols(&cache.widths).unwrap_or_default().into_iter();
-        // The parts come in the forward pass's order: image, pose, wrench (those present).
-        if let (Some(enc), Some(c)) = (&mut self.image, &cache.image)
-            && let Some(dp) = parts.next()
-        {
-            enc.backward_params(c, &dp);
+        // The parts come in the forward pass's order: image, pose, wrench (those present); a
+        // frozen image encoder's part is skipped.
+        if let Some(enc) = &mut self.image {
+            let dp = parts.next();
+            if let (Some(c), Some(dp)) = (&cache.image, dp) {
+                enc.backward_params(c, &dp);
+            }
         }
         if let (Some(p), Some(c)) = (&mut self.pose, &cache.pose)
             && let Some(dp) = parts.next()
@@ -172,6 +207,14 @@ impl FrameEncoder {
         {
             w.backward(c, &dp);
         }
+    }
+}
+
+fn missing_images(n: usize) -> Error {
+    Error::Shape {
+        context: "frames: the model uses images, none given".into(),
+        expected: vec![n],
+        got: vec![],
     }
 }
 
