@@ -265,6 +265,16 @@ impl BoundedRandom {
         bounds.validate()?;
         Ok(Self { primitives, bounds, rng: rng_from_seed(seed) })
     }
+
+    /// The next primitive from `pose`.
+    pub fn choose(&mut self, pose: &BucketPose) -> Primitive {
+        let allowed: Vec<Primitive> = Primitive::ALL
+            .into_iter()
+            .filter(|p| self.bounds.contains(&pose.offset(self.primitives.displacement(*p))))
+            .collect();
+        let choices = if allowed.is_empty() { &Primitive::ALL[..] } else { &allowed[..] };
+        choices[self.rng.random_range(0..choices.len())]
+    }
 }
 
 impl Controller for BoundedRandom {
@@ -277,13 +287,7 @@ impl Controller for BoundedRandom {
     }
 
     fn decide(&mut self, history: &History, _path: &ReferencePath) -> Result<Option<Primitive>> {
-        let pose = history.current().pose;
-        let allowed: Vec<Primitive> = Primitive::ALL
-            .into_iter()
-            .filter(|p| self.bounds.contains(&pose.offset(self.primitives.displacement(*p))))
-            .collect();
-        let choices = if allowed.is_empty() { &Primitive::ALL[..] } else { &allowed[..] };
-        Ok(Some(choices[self.rng.random_range(0..choices.len())]))
+        Ok(Some(self.choose(&history.current().pose)))
     }
 }
 

@@ -27,6 +27,7 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use excavo_nn::Tensor;
+use excavo_nn::layers::ImageEncoder;
 use excavo_nn::models::{DynamicsBatch, Frames};
 use excavo_nn::train::{Dataset, DynamicsTrainBatch};
 use excavo_sim::rocks::Trajectory;
@@ -152,6 +153,48 @@ pub struct DynamicsData<'a> {
     windows: Vec<Window>,
     scaling: StateScaling,
     images: bool,
+    /// Given to the model in place of the images.
+    image_features: Option<&'a ImageFeatures>,
+}
+
+/// An image encoder's eval-mode features of every recorded image, by trajectory id and step
+/// (empty for a step without an image): computed once per image rather than once per window
+/// that shows it, for a model whose encoder is frozen
+/// ([`excavo_nn::models::FrameEncoder::image_frozen`]) and for evaluation, where eval mode
+/// makes the features a function of the image alone.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ImageFeatures(BTreeMap<u32, Vec<Vec<f32>>>);
+
+impl ImageFeatures {
+    /// `encoder`'s features of the images of `trajectories`.
+    pub fn compute<T: std::borrow::Borrow<Trajectory>>(
+        encoder: &ImageEncoder,
+        trajectories: &[T],
+    ) -> Result<Self> {
+        const CHUNK: usize = 64;
+        let mut all = BTreeMap::new();
+        for t in trajectories {
+            let t = t.borrow();
+            let mut per_step = vec![Vec::new(); t.steps.len()];
+            let with: Vec<usize> =
+                (0..t.steps.len()).filter(|s| t.steps[*s].image.is_some()).collect();
+            for chunk in with.chunks(CHUNK) {
+                let mut size = (0, 0);
+                let mut data = Vec::new();
+                for im in chunk.iter().filter_map(|s| t.steps[*s].image.as_ref()) {
+                    size = (im.height, im.width);
+                    data.extend(im.to_chw());
+                }
+                let f =
+                    encoder.forward(&Tensor::from_vec(&[chunk.len(), 3, size.0, size.1], data)?)?;
+                for (j, &s) in chunk.iter().enumerate() {
+                    per_step[s] = f.row(j).to_vec();
+                }
+            }
+            all.insert(t.id, per_step);
+        }
+        Ok(Self(all))
+    }
 }
 
 impl<'a> DynamicsData<'a> {
@@ -194,7 +237,20 @@ impl<'a> DynamicsData<'a> {
                 )));
             }
         }
-        Ok(Self { trajectories, windows, scaling, images })
+        Ok(Self { trajectories, windows, scaling, images, image_features: None })
+    }
+
+    /// Gives the model `features` in place of the images (see [`ImageFeatures`]); every
+    /// trajectory must be in them.
+    pub fn with_image_features(mut self, features: &'a ImageFeatures) -> Result<Self> {
+        if let Some(t) = self.trajectories.iter().find(|t| !features.0.contains_key(&t.id)) {
+            return Err(Error::InvalidHistory(format!(
+                "no image features for trajectory {}",
+                t.id
+            )));
+        }
+        self.image_features = Some(features);
+        Ok(self)
     }
 
     /// The windows, in batch index order.
@@ -207,6 +263,7 @@ impl<'a> DynamicsData<'a> {
         let mut poses = Vec::new();
         let mut wrenches = Vec::new();
         let mut images = Vec::new();
+        let mut features = Vec::new();
         let mut actions = Vec::new();
         let mut size = (0, 0);
         for &i in indices {
@@ -216,9 +273,13 @@ impl<'a> DynamicsData<'a> {
                 let n = self.scaling.normalise(&steps[s].state);
                 poses.extend_from_slice(&n[..4]);
                 wrenches.extend_from_slice(&n[4..]);
-                if self.images
-                    && let Some(im) = &steps[s].image
-                {
+                if !self.images {
+                    continue;
+                }
+                let id = self.trajectories[w.trajectory].id;
+                if let Some(f) = self.image_features.and_then(|f| f.0.get(&id)) {
+                    features.extend_from_slice(&f[s]);
+                } else if let Some(im) = &steps[s].image {
                     size = (im.height, im.width);
                     images.extend(im.to_chw());
                 }
@@ -226,15 +287,18 @@ impl<'a> DynamicsData<'a> {
             actions.extend_from_slice(&w.actions);
         }
         let rows = poses.len() / 4;
-        let images = if self.images {
-            Some(Tensor::from_vec(&[rows, 3, size.0, size.1], images)?)
-        } else {
-            None
+        let (images, image_features) = match (self.images, self.image_features) {
+            (false, _) => (None, None),
+            (true, Some(_)) => {
+                let width = features.len() / rows.max(1);
+                (None, Some(Tensor::from_vec(&[rows, width], features)?))
+            }
+            (true, None) => (Some(Tensor::from_vec(&[rows, 3, size.0, size.1], images)?), None),
         };
         Ok(DynamicsBatch {
             batch: indices.len(),
             frames: Frames {
-                image_features: None,
+                image_features,
                 images,
                 poses: Tensor::from_vec(&[rows, 4], poses)?,
                 wrenches: Tensor::from_vec(&[rows, 3], wrenches)?,

@@ -18,7 +18,10 @@
 //!   recorded to MCAP, shardable by trajectory).
 //! - [`dataset`]: training windows with the paper's padding, the stratified 8:1:1 split by
 //!   trajectory and loss (1) in physical units; [`dynamics_training`]: the RNN's two-stage
-//!   training on it, saved with its config and statistics.
+//!   training and the FF baseline's, saved with their configs and statistics;
+//!   [`dynamics_evaluation`]: test errors, the (l, k) grid and predictions along a trajectory;
+//!   [`pretraining`]: the image encoder pretrained on auxiliary tasks (height map,
+//!   reconstruction).
 //!
 //! **Never depends on** excavo-rl or excavo-hw; it sees models only through [`DynamicsModel`] and
 //! the world only through a plant. Planners are seeded: the same seed gives the same decisions.
@@ -29,6 +32,7 @@ mod brute_force;
 pub mod collection;
 pub mod cost;
 pub mod dataset;
+pub mod dynamics_evaluation;
 pub mod dynamics_training;
 mod error;
 pub mod learned;
@@ -37,6 +41,7 @@ pub mod model;
 pub mod mpc;
 pub mod path;
 mod planner;
+pub mod pretraining;
 mod random_shooting;
 pub mod rocks_plant;
 

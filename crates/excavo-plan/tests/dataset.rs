@@ -131,7 +131,11 @@ fn the_dataset_stage_splits_a_collected_log_and_salvages_a_damaged_one() {
 /// checkpoints ends the same; the saved model loads only under its own config and statistics.
 #[test]
 fn the_rnn_trains_in_two_stages_resumes_and_saves_with_its_statistics() {
-    use excavo_plan::dynamics_training::{RnnTraining, load_rnn, save_rnn, train_rnn};
+    use excavo_nn::models::Seq2SeqDynamics;
+    use excavo_plan::dynamics_training::{
+        ImageInit, RnnTraining, load_dynamics, save_dynamics, train_rnn,
+    };
+    let load_rnn = load_dynamics::<Seq2SeqDynamics>;
     let c = CollectionConfig { trajectories: 6, max_actions: 5, images: false, ..config() };
     let dir = std::env::temp_dir().join(format!("excavo-rnn-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -156,25 +160,35 @@ fn the_rnn_trains_in_two_stages_resumes_and_saves_with_its_statistics() {
     model.hidden = 16;
     let config = RnnTraining { model: model.clone(), stage1: small(3), stage2: small(2), seed: 0 };
     let mut seen = Vec::new();
-    let (rnn, runs) =
-        train_rnn(&config, &trajectories, &report.split, report.scaling, &dir, &mut |s, e| {
-            seen.push((s, e.epoch))
-        })
-        .unwrap();
+    let (rnn, runs) = train_rnn(
+        &config,
+        &trajectories,
+        &report.split,
+        report.scaling,
+        ImageInit::Fresh,
+        &dir,
+        &mut |s: u8, e: &excavo_nn::train::EpochRecord| seen.push((s, e.epoch)),
+    )
+    .unwrap();
     assert_eq!(seen, [(1, 0), (1, 1), (1, 2), (2, 0), (2, 1)]);
     assert_eq!((rnn.history(), rnn.horizon()), (3, 2));
     assert!(runs.stage1.epochs.iter().all(|e| e.val_loss.is_some()), "validated");
     // Resumed from the checkpoints: nothing left to run, the same result.
-    let (again, runs_again) =
-        train_rnn(&config, &trajectories, &report.split, report.scaling, &dir, &mut |_, _| {
-            panic!("ran again")
-        })
-        .unwrap();
+    let (again, runs_again) = train_rnn(
+        &config,
+        &trajectories,
+        &report.split,
+        report.scaling,
+        ImageInit::Fresh,
+        &dir,
+        &mut |_, _| panic!("ran again"),
+    )
+    .unwrap();
     assert_eq!(runs_again, runs);
     let weights = |m: &excavo_nn::models::Seq2SeqDynamics| excavo_nn::io::state_dict(m);
     assert!(weights(&again) == weights(&rnn), "the same weights and statistics");
     let path = dir.join("rnn.safetensors");
-    save_rnn(&rnn, &config.model, &report.scaling, &path).unwrap();
+    save_dynamics(&rnn, &config.model, &report.scaling, &path).unwrap();
     let (loaded, scaling) = load_rnn(&path, &config.model, Some(&report.scaling)).unwrap();
     assert_eq!((loaded.history(), loaded.horizon()), (3, 2));
     assert_eq!(scaling, report.scaling);
@@ -193,5 +207,157 @@ fn the_rnn_trains_in_two_stages_resumes_and_saves_with_its_statistics() {
             .to_string()
             .contains("statistics")
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn small_fit(epochs: usize) -> FitConfig {
+    FitConfig {
+        epochs,
+        batch_size: 8,
+        seed: 0,
+        adam: AdamConfig::new(1e-3),
+        lr_decay_gamma: 1.0,
+        lr_decay_epochs: 10,
+        clip_grad_norm: Some(1.0),
+        patience: None,
+    }
+}
+
+/// The auxiliary task on fresh piles: the encoder learns to read the pile's height map from the
+/// image (it explains part of what the training mean does not); the saved encoder loads only
+/// under its own architecture.
+#[test]
+fn an_image_encoder_pretrains_on_height_maps_of_fresh_piles() {
+    use excavo_nn::layers::ImageEncoderConfig;
+    use excavo_plan::pretraining::{
+        AuxiliaryDataConfig, PretrainConfig, PretrainTask, collect_auxiliary, load_encoder,
+        pretrain_encoder, save_encoder,
+    };
+    let data = AuxiliaryDataConfig {
+        seed: 101,
+        piles: 4,
+        primitives: 4,
+        threads: 2,
+        spacing: 0.04,
+        bounds: config().bounds,
+        path: Default::default(),
+        world: Default::default(),
+    };
+    let samples = collect_auxiliary(&data, &mut |_| {}).unwrap();
+    assert!(samples.len() >= 8, "{} images", samples.len());
+    assert_eq!(samples[0].heights.len(), 10 * 5, "a 4 cm grid over the 36 x 16 cm bin");
+    assert!(samples.iter().any(|s| s.heights.iter().any(|h| *h > 0.02)), "rocks on the floor");
+    let encoder = ImageEncoderConfig::small(64, 16);
+    let pre =
+        PretrainConfig { fit: small_fit(25), seed: 0, validation: 0.25, reconstruction_size: 16 };
+    let (enc, report) =
+        pretrain_encoder(&encoder, PretrainTask::HeightMap, &samples, &pre, None, &mut |_| {})
+            .unwrap();
+    assert_eq!(report.outputs, 50);
+    assert!(report.explained() > 0.0, "explains nothing: {report:?}");
+    let (_, rec) =
+        pretrain_encoder(&encoder, PretrainTask::Reconstruction, &samples, &pre, None, &mut |_| {})
+            .unwrap();
+    assert_eq!(rec.outputs, 3 * 16 * 16);
+    let dir = std::env::temp_dir().join(format!("excavo-pretrain-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("encoder.safetensors");
+    save_encoder(&enc, &encoder, PretrainTask::HeightMap, &path).unwrap();
+    let loaded = load_encoder(&path, &encoder).unwrap();
+    assert!(excavo_nn::io::state_dict(&loaded) == excavo_nn::io::state_dict(&enc));
+    let err = load_encoder(&path, &ImageEncoderConfig::small(64, 32)).unwrap_err().to_string();
+    assert!(err.contains("architecture"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A pretrained encoder, frozen, is not moved by the dynamics training (weights and running
+/// statistics bit for bit) while the rest learns; fine-tuned, it is. Evaluation through the
+/// feature cache equals evaluation from the images; the grid re-shapes one model; FF trains at
+/// its own shape; predictions along a trajectory have k steps.
+#[test]
+fn frozen_and_fine_tuned_encoders_the_grid_and_the_ff_baseline() {
+    use excavo_nn::models::{FeedForwardConfig, Seq2SeqDynamics};
+    use excavo_plan::dataset::select;
+    use excavo_plan::dynamics_evaluation::{eval_features, rnn_grid, snapshots, test_errors};
+    use excavo_plan::dynamics_training::{FfTraining, ImageInit, RnnTraining, train_ff, train_rnn};
+    let c = CollectionConfig { trajectories: 6, max_actions: 5, ..config() };
+    let dir = std::env::temp_dir().join(format!("excavo-frozen-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("rocks.mcap");
+    let summary = collect(&c, excavo_sim::stage::Shard::WHOLE, &log, &mut |_| {}).unwrap();
+    let shape = WindowShape { history: 2, horizon: 2 };
+    let data_config = DatasetConfig { window: shape, split: Default::default() };
+    let (report, trajectories) =
+        prepare_dataset(&log, &summary.trajectories, &data_config).unwrap();
+    let mut model = Seq2SeqConfig::zhu_rocks(2, true);
+    model.history = 2;
+    model.hidden = 16;
+    model.frame.image = Some(excavo_nn::layers::ImageEncoderConfig::small(64, 8));
+    let config =
+        RnnTraining { model: model.clone(), stage1: small_fit(2), stage2: small_fit(1), seed: 0 };
+    let pretrained = model.init(&mut excavo_nn::rng_from_seed(7)).unwrap().frame.image.unwrap();
+    let run = |name: &str, frozen: bool| {
+        let d = dir.join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        let image = ImageInit::Pretrained { encoder: &pretrained, frozen };
+        train_rnn(&config, &trajectories, &report.split, report.scaling, image, &d, &mut |_, _| {})
+            .unwrap()
+            .0
+    };
+    let frozen = run("frozen", true);
+    assert!(frozen.frame.image.as_ref() == Some(&pretrained), "the frozen encoder moved");
+    assert!(!frozen.frame.image_frozen, "handed back as a plain model");
+    let untouched = model.init(&mut excavo_nn::rng_from_seed(0)).unwrap();
+    assert!(frozen.frame.fuse != untouched.frame.fuse, "the rest learned");
+    let tuned = run("tuned", false);
+    assert!(tuned.frame.image.as_ref() != Some(&pretrained), "fine-tuning moved it");
+
+    let test = select(&trajectories, &report.split.test);
+    let mut m = frozen.clone();
+    let features = eval_features(&mut m, &test).unwrap();
+    let cached =
+        test_errors(&mut m, &test, shape, report.scaling, features.as_ref()).unwrap().unwrap();
+    let data = DynamicsData::new(
+        test.iter().copied(),
+        windows(&test, shape).unwrap().windows,
+        report.scaling,
+        true,
+    )
+    .unwrap();
+    let direct = data.physical_errors(16, &mut |b| Ok(frozen.forward(b)?)).unwrap();
+    assert_eq!(cached.per_step.len(), 2);
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * (1.0 + b.abs());
+    assert!(close(cached.all.loss, direct[2].loss), "{} vs {}", cached.all.loss, direct[2].loss);
+    assert!(close(cached.per_step[1].position_mm, direct[1].position_mm));
+
+    let grid = rnn_grid(&frozen, &test, report.scaling, &[1, 2], &[1, 2]).unwrap();
+    assert_eq!(grid.len(), 4);
+    assert!(grid.iter().all(|g| g.all.loss.is_finite() && g.windows > 0));
+    let cell = grid.iter().find(|g| (g.history, g.horizon) == (2, 2)).unwrap();
+    assert!(close(cell.all.loss, cached.all.loss), "the grid's (2, 2) is the model's own");
+
+    let ff = FfTraining {
+        model: FeedForwardConfig { width_unit: 8, ..FeedForwardConfig::zhu_rocks(1, 2, false) },
+        fit: small_fit(2),
+        seed: 0,
+    };
+    let ff_dir = dir.join("ff");
+    std::fs::create_dir_all(&ff_dir).unwrap();
+    let (mut ffm, fr) =
+        train_ff(&ff, &trajectories, &report.split, report.scaling, &ff_dir, &mut |_| {}).unwrap();
+    assert_eq!(fr.epochs.len(), 2);
+    let e =
+        test_errors(&mut ffm, &test, WindowShape { history: 1, horizon: 2 }, report.scaling, None)
+            .unwrap()
+            .unwrap();
+    assert!(e.all.loss.is_finite());
+
+    let mut m: Seq2SeqDynamics = frozen.clone();
+    let t = test[0];
+    let snaps = snapshots(&mut m, shape, t, report.scaling, &[0, 1, 100]).unwrap();
+    assert!(
+        !snaps.is_empty() && snaps.iter().all(|s| s.truth.len() == 2 && s.predicted.len() == 2)
+    );
+    assert!(snaps.iter().all(|s| s.step < t.steps.len()));
     std::fs::remove_dir_all(&dir).unwrap();
 }
