@@ -290,7 +290,7 @@ pub fn pretrain_encoder(
         )));
     }
     let r = config.reconstruction_size;
-    if task == PretrainTask::Reconstruction && (r == 0 || size % r != 0) {
+    if task == PretrainTask::Reconstruction && (r == 0 || !size.is_multiple_of(r)) {
         return Err(bad(format!("reconstruction_size {r} must divide the image side {size}")));
     }
     if !(config.validation > 0.0 && config.validation < 1.0) {
