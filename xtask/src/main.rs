@@ -63,7 +63,9 @@ struct RunArgs {
     /// Resume (or extend) this run folder: done stages are skipped.
     #[arg(long)]
     run: Option<PathBuf>,
-    /// Do only shard `i` of `N` of the first shardable stage, then stop (merge with `merge-runs`).
+    /// Do only shard `i` of `N` of the first shardable stage, then stop (merge with
+    /// `merge-runs`); with `--run`, of the first stage not done in it, inside the run (a stage
+    /// that shards in place: finish it with `--run` alone). See docs/scale.md.
     #[arg(long, value_name = "i/N")]
     shard: Option<Shard>,
 }
@@ -77,6 +79,10 @@ enum Command {
         paper: Option<PaperArg>,
         #[command(flatten)]
         args: RunArgs,
+        /// Stop after this stage (by name, e.g. `pretrain`): to run the stages a later
+        /// in-place sharded one reads once, before its shards start.
+        #[arg(long, value_name = "STAGE")]
+        until: Option<String>,
     },
     /// Run a paper's collection stage alone (a run folder that `reproduce-paper --run` extends).
     Collect {
@@ -162,7 +168,7 @@ fn main() -> ExitCode {
         Command::Bench { suite: BenchSuite::Rl, quick, runs, .. } => {
             bench_rl::rl(&project_root(), &runs, quick)
         }
-        Command::ReproducePaper { paper, args } => reproduce(paper, args, None),
+        Command::ReproducePaper { paper, args, until } => reproduce(paper, args, until.as_deref()),
         Command::Collect { paper, args } => {
             reproduce(Some(paper_arg(paper)), args, Some("collect"))
         }

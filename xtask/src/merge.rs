@@ -96,7 +96,7 @@ fn merge_typed<P: Paper>(sources: &[PathBuf], into: &Path) -> anyhow::Result<Pat
     let (index, stage) = stages
         .iter()
         .enumerate()
-        .find(|(_, s)| s.shardable)
+        .find(|(_, s)| s.sharding == crate::pipeline::Sharding::Runs)
         .ok_or_else(|| anyhow!("{} has no shardable stage", P::NAME))?;
     let folder = stage_folder(index, stage.name);
     for dir in &ordered {

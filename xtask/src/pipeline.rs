@@ -9,9 +9,11 @@
 //! left (training checkpoints, finished evaluation trials) when its hash is unchanged
 //! (`started.json`), or from scratch when it changed.
 //!
-//! Sharding: a stage whose units are independent runs with `--shard i/N` on its share of the units
-//! and the run stops after it; `merge-runs` ([`crate::merge`]) joins the shards into one run that
-//! continues where they left off.
+//! Sharding ([`Sharding`]): a stage whose units are independent runs with `--shard i/N` on its
+//! share of the units and the run stops after it; `merge-runs` ([`crate::merge`]) joins the
+//! shards into one run that continues where they left off. A later stage with expensive units
+//! shards in place instead: `--shard i/N --run R` does its share inside `R`, and `--run R`
+//! finishes it.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -36,14 +38,29 @@ pub(crate) struct Stage<C> {
     pub(crate) name: &'static str,
     /// The stages whose outputs it reads.
     pub(crate) inputs: &'static [&'static str],
-    /// Whether its units are independent (`--shard` splits them; `merge` joins them).
-    pub(crate) shardable: bool,
+    /// Whether and how `--shard` splits its units.
+    pub(crate) sharding: Sharding,
     /// The part of the config it depends on (hashed).
     pub(crate) config: fn(&C) -> anyhow::Result<serde_json::Value>,
     /// Runs it: one library call.
     pub(crate) run: fn(&C, &mut StageEnv<'_>) -> anyhow::Result<StageOutput>,
     /// Joins the shards' outputs (their stage folders, in shard order) into this run's.
     pub(crate) merge: Option<MergeFn<C>>,
+}
+
+/// How a stage's independent units are split over workers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Sharding {
+    /// Not at all.
+    None,
+    /// `--shard i/N` on a new run: each shard is its own run folder that computes the stages
+    /// before this one, does its share and stops; `merge-runs` joins the shards' folders.
+    Runs,
+    /// `--shard i/N --run R` once the stages before this one are done in `R`: each shard does
+    /// its share of the units inside `R` itself (every unit in its own folder, resumable) and
+    /// stops without finishing the stage; `--run R` without `--shard` then finishes it from the
+    /// units done. For expensive units (training runs) after a shared, merged stage.
+    InPlace,
 }
 
 /// A stage's merge: the shards' stage folders, in shard order, into this run's.
@@ -396,26 +413,42 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
     {
         bail!("{} has no stage `{until}`", P::NAME);
     }
+    // `--shard` on an existing run shards the first stage not done in it, in place.
+    let in_place = opts.shard.is_some() && existing.is_some() && header.shard.is_none();
     let shard = match (opts.shard, header.shard) {
         (Some(s), Some(h)) if s != h => bail!("this run is shard {h}, not {s}"),
-        (Some(_), None) if existing.is_some() => bail!(
-            "--shard with --run: shards start as new runs (`--shard i/N` without `--run`), each \
-             computing the stages before the sharded one; see docs/scale.md"
-        ),
         (Some(s), _) | (None, Some(s)) => Some(s),
         (None, None) => None,
     };
-    if shard.is_some() && !stages.iter().any(|s| s.shardable) {
+    if shard.is_some() && !stages.iter().any(|s| s.sharding != Sharding::None) {
         bail!("{} has no shardable stage", P::NAME);
     }
     let hashes = stage_hashes::<P>(&config)?;
+    if in_place && let Some(root) = &existing {
+        let first = stages.iter().enumerate().find_map(|(i, s)| {
+            let done = read_done(&root.join("stages").join(stage_folder(i, s.name))).ok().flatten();
+            (done.is_none_or(|d| d.hash != hashes[i].full)).then_some((i, s))
+        });
+        match first {
+            Some((_, s)) if s.sharding == Sharding::InPlace => {}
+            Some((i, s)) => bail!(
+                "--shard with --run shards the first stage not done, in place; here that is {},                  which does not shard in place (new shard runs: `--shard i/N` without `--run`; see                  docs/scale.md)",
+                stage_folder(i, s.name)
+            ),
+            None => bail!("{} is finished: nothing to shard", root.display()),
+        }
+    }
     let (commit, dirty) = crate::machine::git_commit();
-    header.commit = commit;
-    header.dirty = dirty;
-    header.versions = crate::machine::versions();
-    header.shard = shard;
+    // An in-place shard works for the run; the run itself stays whole.
+    if !in_place {
+        header.commit = commit;
+        header.dirty = dirty;
+        header.versions = crate::machine::versions();
+        header.shard = shard;
+    }
 
     let run = match (&target, &existing) {
+        (_, Some(root)) if in_place => RunDir::open_shared(root)?,
         (_, Some(root)) => RunDir::open(root)?,
         (Target::New(runs), None) => {
             let name = match shard {
@@ -429,12 +462,18 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
             RunDir::open(root)?
         }
     };
-    crate::logging::set_run_log(Some(&run.path("logs/run.jsonl")?))?;
-    let file = RunFile { run: header.clone(), config: config.clone() };
-    run.write(
-        "config.toml",
-        toml::to_string(&file).context("serialising config.toml")?.as_bytes(),
-    )?;
+    let log = match shard.filter(|_| in_place) {
+        Some(s) => format!("logs/{}.jsonl", shard_suffix(s)),
+        None => "logs/run.jsonl".to_string(),
+    };
+    crate::logging::set_run_log(Some(&run.path(&log)?))?;
+    if !in_place {
+        let file = RunFile { run: header.clone(), config: config.clone() };
+        run.write(
+            "config.toml",
+            toml::to_string(&file).context("serialising config.toml")?.as_bytes(),
+        )?;
+    }
     tracing::info!(paper = P::NAME, run = %run.root.display(), "run started");
 
     let mut outcome =
@@ -446,12 +485,16 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
         stage_dirs.insert(stage.name, dir.clone());
         let hash = &hashes[i];
         let done = read_done(&dir)?;
-        let stage_shard = if stage.shardable { shard } else { None };
+        let stage_shard = match stage.sharding {
+            Sharding::Runs if !in_place => shard,
+            Sharding::InPlace if in_place => shard,
+            _ => None,
+        };
         if let Some(d) = &done {
-            if d.hash == hash.full && d.shard == stage_shard {
+            if d.hash == hash.full && (d.shard == stage_shard || in_place) {
                 outcome.skipped.push(folder.clone());
                 tracing::info!(stage = %folder, "already done");
-                if stage.shardable && stage_shard.is_some() {
+                if stage.sharding == Sharding::Runs && stage_shard.is_some() {
                     tracing::info!(stage = %folder, "shard done; merge the shards to continue");
                     return Ok(outcome);
                 }
@@ -467,6 +510,44 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
                     d.shard.map(|s| s.to_string()).unwrap_or_default()
                 );
             }
+        }
+        if in_place && stage_shard.is_some() {
+            // Other shards may be working here: never clear it; mark it as this config's so that
+            // the run finishing the stage keeps what the shards did.
+            std::fs::create_dir_all(&dir)?;
+            let started = dir.join("started.json");
+            match std::fs::read(&started)
+                .ok()
+                .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            {
+                Some(v) if v["hash"] != hash.full.as_str() => bail!(
+                    "{} holds work of another config; finish or remove it before sharding",
+                    dir.display()
+                ),
+                Some(_) => {}
+                None => excavo_sim::stage::write_json(
+                    &started,
+                    &serde_json::json!({ "hash": hash.full }),
+                )?,
+            }
+            let env_inputs = stage
+                .inputs
+                .iter()
+                .map(|name| {
+                    Ok((
+                        *name,
+                        stage_dirs.get(name).cloned().ok_or_else(|| anyhow!("input {name}"))?,
+                    ))
+                })
+                .collect::<anyhow::Result<BTreeMap<_, _>>>()?;
+            let mut progress = |_: Progress| {};
+            let s = stage_shard.unwrap_or(Shard::WHOLE);
+            tracing::info!(stage = %folder, shard = %s, "in-place shard started");
+            let mut env = StageEnv::new(dir, env_inputs, s, &mut progress);
+            (stage.run)(&config, &mut env).with_context(|| format!("stage {folder}, shard {s}"))?;
+            tracing::info!(stage = %folder, shard = %s, "in-place shard done; run without --shard to finish the stage");
+            outcome.ran.push(format!("{folder} (shard {s})"));
+            return Ok(outcome);
         }
         prepare_stage_dir(&dir, &hash.full)?;
         let env_inputs = stage
@@ -489,7 +570,7 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
         )?;
         tracing::info!(stage = %folder, wall_s = done.wall_s, "stage done");
         outcome.ran.push(folder.clone());
-        if stage.shardable && stage_shard.is_some() {
+        if stage.sharding == Sharding::Runs && stage_shard.is_some() {
             tracing::info!(stage = %folder, "shard done; merge the shards to continue");
             return Ok(outcome);
         }

@@ -82,6 +82,31 @@ impl RunDir {
         }
     }
 
+    /// Opens an existing run folder with a shared lock, for a shard working inside it beside
+    /// other shards (each on its own units): it excludes a process holding the whole folder,
+    /// not another shard, and leaves stale temporaries for the next exclusive opener.
+    pub(crate) fn open_shared(root: &Path) -> anyhow::Result<Self> {
+        if !root.is_dir() {
+            bail!("{} is not a run folder", root.display());
+        }
+        let lock_path = root.join(".lock");
+        let lock = File::options()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&lock_path)
+            .with_context(|| format!("opening the lock {}", lock_path.display()))?;
+        match lock.try_lock_shared() {
+            Ok(()) => Ok(Self { root: root.to_path_buf(), _lock: lock }),
+            Err(std::fs::TryLockError::WouldBlock) => {
+                bail!("{} is in use by another process", root.display())
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(e).with_context(|| format!("locking {}", root.display()))
+            }
+        }
+    }
+
     /// A path below the folder, creating its parent folders.
     pub(crate) fn path(&self, relative: &str) -> anyhow::Result<PathBuf> {
         let path = self.root.join(relative);
@@ -196,6 +221,10 @@ mod tests {
         let root = a.root.clone();
         drop(a);
         assert!(RunDir::open(&root).is_ok(), "the lock goes with its holder");
+        let shared = RunDir::open_shared(&root).unwrap();
+        assert!(RunDir::open_shared(&root).is_ok(), "shards share a folder");
+        assert!(RunDir::open(&root).is_err(), "a whole-run process waits for the shards");
+        drop(shared);
         for bad in ["../x", "a/b", ".hidden", ""] {
             assert!(RunDir::create(&runs, "p", bad).is_err(), "{bad}");
         }

@@ -253,6 +253,53 @@ fn two_shards_in_two_processes_merge_into_the_unsharded_run() {
     std::fs::remove_dir_all(&runs).unwrap();
 }
 
+/// zhu-rocks' training shards in place: the stages before it once (`--until`), two shards
+/// training their models side by side inside the run, and the run finished from their models
+/// to the unsharded results.
+#[test]
+fn training_shards_in_place_and_the_run_finishes_from_their_models() {
+    let runs = temp("in-place");
+    let whole = runs.join("whole");
+    ok(&["reproduce-paper", "zhu-rocks", "--profile", "smoke", "--runs", s(&whole)]);
+    let whole = only_folder(&whole);
+    let start = runs.join("run");
+    let args = ["reproduce-paper", "zhu-rocks", "--profile", "smoke", "--runs", s(&start)];
+    ok(&[&args[..], &["--until", "dataset"]].concat());
+    let root = only_folder(&start);
+    let err = fails(&["reproduce-paper", "--run", s(&root), "--shard", "0/2"]);
+    assert!(err.contains("03-pretrain") && err.contains("in place"), "{err}");
+    ok(&["reproduce-paper", "--run", s(&root), "--until", "pretrain"]);
+    let spawn = |spec: &str| {
+        xtask()
+            .args(["reproduce-paper", "--run", s(&root), "--shard", spec])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (spawn("0/2"), spawn("1/2"));
+    for child in [a, b] {
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let stage = root.join("stages/04-train-dynamics");
+    assert!(!stage.join("done.json").exists(), "a shard does not finish the stage");
+    assert!(!root.join("report.md").exists());
+    let units: Vec<PathBuf> =
+        std::fs::read_dir(stage.join("units")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(units.len(), 9, "7 Table I rows, 1 FF, the final model");
+    assert!(units.iter().all(|u| u.join("trained.json").exists()));
+    let stamp = |u: &Path| std::fs::metadata(u.join("trained.json")).unwrap().modified().unwrap();
+    let before: Vec<_> = units.iter().map(|u| stamp(u)).collect();
+    let header = read(&root.join("config.toml"));
+    assert!(!header.contains("shard"), "the run itself stays whole:\n{header}");
+    ok(&["reproduce-paper", "--run", s(&root)]);
+    let after: Vec<_> = units.iter().map(|u| stamp(u)).collect();
+    assert_eq!(before, after, "finishing the stage trained nothing again");
+    assert_eq!(read(&root.join("results.json")), read(&whole.join("results.json")));
+    std::fs::remove_dir_all(&runs).unwrap();
+}
+
 #[test]
 fn bad_input_is_an_error_that_says_what_and_where() {
     let runs = temp("bad");

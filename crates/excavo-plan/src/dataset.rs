@@ -611,6 +611,8 @@ pub const LOSS_WEIGHTS: [f64; 7] = [10.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0];
 pub struct PhysicalErrors {
     /// Loss (1): mean over steps of `sum_d c_d e_d^2` ([`LOSS_WEIGHTS`]).
     pub loss: f64,
+    /// The force terms' part of `loss`.
+    pub loss_force: f64,
     /// Mean Euclidean position error (mm).
     pub position_mm: f64,
     /// Mean absolute pitch error (rad).
@@ -641,12 +643,15 @@ impl PhysicalErrors {
             }
             let e: [f64; 7] = std::array::from_fn(|d| p[d] - t[d]);
             out.loss += e.iter().zip(LOSS_WEIGHTS).map(|(e, c)| c * e * e).sum::<f64>();
+            out.loss_force +=
+                e[4..].iter().zip(&LOSS_WEIGHTS[4..]).map(|(e, c)| c * e * e).sum::<f64>();
             out.position_mm += 1000.0 * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
             out.angle_rad += e[3].abs();
             out.force_n += (e[4] * e[4] + e[5] * e[5] + e[6] * e[6]).sqrt();
         }
         let n = out.steps.max(1) as f64;
         out.loss /= n;
+        out.loss_force /= n;
         out.position_mm /= n;
         out.angle_rad /= n;
         out.force_n /= n;
@@ -858,12 +863,14 @@ mod tests {
         assert!((e.loss - 0.3).abs() < 0.05, "the paper's 'about 0.3'");
         assert!((e.position_mm - 4.5).abs() < 1e-9 && (e.angle_rad - 0.18).abs() < 1e-12);
         assert!((e.force_n - 0.1).abs() < 1e-9);
+        assert!((e.loss_force - 0.01).abs() < 1e-9, "the force's part: 0.10^2");
         // Two steps: the means. Step 2 errs 3 cm in z and 1 N in fx: 10 * 0.03^2 + 1 = 1.009.
         let truth2 = [truth[0], [0.0; 7]];
         let pred2 = [pred[0], [0.0, 0.0, 0.03, 0.0, 1.0, 0.0, 0.0]];
         let e2 = PhysicalErrors::of(&pred2, &truth2).unwrap();
         assert!((e2.loss - (0.334_202_5 + 1.009) / 2.0).abs() < 1e-9, "{}", e2.loss);
         assert!((e2.position_mm - (4.5 + 30.0) / 2.0).abs() < 1e-9);
+        assert!((e2.loss_force - (0.01 + 1.0) / 2.0).abs() < 1e-9);
         assert_eq!(e2.steps, 2);
         assert!(PhysicalErrors::of(&pred2, &truth).is_err(), "counts differ");
         let nan = [[f64::NAN; 7]];

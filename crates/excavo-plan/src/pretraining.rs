@@ -325,8 +325,12 @@ pub fn pretrain_encoder(
             *s += (f64::from(*v) - m).powi(2) / train_rows.len() as f64;
         }
     }
-    // A constant output (a grid point the pile never reaches) keeps unit scale.
-    let std: Vec<f64> = var.iter().map(|v| if v.sqrt() > 1e-9 { v.sqrt() } else { 1.0 }).collect();
+    // An output that barely varies in training (a grid point the pile seldom reaches) is
+    // scaled by a tenth of the typical spread, not by its own, which would blow up any
+    // validation pile that differs there.
+    let typical = var.iter().map(|v| v.sqrt()).sum::<f64>() / d.max(1) as f64;
+    let floor = if typical > 0.0 { 0.1 * typical } else { 1.0 };
+    let std: Vec<f64> = var.iter().map(|v| v.sqrt().max(floor)).collect();
     let normalise = |row: &Vec<f32>| -> Vec<f32> {
         row.iter()
             .zip(&mean)

@@ -12,7 +12,7 @@ use excavo_rl::tasks::trials::{self, EvaluationConfig, Policy};
 use excavo_sim::regolith::{self, Config2d, Config3d, CycleScript};
 use serde::{Deserialize, Serialize};
 
-use crate::pipeline::{Paper, RunView, Stage, StageEnv, StageOutput};
+use crate::pipeline::{Paper, RunView, Sharding, Stage, StageEnv, StageOutput};
 use crate::profile::Profile;
 use crate::report::Section;
 
@@ -67,7 +67,7 @@ impl Paper for CloudRassor {
             Stage {
                 name: "cycle-2d",
                 inputs: &[],
-                shardable: false,
+                sharding: Sharding::None,
                 config: |c| Ok(serde_json::json!({ "script": c.cycle_2d, "sim": c.sim2d })),
                 run: cycle_2d,
                 merge: None,
@@ -75,7 +75,7 @@ impl Paper for CloudRassor {
             Stage {
                 name: "cycle-3d",
                 inputs: &[],
-                shardable: false,
+                sharding: Sharding::None,
                 config: |c| Ok(serde_json::json!({ "script": c.cycle_3d, "sim": c.sim3d })),
                 run: cycle_3d,
                 merge: None,
@@ -83,7 +83,7 @@ impl Paper for CloudRassor {
             Stage {
                 name: "train-2d",
                 inputs: &[],
-                shardable: false,
+                sharding: Sharding::None,
                 config: |c| Ok(serde_json::to_value(&c.train_2d)?),
                 run: train_2d,
                 merge: None,
@@ -91,7 +91,7 @@ impl Paper for CloudRassor {
             Stage {
                 name: "train-3d",
                 inputs: &[],
-                shardable: false,
+                sharding: Sharding::None,
                 config: |c| Ok(serde_json::to_value(&c.train_3d)?),
                 run: train_3d,
                 merge: None,
@@ -99,7 +99,7 @@ impl Paper for CloudRassor {
             Stage {
                 name: "evaluate",
                 inputs: &["train-3d"],
-                shardable: false,
+                sharding: Sharding::None,
                 config: |c| {
                     Ok(serde_json::json!({ "task": c.train_3d.task, "evaluate": c.evaluate }))
                 },

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::figures::{self, Chart, Series};
 use crate::papers::{PaperName, numbers};
-use crate::pipeline::{Paper, RunView, Stage, StageEnv, StageOutput};
+use crate::pipeline::{Paper, RunView, Sharding, Stage, StageEnv, StageOutput};
 use crate::profile::Profile;
 use crate::report::{Ours, Row, Section};
 
@@ -60,7 +60,7 @@ impl Paper for EgliM545 {
             Stage {
                 name: "collect",
                 inputs: &[],
-                shardable: false,
+                sharding: Sharding::None,
                 config: |c| Ok(serde_json::to_value(&c.collect)?),
                 run: collect,
                 merge: None,
@@ -68,7 +68,7 @@ impl Paper for EgliM545 {
             Stage {
                 name: "train-actuator",
                 inputs: &["collect"],
-                shardable: false,
+                sharding: Sharding::None,
                 config: |c| Ok(serde_json::to_value(&c.train_actuator)?),
                 run: train_actuator,
                 merge: None,
@@ -76,7 +76,7 @@ impl Paper for EgliM545 {
             Stage {
                 name: "train-policy",
                 inputs: &["collect", "train-actuator"],
-                shardable: false,
+                sharding: Sharding::None,
                 config: |c| {
                     Ok(serde_json::json!({
                         "policy": c.train_policy,
@@ -89,7 +89,7 @@ impl Paper for EgliM545 {
             Stage {
                 name: "evaluate",
                 inputs: &["collect", "train-actuator", "train-policy"],
-                shardable: false,
+                sharding: Sharding::None,
                 config: |c| {
                     Ok(serde_json::json!({
                         "evaluate": c.evaluate,

@@ -1,6 +1,10 @@
 //! zhu-rocks' pipeline: the dataset of Sec. VI-A recorded in the rock world (shardable by
-//! trajectory), then split and measured for dynamics learning. Dynamics learning (Table I,
-//! Figs. 5-6) and the MPC evaluation (Table II) build on it.
+//! trajectory), split for dynamics learning; image encoders pretrained on auxiliary tasks;
+//! every model of Table I and Fig. 5 trained, then evaluated on the test split (Table I,
+//! Figs. 5-6). The MPC evaluation (Table II) builds on the final model.
+
+mod dynamics;
+mod report;
 
 use std::path::PathBuf;
 
@@ -11,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::figures::{self, Bar, Chart};
 use crate::papers::{PaperName, numbers};
-use crate::pipeline::{Paper, RunView, Stage, StageEnv, StageOutput};
+use crate::pipeline::{Paper, RunView, Sharding, Stage, StageEnv, StageOutput};
 use crate::profile::Profile;
 use crate::report::{Ours, Row, Section};
 use crate::stats;
@@ -27,6 +31,10 @@ pub(crate) struct Config {
     pub(crate) collect: CollectionConfig,
     /// The dataset for dynamics learning.
     pub(crate) dataset: DatasetConfig,
+    /// The image encoders' pretraining on auxiliary tasks.
+    pub(crate) pretrain: dynamics::PretrainStage,
+    /// The dynamics models' training.
+    pub(crate) dynamics: dynamics::DynamicsStage,
 }
 
 /// The collection's log in its stage folder.
@@ -45,7 +53,10 @@ impl Paper for ZhuRocks {
     fn validate(config: &Config) -> anyhow::Result<()> {
         config.collect.validate()?;
         config.dataset.window.validate()?;
-        Ok(config.dataset.split.validate()?)
+        config.dataset.split.validate()?;
+        config.pretrain.data.validate()?;
+        config.pretrain.fit.validate()?;
+        config.dynamics.validate(config.dataset.window)
     }
 
     fn stages() -> Vec<Stage<Config>> {
@@ -53,7 +64,7 @@ impl Paper for ZhuRocks {
             Stage {
                 name: "collect",
                 inputs: &[],
-                shardable: true,
+                sharding: Sharding::Runs,
                 // The thread count changes how fast, not what: it is left out of the hash.
                 config: |c| {
                     let mut v = serde_json::to_value(&c.collect)?;
@@ -68,9 +79,41 @@ impl Paper for ZhuRocks {
             Stage {
                 name: "dataset",
                 inputs: &["collect"],
-                shardable: false,
+                sharding: Sharding::None,
                 config: |c| Ok(serde_json::to_value(&c.dataset)?),
                 run: dataset,
+                merge: None,
+            },
+            Stage {
+                name: "pretrain",
+                inputs: &[],
+                sharding: Sharding::None,
+                // The thread count changes how fast, not what.
+                config: |c| {
+                    let mut v = serde_json::to_value(&c.pretrain)?;
+                    if let Some(d) = v.get_mut("data").and_then(|d| d.as_object_mut()) {
+                        d.remove("threads");
+                    }
+                    Ok(v)
+                },
+                run: dynamics::pretrain,
+                merge: None,
+            },
+            Stage {
+                name: "train-dynamics",
+                inputs: &["collect", "dataset", "pretrain"],
+                // One model per unit: a cluster trains them side by side in the run folder.
+                sharding: Sharding::InPlace,
+                config: |c| Ok(serde_json::to_value(&c.dynamics)?),
+                run: dynamics::train,
+                merge: None,
+            },
+            Stage {
+                name: "evaluate-dynamics",
+                inputs: &["collect", "dataset", "train-dynamics"],
+                sharding: Sharding::None,
+                config: |c| Ok(serde_json::json!({ "grid": c.dynamics.grid })),
+                run: dynamics::evaluate,
                 merge: None,
             },
         ]
@@ -214,6 +257,7 @@ impl Paper for ZhuRocks {
             },
         );
         dataset_section(view, &s, &mut section)?;
+        report::dynamics_section(view, &mut section)?;
         Ok(section)
     }
 }
