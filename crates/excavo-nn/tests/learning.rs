@@ -272,3 +272,71 @@ fn seq2seq_fits_a_small_dynamical_system() {
     // learned the moves and the contact force is far below it.
     assert!(after < before / 10.0, "val loss {before} -> {after}");
 }
+
+/// 16x16 images of a bright 4x4 square at a random place on noise, with the square's centre.
+struct Squares {
+    images: Vec<Vec<f32>>,
+    centres: Vec<[f32; 2]>,
+}
+
+impl Squares {
+    fn new(n: usize, seed: u64) -> Self {
+        let mut rng = rng_from_seed(seed);
+        let (mut images, mut centres) = (Vec::new(), Vec::new());
+        for _ in 0..n {
+            let (u0, v0) = (rng.random_range(0..12usize), rng.random_range(0..12usize));
+            let mut im: Vec<f32> = (0..3 * 256).map(|_| rng.random_range(0.0f32..0.3)).collect();
+            for c in 0..3 {
+                for v in v0..v0 + 4 {
+                    for u in u0..u0 + 4 {
+                        im[c * 256 + v * 16 + u] = 1.0;
+                    }
+                }
+            }
+            images.push(im);
+            // Centred and scaled to about unit spread.
+            centres.push([(u0 as f32 - 5.5) / 3.5, (v0 as f32 - 5.5) / 3.5]);
+        }
+        Self { images, centres }
+    }
+}
+
+impl Dataset<excavo_nn::train::ImageRegressionBatch> for Squares {
+    fn len(&self) -> usize {
+        self.images.len()
+    }
+
+    fn batch(&self, indices: &[usize]) -> Result<excavo_nn::train::ImageRegressionBatch> {
+        let n = indices.len();
+        let images = indices.iter().flat_map(|&i| self.images[i].iter().copied()).collect();
+        let target = indices.iter().flat_map(|&i| self.centres[i]).collect();
+        Ok(excavo_nn::train::ImageRegressionBatch {
+            images: Tensor::from_vec(&[n, 3, 16, 16], images)?,
+            target: Tensor::from_vec(&[n, 2], target)?,
+        })
+    }
+}
+
+/// The pretraining model solves a known problem first: where a square is, on images it has
+/// not seen.
+#[test]
+fn an_image_regressor_finds_a_square_on_new_images() {
+    use excavo_nn::layers::{Conv2dConfig, ImageEncoderConfig};
+    let conv =
+        |i, o| Conv2dConfig { in_channels: i, out_channels: o, kernel: 3, stride: 1, padding: 1 };
+    let encoder = ImageEncoderConfig {
+        image_size: 16,
+        in_channels: 3,
+        convs: vec![conv(3, 8), conv(8, 8)],
+        feature_dim: 16,
+    };
+    let mut model =
+        ImageRegressorConfig { encoder, outputs: 2 }.init(&mut rng_from_seed(0)).unwrap();
+    let (train, test) = (Squares::new(512, 1), Squares::new(128, 2));
+    let mut config = fit_config(30, 3e-3);
+    config.batch_size = 32;
+    fit(&mut model, &train, None, &config, None, &mut |_| {}).unwrap();
+    // The centres' variance is about 1 per coordinate: the error must be a small part of it.
+    let mse = evaluate(&model, &test, 64).unwrap();
+    assert!(mse < 0.1, "test MSE {mse}");
+}

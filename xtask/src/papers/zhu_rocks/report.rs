@@ -227,6 +227,24 @@ pub(crate) fn dynamics_section(
         );
     }
 
+    if let Some(e) = eval
+        .models
+        .iter()
+        .find(|m| m.unit.variant == Variant::Final)
+        .and_then(|m| m.errors.as_ref())
+    {
+        section.text(format!(
+            "The final model for planning (Table II): all modalities trained on train + test, the \
+             validation split choosing its epoch, as the paper; on the validation split its loss \
+             (1) is {} ({} windows; position {} mm, angle {} rad, force {} N).",
+            fmt_num(e.all.loss),
+            e.windows,
+            fmt_num(e.all.position_mm),
+            fmt_num(e.all.angle_rad),
+            fmt_num(e.all.force_n)
+        ));
+    }
+
     // Parameters.
     let params = |v: Variant, h: Option<usize>| {
         trained
@@ -250,7 +268,7 @@ pub(crate) fn dynamics_section(
         );
     }
 
-    fig5(view, &eval, section)?;
+    fig5(view, &eval, &trained, section)?;
     fig6(view, &eval, &data, section)?;
     timing(view, &trained, section)?;
     Ok(())
@@ -269,6 +287,7 @@ fn fmt_mean(m: &MeanStat) -> String {
 fn fig5(
     view: &RunView<'_, Config>,
     eval: &EvalSummary,
+    trained: &TrainSummary,
     section: &mut Section,
 ) -> anyhow::Result<()> {
     let c = view.config;
@@ -389,15 +408,28 @@ fn fig5(
             wins.push((l, r < f, r, f));
         }
     }
+    // An FF model whose best epoch is its last was still improving when the schedule ended.
+    let still = trained
+        .models
+        .iter()
+        .filter(|m| m.unit.variant == Variant::FeedForward)
+        .filter(|m| m.epochs.first().is_some_and(|e| m.best.0 + 1 == *e))
+        .count();
+    let mut evidence = wins
+        .iter()
+        .map(|(l, _, r, f)| format!("l = {l}, k = {fk}: RNN {} vs FF {}", fmt_num(*r), fmt_num(*f)))
+        .collect::<Vec<_>>()
+        .join("; ");
+    if still > 0 {
+        evidence.push_str(&format!(
+            "; {still} of the FF models had their best validation epoch at their last: still \
+             improving when this profile's schedule ended"
+        ));
+    }
     section.claim(
         "the RNN beats FF at every cell (Fig. 5)",
         (!wins.is_empty()).then(|| wins.iter().all(|w| w.1)),
-        wins.iter()
-            .map(|(l, _, r, f)| {
-                format!("l = {l}, k = {fk}: RNN {} vs FF {}", fmt_num(*r), fmt_num(*f))
-            })
-            .collect::<Vec<_>>()
-            .join("; "),
+        evidence,
     );
     Ok(())
 }
@@ -526,7 +558,11 @@ fn timing(
     }
     // Times vary run to run: a text table, kept out of results.json.
     section.text(format!(
-        "Training time on this machine (the models one after another):\n\n         | model | trained | wall (s) | ms per window and epoch |\n| --- | --- | --- | --- |\n{}\n\n         All models: {} s measured. The full profile, estimated from this run's cost per window          and epoch, its epochs and units, and its dataset scaled by primitives recorded ({}x):          {} h on this machine, one model after another (early stopping ignored).",
+        "Training time on this machine (the models one after another):\n\n\
+         | model | trained | wall (s) | ms per window and epoch |\n| --- | --- | --- | --- |\n{}\n\n\
+         All models: {} s measured. The full profile, estimated from this run's cost per window \
+         and epoch, its epochs and units, and its dataset scaled by primitives recorded ({}x): \
+         {} h on this machine, one model after another (early stopping ignored).",
         rows.join("\n"),
         fmt_num(measured),
         fmt_num(scale),
