@@ -155,45 +155,66 @@ pub(crate) fn dynamics_section(
         detail,
     );
     let mean = |v: Variant| loss(v).map(|m| m.mean);
-    let claim_less = |section: &mut Section, claim: &str, a: Variant, b: Variant| {
+    // Why vision may not help here: what the images tell of the pile, from the pretraining.
+    let height =
+        pre.tasks.iter().find(|t| t.task == excavo_plan::pretraining::PretrainTask::HeightMap);
+    let vision_why = height.map_or(String::new(), |t| {
+        format!(
+            ". What an image tells of the pile: an encoder trained to read the height map from \
+             it explains {} of new piles' heights (pretraining, above)",
+            fmt_num(t.explained())
+        )
+    });
+    let claim_less = |section: &mut Section, claim: &str, a: Variant, b: Variant, why_not: &str| {
         let (Some(x), Some(y)) = (loss(a), loss(b)) else {
             section.claim(claim, None, "not measured at this scale");
             return;
         };
         let overlap = x.ci95[1] >= y.ci95[0] && y.ci95[1] >= x.ci95[0];
+        let holds = x.mean < y.mean;
         section.claim(
             claim,
-            Some(x.mean < y.mean),
+            Some(holds),
             format!(
-                "{} {} vs {} {} (n = {}){}",
+                "{} {} vs {} {} (n = {}){}{}",
                 label(a),
                 fmt_mean(&x),
                 label(b),
                 fmt_mean(&y),
                 x.n,
-                if overlap { "; the 95 % intervals overlap" } else { "" }
+                if overlap { "; the 95 % intervals overlap" } else { "" },
+                if holds { "" } else { why_not }
             ),
         );
     };
-    claim_less(section, "vision decreases the loss (Table I)", Variant::All, Variant::NoVision);
-    claim_less(section, "touch decreases the loss (Table I)", Variant::All, Variant::NoTactile);
+    claim_less(
+        section,
+        "vision decreases the loss (Table I)",
+        Variant::All,
+        Variant::NoVision,
+        &vision_why,
+    );
+    claim_less(section, "touch decreases the loss (Table I)", Variant::All, Variant::NoTactile, "");
     claim_less(
         section,
         "vision plays a smaller role than touch: no vision beats no tactile (Table I)",
         Variant::NoVision,
         Variant::NoTactile,
+        "",
     );
     claim_less(
         section,
         "features learned on another task are worse than end-to-end ones (Table I)",
         Variant::All,
         Variant::ReconstructionFrozen,
+        "",
     );
     claim_less(
         section,
         "an auxiliary excavation task gives better visual features (the paper's conjecture; ours: height-map pretraining, fine-tuned)",
         Variant::HeightMapTuned,
         Variant::All,
+        &vision_why,
     );
     let _ = mean;
     if let Some(all) = loss(Variant::All) {
