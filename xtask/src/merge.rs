@@ -144,8 +144,10 @@ fn merge_typed<P: Paper>(sources: &[PathBuf], into: &Path) -> anyhow::Result<Pat
         run
     };
     let header = RunHeader { shard: None, ..first_header.clone() };
-    let file = toml::to_string(&serde_json::json!({ "run": header, "config": config }))
-        .context("serialising config.toml")?;
+    // Typed, as the pipeline writes it (a JSON detour has no TOML form for an absent option).
+    let file =
+        toml::to_string(&crate::pipeline::RunFile { run: header.clone(), config: config.clone() })
+            .context("serialising config.toml")?;
     run.write("config.toml", file.as_bytes())?;
     let dir = into.join("stages").join(&folder);
     if dir.exists() {

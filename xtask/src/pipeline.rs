@@ -172,11 +172,14 @@ pub(crate) struct RunHeader {
     pub(crate) shard: Option<Shard>,
 }
 
+/// `config.toml`: the run's header and its resolved config.
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RunFile<C> {
-    run: RunHeader,
-    config: C,
+pub(crate) struct RunFile<C> {
+    /// `[run]`.
+    pub(crate) run: RunHeader,
+    /// `[config]`.
+    pub(crate) config: C,
 }
 
 /// A stage's `done.json`.

@@ -463,7 +463,7 @@ fn two_collections_started_together_get_two_complete_folders() {
         let log = std::fs::read(dir.join("stages/01-collect/rocks.mcap")).unwrap();
         let read = excavo_sim::rocks::read_log(&log).unwrap();
         assert!(read.damage.is_none(), "{}: {:?}", dir.display(), read.damage);
-        assert_eq!(read.value.trajectories.len(), 3);
+        assert_eq!(read.value.trajectories.len(), 6, "the smoke profile's six");
     }
     std::fs::remove_dir_all(&runs).unwrap();
 }

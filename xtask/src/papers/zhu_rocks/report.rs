@@ -68,12 +68,21 @@ pub(crate) fn dynamics_section(
     for t in &pre.tasks {
         let last = t.fit.epochs.last().map_or(f64::NAN, |e| e.train_loss);
         if t.explained() < 0.05 {
+            let cause = match t.task {
+                excavo_plan::pretraining::PretrainTask::HeightMap => {
+                    " A likely cause: excavo's camera shades each surface by its normal under one \
+                     light, with no shadows, so an image shows the rocks' slopes and outlines more \
+                     than their heights."
+                }
+                excavo_plan::pretraining::PretrainTask::Reconstruction => {
+                    " The likely cause: too few training piles for what carries to a new pile."
+                }
+            };
             section.text(format!(
                 "Found: the {} encoder explains {} of the held-out piles' variance while its training \
                  loss falls to {}: it memorises the {} training piles without features that carry to \
-                 new ones. excavo's camera shades each surface by its normal under one light, with no \
-                 shadows, so an image shows the rocks' slopes and outlines, not their heights; the \
-                 pretrained rows below therefore start from features that do not generalise.",
+                 new ones.{cause} The rows below that start from it start from features that do not \
+                 generalise.",
                 t.task.name(),
                 fmt_num(t.explained()),
                 fmt_num(last),
