@@ -514,45 +514,6 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
                 );
             }
         }
-        if in_place && stage_shard.is_some() {
-            // Other shards may be working here: never clear it; mark it as this config's so that
-            // the run finishing the stage keeps what the shards did.
-            std::fs::create_dir_all(&dir)?;
-            let started = dir.join("started.json");
-            match std::fs::read(&started)
-                .ok()
-                .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-            {
-                Some(v) if v["hash"] != hash.full.as_str() => bail!(
-                    "{} holds work of another config; finish or remove it before sharding",
-                    dir.display()
-                ),
-                Some(_) => {}
-                None => excavo_sim::stage::write_json(
-                    &started,
-                    &serde_json::json!({ "hash": hash.full }),
-                )?,
-            }
-            let env_inputs = stage
-                .inputs
-                .iter()
-                .map(|name| {
-                    Ok((
-                        *name,
-                        stage_dirs.get(name).cloned().ok_or_else(|| anyhow!("input {name}"))?,
-                    ))
-                })
-                .collect::<anyhow::Result<BTreeMap<_, _>>>()?;
-            let mut progress = |_: Progress| {};
-            let s = stage_shard.unwrap_or(Shard::WHOLE);
-            tracing::info!(stage = %folder, shard = %s, "in-place shard started");
-            let mut env = StageEnv::new(dir, env_inputs, s, &mut progress);
-            (stage.run)(&config, &mut env).with_context(|| format!("stage {folder}, shard {s}"))?;
-            tracing::info!(stage = %folder, shard = %s, "in-place shard done; run without --shard to finish the stage");
-            outcome.ran.push(format!("{folder} (shard {s})"));
-            return Ok(outcome);
-        }
-        prepare_stage_dir(&dir, &hash.full)?;
         let env_inputs = stage
             .inputs
             .iter()
@@ -561,6 +522,14 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
                 Ok((*name, dir))
             })
             .collect::<anyhow::Result<BTreeMap<_, _>>>()?;
+        if in_place && let Some(s) = stage_shard {
+            mark_for_shards(&dir, &hash.full)?;
+            run_stage_body(stage, &config, &format!("{folder} (shard {s})"), dir, env_inputs, s)?;
+            tracing::info!(stage = %folder, shard = %s, "in-place shard done; run without --shard to finish the stage");
+            outcome.ran.push(format!("{folder} (shard {s})"));
+            return Ok(outcome);
+        }
+        prepare_stage_dir(&dir, &hash.full)?;
         let done = run_stage(
             stage,
             &config,
@@ -592,6 +561,25 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
 /// `shard-i-of-N`.
 pub(crate) fn shard_suffix(s: Shard) -> String {
     format!("shard-{}-of-{}", s.index(), s.count())
+}
+
+/// Makes `dir` ready for in-place shards of `hash`: never cleared (other shards may be working
+/// there), marked as this config's so that the run finishing the stage keeps what they did; a
+/// folder holding another config's work is an error.
+fn mark_for_shards(dir: &Path, hash: &str) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let started = dir.join("started.json");
+    match std::fs::read(&started)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+    {
+        Some(v) if v["hash"] != hash => bail!(
+            "{} holds work of another config; finish or remove it before sharding",
+            dir.display()
+        ),
+        Some(_) => Ok(()),
+        None => Ok(excavo_sim::stage::write_json(&started, &serde_json::json!({ "hash": hash }))?),
+    }
 }
 
 /// Makes `dir` ready for a (re)run with `hash`: stale `done.json`/`summary.json` go; everything
@@ -629,9 +617,25 @@ fn run_stage<C>(
     hash: &StageHash,
     commit: &str,
 ) -> anyhow::Result<Done> {
-    tracing::info!(stage = %folder, shard = %shard, "stage started");
+    let usage = crate::machine::Usage::start();
+    let start = Instant::now();
+    let output = run_stage_body(stage, config, folder, dir.clone(), inputs, shard)?;
+    let shard = (!shard.is_whole()).then_some(shard);
+    finish_stage(&dir, folder, output, hash, start, usage, commit, shard)
+}
+
+/// Runs a stage's function with a progress bar (`label` names it).
+fn run_stage_body<C>(
+    stage: &Stage<C>,
+    config: &C,
+    label: &str,
+    dir: PathBuf,
+    inputs: BTreeMap<&'static str, PathBuf>,
+    shard: Shard,
+) -> anyhow::Result<StageOutput> {
+    tracing::info!(stage = %label, shard = %shard, "stage started");
     let bar = crate::progress_bar(0, "{msg} {bar:40} {pos}/{len} {prefix} ({eta})")
-        .with_message(folder.to_string());
+        .with_message(label.to_string());
     let mut last_logged = 0u64;
     let mut progress = |p: Progress| {
         bar.set_length(p.total);
@@ -644,17 +648,14 @@ fn run_stage<C>(
         let tenth = (p.total / 10).max(1);
         if p.done / tenth > last_logged / tenth || p.done == p.total {
             last_logged = p.done;
-            tracing::debug!(stage = %folder, done = p.done, total = p.total, unit = p.unit, "progress");
+            tracing::debug!(stage = %label, done = p.done, total = p.total, unit = p.unit, "progress");
         }
     };
-    let usage = crate::machine::Usage::start();
-    let start = Instant::now();
-    let mut env = StageEnv { dir: dir.clone(), inputs, shard, progress: &mut progress };
-    tracing::debug!(stage = %folder, inputs = %env.describe_inputs(), "inputs");
-    let output = (stage.run)(config, &mut env).with_context(|| format!("stage {folder}"))?;
+    let mut env = StageEnv { dir, inputs, shard, progress: &mut progress };
+    tracing::debug!(stage = %label, inputs = %env.describe_inputs(), "inputs");
+    let output = (stage.run)(config, &mut env).with_context(|| format!("stage {label}"))?;
     bar.finish_and_clear();
-    let shard = (!shard.is_whole()).then_some(shard);
-    finish_stage(&dir, folder, output, hash, start, usage, commit, shard)
+    Ok(output)
 }
 
 /// Writes a finished stage's `summary.json`, then its `done.json`.
