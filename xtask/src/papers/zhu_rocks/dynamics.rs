@@ -278,6 +278,23 @@ pub(crate) struct Trained {
     pub(crate) wall_s: f64,
 }
 
+impl Trained {
+    /// The record of `unit`'s stages `fits` (wall time set by the caller).
+    fn new(unit: &Unit, params: [usize; 2], fits: &[&excavo_nn::train::FitReport]) -> Self {
+        Self {
+            unit: unit.clone(),
+            params,
+            epochs: fits.iter().map(|f| f.epochs.len()).collect(),
+            best: fits.last().map_or((0, None), |f| (f.best_epoch, f.best_val_loss)),
+            curves: fits
+                .iter()
+                .map(|f| f.epochs.iter().map(|e| (e.train_loss, e.val_loss)).collect())
+                .collect(),
+            wall_s: 0.0,
+        }
+    }
+}
+
 /// What the training stage reports.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct TrainSummary {
@@ -358,14 +375,8 @@ pub(crate) fn train(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<S
                     &report.scaling,
                     &model_file(&env.dir, unit),
                 )?;
-                Trained {
-                    unit: unit.clone(),
-                    params: [model.num_params() - model.frame.num_params(), model.num_params()],
-                    epochs: vec![fit.epochs.len()],
-                    best: (fit.best_epoch, fit.best_val_loss),
-                    curves: vec![fit.epochs.iter().map(|e| (e.train_loss, e.val_loss)).collect()],
-                    wall_s: 0.0,
-                }
+                let params = [model.num_params() - model.frame.num_params(), model.num_params()];
+                Trained::new(unit, params, &[&fit])
             }
             v => {
                 let model_config = rnn_config(v, unit.shape);
@@ -408,17 +419,8 @@ pub(crate) fn train(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<S
                     &report.scaling,
                     &model_file(&env.dir, unit),
                 )?;
-                Trained {
-                    unit: unit.clone(),
-                    params: [model.num_params() - model.frame.num_params(), model.num_params()],
-                    epochs: vec![fits.stage1.epochs.len(), fits.stage2.epochs.len()],
-                    best: (fits.stage2.best_epoch, fits.stage2.best_val_loss),
-                    curves: [&fits.stage1, &fits.stage2]
-                        .iter()
-                        .map(|f| f.epochs.iter().map(|e| (e.train_loss, e.val_loss)).collect())
-                        .collect(),
-                    wall_s: 0.0,
-                }
+                let params = [model.num_params() - model.frame.num_params(), model.num_params()];
+                Trained::new(unit, params, &[&fits.stage1, &fits.stage2])
             }
         };
         let trained = Trained { wall_s: start.elapsed().as_secs_f64(), ..trained };

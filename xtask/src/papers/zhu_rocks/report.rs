@@ -163,7 +163,6 @@ pub(crate) fn dynamics_section(
         "Table: mean absolute errors per predicted step, same models.",
         detail,
     );
-    let mean = |v: Variant| loss(v).map(|m| m.mean);
     // Why vision may not help here: what the images tell of the pile, from the pretraining.
     let height =
         pre.tasks.iter().find(|t| t.task == excavo_plan::pretraining::PretrainTask::HeightMap);
@@ -225,7 +224,6 @@ pub(crate) fn dynamics_section(
         Variant::All,
         &vision_why,
     );
-    let _ = mean;
     if let Some(all) = loss(Variant::All) {
         let force: Vec<f64> =
             of(Variant::All, &|e| e.all.loss_force / e.all.loss.max(f64::MIN_POSITIVE));
