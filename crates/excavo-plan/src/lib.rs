@@ -20,6 +20,7 @@
 //!   trajectory and loss (1) in physical units; [`dynamics_training`]: the RNN's two-stage
 //!   training and the FF baseline's, saved with their configs and statistics;
 //!   [`dynamics_evaluation`]: test errors, the (l, k) grid and predictions along a trajectory;
+//!   [`dynamics_study`]: Table I's and Fig. 5's models as units, trained and evaluated one by one;
 //!   [`pretraining`]: the image encoder pretrained on auxiliary tasks (height map,
 //!   reconstruction).
 //!
@@ -33,6 +34,7 @@ pub mod collection;
 pub mod cost;
 pub mod dataset;
 pub mod dynamics_evaluation;
+pub mod dynamics_study;
 pub mod dynamics_training;
 mod error;
 pub mod learned;

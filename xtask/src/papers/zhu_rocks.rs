@@ -34,7 +34,7 @@ pub(crate) struct Config {
     /// The image encoders' pretraining on auxiliary tasks.
     pub(crate) pretrain: dynamics::PretrainStage,
     /// The dynamics models' training.
-    pub(crate) dynamics: dynamics::DynamicsStage,
+    pub(crate) dynamics: excavo_plan::dynamics_study::StudyConfig,
 }
 
 /// The collection's log in its stage folder.
@@ -56,7 +56,7 @@ impl Paper for ZhuRocks {
         config.dataset.split.validate()?;
         config.pretrain.data.validate()?;
         config.pretrain.fit.validate()?;
-        config.dynamics.validate(config.dataset.window)
+        Ok(config.dynamics.validate(config.dataset.window)?)
     }
 
     fn stages() -> Vec<Stage<Config>> {

@@ -1,22 +1,18 @@
 //! zhu-rocks' dynamics learning stages (Sec. VI-B): the image encoders pretrained on auxiliary
-//! tasks, every model of Table I and Fig. 5 trained (one unit each, resumable per unit and per
-//! epoch), then evaluated on the test split in physical units.
+//! tasks, every unit of excavo-plan's `dynamics_study` trained (resumable per unit and per
+//! epoch, sharded in place), then evaluated on the test split in physical units.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use excavo_nn::Module;
-use excavo_nn::layers::ImageEncoderConfig;
-use excavo_nn::models::{FeedForwardConfig, FeedForwardDynamics, Seq2SeqConfig, Seq2SeqDynamics};
+use excavo_nn::models::Seq2SeqDynamics;
 use excavo_nn::train::FitConfig;
 use excavo_plan::collection::CollectionSummary;
-use excavo_plan::dataset::{TrajectorySplit, WindowShape, prepare_dataset, select};
-use excavo_plan::dynamics_evaluation::{
-    Snapshot, TestErrors, eval_features, rnn_grid, snapshots, test_errors,
-};
-use excavo_plan::dynamics_training::{
-    FfTraining, ImageInit, RnnTraining, load_dynamics, save_dynamics, train_ff, train_rnn,
+use excavo_plan::dataset::{WindowShape, prepare_dataset, select};
+use excavo_plan::dynamics_evaluation::{Snapshot, TestErrors, rnn_grid, snapshots};
+use excavo_plan::dynamics_study::{
+    Encoders, Trained, Unit, Variant, epochs_of, evaluate_unit, image_encoder, train_unit, units,
 };
 use excavo_plan::pretraining::{
     AuxiliaryDataConfig, PretrainConfig, PretrainReport, PretrainTask, collect_auxiliary,
@@ -42,169 +38,6 @@ pub(crate) struct PretrainStage {
     pub(crate) reconstruction_size: usize,
     /// Seed of the initialisation.
     pub(crate) seed: u64,
-}
-
-/// The dynamics models' training.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub(crate) struct DynamicsStage {
-    /// Seeds per Table I row (the issue: at least 3).
-    pub(crate) seeds: usize,
-    /// The RNN's stage 1 (horizon 1).
-    pub(crate) stage1: FitConfig,
-    /// The RNN's stage 2 (the window's horizon).
-    pub(crate) stage2: FitConfig,
-    /// The FF baseline's one stage.
-    pub(crate) ff: FitConfig,
-    /// FF's history lengths (the paper: 1, 3, 5).
-    pub(crate) ff_histories: Vec<usize>,
-    /// FF's horizon (the paper: 5).
-    pub(crate) ff_horizon: usize,
-    /// Fig. 5's largest history and horizon (the paper: 7).
-    pub(crate) grid: usize,
-}
-
-impl DynamicsStage {
-    /// Checks the ranges.
-    pub(crate) fn validate(&self, window: WindowShape) -> anyhow::Result<()> {
-        for f in [&self.stage1, &self.stage2, &self.ff] {
-            f.validate()?;
-        }
-        anyhow::ensure!((1..=20).contains(&self.seeds), "dynamics.seeds: need 1 to 20");
-        anyhow::ensure!(
-            (1..=20).contains(&self.ff_horizon)
-                && self.ff_histories.iter().all(|h| (1..=20).contains(h)),
-            "dynamics.ff_histories and ff_horizon: need 1 to 20"
-        );
-        anyhow::ensure!(
-            (1..=window.history.max(window.horizon)).contains(&self.grid),
-            "dynamics.grid: need 1 to the window's larger side ({window:?})"
-        );
-        Ok(())
-    }
-}
-
-/// A Table I row (or the final model, or an FF model).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub(crate) enum Variant {
-    /// Image, pose and wrench.
-    All,
-    /// Pose and wrench.
-    NoVision,
-    /// Image and pose.
-    NoTactile,
-    /// Pose only.
-    Neither,
-    /// The height-map encoder, frozen.
-    HeightMapFrozen,
-    /// The height-map encoder, fine-tuned.
-    HeightMapTuned,
-    /// The reconstruction encoder, frozen.
-    ReconstructionFrozen,
-    /// The FF baseline.
-    FeedForward,
-    /// All modalities on train + test, stopped at the best validation loss (for planning).
-    Final,
-}
-
-impl Variant {
-    /// The Table I rows, in the paper's order with ours after.
-    pub(crate) const TABLE: [Variant; 7] = [
-        Self::All,
-        Self::ReconstructionFrozen,
-        Self::NoVision,
-        Self::NoTactile,
-        Self::Neither,
-        Self::HeightMapFrozen,
-        Self::HeightMapTuned,
-    ];
-
-    /// Its name in files and reports.
-    pub(crate) fn name(self) -> &'static str {
-        match self {
-            Self::All => "all",
-            Self::NoVision => "no-vision",
-            Self::NoTactile => "no-tactile",
-            Self::Neither => "neither",
-            Self::HeightMapFrozen => "height-map-frozen",
-            Self::HeightMapTuned => "height-map-tuned",
-            Self::ReconstructionFrozen => "reconstruction-frozen",
-            Self::FeedForward => "ff",
-            Self::Final => "final",
-        }
-    }
-
-    fn pretrained(self) -> Option<(PretrainTask, bool)> {
-        match self {
-            Self::HeightMapFrozen => Some((PretrainTask::HeightMap, true)),
-            Self::HeightMapTuned => Some((PretrainTask::HeightMap, false)),
-            Self::ReconstructionFrozen => Some((PretrainTask::Reconstruction, true)),
-            _ => None,
-        }
-    }
-}
-
-/// One model to train.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Unit {
-    /// Folder and report name.
-    pub(crate) name: String,
-    /// Which model.
-    pub(crate) variant: Variant,
-    /// Initialisation and shuffle seed.
-    pub(crate) seed: u64,
-    /// Its history and horizon.
-    pub(crate) shape: WindowShape,
-}
-
-/// Every model of the stage, in order: the Table I rows per seed, the FF models, the final one.
-pub(crate) fn units(config: &Config) -> Vec<Unit> {
-    let d = &config.dynamics;
-    let window = config.dataset.window;
-    let mut out = Vec::new();
-    for seed in 0..d.seeds as u64 {
-        for v in Variant::TABLE {
-            out.push(Unit {
-                name: format!("{}-seed{seed}", v.name()),
-                variant: v,
-                seed,
-                shape: window,
-            });
-        }
-    }
-    for &h in &d.ff_histories {
-        let shape = WindowShape { history: h, horizon: d.ff_horizon };
-        out.push(Unit { name: format!("ff-l{h}"), variant: Variant::FeedForward, seed: 0, shape });
-    }
-    out.push(Unit { name: "final".into(), variant: Variant::Final, seed: 0, shape: window });
-    out
-}
-
-/// The image encoder every model with vision uses.
-pub(crate) fn image_encoder() -> ImageEncoderConfig {
-    Seq2SeqConfig::zhu_rocks(1, true)
-        .frame
-        .image
-        .unwrap_or_else(|| ImageEncoderConfig::small(64, 64))
-}
-
-/// The RNN's config for `variant` at `shape`.
-pub(crate) fn rnn_config(variant: Variant, shape: WindowShape) -> Seq2SeqConfig {
-    let mut c = Seq2SeqConfig::zhu_rocks(shape.horizon, true);
-    c.history = shape.history;
-    if matches!(variant, Variant::NoVision | Variant::Neither) {
-        c.frame.image = None;
-    }
-    if matches!(variant, Variant::NoTactile | Variant::Neither) {
-        c.frame.wrench_feature = None;
-    }
-    c
-}
-
-/// The FF config at `shape`.
-pub(crate) fn ff_config(shape: WindowShape) -> FeedForwardConfig {
-    FeedForwardConfig::zhu_rocks(shape.history, shape.horizon, true)
 }
 
 /// What the pretraining stage reports.
@@ -261,40 +94,6 @@ pub(crate) fn pretrain(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Resul
     StageOutput::new(&summary, &counts)
 }
 
-/// One trained model, as the training stage lists it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Trained {
-    /// The unit.
-    pub(crate) unit: Unit,
-    /// Parameters beyond the per-frame encoders, and in all.
-    pub(crate) params: [usize; 2],
-    /// Epochs run per stage.
-    pub(crate) epochs: Vec<usize>,
-    /// Best epoch and validation loss (normalised, training's loss) of the last stage.
-    pub(crate) best: (usize, Option<f64>),
-    /// Per-epoch training and validation losses of each stage.
-    pub(crate) curves: Vec<Vec<(f64, Option<f64>)>>,
-    /// Wall time (s) of this unit's training.
-    pub(crate) wall_s: f64,
-}
-
-impl Trained {
-    /// The record of `unit`'s stages `fits` (wall time set by the caller).
-    fn new(unit: &Unit, params: [usize; 2], fits: &[&excavo_nn::train::FitReport]) -> Self {
-        Self {
-            unit: unit.clone(),
-            params,
-            epochs: fits.iter().map(|f| f.epochs.len()).collect(),
-            best: fits.last().map_or((0, None), |f| (f.best_epoch, f.best_val_loss)),
-            curves: fits
-                .iter()
-                .map(|f| f.epochs.iter().map(|e| (e.train_loss, e.val_loss)).collect())
-                .collect(),
-            wall_s: 0.0,
-        }
-    }
-}
-
 /// What the training stage reports.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct TrainSummary {
@@ -326,118 +125,47 @@ pub(crate) fn train(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<S
     let height = load_encoder(&pretrain_dir.join(encoder_file(PretrainTask::HeightMap)), &encoder)?;
     let recon =
         load_encoder(&pretrain_dir.join(encoder_file(PretrainTask::Reconstruction)), &encoder)?;
+    let encoders = Encoders { height_map: &height, reconstruction: &recon };
     let d = &config.dynamics;
-    let all = units(config);
-    let epochs_of = |u: &Unit| match u.variant {
-        Variant::FeedForward => d.ff.epochs,
-        _ => d.stage1.epochs + d.stage2.epochs,
-    };
+    let all = units(d, config.dataset.window);
     let shard = env.shard;
     let mine: Vec<&Unit> =
         all.iter().enumerate().filter(|(u, _)| shard.owns(*u)).map(|p| p.1).collect();
-    let total: u64 = mine.iter().map(|u| epochs_of(u) as u64).sum();
+    let total: u64 = mine.iter().map(|u| epochs_of(d, u) as u64).sum();
     let mut done = 0u64;
     let mut models = Vec::new();
+    std::fs::create_dir_all(env.dir.join("models"))?;
     for unit in mine {
         let unit_dir = env.dir.join("units").join(&unit.name);
         std::fs::create_dir_all(&unit_dir)?;
-        std::fs::create_dir_all(env.dir.join("models"))?;
         let record = unit_dir.join("trained.json");
         if record.exists() {
             models.push(serde_json::from_slice(&std::fs::read(&record)?)?);
-            done += epochs_of(unit) as u64;
+            done += epochs_of(d, unit) as u64;
             continue;
         }
         let start = Instant::now();
         let base = done;
+        let model_path = model_file(&env.dir, unit);
         let sink = env.sink();
-        let mut progress =
-            |n: usize| sink(Progress::new(base + n as u64, total, "training epochs"));
-        let trained = match unit.variant {
-            Variant::FeedForward => {
-                let ff =
-                    FfTraining { model: ff_config(unit.shape), fit: d.ff.clone(), seed: unit.seed };
-                let mut n = 0;
-                let (model, fit) = train_ff(
-                    &ff,
-                    &trajectories,
-                    &report.split,
-                    report.scaling,
-                    &unit_dir,
-                    &mut |_| {
-                        n += 1;
-                        progress(n)
-                    },
-                )?;
-                save_dynamics::<FeedForwardDynamics>(
-                    &model,
-                    &ff.model,
-                    &report.scaling,
-                    &model_file(&env.dir, unit),
-                )?;
-                let params = [model.num_params() - model.frame.num_params(), model.num_params()];
-                Trained::new(unit, params, &[&fit])
-            }
-            v => {
-                let model_config = rnn_config(v, unit.shape);
-                let rnn = RnnTraining {
-                    model: model_config.clone(),
-                    stage1: FitConfig { seed: unit.seed, ..d.stage1.clone() },
-                    stage2: FitConfig { seed: unit.seed, ..d.stage2.clone() },
-                    seed: unit.seed,
-                };
-                let image = match v.pretrained() {
-                    Some((PretrainTask::HeightMap, frozen)) => {
-                        ImageInit::Pretrained { encoder: &height, frozen }
-                    }
-                    Some((PretrainTask::Reconstruction, frozen)) => {
-                        ImageInit::Pretrained { encoder: &recon, frozen }
-                    }
-                    None => ImageInit::Fresh,
-                };
-                let split = if v == Variant::Final {
-                    with_test_in_training(&report.split)
-                } else {
-                    report.split.clone()
-                };
-                let mut n = 0;
-                let (model, fits) = train_rnn(
-                    &rnn,
-                    &trajectories,
-                    &split,
-                    report.scaling,
-                    image,
-                    &unit_dir,
-                    &mut |_, _| {
-                        n += 1;
-                        progress(n)
-                    },
-                )?;
-                save_dynamics::<Seq2SeqDynamics>(
-                    &model,
-                    &model_config,
-                    &report.scaling,
-                    &model_file(&env.dir, unit),
-                )?;
-                let params = [model.num_params() - model.frame.num_params(), model.num_params()];
-                Trained::new(unit, params, &[&fits.stage1, &fits.stage2])
-            }
-        };
+        let trained = train_unit(
+            unit,
+            d,
+            &trajectories,
+            &report.split,
+            report.scaling,
+            encoders,
+            &unit_dir,
+            &model_path,
+            &mut |n| sink(Progress::new(base + n as u64, total, "training epochs")),
+        )?;
         let trained = Trained { wall_s: start.elapsed().as_secs_f64(), ..trained };
         excavo_sim::stage::write_atomic(&record, &serde_json::to_vec_pretty(&trained)?)?;
-        done += epochs_of(unit) as u64;
+        done += epochs_of(d, unit) as u64;
         models.push(trained);
     }
     let n = models.len() as f64;
     StageOutput::new(&TrainSummary { models }, &[("models", n)])
-}
-
-/// The split with the test trajectories moved into training (the paper's final model).
-fn with_test_in_training(split: &TrajectorySplit) -> TrajectorySplit {
-    let mut s = split.clone();
-    s.train.append(&mut s.test);
-    s.train.sort_unstable();
-    s
 }
 
 /// One model's test errors.
@@ -480,40 +208,20 @@ pub(crate) fn evaluate(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Resul
     let train_dir = env.inputs.get("train-dynamics").context("no train-dynamics input")?.clone();
     let test = select(&trajectories, &report.split.test);
     let val = select(&trajectories, &report.split.validation);
-    let all = units(config);
+    let all = units(&config.dynamics, config.dataset.window);
     let mut models = Vec::new();
     let mut grid = Vec::new();
     let mut along = None;
     for (i, unit) in all.iter().enumerate() {
         env.sink()(Progress::new(i as u64, all.len() as u64, "models evaluated"));
-        let path = model_file(&train_dir, unit);
+        // The final model trained on the test split: it is measured on validation.
         let on = if unit.variant == Variant::Final { &val } else { &test };
-        let errors = match unit.variant {
-            Variant::FeedForward => {
-                let (mut m, _) = load_dynamics::<FeedForwardDynamics>(
-                    &path,
-                    &ff_config(unit.shape),
-                    Some(&report.scaling),
-                )?;
-                let f = eval_features(&mut m, on)?;
-                test_errors(&mut m, on, unit.shape, report.scaling, f.as_ref())?
-            }
-            v => {
-                let (mut m, _) = load_dynamics::<Seq2SeqDynamics>(
-                    &path,
-                    &rnn_config(v, unit.shape),
-                    Some(&report.scaling),
-                )?;
-                let f = eval_features(&mut m, on)?;
-                let e = test_errors(&mut m, on, unit.shape, report.scaling, f.as_ref())?;
-                if v == Variant::All && unit.seed == 0 {
-                    let g: Vec<usize> = (1..=config.dynamics.grid).collect();
-                    grid = rnn_grid(&m, &test, report.scaling, &g, &g)?;
-                    along = fig6(&mut m, unit.shape, &test, report.scaling)?;
-                }
-                e
-            }
-        };
+        let (rnn, errors) = evaluate_unit(unit, &model_file(&train_dir, unit), on, report.scaling)?;
+        if let Some(mut m) = rnn.filter(|_| unit.variant == Variant::All && unit.seed == 0) {
+            let g: Vec<usize> = (1..=config.dynamics.grid).collect();
+            grid = rnn_grid(&m, &test, report.scaling, &g, &g)?;
+            along = fig6(&mut m, unit.shape, &test, report.scaling)?;
+        }
         models.push(Evaluated { unit: unit.clone(), errors });
     }
     let windows = excavo_plan::dataset::windows(&test, config.dataset.window)?.windows.len();

@@ -6,7 +6,9 @@ use excavo_plan::dataset::DatasetReport;
 use excavo_plan::dynamics_evaluation::TestErrors;
 
 use super::Config;
-use super::dynamics::{EvalSummary, PretrainSummary, TrainSummary, Variant};
+use excavo_plan::dynamics_study::Variant;
+
+use super::dynamics::{EvalSummary, PretrainSummary, TrainSummary};
 use crate::figures::{self, Chart, HeatPanel, SnapshotPanel};
 use crate::papers::{PaperName, numbers};
 use crate::pipeline::{Paper, RunView};

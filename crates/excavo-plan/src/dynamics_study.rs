@@ -1,0 +1,385 @@
+//! zhu-rocks' dynamics study (Sec. VI-B) as units a driver runs one by one or side by side:
+//! every model of Table I (the modality ablation and the pretrained-encoder rows, per seed),
+//! the FF baseline of Fig. 5 and the final model for planning, each trained with
+//! [`crate::dynamics_training`] into its own folder (resumable) and evaluated with
+//! [`crate::dynamics_evaluation`].
+
+use std::path::Path;
+
+use excavo_nn::Module;
+use excavo_nn::layers::{ImageEncoder, ImageEncoderConfig};
+use excavo_nn::models::{FeedForwardConfig, FeedForwardDynamics, Seq2SeqConfig, Seq2SeqDynamics};
+use excavo_nn::train::{FitConfig, FitReport};
+use excavo_sim::rocks::Trajectory;
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::{TrajectorySplit, WindowShape};
+use crate::dynamics_evaluation::{TestErrors, eval_features, test_errors};
+use crate::dynamics_training::{
+    FfTraining, ImageInit, RnnTraining, load_dynamics, save_dynamics, train_ff, train_rnn,
+};
+use crate::learned::StateScaling;
+use crate::pretraining::PretrainTask;
+use crate::{Error, Result};
+
+/// The study: seeds, schedules, the FF models and Fig. 5's grid.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyConfig {
+    /// Seeds per Table I row (the issue: at least 3).
+    pub seeds: usize,
+    /// The RNN's stage 1 (horizon 1).
+    pub stage1: FitConfig,
+    /// The RNN's stage 2 (the window's horizon).
+    pub stage2: FitConfig,
+    /// The FF baseline's one stage.
+    pub ff: FitConfig,
+    /// FF's history lengths (the paper: 1, 3, 5).
+    pub ff_histories: Vec<usize>,
+    /// FF's horizon (the paper: 5).
+    pub ff_horizon: usize,
+    /// Fig. 5's largest history and horizon (the paper: 7).
+    pub grid: usize,
+}
+
+impl StudyConfig {
+    /// Checks the ranges.
+    pub fn validate(&self, window: WindowShape) -> Result<()> {
+        for f in [&self.stage1, &self.stage2, &self.ff] {
+            f.validate()?;
+        }
+        let bad = |field: &str, reason: String| {
+            Err(Error::InvalidConfig { field: format!("dynamics.{field}"), reason })
+        };
+        if !(1..=20).contains(&self.seeds) {
+            return bad("seeds", format!("{}: need 1 to 20", self.seeds));
+        }
+        if !(1..=20).contains(&self.ff_horizon)
+            || !self.ff_histories.iter().all(|h| (1..=20).contains(h))
+        {
+            return bad("ff_histories", "history lengths and ff_horizon: need 1 to 20".into());
+        }
+        if !(1..=window.history.max(window.horizon)).contains(&self.grid) {
+            return bad(
+                "grid",
+                format!("{}: need 1 to the window's larger side ({window:?})", self.grid),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// A Table I row (or the final model, or an FF model).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    /// Image, pose and wrench.
+    All,
+    /// Pose and wrench.
+    NoVision,
+    /// Image and pose.
+    NoTactile,
+    /// Pose only.
+    Neither,
+    /// The height-map encoder, frozen.
+    HeightMapFrozen,
+    /// The height-map encoder, fine-tuned.
+    HeightMapTuned,
+    /// The reconstruction encoder, frozen.
+    ReconstructionFrozen,
+    /// The FF baseline.
+    FeedForward,
+    /// All modalities on train + test, stopped at the best validation loss (for planning).
+    Final,
+}
+
+impl Variant {
+    /// The Table I rows, in the paper's order with ours after.
+    pub const TABLE: [Variant; 7] = [
+        Self::All,
+        Self::ReconstructionFrozen,
+        Self::NoVision,
+        Self::NoTactile,
+        Self::Neither,
+        Self::HeightMapFrozen,
+        Self::HeightMapTuned,
+    ];
+
+    /// Its name in files and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::All => "all",
+            Self::NoVision => "no-vision",
+            Self::NoTactile => "no-tactile",
+            Self::Neither => "neither",
+            Self::HeightMapFrozen => "height-map-frozen",
+            Self::HeightMapTuned => "height-map-tuned",
+            Self::ReconstructionFrozen => "reconstruction-frozen",
+            Self::FeedForward => "ff",
+            Self::Final => "final",
+        }
+    }
+
+    /// The pretrained encoder it starts from, and whether it stays frozen.
+    pub fn pretrained(self) -> Option<(PretrainTask, bool)> {
+        match self {
+            Self::HeightMapFrozen => Some((PretrainTask::HeightMap, true)),
+            Self::HeightMapTuned => Some((PretrainTask::HeightMap, false)),
+            Self::ReconstructionFrozen => Some((PretrainTask::Reconstruction, true)),
+            _ => None,
+        }
+    }
+}
+
+/// One model to train.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Unit {
+    /// Folder and report name.
+    pub name: String,
+    /// Which model.
+    pub variant: Variant,
+    /// Initialisation and shuffle seed.
+    pub seed: u64,
+    /// Its history and horizon.
+    pub shape: WindowShape,
+}
+
+/// Every model of the study, in order: the Table I rows per seed at `window`, the FF models,
+/// the final one.
+pub fn units(d: &StudyConfig, window: WindowShape) -> Vec<Unit> {
+    let mut out = Vec::new();
+    for seed in 0..d.seeds as u64 {
+        for v in Variant::TABLE {
+            out.push(Unit {
+                name: format!("{}-seed{seed}", v.name()),
+                variant: v,
+                seed,
+                shape: window,
+            });
+        }
+    }
+    for &h in &d.ff_histories {
+        let shape = WindowShape { history: h, horizon: d.ff_horizon };
+        out.push(Unit { name: format!("ff-l{h}"), variant: Variant::FeedForward, seed: 0, shape });
+    }
+    out.push(Unit { name: "final".into(), variant: Variant::Final, seed: 0, shape: window });
+    out
+}
+
+/// The image encoder every model with vision uses.
+pub fn image_encoder() -> ImageEncoderConfig {
+    Seq2SeqConfig::zhu_rocks(1, true)
+        .frame
+        .image
+        .unwrap_or_else(|| ImageEncoderConfig::small(64, 64))
+}
+
+/// The RNN's config for `variant` at `shape`.
+pub fn rnn_config(variant: Variant, shape: WindowShape) -> Seq2SeqConfig {
+    let mut c = Seq2SeqConfig::zhu_rocks(shape.horizon, true);
+    c.history = shape.history;
+    if matches!(variant, Variant::NoVision | Variant::Neither) {
+        c.frame.image = None;
+    }
+    if matches!(variant, Variant::NoTactile | Variant::Neither) {
+        c.frame.wrench_feature = None;
+    }
+    c
+}
+
+/// The FF config at `shape`.
+pub fn ff_config(shape: WindowShape) -> FeedForwardConfig {
+    FeedForwardConfig::zhu_rocks(shape.history, shape.horizon, true)
+}
+
+/// One trained model, as the training stage lists it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Trained {
+    /// The unit.
+    pub unit: Unit,
+    /// Parameters beyond the per-frame encoders, and in all.
+    pub params: [usize; 2],
+    /// Epochs run per stage.
+    pub epochs: Vec<usize>,
+    /// Best epoch and validation loss (normalised, training's loss) of the last stage.
+    pub best: (usize, Option<f64>),
+    /// Per-epoch training and validation losses of each stage.
+    pub curves: Vec<Vec<(f64, Option<f64>)>>,
+    /// Wall time (s) of this unit's training.
+    pub wall_s: f64,
+}
+
+impl Trained {
+    /// The record of `unit`'s stages `fits` (wall time set by the caller).
+    pub fn new(unit: &Unit, params: [usize; 2], fits: &[&FitReport]) -> Self {
+        Self {
+            unit: unit.clone(),
+            params,
+            epochs: fits.iter().map(|f| f.epochs.len()).collect(),
+            best: fits.last().map_or((0, None), |f| (f.best_epoch, f.best_val_loss)),
+            curves: fits
+                .iter()
+                .map(|f| f.epochs.iter().map(|e| (e.train_loss, e.val_loss)).collect())
+                .collect(),
+            wall_s: 0.0,
+        }
+    }
+}
+
+/// The pretrained encoders the study's rows start from.
+#[derive(Clone, Copy, Debug)]
+pub struct Encoders<'a> {
+    /// Pretrained on the height map.
+    pub height_map: &'a ImageEncoder,
+    /// Pretrained on reconstruction.
+    pub reconstruction: &'a ImageEncoder,
+}
+
+/// The split with the test trajectories moved into training (the paper's final model).
+pub fn with_test_in_training(split: &TrajectorySplit) -> TrajectorySplit {
+    let mut s = split.clone();
+    s.train.append(&mut s.test);
+    s.train.sort_unstable();
+    s
+}
+
+/// Epochs `unit` trains for (both RNN stages together).
+pub fn epochs_of(study: &StudyConfig, unit: &Unit) -> usize {
+    match unit.variant {
+        Variant::FeedForward => study.ff.epochs,
+        _ => study.stage1.epochs + study.stage2.epochs,
+    }
+}
+
+/// Trains `unit` on `split` (the final model: with the test trajectories added), its
+/// checkpoints in `dir`, and saves the model to `model_path`; `progress` counts its epochs.
+#[allow(clippy::too_many_arguments)]
+pub fn train_unit(
+    unit: &Unit,
+    study: &StudyConfig,
+    trajectories: &[Trajectory],
+    split: &TrajectorySplit,
+    scaling: StateScaling,
+    encoders: Encoders<'_>,
+    dir: &Path,
+    model_path: &Path,
+    progress: &mut dyn FnMut(usize),
+) -> Result<Trained> {
+    let mut n = 0;
+    let mut tick = || {
+        n += 1;
+        progress(n)
+    };
+    if unit.variant == Variant::FeedForward {
+        let ff =
+            FfTraining { model: ff_config(unit.shape), fit: study.ff.clone(), seed: unit.seed };
+        let (model, fit) = train_ff(&ff, trajectories, split, scaling, dir, &mut |_| tick())?;
+        save_dynamics::<FeedForwardDynamics>(&model, &ff.model, &scaling, model_path)?;
+        let params = [model.num_params() - model.frame.num_params(), model.num_params()];
+        return Ok(Trained::new(unit, params, &[&fit]));
+    }
+    let model_config = rnn_config(unit.variant, unit.shape);
+    let rnn = RnnTraining {
+        model: model_config.clone(),
+        stage1: FitConfig { seed: unit.seed, ..study.stage1.clone() },
+        stage2: FitConfig { seed: unit.seed, ..study.stage2.clone() },
+        seed: unit.seed,
+    };
+    let image = match unit.variant.pretrained() {
+        Some((PretrainTask::HeightMap, frozen)) => {
+            ImageInit::Pretrained { encoder: encoders.height_map, frozen }
+        }
+        Some((PretrainTask::Reconstruction, frozen)) => {
+            ImageInit::Pretrained { encoder: encoders.reconstruction, frozen }
+        }
+        None => ImageInit::Fresh,
+    };
+    let split =
+        if unit.variant == Variant::Final { with_test_in_training(split) } else { split.clone() };
+    let (model, fits) =
+        train_rnn(&rnn, trajectories, &split, scaling, image, dir, &mut |_, _| tick())?;
+    save_dynamics::<Seq2SeqDynamics>(&model, &model_config, &scaling, model_path)?;
+    let params = [model.num_params() - model.frame.num_params(), model.num_params()];
+    Ok(Trained::new(unit, params, &[&fits.stage1, &fits.stage2]))
+}
+
+/// `unit`'s model from `model_path` and its errors on `on` at its shape (`None`: no window).
+pub fn evaluate_unit(
+    unit: &Unit,
+    model_path: &Path,
+    on: &[&Trajectory],
+    scaling: StateScaling,
+) -> Result<(Option<Seq2SeqDynamics>, Option<TestErrors>)> {
+    if unit.variant == Variant::FeedForward {
+        let (mut m, _) = load_dynamics::<FeedForwardDynamics>(
+            model_path,
+            &ff_config(unit.shape),
+            Some(&scaling),
+        )?;
+        let f = eval_features(&mut m, on)?;
+        return Ok((None, test_errors(&mut m, on, unit.shape, scaling, f.as_ref())?));
+    }
+    let config = rnn_config(unit.variant, unit.shape);
+    let (mut m, _) = load_dynamics::<Seq2SeqDynamics>(model_path, &config, Some(&scaling))?;
+    let f = eval_features(&mut m, on)?;
+    let e = test_errors(&mut m, on, unit.shape, scaling, f.as_ref())?;
+    Ok((Some(m), e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn study() -> StudyConfig {
+        let fit = FitConfig::zhu_rocks_stage1(0);
+        StudyConfig {
+            seeds: 3,
+            stage1: fit.clone(),
+            stage2: FitConfig::zhu_rocks_stage2(0),
+            ff: fit,
+            ff_histories: vec![1, 3, 5],
+            ff_horizon: 5,
+            grid: 7,
+        }
+    }
+
+    #[test]
+    fn the_units_are_every_row_per_seed_the_ff_models_and_the_final_one() {
+        let window = WindowShape { history: 7, horizon: 7 };
+        let all = units(&study(), window);
+        assert_eq!(all.len(), 3 * 7 + 3 + 1);
+        let mut names: Vec<&str> = all.iter().map(|u| u.name.as_str()).collect();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), all.len(), "unique folders");
+        let ff: Vec<_> = all.iter().filter(|u| u.variant == Variant::FeedForward).collect();
+        assert!(ff.iter().all(|u| u.shape.horizon == 5));
+        assert_eq!(epochs_of(&study(), ff[0]), 200);
+        assert_eq!(epochs_of(&study(), &all[0]), 300);
+        assert!(study().validate(window).is_ok());
+        assert!(StudyConfig { grid: 8, ..study() }.validate(window).is_err());
+    }
+
+    #[test]
+    fn each_row_reads_its_modalities() {
+        let shape = WindowShape { history: 7, horizon: 7 };
+        let m = |v: Variant| {
+            let f = rnn_config(v, shape).frame;
+            [f.image.is_some(), f.pose_feature.is_some(), f.wrench_feature.is_some()]
+        };
+        assert_eq!(m(Variant::All), [true, true, true]);
+        assert_eq!(m(Variant::NoVision), [false, true, true]);
+        assert_eq!(m(Variant::NoTactile), [true, true, false]);
+        assert_eq!(m(Variant::Neither), [false, true, false]);
+        assert_eq!(m(Variant::HeightMapFrozen), [true, true, true]);
+        assert_eq!(Variant::HeightMapFrozen.pretrained(), Some((PretrainTask::HeightMap, true)));
+        assert_eq!(Variant::All.pretrained(), None);
+        let split = TrajectorySplit {
+            train: vec![0, 4],
+            validation: vec![1],
+            test: vec![2, 3],
+            train_only: Vec::new(),
+        };
+        assert_eq!(with_test_in_training(&split).train, vec![0, 2, 3, 4]);
+    }
+}
