@@ -126,6 +126,9 @@ impl RunDir {
 }
 
 /// Every file below `root`, sorted, not descending into folders named in `skip`.
+///
+/// Symbolic links are never followed nor listed (a warning names each): what is listed is inside
+/// `root`, so a caller that removes what it finds can never reach outside it.
 pub(crate) fn files_below(root: &Path, skip: &[&str]) -> anyhow::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     let mut stack = vec![root.to_path_buf()];
@@ -133,9 +136,14 @@ pub(crate) fn files_below(root: &Path, skip: &[&str]) -> anyhow::Result<Vec<Path
         for entry in
             std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))?
         {
-            let path = entry?.path();
+            let entry = entry.with_context(|| format!("reading {}", dir.display()))?;
+            let path = entry.path();
+            // `DirEntry::file_type` is the entry's own type (lstat): a link is a link here.
+            let kind = entry.file_type().with_context(|| format!("reading {}", path.display()))?;
             let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
-            if path.is_dir() {
+            if kind.is_symlink() {
+                tracing::warn!(link = %path.display(), "skipping a symbolic link: only the folder's own files are walked");
+            } else if kind.is_dir() {
                 if !skip.contains(&name) {
                     stack.push(path);
                 }
@@ -239,5 +247,28 @@ mod tests {
         assert!(stale_temporaries(&root).unwrap().is_empty());
         assert!(root.join(".keep.json").exists());
         std::fs::remove_dir_all(&runs).unwrap();
+    }
+
+    /// The reproduction of the probe's finding: a link inside the run folder to a folder outside
+    /// it, holding a file named like a temporary. The sweep neither follows nor removes it.
+    #[cfg(unix)]
+    #[test]
+    fn the_stale_temporary_sweep_never_follows_a_link_out_of_the_run_folder() {
+        let base = std::env::temp_dir().join(format!("excavo-rundir-link-{}", std::process::id()));
+        let outside = base.join("outside");
+        std::fs::create_dir_all(&outside).unwrap();
+        std::fs::write(outside.join(".notes.abcdef"), "not ours").unwrap();
+        let run = RunDir::create(&base.join("runs"), "p", "smoke").unwrap();
+        let root = run.root.clone();
+        drop(run);
+        std::fs::create_dir_all(root.join("stages")).unwrap();
+        std::os::unix::fs::symlink(&outside, root.join("stages/linked")).unwrap();
+        std::os::unix::fs::symlink(outside.join(".notes.abcdef"), root.join(".linked.abcdef"))
+            .unwrap();
+        assert!(stale_temporaries(&root).unwrap().is_empty());
+        drop(RunDir::open(&root).unwrap());
+        assert_eq!(std::fs::read_to_string(outside.join(".notes.abcdef")).unwrap(), "not ours");
+        assert!(root.join(".linked.abcdef").symlink_metadata().is_ok(), "the link itself stays");
+        std::fs::remove_dir_all(&base).unwrap();
     }
 }

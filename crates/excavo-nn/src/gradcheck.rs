@@ -150,6 +150,8 @@ fn activations() {
     for act in [
         Activation::Relu,
         Activation::LEAKY_RELU,
+        // A negative slope: the derivative from the input's sign, as PyTorch's.
+        Activation::LeakyRelu(-0.5),
         Activation::Tanh,
         Activation::Sigmoid,
         Activation::Identity,
@@ -174,7 +176,7 @@ fn activations() {
         let mut y = x.clone();
         act.forward(y.data_mut());
         let mut d = Tensor::from_vec(&[30], w.clone()).unwrap();
-        act.backward(y.data(), d.data_mut());
+        act.backward(Some(x.data()), y.data(), d.data_mut());
         check_input(&x, &d, &f, 30);
     }
 }
@@ -550,10 +552,16 @@ fn losses() {
 
 #[test]
 fn mlp_param_jvp_matches_differences_and_backward() {
-    let mut rng = rng_from_seed(17);
-    let mut mlp = MlpConfig { activation: Activation::Tanh, ..MlpConfig::relu(3, &[8, 8], 2) }
-        .init(&mut rng)
-        .unwrap();
+    // Tanh, and LeakyReLU with a negative slope, whose backward needs the pre-activations.
+    for (seed, activation) in [(17, Activation::Tanh), (18, Activation::LeakyRelu(-0.5))] {
+        check_mlp_jvp(seed, activation);
+    }
+}
+
+fn check_mlp_jvp(seed: u64, activation: Activation) {
+    let mut rng = rng_from_seed(seed);
+    let mut mlp =
+        MlpConfig { activation, ..MlpConfig::relu(3, &[8, 8], 2) }.init(&mut rng).unwrap();
     let x = random_tensor(&[5, 3], &mut rng);
     let n = mlp.num_params();
     let dir: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
@@ -575,7 +583,7 @@ fn mlp_param_jvp_matches_differences_and_backward() {
         let fd = f64::from(plus.data()[i] - minus.data()[i]) / (2.0 * f64::from(H));
         assert!(
             accept(fd, f64::from(dy.data()[i]), 1.0),
-            "entry {i}: fd {fd} jvp {}",
+            "{activation:?} entry {i}: fd {fd} jvp {}",
             dy.data()[i]
         );
     }
@@ -589,7 +597,13 @@ fn mlp_param_jvp_matches_differences_and_backward() {
     mlp.visit_params("", &mut |_, p| jt_w.extend_from_slice(p.grad.data()));
     let lhs = weighted_sum(&dy, w.data());
     let rhs: f64 = jt_w.iter().zip(&dir).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
-    assert!((lhs - rhs).abs() < 1e-4 * (1.0 + lhs.abs()), "{lhs} vs {rhs}");
+    assert!((lhs - rhs).abs() < 1e-4 * (1.0 + lhs.abs()), "{activation:?}: {lhs} vs {rhs}");
+    // The buffered training step gives the same gradients as forward_train + backward.
+    mlp.zero_grad();
+    mlp.train_step(&x, &mut |_| Ok((0.0, w.clone()))).unwrap();
+    let mut stepped = Vec::new();
+    mlp.visit_params("", &mut |_, p| stepped.extend_from_slice(p.grad.data()));
+    assert_eq!(stepped, jt_w, "{activation:?}: train_step against backward");
     let bad = mlp.param_jvp(&x, &dir[1..]);
     assert!(matches!(bad, Err(crate::Error::Shape { .. })));
 }

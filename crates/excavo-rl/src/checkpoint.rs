@@ -13,6 +13,7 @@ use excavo_nn::layers::Mlp;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use crate::log::TrainingLog;
 use crate::{Error, Result, params};
 
 /// Serde helpers storing `f32` vectors as `u32` bit patterns (excavo-nn's, shared by every
@@ -38,6 +39,90 @@ pub(crate) fn restore_mlp(mlp: &mut Mlp, values: &Floats, path: &Path, what: &st
     }
     params::set_values(mlp, &values.0);
     Ok(())
+}
+
+/// Where a checkpoint's step counters stand: the trainer's env steps, the lengths (and returns)
+/// of the episodes in progress, and the log of finished ones.
+pub(crate) struct StepCounters<'a> {
+    /// Env steps the trainer has taken.
+    pub steps: u64,
+    /// The episodes in progress: length and running return, one per env copy.
+    pub in_progress: &'a [(u64, f64)],
+    /// The finished episodes.
+    pub log: &'a TrainingLog,
+    /// The env's time limit, where it has one.
+    pub max_episode: Option<u64>,
+}
+
+impl StepCounters<'_> {
+    /// Checks the counters against each other: every episode (finished or in progress) within
+    /// the time limit and the steps taken, the log in order, and every step counted once — the
+    /// finished episodes' lengths and those in progress add up to `steps`. The arithmetic is
+    /// checked, so no counter can overflow on the way.
+    pub(crate) fn check(&self) -> std::result::Result<(), String> {
+        let limit = self.max_episode.unwrap_or(u64::MAX);
+        let mut counted: u64 = 0;
+        for (i, &(length, ret)) in self.in_progress.iter().enumerate() {
+            if length > limit || length > self.steps || !ret.is_finite() {
+                return Err(format!(
+                    "episode in progress {i}: length {length} (time limit {limit}, {} steps \
+                     taken), return {ret}",
+                    self.steps
+                ));
+            }
+            counted = counted.checked_add(length).ok_or("episode lengths overflow")?;
+        }
+        let mut previous = 0;
+        for (i, e) in self.log.episodes.iter().enumerate() {
+            let fits = e.length >= 1
+                && e.length <= limit
+                && e.length <= e.step
+                && e.step >= previous
+                && e.step <= self.steps
+                && e.ret.is_finite();
+            if !fits {
+                return Err(format!(
+                    "logged episode {i}: length {} ending at step {} (the one before at \
+                     {previous}, {} steps taken, time limit {limit}), return {}",
+                    e.length, e.step, self.steps, e.ret
+                ));
+            }
+            previous = e.step;
+            counted = counted.checked_add(e.length).ok_or("episode lengths overflow")?;
+        }
+        if counted != self.steps {
+            return Err(format!(
+                "{} steps taken, but the episodes (finished and in progress) hold {counted}",
+                self.steps
+            ));
+        }
+        let mut previous = 0;
+        for (i, u) in self.log.updates.iter().enumerate() {
+            if u.step < previous || u.step > self.steps {
+                return Err(format!(
+                    "logged update {i} at step {} (the one before at {previous}, {} steps taken)",
+                    u.step, self.steps
+                ));
+            }
+            previous = u.step;
+        }
+        Ok(())
+    }
+}
+
+/// Checks that the optimiser took exactly `expected` steps (`None`: the expected count itself
+/// overflows, so no checkpoint can hold it).
+pub(crate) fn check_optimiser_steps(
+    adam: &AdamState,
+    expected: Option<u64>,
+) -> std::result::Result<(), String> {
+    match expected {
+        Some(n) if n == adam.step => Ok(()),
+        Some(n) => {
+            Err(format!("the optimiser took {} steps; the run's counters imply {n}", adam.step))
+        }
+        None => Err(format!("the optimiser's {} steps cannot be a run's", adam.step)),
+    }
 }
 
 /// Writes `state` as JSON to `path`, atomically.

@@ -14,7 +14,9 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{Agent, Callback, Evaluation, progress, run_episodes};
-use crate::checkpoint::{AdamState, Floats, load_json, restore_mlp, save_json};
+use crate::checkpoint::{
+    AdamState, Floats, StepCounters, check_optimiser_steps, load_json, restore_mlp, save_json,
+};
 use crate::log::{TrainingLog, UpdateRecord};
 use crate::replay::{Batch, ReplayBuffer};
 use crate::{Env, Error, Result, SerdeRng, Space, params};
@@ -193,13 +195,24 @@ impl DqnConfig {
                 return bad(field, "must be in [0, 1]");
             }
         }
-        if self.max_grad_norm.is_nan() || self.max_grad_norm <= 0.0 {
-            return bad("max_grad_norm", "must be > 0");
+        if !(self.max_grad_norm.is_finite() && self.max_grad_norm > 0.0) {
+            return bad("max_grad_norm", "must be finite and > 0");
         }
         if self.hidden.contains(&0) {
             return bad("hidden", "widths must be > 0");
         }
         Ok(())
+    }
+
+    /// Adam steps taken after `step` env steps: `gradient_steps` at every `train_freq`-th step
+    /// past `learning_starts` (`None` if the count overflows).
+    pub fn optimiser_steps(&self, step: u64) -> Option<u64> {
+        let updates = if step > self.learning_starts {
+            step / self.train_freq - self.learning_starts / self.train_freq
+        } else {
+            0
+        };
+        updates.checked_mul(self.gradient_steps as u64)
     }
 
     /// Epsilon after `step` env steps.
@@ -488,6 +501,26 @@ impl<E: Env<Action = usize>> Agent for Dqn<E> {
             .replay
             .check_fits(state.config.buffer_size, obs_dim, actions)
             .map_err(|reason| Error::BadCheckpoint { path: path.to_path_buf(), reason })?;
+        let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
+        if state.step > state.config.total_steps {
+            return Err(bad(format!(
+                "step {} is past the run's total of {}",
+                state.step, state.config.total_steps
+            )));
+        }
+        for (what, env) in [("env", &state.env), ("eval_env", &state.eval_env)] {
+            env.check_restored().map_err(|reason| bad(format!("{what}: {reason}")))?;
+        }
+        StepCounters {
+            steps: state.step,
+            in_progress: &[(state.episode_length, state.episode_return)],
+            log: &state.log,
+            max_episode: state.env.max_episode_steps(),
+        }
+        .check()
+        .map_err(bad)?;
+        check_optimiser_steps(&state.adam, state.config.optimiser_steps(state.step))
+            .map_err(bad)?;
         if state.obs.0.len() != obs_dim {
             return Err(Error::BadCheckpoint {
                 path: path.to_path_buf(),

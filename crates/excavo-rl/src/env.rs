@@ -69,6 +69,19 @@ pub trait Env {
     /// Advances one step.
     fn step(&mut self, action: &Self::Action) -> Result<Step>;
 
+    /// The most steps an episode can last (its time limit), where the env has one. Trainers
+    /// check a resumed checkpoint's episode lengths against it.
+    fn max_episode_steps(&self) -> Option<u64> {
+        None
+    }
+
+    /// Checks the env's own state after it was read back from a checkpoint: its counters within
+    /// its limits, its statistics finite. The reason names the field; the default has nothing to
+    /// check.
+    fn check_restored(&self) -> std::result::Result<(), String> {
+        Ok(())
+    }
+
     /// Advances each of `envs` one step with its action in `actions` (no resets): what a
     /// trainer with several copies of an env calls. The default steps them one by one; an env
     /// whose step is one batched computation over all copies (the learned M545 simulator's

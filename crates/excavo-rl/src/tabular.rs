@@ -9,7 +9,7 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{Agent, Callback, Evaluation, progress, run_episodes};
-use crate::checkpoint::{load_json, save_json};
+use crate::checkpoint::{StepCounters, load_json, save_json};
 use crate::log::TrainingLog;
 use crate::schedule::Schedule;
 use crate::{Env, Error, Result, SerdeRng, Space};
@@ -278,6 +278,38 @@ impl<E: Env<Action = usize>> Agent for QLearner<E> {
             || learner.env.action_space() != (Space::Discrete { n: t.n_actions })
         {
             return Err(bad("the table does not fit the env's spaces".into()));
+        }
+        for (what, env) in [("env", &learner.env), ("eval_env", &learner.eval_env)] {
+            env.check_restored().map_err(|reason| bad(format!("{what}: {reason}")))?;
+        }
+        if learner.episodes != learner.log.episodes.len() as u64 {
+            return Err(bad(format!(
+                "{} episodes finished, {} logged",
+                learner.episodes,
+                learner.log.episodes.len()
+            )));
+        }
+        // Between episodes there is no observation and nothing in progress.
+        if learner.obs.is_some() != (learner.episode_length > 0) {
+            return Err(bad(format!(
+                "an episode in progress of {} steps {} an observation",
+                learner.episode_length,
+                if learner.obs.is_some() { "with" } else { "without" }
+            )));
+        }
+        if let Some(obs) = &learner.obs {
+            learner.state_index(obs).map_err(|e| bad(e.to_string()))?;
+        }
+        StepCounters {
+            steps: learner.steps,
+            in_progress: &[(learner.episode_length, learner.episode_return)],
+            log: &learner.log,
+            max_episode: learner.env.max_episode_steps(),
+        }
+        .check()
+        .map_err(bad)?;
+        if t.values.iter().any(|q| !q.is_finite()) {
+            return Err(bad("the table holds non-finite values".into()));
         }
         Ok(learner)
     }

@@ -18,7 +18,9 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::{Agent, Callback, Evaluation, progress, run_episodes};
-use crate::checkpoint::{AdamState, Floats, load_json, restore_mlp, save_json};
+use crate::checkpoint::{
+    AdamState, Floats, StepCounters, check_optimiser_steps, load_json, restore_mlp, save_json,
+};
 use crate::gae::{Advantages, gae};
 use crate::log::{TrainingLog, UpdateRecord};
 use crate::policy::{GaussianPolicy, log_prob, mean_kl};
@@ -144,6 +146,18 @@ impl TrpoConfig {
         }
     }
 
+    /// Env steps per rollout (and so per iteration): `n_steps * n_envs`.
+    pub fn rollout_steps(&self) -> u64 {
+        (self.n_steps as u64).saturating_mul(self.n_envs as u64)
+    }
+
+    /// Adam steps of the value regression per iteration: `n_critic_updates` epochs of
+    /// minibatches of `batch_size` over the rollout.
+    pub fn optimiser_steps_per_iteration(&self) -> u64 {
+        let batches = self.rollout_steps().div_ceil(self.batch_size.max(1) as u64);
+        (self.n_critic_updates as u64).saturating_mul(batches)
+    }
+
     /// Checks the ranges.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &str, reason: &str| {
@@ -158,9 +172,13 @@ impl TrpoConfig {
         if !(self.target_kl > 0.0 && self.target_kl.is_finite()) {
             return bad("target_kl", "must be finite and > 0");
         }
-        if self.cg_max_steps == 0 || self.cg_damping.is_nan() || self.cg_damping < 0.0 {
-            return bad("cg_max_steps/cg_damping", "need >= 1 step and damping >= 0");
+        if self.cg_max_steps == 0 || !(self.cg_damping.is_finite() && self.cg_damping >= 0.0) {
+            return bad("cg_max_steps/cg_damping", "need >= 1 step and a finite damping >= 0");
         }
+        if !self.log_std_init.is_finite() {
+            return bad("log_std_init", "must be finite");
+        }
+        self.activation.validate()?;
         if !(self.line_search_shrinking_factor > 0.0 && self.line_search_shrinking_factor < 1.0) {
             return bad("line_search_shrinking_factor", "must be in (0, 1)");
         }
@@ -709,6 +727,32 @@ impl<E: Env<Action = [f32]>> Agent for Trpo<E> {
                 )));
             }
         }
+        let c = &state.config;
+        let rollout = c.rollout_steps();
+        let iterations_to_end = c.total_steps.div_ceil(rollout);
+        if state.iteration > iterations_to_end
+            || state.iteration.checked_mul(rollout) != Some(state.step)
+        {
+            return Err(bad(format!(
+                "iteration {} and step {} do not fit rollouts of {rollout} steps over a run of {}",
+                state.iteration, state.step, c.total_steps
+            )));
+        }
+        for (i, env) in state.envs.iter().chain([&state.eval_env]).enumerate() {
+            env.check_restored().map_err(|reason| bad(format!("env {i}: {reason}")))?;
+        }
+        let in_progress: Vec<(u64, f64)> =
+            state.streams.iter().map(|s| (s.episode_length, s.episode_return)).collect();
+        StepCounters {
+            steps: state.step,
+            in_progress: &in_progress,
+            log: &state.log,
+            max_episode: state.envs[0].max_episode_steps(),
+        }
+        .check()
+        .map_err(bad)?;
+        let expected = state.iteration.checked_mul(c.optimiser_steps_per_iteration());
+        check_optimiser_steps(&state.adam, expected).map_err(bad)?;
         Ok(Self {
             adam: Adam::resume(value_adam(state.config.learning_rate), state.adam, &value)?,
             config: state.config,

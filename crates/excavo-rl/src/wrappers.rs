@@ -54,11 +54,26 @@ impl<E: Env> Env for TimeLimit<E> {
 
     fn step(&mut self, action: &E::Action) -> Result<Step> {
         let mut step = self.inner.step(action)?;
-        self.elapsed += 1;
+        self.elapsed = self.elapsed.saturating_add(1);
         if self.elapsed >= self.max_steps {
             step.truncated = true;
         }
         Ok(step)
+    }
+
+    fn max_episode_steps(&self) -> Option<u64> {
+        let own = u64::from(self.max_steps);
+        Some(self.inner.max_episode_steps().map_or(own, |inner| inner.min(own)))
+    }
+
+    fn check_restored(&self) -> std::result::Result<(), String> {
+        if self.max_steps == 0 || self.elapsed > self.max_steps {
+            return Err(format!(
+                "time limit: {} steps elapsed of a limit of {}",
+                self.elapsed, self.max_steps
+            ));
+        }
+        self.inner.check_restored()
     }
 }
 
@@ -128,6 +143,16 @@ impl<E: Env> Env for ObservationNoise<E> {
         step.obs = self.noisy(std::mem::take(&mut step.obs));
         Ok(step)
     }
+
+    fn max_episode_steps(&self) -> Option<u64> {
+        self.inner.max_episode_steps()
+    }
+
+    fn check_restored(&self) -> std::result::Result<(), String> {
+        let dim = self.inner.observation_space().dim();
+        check_scale("observation_noise.scale", &self.scale, dim).map_err(|e| e.to_string())?;
+        self.inner.check_restored()
+    }
 }
 
 /// Adds independent uniform noise in `[-scale_i, scale_i]` to every action component before the
@@ -177,6 +202,16 @@ impl<E: Env<Action = [f32]>> Env for ActionNoise<E> {
             self.buffer.push(a + self.rng.0.random_range(-1.0f32..=1.0) * s);
         }
         self.inner.step(&self.buffer)
+    }
+
+    fn max_episode_steps(&self) -> Option<u64> {
+        self.inner.max_episode_steps()
+    }
+
+    fn check_restored(&self) -> std::result::Result<(), String> {
+        let dim = self.inner.action_space().dim();
+        check_scale("action_noise.scale", &self.scale, dim).map_err(|e| e.to_string())?;
+        self.inner.check_restored()
     }
 }
 
@@ -266,6 +301,32 @@ impl<E: Env> Env for NormalizeObservation<E> {
         let mut step = self.inner.step(action)?;
         step.obs = self.normalise(std::mem::take(&mut step.obs));
         Ok(step)
+    }
+
+    fn max_episode_steps(&self) -> Option<u64> {
+        self.inner.max_episode_steps()
+    }
+
+    fn check_restored(&self) -> std::result::Result<(), String> {
+        let dim = self.inner.observation_space().dim();
+        let s = &self.stats;
+        if s.mean.len() != dim || s.var.len() != dim {
+            return Err(format!(
+                "observation statistics of {} and {} components for {dim}",
+                s.mean.len(),
+                s.var.len()
+            ));
+        }
+        let finite = s.mean.iter().all(|m| m.is_finite())
+            && s.var.iter().all(|v| v.is_finite() && *v >= 0.0)
+            && s.count.is_finite()
+            && s.count > 0.0;
+        if !finite {
+            return Err(
+                "observation statistics are not finite (or a variance or count <= 0)".into()
+            );
+        }
+        self.inner.check_restored()
     }
 }
 

@@ -371,3 +371,102 @@ fn a_checkpoint_whose_replay_memory_does_not_fit_is_refused_whole() {
     std::fs::write(&path, serde_json::to_vec(&value).unwrap()).unwrap();
     assert!(Dqn::<TimeLimit<CartPole>>::load_checkpoint(&path).is_ok());
 }
+
+/// Writes `value` with `field` (a JSON pointer) set to `bad`, loads it with `load`, and expects a
+/// typed checkpoint error.
+fn refuses<T>(
+    path: &std::path::Path,
+    value: &serde_json::Value,
+    field: &str,
+    bad: serde_json::Value,
+    load: impl Fn(&std::path::Path) -> excavo_rl::Result<T>,
+) {
+    let mut v = value.clone();
+    *v.pointer_mut(field).unwrap_or_else(|| panic!("no field {field}")) = bad.clone();
+    std::fs::write(path, serde_json::to_vec(&v).unwrap()).unwrap();
+    match load(path) {
+        Err(Error::BadCheckpoint { .. }) => {}
+        Err(other) => panic!("{field} = {bad}: wrong error {other}"),
+        Ok(_) => panic!("{field} = {bad}: a checkpoint with an impossible counter loaded"),
+    }
+}
+
+/// Every counter of a DQN checkpoint is checked on load against the config and the rest of the
+/// state: at u64::MAX (which used to load and then overflow in `learn`) and at values that are
+/// merely inconsistent.
+#[test]
+fn dqn_checkpoint_counters_are_checked_on_load() {
+    let path = scratch("dqn-counters");
+    let mut agent = dqn(dqn_config(1_000));
+    agent.learn(700, &mut ()).unwrap();
+    agent.save_checkpoint(&path).unwrap();
+    let value: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let load = |p: &std::path::Path| Dqn::<TimeLimit<CartPole>>::load_checkpoint(p);
+    let max = serde_json::json!(u64::MAX);
+    for field in [
+        "/step",
+        "/episode_length",
+        "/adam/step",
+        "/log/episodes/0/length",
+        "/log/episodes/0/step",
+        "/log/updates/0/step",
+    ] {
+        refuses(&path, &value, field, max.clone(), load);
+    }
+    let step = value["step"].as_u64().unwrap();
+    let adam = value["adam"]["step"].as_u64().unwrap();
+    assert!(adam > 0, "the checkpoint is past learning_starts");
+    // Past the run's total; one step more than the episodes hold; one optimiser step off; an
+    // episode in progress longer than CartPole's 500-step limit.
+    refuses(&path, &value, "/step", serde_json::json!(1_001), load);
+    refuses(&path, &value, "/step", serde_json::json!(step + 1), load);
+    refuses(&path, &value, "/adam/step", serde_json::json!(adam + 1), load);
+    refuses(&path, &value, "/episode_length", serde_json::json!(501), load);
+    refuses(&path, &value, "/env/elapsed", serde_json::json!(u32::MAX), load);
+    std::fs::write(&path, serde_json::to_vec(&value).unwrap()).unwrap();
+    let mut resumed = load(&path).unwrap();
+    resumed.learn(u64::MAX, &mut ()).unwrap();
+    assert_eq!(resumed.steps(), 1_000);
+    std::fs::remove_file(&path).unwrap();
+}
+
+/// The same for TRPO: its step, iteration, optimiser step and every env copy's episode length.
+#[test]
+fn trpo_checkpoint_counters_are_checked_on_load() {
+    let config = TrpoConfig {
+        total_steps: 3 * 2 * 128,
+        n_steps: 128,
+        n_envs: 2,
+        eval_every: 0,
+        ..TrpoConfig::pendulum()
+    };
+    let path = scratch("trpo-counters");
+    let mut agent = trpo(config);
+    agent.learn(2 * 2 * 128, &mut ()).unwrap();
+    agent.save_checkpoint(&path).unwrap();
+    let value: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let load = |p: &std::path::Path| Trpo::<TimeLimit<Pendulum>>::load_checkpoint(p);
+    let max = serde_json::json!(u64::MAX);
+    for field in [
+        "/step",
+        "/iteration",
+        "/adam/step",
+        "/streams/0/episode_length",
+        "/streams/1/episode_length",
+        "/log/episodes/0/length",
+        "/log/updates/0/step",
+    ] {
+        refuses(&path, &value, field, max.clone(), load);
+    }
+    let iteration = value["iteration"].as_u64().unwrap();
+    let adam = value["adam"]["step"].as_u64().unwrap();
+    refuses(&path, &value, "/iteration", serde_json::json!(iteration + 1), load);
+    refuses(&path, &value, "/adam/step", serde_json::json!(adam - 1), load);
+    refuses(&path, &value, "/streams/1/episode_length", serde_json::json!(201), load);
+    refuses(&path, &value, "/envs/1/elapsed", serde_json::json!(u32::MAX), load);
+    std::fs::write(&path, serde_json::to_vec(&value).unwrap()).unwrap();
+    let mut resumed = load(&path).unwrap();
+    resumed.learn(u64::MAX, &mut ()).unwrap();
+    assert_eq!(resumed.steps(), 3 * 2 * 128);
+    std::fs::remove_file(&path).unwrap();
+}

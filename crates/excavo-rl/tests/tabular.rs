@@ -120,6 +120,41 @@ fn training_is_deterministic_and_resumes_exactly_even_inside_an_episode() {
     assert!(matches!(refused, Err(excavo_rl::Error::BadCheckpoint { .. })), "{refused:?}");
 }
 
+/// A Q-learning checkpoint's counters (episodes, steps, the episode in progress) are checked on
+/// load: at u64::MAX and at values inconsistent with the log.
+#[test]
+fn q_learning_checkpoint_counters_are_checked_on_load() {
+    let mut q = learner(500.0, 0.1, 5, true);
+    q.learn(3_003, &mut ()).unwrap();
+    let dir = std::env::temp_dir().join(format!("excavo-rl-q-counters-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("q.json");
+    q.save_checkpoint(&path).unwrap();
+    let value: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let refused = |field: &str, bad: serde_json::Value| {
+        let mut v = value.clone();
+        *v.pointer_mut(field).unwrap() = bad.clone();
+        std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+        let loaded = QLearner::<Lake>::load_checkpoint(&path);
+        assert!(
+            matches!(loaded, Err(excavo_rl::Error::BadCheckpoint { .. })),
+            "{field} = {bad}: {loaded:?}"
+        );
+    };
+    for field in ["/episodes", "/steps", "/episode_length", "/log/episodes/0/length"] {
+        refused(field, serde_json::json!(u64::MAX));
+    }
+    let episodes = value["episodes"].as_u64().unwrap();
+    let steps = value["steps"].as_u64().unwrap();
+    refused("/episodes", serde_json::json!(episodes + 1));
+    refused("/steps", serde_json::json!(steps + 1));
+    refused("/episode_length", serde_json::json!(101));
+    refused("/env/elapsed", serde_json::json!(u32::MAX));
+    std::fs::write(&path, serde_json::to_vec(&value).unwrap()).unwrap();
+    assert_eq!(QLearner::<Lake>::load_checkpoint(&path).unwrap(), q);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn bad_config_and_spaces_are_typed_errors() {
     let bad = QLearningConfig {

@@ -54,6 +54,8 @@ pub struct Dense {
 pub struct DenseCache {
     pub(crate) x: Tensor,
     bn: Option<BatchNormCache>,
+    /// The activation's input, kept only where its backward needs it.
+    pub(crate) z: Option<Tensor>,
     pub(crate) y: Tensor,
 }
 
@@ -84,14 +86,15 @@ impl Dense {
             }
             None => None,
         };
+        let z = self.activation.backward_needs_input().then(|| y.clone());
         self.activation.forward(y.data_mut());
-        Ok((y.clone(), DenseCache { x: x.clone(), bn, y }))
+        Ok((y.clone(), DenseCache { x: x.clone(), bn, z, y }))
     }
 
     /// Accumulates gradients; returns the input gradient.
     pub fn backward(&mut self, cache: &DenseCache, dy: &Tensor) -> Tensor {
         let mut d = dy.clone();
-        self.activation.backward(cache.y.data(), d.data_mut());
+        self.activation.backward(cache.z.as_ref().map(Tensor::data), cache.y.data(), d.data_mut());
         if let (Some(bn), Some(bn_cache)) = (&mut self.bn, &cache.bn) {
             d = bn.backward(bn_cache, &d);
         }

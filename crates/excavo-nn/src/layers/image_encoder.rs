@@ -393,7 +393,7 @@ impl ImageEncoder {
         sc.d_pooled.clear();
         sc.d_pooled.extend_from_slice(d_flat);
         for (i, (conv, st)) in self.convs.iter().zip(stages).enumerate().rev() {
-            CONV_ACT.backward(&trace.pooled[i], &mut sc.d_pooled);
+            CONV_ACT.backward(None, &trace.pooled[i], &mut sc.d_pooled);
             sc.y.resize(st.s.per_out, 0.0);
             unpool(&sc.d_pooled, &trace.argmax[i], st, &mut sc.y);
             let d_input: Option<&mut [f32]> = if i > 0 {

@@ -35,8 +35,9 @@ impl MlpConfig {
         }
     }
 
-    /// Checks the widths are non-zero.
+    /// Checks the widths are non-zero and the activation's parameter finite.
     pub fn validate(&self) -> Result<()> {
+        self.activation.validate()?;
         if self.d_in == 0 || self.d_out == 0 || self.hidden.contains(&0) {
             return Err(Error::InvalidConfig {
                 field: "mlp".into(),
@@ -108,6 +109,8 @@ impl PartialEq for Mlp {
 #[derive(Clone, Debug, Default)]
 struct MlpWorkspace {
     outputs: Vec<Vec<f32>>,
+    /// Pre-activations, kept only for an activation whose backward needs its input.
+    pre: Vec<Vec<f32>>,
     grad_a: Vec<f32>,
     grad_b: Vec<f32>,
 }
@@ -169,6 +172,7 @@ impl Mlp {
         let rows = x.rows();
         let mut ws = std::mem::take(&mut self.workspace);
         ws.outputs.resize(self.layers.len(), Vec::new());
+        ws.pre.resize(self.layers.len(), Vec::new());
         for i in 0..self.layers.len() {
             let (done, rest) = ws.outputs.split_at_mut(i);
             let input: &[f32] = if i == 0 { x.data() } else { &done[i - 1] };
@@ -176,6 +180,10 @@ impl Mlp {
             let out = &mut rest[0];
             out.resize(rows * layer.d_out(), 0.0);
             layer.linear.forward_into(input, rows, out);
+            ws.pre[i].clear();
+            if layer.activation.backward_needs_input() {
+                ws.pre[i].extend_from_slice(out);
+            }
             layer.activation.forward(out);
         }
         let last: &[f32] = ws.outputs.last().map_or(x.data(), |v| v.as_slice());
@@ -191,7 +199,8 @@ impl Mlp {
         for i in (0..self.layers.len()).rev() {
             let input: &[f32] = if i == 0 { x.data() } else { &ws.outputs[i - 1] };
             let layer = &mut self.layers[i];
-            layer.activation.backward(&ws.outputs[i], &mut ws.grad_a);
+            let pre = layer.activation.backward_needs_input().then_some(ws.pre[i].as_slice());
+            layer.activation.backward(pre, &ws.outputs[i], &mut ws.grad_a);
             layer.linear.backward_params_slices(input, &ws.grad_a, rows);
             if i > 0 {
                 ws.grad_b.resize(rows * layer.linear.d_in(), 0.0);
@@ -213,10 +222,12 @@ impl Mlp {
         let rows = x.rows();
         let mut inputs: Vec<Vec<f32>> = vec![x.data().to_vec()];
         let mut outputs: Vec<Vec<f32>> = Vec::new();
+        let mut pre: Vec<Option<Vec<f32>>> = Vec::new();
         for layer in &self.layers {
             let h = inputs.last().map_or(&[][..], |v| v.as_slice());
             let mut y = vec![0.0f32; rows * layer.d_out()];
             layer.linear.forward_into(h, rows, &mut y);
+            pre.push(layer.activation.backward_needs_input().then(|| y.clone()));
             layer.activation.forward(&mut y);
             outputs.push(y.clone());
             inputs.push(y);
@@ -226,7 +237,8 @@ impl Mlp {
         self.out.forward_into(last, rows, y.data_mut());
         let ins: Vec<&[f32]> = inputs.iter().map(|v| v.as_slice()).collect();
         let outs: Vec<&[f32]> = outputs.iter().map(|v| v.as_slice()).collect();
-        Ok((y, self.jvp_through(&ins, &outs, rows, direction)?))
+        let pre: Vec<Option<&[f32]>> = pre.iter().map(|p| p.as_deref()).collect();
+        Ok((y, self.jvp_through(&ins, &pre, &outs, rows, direction)?))
     }
 
     /// [`Mlp::param_jvp`]'s derivative from a training-mode forward pass's cache (same
@@ -238,7 +250,9 @@ impl Mlp {
         let mut ins: Vec<&[f32]> = cache.layers.iter().map(|c| c.x.data()).collect();
         ins.push(cache.last_hidden.data());
         let outs: Vec<&[f32]> = cache.layers.iter().map(|c| c.y.data()).collect();
-        self.jvp_through(&ins, &outs, rows, direction)
+        let pre: Vec<Option<&[f32]>> =
+            cache.layers.iter().map(|c| c.z.as_ref().map(Tensor::data)).collect();
+        self.jvp_through(&ins, &pre, &outs, rows, direction)
     }
 
     fn check_jvp(&self, rows: usize, cols: usize, direction: &[f32]) -> Result<()> {
@@ -261,10 +275,12 @@ impl Mlp {
 
     /// Tangent propagation `dh' = act'(.) (dh W^T + h dW^T + db)` given every layer's input
     /// (`inputs`, one more than hidden layers: the last is the output layer's) and every hidden
-    /// layer's activated output.
+    /// layer's activated output (and its pre-activation, where the activation's backward needs
+    /// it).
     fn jvp_through(
         &self,
         inputs: &[&[f32]],
+        pre: &[Option<&[f32]>],
         outputs: &[&[f32]],
         rows: usize,
         direction: &[f32],
@@ -288,7 +304,7 @@ impl Mlp {
                 offset += d_out;
             }
             if let Some(y) = outputs.get(i) {
-                activation.backward(y, &mut dy);
+                activation.backward(pre[i], y, &mut dy);
             }
             dh = dy;
         }

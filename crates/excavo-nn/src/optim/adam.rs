@@ -175,9 +175,10 @@ impl Adam {
 
     /// One update of every parameter of `model` from its accumulated gradient.
     pub fn step(&mut self, model: &mut dyn Module) {
-        self.state.step += 1;
+        // Saturating: a count past 2^64 (no run reaches it) keeps the bias corrections at 1.
+        self.state.step = self.state.step.saturating_add(1);
         let c = self.config;
-        let t = self.state.step as i32;
+        let t = i32::try_from(self.state.step).unwrap_or(i32::MAX);
         // Every scalar in f64, as PyTorch's Python floats, then taken by the f32 kernel.
         let bias1 = 1.0 - c.beta1.powi(t);
         let bias2_sqrt = (1.0 - c.beta2.powi(t)).sqrt() as f32;

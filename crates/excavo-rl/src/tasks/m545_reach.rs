@@ -587,6 +587,22 @@ impl Env for M545Reach {
         Ok(steps.remove(0))
     }
 
+    fn max_episode_steps(&self) -> Option<u64> {
+        Some(self.config.episode_steps())
+    }
+
+    fn check_restored(&self) -> std::result::Result<(), String> {
+        self.config.validate().map_err(|e| e.to_string())?;
+        let limit = self.config.episode_steps();
+        if self.state.elapsed > limit {
+            return Err(format!(
+                "{NAME}: {} steps into an episode of at most {limit}",
+                self.state.elapsed
+            ));
+        }
+        Ok(())
+    }
+
     /// One batched model evaluation per 10 ms for every arm still in its episode.
     fn step_all(envs: &mut [Self], actions: &[&[f32]]) -> Result<Vec<Step>> {
         crate::env::check_counts(envs, actions.len())?;

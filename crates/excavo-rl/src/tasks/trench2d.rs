@@ -292,6 +292,21 @@ impl Env for Trench2d {
         let truncated = !terminated && self.steps >= c.max_steps;
         Ok(Step { obs: self.observation(), reward, terminated, truncated, info: Info::new() })
     }
+
+    fn max_episode_steps(&self) -> Option<u64> {
+        Some(self.config.max_steps)
+    }
+
+    fn check_restored(&self) -> std::result::Result<(), String> {
+        self.config.validate().map_err(|e| e.to_string())?;
+        if self.steps > self.config.max_steps {
+            return Err(format!(
+                "{NAME}: {} steps into an episode of at most {}",
+                self.steps, self.config.max_steps
+            ));
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -599,6 +599,12 @@ impl Env for Trench3d {
         }
         Ok(step)
     }
+
+    /// The episode's counters need no check here: a restored env replays its episode's actions
+    /// from the generator at its reset (see its `Deserialize`).
+    fn max_episode_steps(&self) -> Option<u64> {
+        Some(self.config.max_steps)
+    }
 }
 
 /// What a checkpoint holds of the env.
