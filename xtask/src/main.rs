@@ -8,6 +8,8 @@
 
 mod bench;
 mod bench_rl;
+#[cfg(test)]
+mod config_bounds;
 mod figures;
 mod layering;
 mod logging;

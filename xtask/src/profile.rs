@@ -77,7 +77,36 @@ pub(crate) fn resolve<C: Serialize + DeserializeOwned>(
     if let Some(seed) = seed {
         apply_seed(&mut tree, seed)?;
     }
+    check_reals(&tree, "").map_err(|(key, x)| {
+        anyhow!(
+            "{origin} with the overrides: key `{key}`: {x} is not a finite number of magnitude \
+             at most {MAX_REAL:e}"
+        )
+    })?;
     from_value(tree, &format!("{origin} with the overrides")).map_err(|e| anyhow!("{e:#}"))
+}
+
+/// Largest magnitude of a real number in a config. The largest in the profiles is the M545
+/// pump's supply pressure, 2.5e7 Pa; a value beyond 1e9 is a typo, and this bound keeps every
+/// product of two config values far inside f64's range. Each library checks its own ranges too;
+/// this is the pipeline's one rule for all of them.
+pub(crate) const MAX_REAL: f64 = 1e9;
+
+/// The path and value of the first real number in `tree` that is not finite or exceeds
+/// [`MAX_REAL`].
+fn check_reals(tree: &toml::Value, path: &str) -> Result<(), (String, f64)> {
+    match tree {
+        toml::Value::Float(x) if !(x.is_finite() && x.abs() <= MAX_REAL) => {
+            Err((path.to_string(), *x))
+        }
+        toml::Value::Table(t) => t.iter().try_for_each(|(k, v)| {
+            check_reals(v, &if path.is_empty() { k.clone() } else { format!("{path}.{k}") })
+        }),
+        toml::Value::Array(a) => {
+            a.iter().enumerate().try_for_each(|(i, v)| check_reals(v, &format!("{path}[{i}]")))
+        }
+        _ => Ok(()),
+    }
 }
 
 fn parse_text<C: DeserializeOwned>(text: &str, origin: &str) -> anyhow::Result<C> {

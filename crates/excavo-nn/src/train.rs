@@ -176,6 +176,9 @@ impl FitConfig {
         if self.batch_size == 0 {
             return bad("batch_size", "must be > 0");
         }
+        if self.epochs > MAX_EPOCHS {
+            return bad("epochs", "at most 1,000,000 (50 times egli-m545's 20,000)");
+        }
         self.adam.validate()?;
         if !(self.lr_decay_gamma.is_finite() && self.lr_decay_gamma > 0.0)
             || self.lr_decay_epochs == 0
@@ -188,6 +191,10 @@ impl FitConfig {
         Ok(())
     }
 }
+
+/// Most epochs a fit may ask for. A `batch_size` above the data's size is one full batch, and
+/// `lr_decay_epochs` or `patience` above `epochs` never act.
+pub const MAX_EPOCHS: usize = 1_000_000;
 
 /// One epoch's record.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -83,6 +83,9 @@ impl PolicyMix {
     }
 }
 
+/// Most primitives a trajectory may take.
+pub const MAX_ACTIONS: usize = 1000;
+
 /// Most trajectories a collection may ask for: ten times the paper's.
 pub const MAX_TRAJECTORIES: usize = 3000;
 
@@ -127,7 +130,7 @@ impl CollectionConfig {
         for (field, v, max) in [
             ("trajectories", self.trajectories, MAX_TRAJECTORIES),
             ("threads", self.threads, 256),
-            ("max_actions", self.max_actions, 1000),
+            ("max_actions", self.max_actions, MAX_ACTIONS),
         ] {
             if v == 0 || v > max {
                 return bad(field, format!("must be 1..={max}, got {v}"));
@@ -138,6 +141,10 @@ impl CollectionConfig {
             return bad("p_follow", format!("must be in [0, 1], got {}", self.p_follow));
         }
         self.world.validate()?;
+        self.path.validate(&self.world.bin)?;
+        // The world checks its home pose by inverse kinematics when it is built, inside the
+        // stage; checked here too, so that an unreachable home is refused before a run starts.
+        self.world.check_reachable(&excavo_sim::rocks::franka::Arm::panda_bucket())?;
         Ok(())
     }
 

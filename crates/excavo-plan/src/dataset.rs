@@ -53,10 +53,14 @@ pub struct WindowShape {
 impl WindowShape {
     /// Checks that both are at least 1.
     pub fn validate(&self) -> Result<()> {
-        if self.history == 0 || self.horizon == 0 {
+        let max = crate::collection::MAX_ACTIONS;
+        if !(1..=max).contains(&self.history) || !(1..=max).contains(&self.horizon) {
             return Err(Error::InvalidConfig {
                 field: "window".into(),
-                reason: format!("l and k must be >= 1, got {} and {}", self.history, self.horizon),
+                reason: format!(
+                    "l and k must be 1..={max} (a trajectory's most primitives), got {} and {}",
+                    self.history, self.horizon
+                ),
             });
         }
         Ok(())

@@ -3,7 +3,7 @@
 //! the position, with closest-point queries, and generators for shallow, medium and deep paths
 //! below a pile surface.
 
-use excavo_sim::rocks::BucketPose;
+use excavo_sim::rocks::{BinConfig, BucketPose};
 use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result};
@@ -203,6 +203,53 @@ impl Default for PathShape {
             dig_pitch: 0.0,
             close_pitch: 0.6,
         }
+    }
+}
+
+impl PathShape {
+    /// Checks that every value is finite, the phase lengths are >= 0, and the whole path (from
+    /// `start_x` to the end of its close) lies over the floor of `bin`: a path outside the bin
+    /// digs nothing, and its start would be out of the arm's reach.
+    pub fn validate(&self, bin: &BinConfig) -> Result<()> {
+        let bad = |field: &str, reason: String| {
+            Err(Error::InvalidConfig { field: format!("path.{field}"), reason })
+        };
+        let fields = [
+            ("start_x", self.start_x),
+            ("start_clearance", self.start_clearance),
+            ("dig_length", self.dig_length),
+            ("drag_length", self.drag_length),
+            ("close_length", self.close_length),
+            ("close_rise", self.close_rise),
+            ("dig_pitch", self.dig_pitch),
+            ("close_pitch", self.close_pitch),
+        ];
+        if let Some((field, v)) = fields.iter().find(|(_, v)| !v.is_finite()) {
+            return bad(field, format!("must be finite, got {v}"));
+        }
+        for (field, v) in &fields[2..5] {
+            if *v < 0.0 {
+                return bad(field, format!("must be >= 0, got {v}"));
+            }
+        }
+        for (field, v) in [("dig_pitch", self.dig_pitch), ("close_pitch", self.close_pitch)] {
+            if v.abs() > std::f64::consts::PI {
+                return bad(field, format!("must be in [-pi, pi], got {v}"));
+            }
+        }
+        let (lo, hi) = (bin.center[0] - 0.5 * bin.inner[0], bin.center[0] + 0.5 * bin.inner[0]);
+        let end = self.start_x - self.dig_length - self.drag_length - self.close_length;
+        if !(lo <= end && self.start_x <= hi) {
+            return bad(
+                "start_x",
+                format!(
+                    "the path runs over x in [{end:.3}, {:.3}] m, outside the bin's floor [{lo:.3}, \
+                     {hi:.3}] m",
+                    self.start_x
+                ),
+            );
+        }
+        Ok(())
     }
 }
 

@@ -76,7 +76,11 @@ impl AuxiliaryDataConfig {
         if !(self.spacing.is_finite() && self.spacing >= 0.005) {
             return bad("spacing", format!("{} m: need at least 5 mm", self.spacing));
         }
-        self.bounds.validate()
+        self.bounds.validate()?;
+        self.world.validate()?;
+        self.path.validate(&self.world.bin)?;
+        self.world.check_reachable(&excavo_sim::rocks::franka::Arm::panda_bucket())?;
+        Ok(())
     }
 
     /// The seed of pile `i`.
@@ -201,6 +205,23 @@ pub struct PretrainConfig {
     pub reconstruction_size: usize,
 }
 
+impl PretrainConfig {
+    /// Checks the training loop, the validation share and that the reconstruction side divides
+    /// the encoder's image side `image_size`.
+    pub fn validate(&self, image_size: usize) -> Result<()> {
+        let bad = |reason: String| Err(Error::InvalidConfig { field: "pretrain".into(), reason });
+        self.fit.validate()?;
+        let r = self.reconstruction_size;
+        if r == 0 || !image_size.is_multiple_of(r) {
+            return bad(format!("reconstruction_size {r} must divide the image side {image_size}"));
+        }
+        if !(self.validation > 0.0 && self.validation < 1.0) {
+            return bad(format!("validation share {}: need (0, 1)", self.validation));
+        }
+        Ok(())
+    }
+}
+
 /// How well a pretrained encoder does its task.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PretrainReport {
@@ -289,13 +310,8 @@ pub fn pretrain_encoder(
             s.pile, s.image.width, s.image.height
         )));
     }
+    config.validate(size)?;
     let r = config.reconstruction_size;
-    if task == PretrainTask::Reconstruction && (r == 0 || !size.is_multiple_of(r)) {
-        return Err(bad(format!("reconstruction_size {r} must divide the image side {size}")));
-    }
-    if !(config.validation > 0.0 && config.validation < 1.0) {
-        return Err(bad(format!("validation share {}: need (0, 1)", config.validation)));
-    }
     let piles = samples.iter().map(|s| s.pile).max().map_or(0, |p| p + 1);
     let held = ((piles as f64 * config.validation).round() as usize).clamp(1, piles.max(2) - 1);
     let first_val = piles - held;

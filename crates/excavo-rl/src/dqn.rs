@@ -198,8 +198,21 @@ impl DqnConfig {
         if !(self.max_grad_norm.is_finite() && self.max_grad_norm > 0.0) {
             return bad("max_grad_norm", "must be finite and > 0");
         }
-        if self.hidden.contains(&0) {
-            return bad("hidden", "widths must be > 0");
+        excavo_nn::layers::mlp::check_widths("hidden", &self.hidden)?;
+        if self.total_steps > crate::MAX_TOTAL_STEPS {
+            return bad("total_steps", "at most 10^9 env steps");
+        }
+        for (field, v) in [
+            ("learning_starts", self.learning_starts),
+            ("train_freq", self.train_freq),
+            ("target_update_interval", self.target_update_interval),
+        ] {
+            if v >= self.total_steps.max(1) {
+                return bad(field, "must be below total_steps (past it nothing is learned)");
+            }
+        }
+        if self.eval_episodes > crate::MAX_EVAL_EPISODES {
+            return bad("eval_episodes", "at most 100,000");
         }
         Ok(())
     }

@@ -54,5 +54,12 @@ pub use wrappers::{
     ActionNoise, NormalizeObservation, ObservationNoise, RunningMeanStd, TimeLimit,
 };
 
+/// Most env steps a trainer's config may ask for (50 times the papers' largest run, cloud-rassor's
+/// 2 x 10^7 Q-learning steps).
+pub const MAX_TOTAL_STEPS: u64 = 1_000_000_000;
+
+/// Most episodes an evaluation may ask for.
+pub const MAX_EVAL_EPISODES: u64 = 100_000;
+
 /// This crate's version (the workspace's).
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

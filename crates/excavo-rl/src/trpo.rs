@@ -191,8 +191,15 @@ impl TrpoConfig {
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate", "must be finite and > 0");
         }
-        if self.hidden.contains(&0) {
-            return bad("hidden", "widths must be > 0");
+        excavo_nn::layers::mlp::check_widths("hidden", &self.hidden)?;
+        if self.total_steps > crate::MAX_TOTAL_STEPS {
+            return bad("total_steps", "at most 10^9 env steps");
+        }
+        if self.rollout_steps() > 10_000_000 {
+            return bad("n_steps/n_envs", "a rollout (n_steps * n_envs) of at most 10^7 steps");
+        }
+        if self.eval_episodes > crate::MAX_EVAL_EPISODES {
+            return bad("eval_episodes", "at most 100,000");
         }
         if self.n_envs == 0 || self.n_envs > 4096 {
             return bad("n_envs", "must be in 1..=4096");

@@ -55,7 +55,19 @@ impl Paper for ZhuRocks {
         config.dataset.window.validate()?;
         config.dataset.split.validate()?;
         config.pretrain.data.validate()?;
-        config.pretrain.fit.validate()?;
+        let image_size = excavo_plan::dynamics_study::image_encoder().image_size;
+        config.pretrain.training().validate(image_size)?;
+        for (field, world) in
+            [("collect", &config.collect.world), ("pretrain.data", &config.pretrain.data.world)]
+        {
+            let resolution = world.camera.resolution;
+            if resolution != [image_size; 2] {
+                anyhow::bail!(
+                    "{field}.world.camera.resolution {resolution:?}: the image encoder takes \
+                     {image_size} x {image_size} images"
+                );
+            }
+        }
         Ok(config.dynamics.validate(config.dataset.window)?)
     }
 

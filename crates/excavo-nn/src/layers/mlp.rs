@@ -35,9 +35,14 @@ impl MlpConfig {
         }
     }
 
-    /// Checks the widths are non-zero and the activation's parameter finite.
+    /// Widest layer a config may ask for (a 65536 x 65536 layer is 16 GiB of weights).
+    pub const MAX_WIDTH: usize = 1 << 16;
+
+    /// Checks the widths (non-zero, at most [`MlpConfig::MAX_WIDTH`]) and the activation's
+    /// parameter (finite).
     pub fn validate(&self) -> Result<()> {
         self.activation.validate()?;
+        check_widths("mlp", &self.hidden)?;
         if self.d_in == 0 || self.d_out == 0 || self.hidden.contains(&0) {
             return Err(Error::InvalidConfig {
                 field: "mlp".into(),
@@ -84,6 +89,17 @@ impl MlpConfig {
             out: LinearConfig::new(d, self.d_out).init(rng),
             workspace: MlpWorkspace::default(),
         })
+    }
+}
+
+/// Checks hidden widths: each in `1..=MlpConfig::MAX_WIDTH` (the error names `field`).
+pub fn check_widths(field: &str, hidden: &[usize]) -> Result<()> {
+    match hidden.iter().find(|w| **w == 0 || **w > MlpConfig::MAX_WIDTH) {
+        Some(w) => Err(Error::InvalidConfig {
+            field: field.into(),
+            reason: format!("widths must be 1..={}, got {w}", MlpConfig::MAX_WIDTH),
+        }),
+        None => Ok(()),
     }
 }
 

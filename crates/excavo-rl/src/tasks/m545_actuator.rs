@@ -73,12 +73,13 @@ impl ActuatorTraining {
     pub fn validate(&self) -> Result<()> {
         self.split.validate()?;
         self.fit.validate()?;
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
+        if self.hidden.is_empty() {
             return Err(Error::InvalidConfig {
                 field: "hidden".into(),
-                reason: format!("needs at least one layer, none of width 0: {:?}", self.hidden),
+                reason: "needs at least one layer".into(),
             });
         }
+        excavo_nn::layers::mlp::check_widths("hidden", &self.hidden)?;
         if !(self.ridge_lambda.is_finite() && self.ridge_lambda > 0.0) {
             return Err(Error::InvalidConfig {
                 field: "ridge_lambda".into(),

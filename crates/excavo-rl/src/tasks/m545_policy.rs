@@ -47,10 +47,16 @@ impl PolicyTraining {
     pub fn validate(&self) -> Result<()> {
         self.reach.validate()?;
         self.trpo.validate()?;
-        if self.seeds.is_empty() || self.checkpoint_every == 0 || self.eval_episodes == 0 {
+        if self.seeds.is_empty()
+            || self.seeds.len() > 1000
+            || self.checkpoint_every == 0
+            || !(1..=crate::MAX_EVAL_EPISODES).contains(&self.eval_episodes)
+        {
             return Err(Error::InvalidConfig {
                 field: "seeds/checkpoint_every/eval_episodes".into(),
-                reason: "need at least one seed, checkpoint_every > 0 and eval_episodes > 0".into(),
+                reason: "need 1 to 1,000 seeds, checkpoint_every > 0 and 1 to 100,000 \
+                         eval_episodes"
+                    .into(),
             });
         }
         Ok(())

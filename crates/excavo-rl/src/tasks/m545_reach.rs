@@ -185,6 +185,7 @@ impl ReachConfig {
     pub fn validate(&self) -> Result<()> {
         let bad =
             |field: &str, reason: String| Err(Error::InvalidConfig { field: field.into(), reason });
+        self.geometry.validate()?;
         if !(self.episode_s.is_finite() && self.episode_s >= 0.1) {
             return bad("episode_s", format!("must be >= 0.1, got {}", self.episode_s));
         }

@@ -59,8 +59,10 @@ impl Default for TrackingEvaluation {
 }
 
 impl TrackingEvaluation {
-    /// Checks the step's settings (the variation is checked when the variant is drawn).
+    /// Checks the variation, the IK baseline's gains and the step's settings.
     pub fn validate(&self) -> Result<()> {
+        self.variation.validate()?;
+        self.ik.validate()?;
         let ok = self.step_start.iter().all(|v| v.is_finite())
             && self.step_hold_s.is_finite()
             && self.step_hold_s >= 0.0

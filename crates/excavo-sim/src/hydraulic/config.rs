@@ -364,6 +364,69 @@ pub struct VariationConfig {
     pub hydraulics: f64,
 }
 
+impl GeometryConfig {
+    /// Checks lengths, masses, the cabin box and the joint limits (finite, ordered, the
+    /// telescope's end stop at extension >= 0).
+    pub fn validate(&self) -> Result<()> {
+        let geo = self;
+        positive("geometry.boom_length_m", geo.boom_length_m)?;
+        positive("geometry.dipper_length_m", geo.dipper_length_m)?;
+        positive("geometry.shovel_length_m", geo.shovel_length_m)?;
+        finite("geometry.ground_z_m", geo.ground_z_m)?;
+        for (i, x) in geo.boom_pivot_m.iter().enumerate() {
+            finite(&format!("geometry.boom_pivot_m[{i}]"), *x)?;
+        }
+        for (i, m) in geo.link_mass_kg.iter().enumerate() {
+            non_negative(&format!("geometry.link_mass_kg[{i}]"), *m)?;
+        }
+        for (i, x) in geo.cabin_box_m.iter().enumerate() {
+            finite(&format!("geometry.cabin_box_m[{i}]"), *x)?;
+        }
+        if geo.cabin_box_m[0] >= geo.cabin_box_m[1] || geo.cabin_box_m[2] >= geo.cabin_box_m[3] {
+            return Err(Error::invalid_config(
+                "geometry.cabin_box_m",
+                "needs x_min < x_max and z_min < z_max",
+            ));
+        }
+        for j in 0..4 {
+            finite(&format!("geometry.joint_min[{j}]"), geo.joint_min[j])?;
+            finite(&format!("geometry.joint_max[{j}]"), geo.joint_max[j])?;
+            non_negative(&format!("geometry.end_stop_margin[{j}]"), geo.end_stop_margin[j])?;
+            if geo.joint_min[j] >= geo.joint_max[j] {
+                return Err(Error::invalid_config(
+                    format!("geometry.joint_min[{j}]"),
+                    format!(
+                        "must be below joint_max ({} >= {})",
+                        geo.joint_min[j], geo.joint_max[j]
+                    ),
+                ));
+            }
+        }
+        if geo.joint_min[2] - geo.end_stop_margin[2] < 0.0 {
+            return Err(Error::invalid_config(
+                "geometry.joint_min[2]",
+                "the telescope's end stop (joint_min - end_stop_margin) must be at extension >= 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl VariationConfig {
+    /// Checks both spreads are finite and in [0, 1).
+    pub fn validate(&self) -> Result<()> {
+        for (field, spread) in [("geometry", self.geometry), ("hydraulics", self.hydraulics)] {
+            if !(spread.is_finite() && (0.0..1.0).contains(&spread)) {
+                return Err(Error::invalid_config(
+                    format!("variation.{field}"),
+                    format!("must be finite and in [0, 1), got {spread}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for VariationConfig {
     fn default() -> Self {
         Self { geometry: 0.005, hydraulics: 0.1 }
@@ -382,16 +445,7 @@ impl M545Config {
         variation: &VariationConfig,
         rng: &mut ChaCha8Rng,
     ) -> Result<Self> {
-        for (field, spread) in
-            [("geometry", variation.geometry), ("hydraulics", variation.hydraulics)]
-        {
-            if !(spread.is_finite() && (0.0..1.0).contains(&spread)) {
-                return Err(Error::invalid_config(
-                    format!("variation.{field}"),
-                    format!("must be finite and in [0, 1), got {spread}"),
-                ));
-            }
-        }
+        variation.validate()?;
         let mut out = self.clone();
         let mut scale =
             |x: &mut f64, spread: f64| *x *= 1.0 + spread * rng.random_range(-1.0..=1.0);
@@ -467,46 +521,8 @@ impl M545Config {
     /// Checks every value: finite, in range, and linkages that assemble and move monotonically
     /// over the whole joint range. The error names the field.
     pub fn validate(&self) -> Result<()> {
+        self.geometry.validate()?;
         let geo = &self.geometry;
-        positive("geometry.boom_length_m", geo.boom_length_m)?;
-        positive("geometry.dipper_length_m", geo.dipper_length_m)?;
-        positive("geometry.shovel_length_m", geo.shovel_length_m)?;
-        finite("geometry.ground_z_m", geo.ground_z_m)?;
-        for (i, x) in geo.boom_pivot_m.iter().enumerate() {
-            finite(&format!("geometry.boom_pivot_m[{i}]"), *x)?;
-        }
-        for (i, m) in geo.link_mass_kg.iter().enumerate() {
-            non_negative(&format!("geometry.link_mass_kg[{i}]"), *m)?;
-        }
-        for (i, x) in geo.cabin_box_m.iter().enumerate() {
-            finite(&format!("geometry.cabin_box_m[{i}]"), *x)?;
-        }
-        if geo.cabin_box_m[0] >= geo.cabin_box_m[1] || geo.cabin_box_m[2] >= geo.cabin_box_m[3] {
-            return Err(Error::invalid_config(
-                "geometry.cabin_box_m",
-                "needs x_min < x_max and z_min < z_max",
-            ));
-        }
-        for j in 0..4 {
-            finite(&format!("geometry.joint_min[{j}]"), geo.joint_min[j])?;
-            finite(&format!("geometry.joint_max[{j}]"), geo.joint_max[j])?;
-            non_negative(&format!("geometry.end_stop_margin[{j}]"), geo.end_stop_margin[j])?;
-            if geo.joint_min[j] >= geo.joint_max[j] {
-                return Err(Error::invalid_config(
-                    format!("geometry.joint_min[{j}]"),
-                    format!(
-                        "must be below joint_max ({} >= {})",
-                        geo.joint_min[j], geo.joint_max[j]
-                    ),
-                ));
-            }
-        }
-        if geo.joint_min[2] - geo.end_stop_margin[2] < 0.0 {
-            return Err(Error::invalid_config(
-                "geometry.joint_min[2]",
-                "the telescope's end stop (joint_min - end_stop_margin) must be at extension >= 0",
-            ));
-        }
         for (name, linkage, joint) in [
             ("boom", &self.linkages.boom, 0),
             ("dipper", &self.linkages.dipper, 1),

@@ -33,11 +33,14 @@ pub struct DatasetConfig {
 }
 
 impl DatasetConfig {
-    /// Checks the machine, the conditions and the excitation.
+    /// Checks the machine, the conditions and the excitation, and the excitation against the
+    /// machine's joint ranges: everything a collection would refuse, before it starts.
     pub fn validate(&self) -> Result<()> {
         self.machine.validate()?;
         self.conditions.validate(&self.machine)?;
-        self.excitation.validate()
+        self.excitation.validate()?;
+        let g = &self.machine.geometry;
+        self.excitation.check_margins(g.joint_min, g.joint_max)
     }
 }
 

@@ -83,7 +83,7 @@ impl ExcitationConfig {
         check(
             "duration_s",
             self.duration_s.is_finite()
-                && self.duration_s > 0.0
+                && self.duration_s >= MIN_DURATION_S
                 && self.duration_s <= MAX_DURATION_S,
         )?;
         check(
@@ -113,7 +113,29 @@ impl ExcitationConfig {
         check("clearance_m", self.clearance_m.is_finite() && self.clearance_m >= 0.0)?;
         check("lookahead_s", self.lookahead_s.is_finite() && self.lookahead_s >= 0.0)
     }
+
+    /// Checks that the margins leave some of every joint's range `[q_min, q_max]` to excite
+    /// (the machine's geometry, which [`ExcitationConfig::validate`] does not know).
+    pub fn check_margins(&self, q_min: [f64; 4], q_max: [f64; 4]) -> Result<()> {
+        for j in 0..4 {
+            let (lo, hi) = (q_min[j] + self.limit_margin[j], q_max[j] - self.limit_margin[j]);
+            if !(lo < hi) {
+                return Err(Error::invalid_config(
+                    format!("excitation.limit_margin[{j}]"),
+                    format!(
+                        "{} on each side leaves nothing of the joint's range [{}, {}]",
+                        self.limit_margin[j], q_min[j], q_max[j]
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
+
+/// Shortest recording an excitation may ask for (s): 100 samples, less than any dataset split
+/// can use (a shorter one would finish "done" with next to nothing recorded).
+pub const MIN_DURATION_S: f64 = 1.0;
 
 /// Longest recording an excitation may ask for (s): 10 h, five times the paper's (a typo must
 /// not run for days).
@@ -181,19 +203,9 @@ pub fn collect(
     config.validate()?;
     let geometry = machine.kinematics().geometry().clone();
     let (q_min, q_max) = (geometry.joint_min, geometry.joint_max);
+    config.check_margins(q_min, q_max)?;
     let lo = |j: usize| q_min[j] + config.limit_margin[j];
     let hi = |j: usize| q_max[j] - config.limit_margin[j];
-    for j in 0..4 {
-        if lo(j) >= hi(j) || lo(j).is_nan() || hi(j).is_nan() {
-            return Err(Error::invalid_config(
-                format!("excitation.limit_margin[{j}]"),
-                format!(
-                    "{} on each side leaves nothing of the joint's range [{}, {}]",
-                    config.limit_margin[j], q_min[j], q_max[j]
-                ),
-            ));
-        }
-    }
     let phases: [(f64, f64); 4] = std::array::from_fn(|_| {
         (rng.random_range(0.0..std::f64::consts::TAU), rng.random_range(0.0..1.0))
     });

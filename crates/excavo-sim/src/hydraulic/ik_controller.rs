@@ -162,6 +162,33 @@ pub struct IkConfig {
     pub preview: bool,
 }
 
+impl IkConfig {
+    /// Checks that every gain and bound is finite and in range.
+    pub fn validate(&self) -> Result<()> {
+        let check = |field: &str, ok: bool| {
+            if ok {
+                Ok(())
+            } else {
+                Err(Error::invalid_config(format!("ik.{field}"), "out of range or not finite"))
+            }
+        };
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        check("task_gain", non_negative(self.task_gain))?;
+        check("damping", positive(self.damping))?;
+        check("posture_gain", non_negative(self.posture_gain))?;
+        check("max_joint_speed", self.max_joint_speed.iter().all(|v| positive(*v)))?;
+        check("limit_margin", self.limit_margin.iter().all(|v| non_negative(*v)))?;
+        check("limit_horizon_s", positive(self.limit_horizon_s))?;
+        check("kp", self.kp.iter().all(|v| non_negative(*v)))?;
+        check("ki", self.ki.iter().all(|v| non_negative(*v)))?;
+        check(
+            "velocity_filter",
+            self.velocity_filter.is_finite() && (0.0..1.0).contains(&self.velocity_filter),
+        )
+    }
+}
+
 impl Default for IkConfig {
     fn default() -> Self {
         Self {

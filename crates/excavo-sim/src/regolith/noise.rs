@@ -10,6 +10,10 @@ fn fade(t: f64) -> f64 {
     t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
 }
 
+/// Most octaves of fractal noise: past 16, each octave's wavelength is below 1/65536 of the
+/// first's, finer than any terrain cell.
+pub const MAX_OCTAVES: usize = 16;
+
 /// `n` samples at spacing `dx` of fractal 1D Perlin noise: `octaves` octaves starting at
 /// wavelength `wavelength` (m), each half the wavelength and `persistence` times the amplitude
 /// of the one before, scaled so the first has amplitude `amplitude` (m).

@@ -51,6 +51,9 @@ pub struct Config3d {
     pub start_arms: [f64; 2],
 }
 
+/// Most rays from a drum's centre to its teeth (each is a terrain query per step).
+pub const MAX_RAYS: usize = 4096;
+
 impl Default for Config3d {
     fn default() -> Self {
         Self {
@@ -97,12 +100,14 @@ impl Config3d {
         let inside = inside && d0.is_finite() && d1.is_finite() && d0 < d1;
         let ok = positive.iter().all(|v| v.is_finite() && *v > 0.0)
             && arms_ok
-            && self.rays >= 8
+            && (8..=MAX_RAYS).contains(&self.rays)
             && inside;
         if !ok {
             return Err(Error::InvalidConfig {
                 field: "regolith3d".into(),
-                reason: "gravity, dt, sizes, rates and gains > 0; >= 8 rays; the robot starts inside the terrain".into(),
+                reason: format!(
+                    "gravity, dt, sizes, rates and gains > 0; 8..={MAX_RAYS} rays; the robot starts inside the terrain"
+                ),
             });
         }
         Ok(())

@@ -65,9 +65,36 @@ impl TerrainConfig2d {
                 reason: "length, dx, wavelength, scoop depth > 0; amplitude >= 0; repose angle in [0, pi/2); at least 4 cells".into(),
             });
         }
+        if self.length / self.dx > MAX_CELLS_2D as f64 {
+            return Err(Error::InvalidConfig {
+                field: "terrain.dx".into(),
+                reason: format!(
+                    "{} m over {} m is {:.0} cells, more than {MAX_CELLS_2D}",
+                    self.dx,
+                    self.length,
+                    self.length / self.dx
+                ),
+            });
+        }
+        if !(1..=super::noise::MAX_OCTAVES).contains(&self.octaves)
+            || !(self.persistence > 0.0 && self.persistence <= 1.0)
+        {
+            return Err(Error::InvalidConfig {
+                field: "terrain.octaves".into(),
+                reason: format!(
+                    "1..={} octaves with a persistence in (0, 1], got {} and {}",
+                    super::noise::MAX_OCTAVES,
+                    self.octaves,
+                    self.persistence
+                ),
+            });
+        }
         Ok(())
     }
 }
+
+/// Most cells of a 2D terrain: 1 mm over a kilometre.
+pub const MAX_CELLS_2D: usize = 1_000_000;
 
 /// Sweeps of the repose relaxation after each cut.
 const RELAX_PASSES: usize = 3;

@@ -66,9 +66,28 @@ impl TerrainConfig3d {
                 reason: "sizes > 0, at least one tile each way, |slope| < 0.5 rad".into(),
             });
         }
+        let cells = (self.length / self.cell).round() * (self.width / self.cell).round();
+        if cells > MAX_CELLS_3D as f64 {
+            return Err(Error::InvalidConfig {
+                field: "terrain3d.cell".into(),
+                reason: format!(
+                    "{} m cells over {} x {} m are {cells:.0}, more than {MAX_CELLS_3D}",
+                    self.cell, self.length, self.width
+                ),
+            });
+        }
+        if !(1..=super::noise::MAX_OCTAVES).contains(&self.octaves) {
+            return Err(Error::InvalidConfig {
+                field: "terrain3d.octaves".into(),
+                reason: format!("must be 1..={}, got {}", super::noise::MAX_OCTAVES, self.octaves),
+            });
+        }
         Ok(())
     }
 }
+
+/// Most cells of a 3D height map (80 MB of heights).
+pub const MAX_CELLS_3D: usize = 10_000_000;
 
 /// Heights `h[iz * nx + ix]` at `(x, z) = (ix, iz) * cell`, with per-tile dirty flags.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -323,6 +323,12 @@ impl RocksConfig {
                 k.force_window,
             ],
         )?;
+        if k.teeth > MAX_TEETH {
+            return Err(Error::invalid_config(
+                "bucket.teeth",
+                format!("at most {MAX_TEETH} (each is a collider), got {}", k.teeth),
+            ));
+        }
         if k.teeth == 0
             || 2.0 * k.thickness >= k.width.min(k.length)
             || !(0.0..1.2).contains(&k.floor_angle)
@@ -365,6 +371,9 @@ impl RocksConfig {
         Ok(())
     }
 }
+
+/// Most teeth on the bucket's lip.
+pub const MAX_TEETH: usize = 64;
 
 #[cfg(test)]
 mod tests {

@@ -321,7 +321,7 @@ impl Arm {
             let mut solver =
                 DefaultSolver::new(&p, lin.as_slice(), &a, &b, &cones, settings.clone()).map_err(
                     |e| Error::Unreachable {
-                        pose: format!("{target}"),
+                        pose: describe_pose(target),
                         reason: format!("the IK QP could not be set up: {e:?}"),
                     },
                 )?;
@@ -329,7 +329,7 @@ impl Arm {
             if !matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved)
             {
                 return Err(Error::Unreachable {
-                    pose: format!("{target}"),
+                    pose: describe_pose(target),
                     reason: format!("the IK QP ended {:?}", solver.solution.status),
                 });
             }
@@ -339,7 +339,7 @@ impl Arm {
             }
         }
         Err(Error::Unreachable {
-            pose: format!("{target}"),
+            pose: describe_pose(target),
             reason: format!(
                 "no joint positions within the limits reach it: {:.2e} m, {:.2e} rad left after {} iterations",
                 report.position_error, report.angle_error, report.iterations
@@ -363,6 +363,15 @@ pub fn bucket_isometry(pose: &BucketPose) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(pose.x, pose.y, pose.z),
         UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pose.pitch),
+    )
+}
+
+/// A pose in one line: its position (m) and its rotation as an axis-angle vector (rad).
+fn describe_pose(pose: &Isometry3<f64>) -> String {
+    let (p, r) = (pose.translation.vector, pose.rotation.scaled_axis());
+    format!(
+        "at [{:.3}, {:.3}, {:.3}] m, rotated [{:.3}, {:.3}, {:.3}] rad",
+        p.x, p.y, p.z, r.x, r.y, r.z
     )
 }
 

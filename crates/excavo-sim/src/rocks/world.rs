@@ -169,6 +169,16 @@ fn v3(x: f64, y: f64, z: f64) -> Vector {
     Vector::new(x as f32, y as f32, z as f32)
 }
 
+impl RocksConfig {
+    /// Checks that `arm` reaches the home pose within its joint limits (inverse kinematics from
+    /// the Panda's ready pose, as [`RocksWorld::reset`] does).
+    pub fn check_reachable(&self, arm: &Arm) -> Result<()> {
+        arm.ik(&bucket_isometry(&self.home), &PANDA_READY).map(|_| ()).map_err(|e| {
+            Error::invalid_config("home", format!("the arm cannot reach {:?}: {e}", self.home))
+        })
+    }
+}
+
 impl RocksWorld {
     /// A world with the Panda of `assets/franka/panda_bucket.urdf` and a pile settled from `seed`.
     pub fn new(config: RocksConfig, seed: u64) -> Result<Self> {

@@ -40,6 +40,18 @@ pub(crate) struct PretrainStage {
     pub(crate) seed: u64,
 }
 
+impl PretrainStage {
+    /// The library's pretraining config.
+    pub(crate) fn training(&self) -> PretrainConfig {
+        PretrainConfig {
+            fit: self.fit.clone(),
+            seed: self.seed,
+            validation: self.validation,
+            reconstruction_size: self.reconstruction_size,
+        }
+    }
+}
+
 /// What the pretraining stage reports.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct PretrainSummary {
@@ -64,12 +76,7 @@ pub(crate) fn pretrain(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Resul
     let samples = collect_auxiliary(&p.data, env.sink())?;
     let record_s = start.elapsed().as_secs_f64();
     let encoder = image_encoder();
-    let pre = PretrainConfig {
-        fit: p.fit.clone(),
-        seed: p.seed,
-        validation: p.validation,
-        reconstruction_size: p.reconstruction_size,
-    };
+    let pre = p.training();
     let mut tasks = Vec::new();
     let total = 2 * p.fit.epochs as u64;
     for (i, task) in [PretrainTask::HeightMap, PretrainTask::Reconstruction].into_iter().enumerate()
