@@ -92,6 +92,120 @@ fn walk<P: Paper>(profile: Profile) -> (usize, BTreeSet<String>) {
     (tried, accepted)
 }
 
+/// The values the validations accept on purpose: (field pattern, values, why). A pattern
+/// matches a field's path (array indices written `[]`) with `*` for any run of characters;
+/// values are the trial names of [`trials`]. Every rule must still match an accepted value, so
+/// that the list stays true.
+const ACCEPTED: &[(&str, &[&str], &str)] = &[
+    // Any value of the type.
+    ("*seed", &["0", "max"], "a seed is any u64"),
+    ("*seeds[]", &["0", "max"], "a seed is any u64"),
+    // Schedules where the largest value means "at the end only" or "never".
+    ("*checkpoint_every", &["max"], "one checkpoint, at the end"),
+    ("*eval_every", &["0", "max"], "0 never evaluates; past the total, once at the end"),
+    ("*lr_decay_epochs", &["max"], "past the epochs: a constant rate"),
+    ("*fit.patience", &["max"], "past the epochs: no early stop"),
+    ("*curriculum.k1_iterations", &["0", "max"], "0: the full factor at once; max: never grows"),
+    ("*curriculum.k2_iterations", &["0", "max"], "0: the full factor at once; max: never grows"),
+    ("*exploration_hold", &["max"], "one draw per episode (it is redrawn at every start)"),
+    ("*batch_size", &["max"], "clamped to the data: one full batch"),
+    // Optimiser and RL ranges that include 0 (PyTorch's, stable-baselines3's).
+    ("*adam.beta1", &["0"], "PyTorch's [0, 1)"),
+    ("*adam.beta2", &["0"], "PyTorch's [0, 1)"),
+    ("*adam.weight_decay", &["0"], "no decay"),
+    ("*gamma", &["0"], "a discount in [0, 1]"),
+    ("*gae_lambda", &["0"], "GAE's lambda in [0, 1]"),
+    ("*exploration_*", &["0"], "epsilon shares and values in [0, 1]"),
+    ("*epsilon.linear.*", &["0"], "epsilon in [0, 1]; a 0-episode decay is a step"),
+    ("*learning_starts", &["0"], "learning from the first step"),
+    ("*cg_damping", &["0"], "no damping of the Fisher matrix"),
+    ("*log_std_init", &["-1", "0"], "a log standard deviation, any sign"),
+    ("*dqn.eval_episodes", &["0"], "accepted only where eval_every = 0 (never evaluates)"),
+    // Coordinates, offsets and limits: any sign.
+    ("*bounds.max[]", &["0"], "a pose bound, any sign"),
+    ("*bounds.min[]", &["-1", "0"], "a pose bound, any sign"),
+    ("*center[]", &["-1", "0"], "a position, any sign"),
+    ("*camera.position[]", &["-1", "0"], "a position, any sign"),
+    ("*camera.light[]", &["-1", "0"], "a direction component (the vector must not be 0)"),
+    ("*home.*", &["-1", "0"], "a pose the arm reaches (checked by inverse kinematics)"),
+    ("*boom_pivot_m[]", &["-1", "0"], "a position, any sign"),
+    ("*cabin_box_m[]", &["-1", "0"], "a box corner, any sign (ordered)"),
+    ("*ground_z_m", &["-1", "0"], "a height, any sign"),
+    ("*joint_max[]", &["-1", "0"], "a joint limit, any sign (above joint_min)"),
+    ("*joint_min[]", &["-1", "0"], "a joint limit, any sign (below joint_max)"),
+    ("*initial_joints[]", &["-1", "0"], "a start inside the joint limits"),
+    ("*offset_rad", &["-1", "0"], "a linkage's angle offset, any sign"),
+    ("*dig_site[]", &["-1", "0"], "an interval, any sign (ordered)"),
+    ("*step_start[]", &["-1", "0"], "a position, any sign"),
+    ("*base_height", &["-1", "0"], "a height, any sign"),
+    ("*start_x", &["0"], "a position inside the dig site"),
+    ("*arm_limits[]", &["-1", "0"], "an arm angle limit, any sign (ordered)"),
+    ("*start_arms[]", &["0"], "an arm angle inside the limits"),
+    ("*path.close_pitch", &["-1", "0"], "a pitch in [-pi, pi]"),
+    ("*path.dig_pitch", &["-1", "0"], "a pitch in [-pi, pi]"),
+    ("*path.close_rise", &["-1", "0"], "a rise, any sign"),
+    ("*path.start_clearance", &["-1", "0"], "a height above the surface, any sign"),
+    ("*path.*_length", &["0"], "a phase may be left out (lengths >= 0)"),
+    ("*height_bins_cm[]", &["-1", "0"], "a bin edge, any sign"),
+    // Temperatures in degrees Celsius and temperature laws.
+    ("*temp_c", &["-1", "0"], "a temperature in degrees Celsius"),
+    ("*oil_temp_range_c[]", &["-1", "0"], "a temperature in degrees Celsius"),
+    ("*oil.*_exponent", &["-1", "0"], "a temperature law's exponent, any sign"),
+    ("*viscosity_per_k", &["0"], "no temperature dependence"),
+    // Rewards and signed speeds (direction).
+    ("*rewards.*", &["-1", "0"], "a reward term, any sign"),
+    ("*penalty_weight", &["0"], "no penalty"),
+    ("*wheel_speed", &["-1", "0"], "a signed speed (direction)"),
+    ("*drum_speed", &["-1", "0"], "a signed speed (direction)"),
+    ("*drive_speed", &["-1", "0"], "a signed speed (direction)"),
+    // 0 switches a part off or makes it ideal.
+    ("*noise.*", &["0"], "no noise"),
+    ("*jitter*", &["0"], "no jitter"),
+    ("*restitution", &["0"], "no bounce"),
+    ("*camera.ambient", &["0"], "no ambient light"),
+    ("*actuators.*", &["0"], "an ideal actuator: no delay, dead zone or friction"),
+    ("*sensors.*_resolution*", &["0"], "an exact sensor"),
+    ("*margin*", &["0"], "no margin"),
+    ("*power.*", &["0"], "a consumer that draws nothing"),
+    ("*terrain.amplitude", &["0"], "a flat terrain"),
+    ("*terrain.slope", &["0"], "a level terrain"),
+    ("*repose_angle", &["0"], "regolith that flows flat"),
+    ("*variation.*", &["0"], "the nominal machine"),
+    ("*link_mass_kg[]", &["0"], "a massless link"),
+    ("*sag_rpm_per_kw", &["0"], "an engine that holds its speed"),
+    ("*cooling_w_per_k", &["0"], "no cooling"),
+    ("*heat_fraction", &["0"], "no heating"),
+    ("*excitation.*", &["0"], "that part of the excitation switched off"),
+    ("*mix.*", &["0"], "a policy's share left out (not all 0)"),
+    ("*p_follow", &["0"], "a probability"),
+    ("*ik.*", &["0"], "a gain or filter switched off"),
+    ("*auto_dig.*", &["0"], "a gain or deadband switched off"),
+    ("*operator.*", &["0"], "an operator without delay, noise or band"),
+    ("*trials.*", &["0"], "a method left out (not all 0)"),
+    ("*split.test", &["0"], "no test split"),
+    ("*split.validation", &["0"], "no validation split"),
+    ("*floor_angle", &["0"], "a flat bucket floor"),
+    ("*data.primitives", &["0"], "the approach's image only"),
+    ("*step_hold_s", &["0"], "no hold before the step"),
+    ("*settle_s", &["0"], "no settling"),
+    ("*trench_depth_m", &["0"], "in the trench from the surface down"),
+];
+
+/// `*` matches any run of characters.
+fn glob(pattern: &str, text: &str) -> bool {
+    match pattern.split_once('*') {
+        None => pattern == text,
+        Some((head, rest)) => {
+            text.starts_with(head) && (head.len()..=text.len()).any(|i| glob(rest, &text[i..]))
+        }
+    }
+}
+
+/// The rule that accepts `value` at `path` (indices already written `[]`).
+fn rule_for(path: &str, value: &str) -> Option<usize> {
+    ACCEPTED.iter().position(|(pattern, values, _)| glob(pattern, path) && values.contains(&value))
+}
+
 #[test]
 fn every_numeric_config_field_is_bounded() {
     let mut tried = 0;
@@ -104,8 +218,52 @@ fn every_numeric_config_field_is_bounded() {
         tried += n;
         accepted.extend(a);
     }
+    let mut used = vec![false; ACCEPTED.len()];
+    let mut unexplained = Vec::new();
     for a in &accepted {
-        println!("{a}");
+        let (field, value) = a.split_once(" = ").unwrap();
+        let path = field.split_once(' ').unwrap().1;
+        let normalised: String = {
+            let mut out = String::new();
+            let mut in_index = false;
+            for c in path.chars() {
+                match c {
+                    '[' => {
+                        in_index = true;
+                        out.push('[');
+                    }
+                    ']' => {
+                        in_index = false;
+                        out.push(']');
+                    }
+                    _ if in_index => {}
+                    _ => out.push(c),
+                }
+            }
+            out
+        };
+        match rule_for(&normalised, value) {
+            Some(i) => used[i] = true,
+            None => unexplained.push(a.clone()),
+        }
     }
-    println!("tried {tried}, accepted {}", accepted.len());
+    println!("tried {tried} (field, value) pairs; {} accepted", accepted.len());
+    assert!(tried > 3000, "the walk found {tried} pairs: the schema walk is broken");
+    assert!(
+        unexplained.is_empty(),
+        "values accepted without a bound or a rule in ACCEPTED:\n{}",
+        unexplained.join("\n")
+    );
+    let stale: Vec<&str> =
+        ACCEPTED.iter().zip(&used).filter(|(_, u)| !**u).map(|(r, _)| r.0).collect();
+    assert!(stale.is_empty(), "rules that accept nothing any more: {stale:?}");
+}
+
+#[test]
+fn the_glob_matches_runs_of_characters() {
+    assert!(glob("*seed", "collect.seed"));
+    assert!(glob("*seed", "evaluate.first_seed"));
+    assert!(!glob("*seed", "collect.seeds[]"));
+    assert!(glob("*oil.*_exponent", "collect.machine.oil.flow_exponent"));
+    assert!(!glob("*oil.*_exponent", "collect.machine.oil.reference_temp_c"));
 }

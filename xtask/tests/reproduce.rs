@@ -367,6 +367,22 @@ fn bad_input_is_an_error_that_says_what_and_where() {
         r,
     ]);
     assert!(err.contains("no shardable stage"), "{err}");
+    // Configs that only the machine's geometry, the bin or the arm refuse, and counts that
+    // would exhaust memory: refused by name before the run folder exists.
+    for (paper, set, names) in [
+        ("egli-m545", "collect.excitation.limit_margin=[2.0, 0.08, 0.08, 0.1]", "limit_margin"),
+        ("egli-m545", "collect.excitation.duration_s=1e-9", "duration_s"),
+        ("zhu-rocks", "collect.path.start_x=50.0", "start_x"),
+        ("zhu-rocks", "collect.path.start_x=nan", "start_x"),
+        ("zhu-rocks", "collect.world.home.x=5.0", "home"),
+        ("zhu-rocks", "collect.world.bucket.teeth=1000000", "teeth"),
+        ("cloud-rassor", "sim2d.terrain.octaves=0", "octaves"),
+        ("egli-m545", "train_policy.trpo.log_std_init=nan", "log_std_init"),
+    ] {
+        let err =
+            fails(&["reproduce-paper", paper, "--profile", "smoke", "--set", set, "--runs", r]);
+        assert!(err.contains(names), "{set}: {err}");
+    }
     assert_eq!(std::fs::read_dir(&runs).unwrap().count(), 1, "refused configs leave no run folder");
     let err = fails(&[
         "reproduce-paper",

@@ -176,14 +176,17 @@ impl FitConfig {
         if self.batch_size == 0 {
             return bad("batch_size", "must be > 0");
         }
-        if self.epochs > MAX_EPOCHS {
-            return bad("epochs", "at most 1,000,000 (50 times egli-m545's 20,000)");
+        if !(1..=MAX_EPOCHS).contains(&self.epochs) {
+            return bad("epochs", "1 to 1,000,000 (50 times egli-m545's 20,000)");
         }
         self.adam.validate()?;
         if !(self.lr_decay_gamma.is_finite() && self.lr_decay_gamma > 0.0)
             || self.lr_decay_epochs == 0
         {
             return bad("lr_decay", "gamma must be finite and > 0, epochs > 0");
+        }
+        if self.patience == Some(0) {
+            return bad("patience", "must be > 0 (0 stops after the first epoch)");
         }
         if self.clip_grad_norm.is_some_and(|c| !(c.is_finite() && c > 0.0)) {
             return bad("clip_grad_norm", "must be finite and > 0");

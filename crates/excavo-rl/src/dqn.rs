@@ -211,8 +211,13 @@ impl DqnConfig {
                 return bad(field, "must be below total_steps (past it nothing is learned)");
             }
         }
-        if self.eval_episodes > crate::MAX_EVAL_EPISODES {
-            return bad("eval_episodes", "at most 100,000");
+        if self.eval_episodes > crate::MAX_EVAL_EPISODES
+            || (self.eval_every > 0 && self.eval_episodes == 0)
+        {
+            return bad("eval_episodes", "1 to 100,000 where eval_every > 0");
+        }
+        if self.gradient_steps == 0 {
+            return bad("gradient_steps", "must be > 0 (0 never learns)");
         }
         Ok(())
     }

@@ -198,8 +198,13 @@ impl TrpoConfig {
         if self.rollout_steps() > 10_000_000 {
             return bad("n_steps/n_envs", "a rollout (n_steps * n_envs) of at most 10^7 steps");
         }
-        if self.eval_episodes > crate::MAX_EVAL_EPISODES {
-            return bad("eval_episodes", "at most 100,000");
+        if self.eval_episodes > crate::MAX_EVAL_EPISODES
+            || (self.eval_every > 0 && self.eval_episodes == 0)
+        {
+            return bad("eval_episodes", "1 to 100,000 where eval_every > 0");
+        }
+        if self.total_steps == 0 || self.n_critic_updates == 0 {
+            return bad("total_steps/n_critic_updates", "must be > 0 (0 never learns)");
         }
         if self.n_envs == 0 || self.n_envs > 4096 {
             return bad("n_envs", "must be in 1..=4096");

@@ -196,6 +196,12 @@ impl ReachConfig {
                 return bad(field, format!("needs finite low <= high, got {r:?}"));
             }
         }
+        if self.rpm_range[0] <= 0.0 {
+            return bad(
+                "rpm_range",
+                format!("engine speeds must be > 0, got {:?}", self.rpm_range),
+            );
+        }
         if !(0.0..0.5).contains(&self.start_margin) {
             return bad("start_margin", format!("must be in [0, 0.5), got {}", self.start_margin));
         }

@@ -77,8 +77,8 @@ fn check_common(seeds: &[u64], checkpoint_every: u64, eval_episodes: u64) -> Res
     if checkpoint_every == 0 {
         return Err(invalid("checkpoint_every", "must be > 0"));
     }
-    if eval_episodes > crate::MAX_EVAL_EPISODES {
-        return Err(invalid("eval_episodes", "at most 100,000"));
+    if !(1..=crate::MAX_EVAL_EPISODES).contains(&eval_episodes) {
+        return Err(invalid("eval_episodes", "1 to 100,000"));
     }
     Ok(())
 }

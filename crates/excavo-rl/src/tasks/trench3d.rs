@@ -220,6 +220,12 @@ impl Trench3dConfig {
         if !(1..=1000).contains(&self.segments) {
             return Err(invalid("segments", "must be in 1..=1000"));
         }
+        if self.max_dig_count == 0 {
+            return Err(invalid(
+                "max_dig_count",
+                "must be >= 1 (the observation's last component)",
+            ));
+        }
         if self.max_steps == 0 || self.max_steps > 1_000_000 {
             return Err(invalid("max_steps", "must be in 1..=1000000"));
         }
