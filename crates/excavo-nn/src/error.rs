@@ -54,6 +54,14 @@ pub enum Error {
         /// The underlying error.
         source: safetensors::SafeTensorError,
     },
+    /// A file's data do not match its digest: it was damaged after it was written.
+    #[error("{path} is corrupt: {reason}")]
+    CorruptFile {
+        /// The file.
+        path: PathBuf,
+        /// What does not match.
+        reason: String,
+    },
     /// Reading or writing a file failed.
     #[error("I/O error on {path}: {source}")]
     Io {

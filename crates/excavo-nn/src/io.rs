@@ -71,9 +71,61 @@ pub fn to_bytes_mapped(
             .map_err(|source| Error::SafeTensors { path: name.into(), source })?;
         views.push((name.clone(), view));
     }
-    let meta: HashMap<String, String> = metadata.clone().into_iter().collect();
-    safetensors::serialize(views, if meta.is_empty() { None } else { Some(meta) })
+    let mut meta: HashMap<String, String> = metadata.clone().into_iter().collect();
+    let sums = tensors.iter().map(|(n, d, s, b)| (n.as_str(), *d, s.as_slice(), b.as_slice()));
+    meta.insert(DIGEST_KEY.to_string(), digest(sums));
+    safetensors::serialize(views, Some(meta))
         .map_err(|source| Error::SafeTensors { path: "<memory>".into(), source })
+}
+
+/// The metadata key of a file's digest: SHA-256 over every tensor's name, dtype, shape and
+/// bytes in name order, so that a flipped byte anywhere in the data (the format has no checksum
+/// of its own) is an error on load rather than a silently different model.
+pub const DIGEST_KEY: &str = "excavo.digest";
+
+/// `sha256:<hex>` of `tensors` in name order.
+fn digest<'a>(tensors: impl Iterator<Item = (&'a str, Dtype, &'a [usize], &'a [u8])>) -> String {
+    use sha2::Digest as _;
+    let mut sorted: Vec<_> = tensors.collect();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    let mut hash = sha2::Sha256::new();
+    for (name, dtype, shape, bytes) in sorted {
+        // Lengths first, so that no two different files hash the same stream.
+        hash.update((name.len() as u64).to_le_bytes());
+        hash.update(name.as_bytes());
+        hash.update(format!("{dtype:?}").as_bytes());
+        hash.update((shape.len() as u64).to_le_bytes());
+        for d in shape {
+            hash.update((*d as u64).to_le_bytes());
+        }
+        hash.update((bytes.len() as u64).to_le_bytes());
+        hash.update(bytes);
+    }
+    let hex: String = hash.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    format!("sha256:{hex}")
+}
+
+/// Parses safetensors `bytes` (read from `path`) and checks their digest
+/// ([`DIGEST_KEY`]): a file whose tensors do not match it is [`Error::CorruptFile`]. A file
+/// without one (written before digests, or by another program) is parsed unchecked, with a
+/// warning.
+pub fn parse<'a>(bytes: &'a [u8], path: &Path) -> Result<SafeTensors<'a>> {
+    let st = SafeTensors::deserialize(bytes)
+        .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
+    let meta = metadata_of(bytes, path)?;
+    let Some(expected) = meta.get(DIGEST_KEY) else {
+        tracing::warn!(file = %path.display(), "no digest in the file's metadata: its data cannot be checked");
+        return Ok(st);
+    };
+    let tensors = st.tensors();
+    let found = digest(tensors.iter().map(|(n, v)| (n.as_str(), v.dtype(), v.shape(), v.data())));
+    if &found != expected {
+        return Err(Error::CorruptFile {
+            path: path.to_path_buf(),
+            reason: format!("its tensors hash to {found}, its metadata says {expected}"),
+        });
+    }
+    Ok(st)
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file with a random name in the same folder,
@@ -98,8 +150,7 @@ pub fn save(model: &dyn Module, path: &Path, metadata: &BTreeMap<String, String>
 pub fn load(model: &mut dyn Module, path: &Path) -> Result<BTreeMap<String, String>> {
     let bytes =
         std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
-    let st = SafeTensors::deserialize(&bytes)
-        .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
+    let st = parse(&bytes, path)?;
     load_from(model, &st, "")?;
     metadata_of(&bytes, path)
 }

@@ -22,8 +22,23 @@ impl Tensor {
     /// A tensor of zeros, for shapes the caller has checked (layers build theirs from validated
     /// configs); a shape over [`Tensor::MAX_ELEMENTS`] panics. Use [`Tensor::try_zeros`] for
     /// sizes from outside.
+    ///
+    /// # Panics
+    /// If the element count overflows or exceeds [`Tensor::MAX_ELEMENTS`], with a message naming
+    /// the shape (never an overflow or an allocation failure). Shapes that come from input (a
+    /// file, a config) go through [`Tensor::try_zeros`], which returns the error instead.
     pub fn zeros(shape: &[usize]) -> Self {
-        Self { shape: shape.to_vec(), data: vec![0.0; shape.iter().product()] }
+        Self { shape: shape.to_vec(), data: vec![0.0; Self::len_or_panic("zeros", shape)] }
+    }
+
+    fn len_or_panic(what: &str, shape: &[usize]) -> usize {
+        Self::checked_len(shape).unwrap_or_else(|| {
+            panic!(
+                "Tensor::{what}({shape:?}): more than {} elements (Tensor::try_zeros returns this \
+                 as an error)",
+                Self::MAX_ELEMENTS
+            )
+        })
     }
 
     /// A tensor of zeros; a shape whose element count overflows or exceeds
@@ -38,8 +53,11 @@ impl Tensor {
     }
 
     /// A tensor with every element `value`.
+    ///
+    /// # Panics
+    /// As [`Tensor::zeros`].
     pub fn full(shape: &[usize], value: f32) -> Self {
-        Self { shape: shape.to_vec(), data: vec![value; shape.iter().product()] }
+        Self { shape: shape.to_vec(), data: vec![value; Self::len_or_panic("full", shape)] }
     }
 
     /// A tensor from data in row-major order; the length must match the shape.

@@ -394,8 +394,7 @@ fn load_checkpoint(
 ) -> Result<CheckpointState> {
     let bytes = read_file(path)?;
     let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
-    let st = SafeTensors::deserialize(&bytes)
-        .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
+    let st = crate::io::parse(&bytes, path)?;
     let (_, header) = SafeTensors::read_metadata(&bytes)
         .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
     let json = header

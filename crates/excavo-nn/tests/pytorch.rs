@@ -102,7 +102,7 @@ fn activations() {
         act.forward(y.data_mut());
         forward_close(name, &y, &t(&st, &format!("act.{name}.y")));
         let mut d = loss_w(&st, &format!("act.{name}"));
-        act.backward(y.data(), d.data_mut());
+        act.backward(Some(x.data()), y.data(), d.data_mut());
         close(name, d.data(), t(&st, &format!("act.{name}.dx")).data(), 1e-5, 1e-3);
     }
 }
@@ -382,7 +382,7 @@ fn leaky_relu_at_exactly_zero_has_pytorchs_derivative() {
     Activation::LEAKY_RELU.forward(&mut y);
     assert_eq!(y, t(&st, "leaky0.y").into_vec());
     let mut dx = loss_w(&st, "leaky0").into_vec();
-    Activation::LEAKY_RELU.backward(&y, &mut dx);
+    Activation::LEAKY_RELU.backward(Some(x.data()), &y, &mut dx);
     assert_eq!(dx, t(&st, "leaky0.dx").into_vec(), "bit-identical, zeros included");
 }
 
@@ -514,4 +514,35 @@ fn sizes_from_outside_are_errors_not_panics() {
         huge.init(&mut rng_from_seed(0)),
         Err(excavo_nn::Error::InvalidConfig { .. })
     ));
+}
+
+/// Every single-byte flip in a saved file's tensor data is an error on load (the digest in its
+/// metadata), never a silently different model; PyTorch's files, which carry no digest, still
+/// load (the other tests), with a warning.
+#[test]
+fn a_flipped_data_byte_is_a_corrupt_file_and_the_model_is_left_alone() {
+    let m = seq2seq_config().init(&mut rng_from_seed(0)).unwrap();
+    let dir = std::env::temp_dir().join(format!("excavo-nn-flip-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("model.safetensors");
+    excavo_nn::io::save(&m, &path, &Default::default()).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let header = 8 + u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let data = bytes.len() - header;
+    let mut loaded = seq2seq_config().init(&mut rng_from_seed(1)).unwrap();
+    let before = excavo_nn::io::state_dict(&loaded);
+    for k in 0..40 {
+        let mut damaged = bytes.clone();
+        damaged[header + k * data / 40] ^= 0x10;
+        std::fs::write(&path, &damaged).unwrap();
+        match excavo_nn::io::load(&mut loaded, &path) {
+            Err(excavo_nn::Error::CorruptFile { .. }) => {}
+            other => panic!("flip {k}: expected CorruptFile, got {other:?}"),
+        }
+    }
+    assert_eq!(excavo_nn::io::state_dict(&loaded), before, "a corrupt file changes nothing");
+    std::fs::write(&path, &bytes).unwrap();
+    excavo_nn::io::load(&mut loaded, &path).unwrap();
+    assert_eq!(excavo_nn::io::state_dict(&loaded), excavo_nn::io::state_dict(&m));
+    std::fs::remove_dir_all(&dir).unwrap();
 }

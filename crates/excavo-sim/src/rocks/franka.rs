@@ -94,6 +94,13 @@ pub struct Arm {
     pub ik_settings: IkSettings,
 }
 
+/// Largest joint offset a URDF may give (m): no arm is a kilometre long, and beyond this the
+/// forward kinematics lose the millimetres the bucket needs.
+pub const MAX_URDF_OFFSET_M: f64 = 1e3;
+
+/// Largest angle a URDF may give in an origin or a joint limit (rad).
+pub const MAX_URDF_ANGLE_RAD: f64 = 100.0;
+
 fn urdf_pose(pose: &urdf_rs::Pose) -> Isometry3<f64> {
     let [x, y, z] = pose.xyz.0;
     let [r, p, yaw] = pose.rpy.0;
@@ -144,6 +151,16 @@ impl Arm {
             if !(finite(&j.origin.xyz.0) && finite(&j.origin.rpy.0) && finite(&j.axis.xyz.0)) {
                 return Err(bad(format!("joint `{}` has a non-finite origin or axis", j.name)));
             }
+            let within = |v: &[f64; 3], max: f64| v.iter().all(|x| x.abs() <= max);
+            if !(within(&j.origin.xyz.0, MAX_URDF_OFFSET_M)
+                && within(&j.origin.rpy.0, MAX_URDF_ANGLE_RAD))
+            {
+                return Err(bad(format!(
+                    "joint `{}`'s origin {:?} m, {:?} rad is beyond {MAX_URDF_OFFSET_M} m or \
+                     {MAX_URDF_ANGLE_RAD} rad: not an arm's geometry",
+                    j.name, j.origin.xyz.0, j.origin.rpy.0
+                )));
+            }
             let origin = pending * urdf_pose(&j.origin);
             match j.joint_type {
                 urdf_rs::JointType::Fixed => pending = origin,
@@ -153,6 +170,8 @@ impl Arm {
                     let l = &j.limit;
                     let limits_ok = l.lower.is_finite()
                         && l.upper.is_finite()
+                        && l.lower.abs() <= MAX_URDF_ANGLE_RAD
+                        && l.upper.abs() <= MAX_URDF_ANGLE_RAD
                         && l.lower < l.upper
                         && l.velocity.is_finite()
                         && l.velocity > 0.0;
@@ -436,6 +455,9 @@ mod tests {
 
     #[test]
     fn invalid_urdf_is_a_typed_error() {
+        let far_origin =
+            PANDA_BUCKET_URDF.replacen(r#"xyz="0 0 0.333""#, r#"xyz="1e308 0 0.333""#, 1);
+        assert_ne!(far_origin, PANDA_BUCKET_URDF);
         let missing_limit = PANDA_BUCKET_URDF.replace(
             r#"<limit lower="-1.7628" upper="1.7628" velocity="2.1750" effort="87"/>"#,
             "",
@@ -445,10 +467,14 @@ mod tests {
             (PANDA_BUCKET_URDF, "gripper"),
             (missing_limit.as_str(), "bucket"),
             (&PANDA_BUCKET_URDF.replace("revolute", "prismatic"), "bucket"),
+            // An origin of 1e308 m is finite but no arm's: the probe's finding.
+            (&far_origin, "bucket"),
         ] {
             let err = Arm::from_urdf_str(text, tool, "test").unwrap_err();
             assert!(matches!(err, Error::InvalidUrdf { .. }), "{err}");
         }
+        let err = Arm::from_urdf_str(&far_origin, "bucket", "test").unwrap_err();
+        assert!(err.to_string().contains("not an arm's geometry"), "{err}");
     }
 
     #[test]
