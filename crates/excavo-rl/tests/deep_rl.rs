@@ -114,7 +114,7 @@ fn dqn_rejects_bad_configs_and_continuous_actions() {
         Dqn::new(bad, cartpole_v1(), cartpole_v1()),
         Err(Error::InvalidConfig { .. })
     ));
-    match Dqn::new(dqn_config(10), BoxActions, BoxActions) {
+    match Dqn::new(dqn_config(1_000), BoxActions, BoxActions) {
         Err(Error::UnsupportedSpace { algorithm, .. }) => assert_eq!(algorithm, "DQN"),
         Err(other) => panic!("wrong error {other}"),
         Ok(_) => panic!("DQN accepted a continuous action space"),
