@@ -65,8 +65,8 @@ fn trials(integer: bool) -> Vec<(&'static str, toml::Value)> {
 }
 
 /// Tries every numeric field of `P`'s `profile` config at every trial value; returns the number
-/// of (field, value) pairs tried and the accepted ones as `field = value`.
-fn walk<P: Paper>(profile: Profile) -> (usize, BTreeSet<String>) {
+/// of fields, of (field, value) pairs tried, and the accepted ones as `paper field = value`.
+fn walk<P: Paper>(profile: Profile) -> (usize, usize, BTreeSet<String>) {
     let source = Source::Builtin { name: P::NAME.into(), text: P::profile(profile) };
     let config: P::Config = profile::resolve(source, &[], None).unwrap();
     P::validate(&config).unwrap();
@@ -89,7 +89,7 @@ fn walk<P: Paper>(profile: Profile) -> (usize, BTreeSet<String>) {
             }
         }
     }
-    (tried, accepted)
+    (found.len(), tried, accepted)
 }
 
 /// The values the validations accept on purpose: (field pattern, values, why). A pattern
@@ -109,6 +109,7 @@ const ACCEPTED: &[(&str, &[&str], &str)] = &[
     ("*curriculum.k2_iterations", &["0", "max"], "0: the full factor at once; max: never grows"),
     ("*exploration_hold", &["max"], "one draw per episode (it is redrawn at every start)"),
     ("*batch_size", &["max"], "clamped to the data: one full batch"),
+    ("*target_update_interval", &["max"], "the target network stays at its initialisation"),
     // Optimiser and RL ranges that include 0 (PyTorch's, stable-baselines3's).
     ("*adam.beta1", &["0"], "PyTorch's [0, 1)"),
     ("*adam.beta2", &["0"], "PyTorch's [0, 1)"),
@@ -208,13 +209,14 @@ fn rule_for(path: &str, value: &str) -> Option<usize> {
 
 #[test]
 fn every_numeric_config_field_is_bounded() {
-    let mut tried = 0;
+    let (mut fields, mut tried) = (0, 0);
     let mut accepted = BTreeSet::new();
-    for (n, a) in [
+    for (f, n, a) in [
         walk::<EgliM545>(Profile::Full),
         walk::<CloudRassor>(Profile::Full),
         walk::<ZhuRocks>(Profile::Full),
     ] {
+        fields += f;
         tried += n;
         accepted.extend(a);
     }
@@ -247,7 +249,10 @@ fn every_numeric_config_field_is_bounded() {
             None => unexplained.push(a.clone()),
         }
     }
-    println!("tried {tried} (field, value) pairs; {} accepted", accepted.len());
+    println!(
+        "{fields} numeric fields, {tried} (field, value) pairs tried; {} accepted",
+        accepted.len()
+    );
     assert!(tried > 3000, "the walk found {tried} pairs: the schema walk is broken");
     assert!(
         unexplained.is_empty(),

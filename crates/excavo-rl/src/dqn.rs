@@ -202,11 +202,11 @@ impl DqnConfig {
         if self.total_steps > crate::MAX_TOTAL_STEPS {
             return bad("total_steps", "at most 10^9 env steps");
         }
-        for (field, v) in [
-            ("learning_starts", self.learning_starts),
-            ("train_freq", self.train_freq),
-            ("target_update_interval", self.target_update_interval),
-        ] {
+        // (A target update interval past the total keeps the target network at its
+        // initialisation: stable-baselines3 accepts it, and so do we.)
+        for (field, v) in
+            [("learning_starts", self.learning_starts), ("train_freq", self.train_freq)]
+        {
             if v >= self.total_steps.max(1) {
                 return bad(field, "must be below total_steps (past it nothing is learned)");
             }
