@@ -119,7 +119,8 @@ impl ExcitationConfig {
     pub fn check_margins(&self, q_min: [f64; 4], q_max: [f64; 4]) -> Result<()> {
         for j in 0..4 {
             let (lo, hi) = (q_min[j] + self.limit_margin[j], q_max[j] - self.limit_margin[j]);
-            if !(lo < hi) {
+            // NaN compares false both ways: the range is empty then too.
+            if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
                 return Err(Error::invalid_config(
                     format!("excitation.limit_margin[{j}]"),
                     format!(

@@ -76,9 +76,8 @@ impl TerrainConfig2d {
                 ),
             });
         }
-        if !(1..=super::noise::MAX_OCTAVES).contains(&self.octaves)
-            || !(self.persistence > 0.0 && self.persistence <= 1.0)
-        {
+        let persistence_ok = self.persistence > 0.0 && self.persistence <= 1.0;
+        if !(1..=super::noise::MAX_OCTAVES).contains(&self.octaves) || !persistence_ok {
             return Err(Error::InvalidConfig {
                 field: "terrain.octaves".into(),
                 reason: format!(
