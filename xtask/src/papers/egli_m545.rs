@@ -189,17 +189,23 @@ impl Paper for EgliM545 {
             },
         )?;
         section.figure(format!("figures/{file}"), "Share of samples per twentieth of each joint's range (cf. Fig. 5's coverage of the motion range).");
-        let least = s.joint_coverage.iter().copied().fold(f64::INFINITY, f64::min);
+        let (j, least) = s
+            .joint_coverage
+            .iter()
+            .copied()
+            .enumerate()
+            .fold((0, f64::INFINITY), |best, (j, c)| if c < best.1 { (j, c) } else { best });
+        let names = ["boom", "dipper", "telescope", "shovel"];
+        let ([lo, hi], [min, max]) = (s.joint_range[j], s.joint_limits[j]);
         section.claim(
             "the base signal covers each joint's motion range (Fig. 5)",
             Some(least >= COVERAGE_CLAIM),
             format!(
-                "the least-covered joint visits {:.0} % of its range (threshold {:.0} %; the operator \
-                 script stops {}-{} rad short of the limits)",
+                "the least-covered joint, the {}, visits {:.0} % of its range (threshold {:.0} %): \
+                 it moved over [{lo:.3}, {hi:.3}] of its limits [{min:.3}, {max:.3}]",
+                names[j],
                 100.0 * least,
                 100.0 * COVERAGE_CLAIM,
-                view.config.collect.excitation.limit_margin[0],
-                view.config.collect.excitation.limit_margin[3],
             ),
         );
         actuator_section(view, &mut section)?;

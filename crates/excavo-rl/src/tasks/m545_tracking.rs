@@ -118,8 +118,8 @@ pub struct TrackingReport {
 
 /// How far the contact moves with every setpoint zero ([`ZeroSetpoints`]), per reference (the
 /// step, then the circles), from its start configuration for as long as the reference lasts:
-/// on the machine, and in the learned simulator, where it is the actuator model's error at rest
-/// integrated twice (velocity change to velocity to position).
+/// on the machine, and in the learned simulator, where the contact moves by whatever the
+/// actuator model predicts at rest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RestDrift {
     /// The references' lengths (s, hold included).

@@ -22,6 +22,9 @@ const REACHED_M: f64 = 0.2;
 /// A policy whose six-circle |e|avg in the learned simulator is below this tracks there.
 const SIM_TRACKING_M: f64 = 0.2;
 
+/// A controller whose contact never reaches this speed (m/s) on any circle has not moved.
+const MOVED_M_S: f64 = 0.01;
+
 /// "1 seed", "4 seeds".
 fn seeds(n: usize) -> String {
     if n == 1 { "1 seed".into() } else { format!("{n} seeds") }
@@ -175,14 +178,24 @@ pub(super) fn policy_section(
     let mean_dist = dists.iter().sum::<f64>() / dists.len().max(1) as f64;
     let stds: Vec<f64> =
         r.runs.iter().filter_map(|x| x.curve.last().and_then(|p| p.policy_std)).collect();
+    // Only what the run measured: the exploration's end and, where the policies fail, how
+    // far the simulator they trained in moves on its own (the holding-still table).
     let why = if mean_dist < REACHED_M {
         String::new()
     } else {
+        let rest: Option<TrackingReport> = view.summary("evaluate").ok();
+        let drift = rest
+            .map(|t| {
+                let v = &t.rest.learned_sim_m;
+                format!(
+                    "; with every setpoint zero that simulator moves the contact {:.0} cm on \
+                     average (the holding-still table)",
+                    100.0 * v.iter().sum::<f64>() / v.len().max(1) as f64
+                )
+            })
+            .unwrap_or_default();
         format!(
-            "; the policies' standard deviation ended at {:.3} (mean over seeds): eq. (2) charges \
-             the sampled actions' changes, which exploration alone makes cost more than the goal \
-             term pays, and the learned simulator drifts even with every setpoint zero (the \
-             holding-still table under deployment)",
+            "; the policies' standard deviation ended at {:.3} (mean over seeds){drift}",
             stds.iter().sum::<f64>() / stds.len().max(1) as f64
         )
     };
@@ -319,9 +332,8 @@ pub(super) fn tracking_section(
     let mean_of = |v: &[f64]| mean_stat(&cm(v)).map_or(value(f64::NAN), Ours::Mean);
     section.text(format!(
         "Holding still: every setpoint zero from each reference's start for as long as it lasts \
-         ({:.0}-{:.0} s). The machine holds in its valves' dead zone; in the learned simulator \
-         the contact moves by the actuator model's error at rest, integrated twice: the world \
-         the policies were trained in.",
+         ({:.0}-{:.0} s), on the machine and in the learned simulator the policies were trained \
+         in.",
         rest.duration_s.iter().copied().fold(f64::INFINITY, f64::min),
         rest.duration_s.iter().copied().fold(0.0, f64::max),
     ));
@@ -415,13 +427,18 @@ pub(super) fn tracking_section(
     let paper_e = paper.get("table4.learned.e_avg_cm")?.value.unwrap_or(f64::NAN) / 100.0;
     let tracks = learned_e <= 2.0 * paper_e;
     let mean_cm = |v: &[f64]| 100.0 * v.iter().sum::<f64>() / v.len().max(1) as f64;
+    // A controller whose fastest contact speed stays below 1 cm/s on every circle has not
+    // moved: comparing its error with another's decides nothing.
+    let moved = r.learned.iter().any(|x| x.mean.v_max_m_s >= MOVED_M_S);
+    let v_max = r.learned.iter().map(|x| x.mean.v_max_m_s).fold(0.0, f64::max);
     let why = if tracks {
         String::new()
     } else {
         format!(
-            "; with every setpoint zero the learned simulator the policies trained in moves the \
-             contact {:.0} cm on average where the machine moves {:.1} cm (the holding-still \
-             table): its error at rest, integrated twice, is a drift the policies learn to fight",
+            "; its fastest contact speed is {:.1} cm/s (largest over seeds); with every setpoint \
+             zero the learned simulator the policies trained in moves the contact {:.0} cm on \
+             average where the machine moves {:.1} cm (the holding-still table)",
+            100.0 * v_max,
             mean_cm(&r.rest.learned_sim_m),
             mean_cm(&r.rest.machine_m)
         )
@@ -438,12 +455,14 @@ pub(super) fn tracking_section(
     );
     section.claim(
         "the IK controller tracks the circles more accurately than the learned controller (Table IV: 1.4 vs 7.8 cm)",
-        Some(r.ik.mean.e_avg_m < learned_e),
+        moved.then_some(r.ik.mean.e_avg_m < learned_e),
         format!(
-            "|e|avg IK {:.1} cm, learned {:.1} cm (mean over {})",
+            "|e|avg IK {:.1} cm, learned {:.1} cm (mean over {}; undecided while the learned \
+             controller does not move: |v|max below {:.0} cm/s on every seed)",
             100.0 * r.ik.mean.e_avg_m,
             100.0 * learned_e,
-            seeds(r.learned.len())
+            seeds(r.learned.len()),
+            100.0 * MOVED_M_S
         ),
     );
     // The gap is only meaningful for a policy that tracks where it was trained.
