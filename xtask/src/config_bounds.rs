@@ -15,23 +15,18 @@ struct Leaf {
     integer: bool,
 }
 
-fn leaves(value: &toml::Value, path: &str, out: &mut Vec<Leaf>) {
-    match value {
-        toml::Value::Integer(_) => out.push(Leaf { path: path.to_string(), integer: true }),
-        toml::Value::Float(_) => out.push(Leaf { path: path.to_string(), integer: false }),
-        toml::Value::Table(t) => {
-            for (k, v) in t {
-                let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
-                leaves(v, &p, out);
-            }
-        }
-        toml::Value::Array(a) => {
-            for (i, v) in a.iter().enumerate() {
-                leaves(v, &format!("{path}[{i}]"), out);
-            }
-        }
-        _ => {}
-    }
+/// Every numeric leaf of `tree`.
+fn leaves(tree: &toml::Value) -> Vec<Leaf> {
+    let mut out = Vec::new();
+    profile::visit_leaves(tree, "", &mut |path, value| {
+        let integer = match value {
+            toml::Value::Integer(_) => true,
+            toml::Value::Float(_) => false,
+            _ => return,
+        };
+        out.push(Leaf { path: path.to_string(), integer });
+    });
+    out
 }
 
 fn node_mut<'a>(tree: &'a mut toml::Value, path: &str) -> &'a mut toml::Value {
@@ -71,8 +66,7 @@ fn walk<P: Paper>(profile: Profile) -> (usize, usize, BTreeSet<String>) {
     let config: P::Config = profile::resolve(source, &[], None).unwrap();
     P::validate(&config).unwrap();
     let tree = toml::Value::try_from(&config).unwrap();
-    let mut found = Vec::new();
-    leaves(&tree, "", &mut found);
+    let found = leaves(&tree);
     let mut accepted = BTreeSet::new();
     let mut tried = 0;
     for leaf in &found {
@@ -192,6 +186,23 @@ const ACCEPTED: &[(&str, &[&str], &str)] = &[
     ("*trench_depth_m", &["0"], "in the trench from the surface down"),
 ];
 
+/// `path` with every array index dropped: `a[3].b` is `a[].b`.
+fn without_indices(path: &str) -> String {
+    let mut out = String::new();
+    let mut in_index = false;
+    for c in path.chars() {
+        in_index = match c {
+            '[' => true,
+            ']' => false,
+            _ => in_index,
+        };
+        if !in_index || c == '[' {
+            out.push(c);
+        }
+    }
+    out
+}
+
 /// `*` matches any run of characters.
 fn glob(pattern: &str, text: &str) -> bool {
     match pattern.split_once('*') {
@@ -225,25 +236,7 @@ fn every_numeric_config_field_is_bounded() {
     for a in &accepted {
         let (field, value) = a.split_once(" = ").unwrap();
         let path = field.split_once(' ').unwrap().1;
-        let normalised: String = {
-            let mut out = String::new();
-            let mut in_index = false;
-            for c in path.chars() {
-                match c {
-                    '[' => {
-                        in_index = true;
-                        out.push('[');
-                    }
-                    ']' => {
-                        in_index = false;
-                        out.push(']');
-                    }
-                    _ if in_index => {}
-                    _ => out.push(c),
-                }
-            }
-            out
-        };
+        let normalised = without_indices(path);
         match rule_for(&normalised, value) {
             Some(i) => used[i] = true,
             None => unexplained.push(a.clone()),
@@ -271,4 +264,5 @@ fn the_glob_matches_runs_of_characters() {
     assert!(!glob("*seed", "collect.seeds[]"));
     assert!(glob("*oil.*_exponent", "collect.machine.oil.flow_exponent"));
     assert!(!glob("*oil.*_exponent", "collect.machine.oil.reference_temp_c"));
+    assert_eq!(without_indices("a.b[12].c[3]"), "a.b[].c[]");
 }

@@ -77,7 +77,7 @@ pub(crate) fn resolve<C: Serialize + DeserializeOwned>(
     if let Some(seed) = seed {
         apply_seed(&mut tree, seed)?;
     }
-    check_reals(&tree, "").map_err(|(key, x)| {
+    check_reals(&tree).map_err(|(key, x)| {
         anyhow!(
             "{origin} with the overrides: key `{key}`: {x} is not a finite number of magnitude \
              at most {MAX_REAL:e}"
@@ -94,18 +94,38 @@ pub(crate) const MAX_REAL: f64 = 1e9;
 
 /// The path and value of the first real number in `tree` that is not finite or exceeds
 /// [`MAX_REAL`].
-fn check_reals(tree: &toml::Value, path: &str) -> Result<(), (String, f64)> {
+fn check_reals(tree: &toml::Value) -> Result<(), (String, f64)> {
+    let mut first = None;
+    visit_leaves(tree, "", &mut |path, value| {
+        if let toml::Value::Float(x) = value
+            && !(x.is_finite() && x.abs() <= MAX_REAL)
+            && first.is_none()
+        {
+            first = Some((path.to_string(), *x));
+        }
+    });
+    first.map_or(Ok(()), Err)
+}
+
+/// Calls `f` with the dotted path (`a.b[2].c`) and the value of every leaf of `tree` (neither a
+/// table nor an array), in order.
+pub(crate) fn visit_leaves(tree: &toml::Value, path: &str, f: &mut dyn FnMut(&str, &toml::Value)) {
     match tree {
-        toml::Value::Float(x) if !(x.is_finite() && x.abs() <= MAX_REAL) => {
-            Err((path.to_string(), *x))
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                visit_leaves(
+                    v,
+                    &if path.is_empty() { k.clone() } else { format!("{path}.{k}") },
+                    f,
+                );
+            }
         }
-        toml::Value::Table(t) => t.iter().try_for_each(|(k, v)| {
-            check_reals(v, &if path.is_empty() { k.clone() } else { format!("{path}.{k}") })
-        }),
         toml::Value::Array(a) => {
-            a.iter().enumerate().try_for_each(|(i, v)| check_reals(v, &format!("{path}[{i}]")))
+            for (i, v) in a.iter().enumerate() {
+                visit_leaves(v, &format!("{path}[{i}]"), f);
+            }
         }
-        _ => Ok(()),
+        leaf => f(path, leaf),
     }
 }
 

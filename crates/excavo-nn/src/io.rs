@@ -105,17 +105,20 @@ fn digest<'a>(tensors: impl Iterator<Item = (&'a str, Dtype, &'a [usize], &'a [u
     format!("sha256:{hex}")
 }
 
-/// Parses safetensors `bytes` (read from `path`) and checks their digest
-/// ([`DIGEST_KEY`]): a file whose tensors do not match it is [`Error::CorruptFile`]. A file
-/// without one (written before digests, or by another program) is parsed unchecked, with a
-/// warning.
-pub fn parse<'a>(bytes: &'a [u8], path: &Path) -> Result<SafeTensors<'a>> {
+/// Parses safetensors `bytes` (read from `path`) into its tensors and its metadata, and checks
+/// the digest ([`DIGEST_KEY`]): a file whose tensors do not match it is
+/// [`Error::CorruptFile`]. A file without one (written before digests, or by another program)
+/// is parsed unchecked, with a warning.
+pub fn parse<'a>(
+    bytes: &'a [u8],
+    path: &Path,
+) -> Result<(SafeTensors<'a>, BTreeMap<String, String>)> {
     let st = SafeTensors::deserialize(bytes)
         .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
     let meta = metadata_of(bytes, path)?;
     let Some(expected) = meta.get(DIGEST_KEY) else {
         tracing::warn!(file = %path.display(), "no digest in the file's metadata: its data cannot be checked");
-        return Ok(st);
+        return Ok((st, meta));
     };
     let tensors = st.tensors();
     let found = digest(tensors.iter().map(|(n, v)| (n.as_str(), v.dtype(), v.shape(), v.data())));
@@ -125,7 +128,7 @@ pub fn parse<'a>(bytes: &'a [u8], path: &Path) -> Result<SafeTensors<'a>> {
             reason: format!("its tensors hash to {found}, its metadata says {expected}"),
         });
     }
-    Ok(st)
+    Ok((st, meta))
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file with a random name in the same folder,
@@ -150,9 +153,9 @@ pub fn save(model: &dyn Module, path: &Path, metadata: &BTreeMap<String, String>
 pub fn load(model: &mut dyn Module, path: &Path) -> Result<BTreeMap<String, String>> {
     let bytes =
         std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
-    let st = parse(&bytes, path)?;
+    let (st, meta) = parse(&bytes, path)?;
     load_from(model, &st, "")?;
-    metadata_of(&bytes, path)
+    Ok(meta)
 }
 
 /// The metadata of the safetensors file at `path`, without loading its tensors (to check what

@@ -20,8 +20,7 @@ impl Tensor {
     }
 
     /// A tensor of zeros, for shapes the caller has checked (layers build theirs from validated
-    /// configs); a shape over [`Tensor::MAX_ELEMENTS`] panics. Use [`Tensor::try_zeros`] for
-    /// sizes from outside.
+    /// configs).
     ///
     /// # Panics
     /// If the element count overflows or exceeds [`Tensor::MAX_ELEMENTS`], with a message naming

@@ -394,13 +394,9 @@ fn load_checkpoint(
 ) -> Result<CheckpointState> {
     let bytes = read_file(path)?;
     let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
-    let st = crate::io::parse(&bytes, path)?;
-    let (_, header) = SafeTensors::read_metadata(&bytes)
-        .map_err(|source| Error::SafeTensors { path: path.to_path_buf(), source })?;
-    let json = header
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("excavo.checkpoint"))
+    let (st, metadata) = crate::io::parse(&bytes, path)?;
+    let json = metadata
+        .get("excavo.checkpoint")
         .ok_or_else(|| bad("no excavo.checkpoint metadata".into()))?;
     let meta: CheckpointMeta = serde_json::from_str(json).map_err(|e| bad(e.to_string()))?;
     let state = AdamState::from_tensors(&st, ADAM_PREFIX, meta.n_moments, meta.adam_step)?;

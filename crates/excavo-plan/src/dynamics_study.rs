@@ -10,7 +10,7 @@ use excavo_nn::Module;
 use excavo_nn::layers::{ImageEncoder, ImageEncoderConfig};
 use excavo_nn::models::{FeedForwardConfig, FeedForwardDynamics, Seq2SeqConfig, Seq2SeqDynamics};
 use excavo_nn::train::{FitConfig, FitReport};
-use excavo_sim::rocks::Trajectory;
+use excavo_sim::rocks::{RocksConfig, Trajectory};
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::{TrajectorySplit, WindowShape};
@@ -172,6 +172,20 @@ pub fn image_encoder() -> ImageEncoderConfig {
         .frame
         .image
         .unwrap_or_else(|| ImageEncoderConfig::small(64, 64))
+}
+
+/// Checks that `world`'s camera takes the images [`image_encoder`] reads (a world recorded at
+/// another resolution fails only at pretraining, after its collection).
+pub fn check_camera(world: &RocksConfig) -> Result<()> {
+    let size = image_encoder().image_size;
+    let resolution = world.camera.resolution;
+    if resolution != [size; 2] {
+        return Err(Error::InvalidConfig {
+            field: "world.camera.resolution".into(),
+            reason: format!("{resolution:?}: the image encoder takes {size} x {size} images"),
+        });
+    }
+    Ok(())
 }
 
 /// The RNN's config for `variant` at `shape`.

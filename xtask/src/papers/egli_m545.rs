@@ -195,7 +195,6 @@ impl Paper for EgliM545 {
             .copied()
             .enumerate()
             .fold((0, f64::INFINITY), |best, (j, c)| if c < best.1 { (j, c) } else { best });
-        let names = ["boom", "dipper", "telescope", "shovel"];
         let ([lo, hi], [min, max]) = (s.joint_range[j], s.joint_limits[j]);
         section.claim(
             "the base signal covers each joint's motion range (Fig. 5)",
@@ -203,7 +202,7 @@ impl Paper for EgliM545 {
             format!(
                 "the least-covered joint, the {}, visits {:.0} % of its range (threshold {:.0} %): \
                  it moved over [{lo:.3}, {hi:.3}] of its limits [{min:.3}, {max:.3}]",
-                names[j],
+                JOINTS[j],
                 100.0 * least,
                 100.0 * COVERAGE_CLAIM,
             ),

@@ -8,6 +8,7 @@ mod report;
 
 use std::path::PathBuf;
 
+use anyhow::Context as _;
 use excavo_plan::collection::{self, CollectionConfig, CollectionPolicy, CollectionSummary};
 use excavo_plan::dataset::{DatasetConfig, DatasetReport, prepare_dataset};
 use excavo_plan::path::Depth;
@@ -57,16 +58,10 @@ impl Paper for ZhuRocks {
         config.pretrain.data.validate()?;
         let image_size = excavo_plan::dynamics_study::image_encoder().image_size;
         config.pretrain.training().validate(image_size)?;
-        for (field, world) in
+        for (part, world) in
             [("collect", &config.collect.world), ("pretrain.data", &config.pretrain.data.world)]
         {
-            let resolution = world.camera.resolution;
-            if resolution != [image_size; 2] {
-                anyhow::bail!(
-                    "{field}.world.camera.resolution {resolution:?}: the image encoder takes \
-                     {image_size} x {image_size} images"
-                );
-            }
+            excavo_plan::dynamics_study::check_camera(world).with_context(|| part.to_string())?;
         }
         Ok(config.dynamics.validate(config.dataset.window)?)
     }

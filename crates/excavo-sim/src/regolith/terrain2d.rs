@@ -76,16 +76,16 @@ impl TerrainConfig2d {
                 ),
             });
         }
-        let persistence_ok = self.persistence > 0.0 && self.persistence <= 1.0;
-        if !(1..=super::noise::MAX_OCTAVES).contains(&self.octaves) || !persistence_ok {
+        if !(1..=super::noise::MAX_OCTAVES).contains(&self.octaves) {
             return Err(Error::InvalidConfig {
                 field: "terrain.octaves".into(),
-                reason: format!(
-                    "1..={} octaves with a persistence in (0, 1], got {} and {}",
-                    super::noise::MAX_OCTAVES,
-                    self.octaves,
-                    self.persistence
-                ),
+                reason: format!("must be 1..={}, got {}", super::noise::MAX_OCTAVES, self.octaves),
+            });
+        }
+        if !(self.persistence > 0.0 && self.persistence <= 1.0) {
+            return Err(Error::InvalidConfig {
+                field: "terrain.persistence".into(),
+                reason: format!("must be in (0, 1], got {}", self.persistence),
             });
         }
         Ok(())

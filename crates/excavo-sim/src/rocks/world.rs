@@ -173,9 +173,9 @@ impl RocksConfig {
     /// Checks that `arm` reaches the home pose within its joint limits (inverse kinematics from
     /// the Panda's ready pose, as [`RocksWorld::reset`] does).
     pub fn check_reachable(&self, arm: &Arm) -> Result<()> {
-        arm.ik(&bucket_isometry(&self.home), &PANDA_READY).map(|_| ()).map_err(|e| {
-            Error::invalid_config("home", format!("the arm cannot reach {:?}: {e}", self.home))
-        })
+        arm.ik(&bucket_isometry(&self.home), &PANDA_READY)
+            .map(|_| ())
+            .map_err(|e| Error::invalid_config("home", e.to_string()))
     }
 }
 
