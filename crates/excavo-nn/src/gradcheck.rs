@@ -548,6 +548,10 @@ fn losses() {
     check_input(&p, &g, &|p| f64::from(crate::loss::weighted_mse(p, &t, &weights).unwrap().0), 12);
     let (_, g) = crate::loss::huber(&p, &t, 0.5).unwrap();
     check_input(&p, &g, &|p| f64::from(crate::loss::huber(p, &t, 0.5).unwrap().0), 12);
+    let y = Tensor::from_vec(&[4, 3], t.data().iter().map(|v| (v.abs() * 3.0).fract()).collect())
+        .unwrap();
+    let (_, g) = crate::loss::bce_with_logits(&p, &y).unwrap();
+    check_input(&p, &g, &|p| f64::from(crate::loss::bce_with_logits(p, &y).unwrap().0), 12);
 }
 
 #[test]

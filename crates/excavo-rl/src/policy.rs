@@ -147,6 +147,34 @@ impl GaussianPolicy {
         Ok((objective / n as f64, grad))
     }
 
+    /// The mean action's temporal smoothness (CAPS's temporal term, Mysore et al. 2021, squared):
+    /// over the `pairs` of rows of `obs` that follow each other in an episode,
+    /// `mean_pairs sum_k (mu_k(s_b) - mu_k(s_a))^2`, with its gradient with respect to the flat
+    /// parameters (zero for the log standard deviations). No pairs: zero.
+    pub fn smoothness_grad(
+        &mut self,
+        obs: &Tensor,
+        pairs: &[(usize, usize)],
+    ) -> Result<(f64, Vec<f32>)> {
+        let d = self.act_dim();
+        let (mean, cache) = self.mean.forward_train(obs)?;
+        let value = smoothness(&mean, pairs);
+        let mut d_mean = Tensor::zeros(&[obs.rows(), d]);
+        let scale = 2.0 / pairs.len().max(1) as f32;
+        for &(a, b) in pairs {
+            for j in 0..d {
+                let diff = mean.row(b)[j] - mean.row(a)[j];
+                d_mean.data_mut()[b * d + j] += scale * diff;
+                d_mean.data_mut()[a * d + j] -= scale * diff;
+            }
+        }
+        self.mean.zero_grad();
+        self.mean.backward(&cache, &d_mean);
+        let mut grad = params::grads(&self.mean);
+        grad.extend(std::iter::repeat_n(0.0, d));
+        Ok((value, grad))
+    }
+
     /// The mean network's forward cache at `obs`, which [`GaussianPolicy::fisher_vector_product`]
     /// reuses for every product at the same parameters.
     pub fn fisher_cache(&mut self, obs: &Tensor) -> Result<MlpCache> {
@@ -179,6 +207,17 @@ impl GaussianPolicy {
         }
         Ok(out)
     }
+}
+
+/// [`GaussianPolicy::smoothness_grad`]'s value for means already computed (`[rows, act_dim]`).
+pub fn smoothness(mean: &Tensor, pairs: &[(usize, usize)]) -> f64 {
+    let sum: f64 = pairs
+        .iter()
+        .map(|&(a, b)| {
+            mean.row(a).iter().zip(mean.row(b)).map(|(x, y)| f64::from(y - x).powi(2)).sum::<f64>()
+        })
+        .sum();
+    sum / pairs.len().max(1) as f64
 }
 
 /// `log N(a; mean, diag(exp(log_std))^2)`.

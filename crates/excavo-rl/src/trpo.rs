@@ -82,6 +82,13 @@ pub struct TrpoConfig {
     /// in time, which a reward on action changes or a plant with a dead zone needs.
     #[serde(default = "one")]
     pub exploration_hold: u64,
+    /// Weight of the mean action's temporal smoothness in the policy step (ours, beyond TRPO and
+    /// sb3-contrib; CAPS's temporal term, squared): the step maximises the surrogate minus this
+    /// times `mean |mu(s_{t+1}) - mu(s_t)|^2` over consecutive steps of an episode, in the
+    /// gradient and in the line search. 0 (the default) is plain TRPO. A reward on action
+    /// changes charges the exploration too; this charges only the policy's mean.
+    #[serde(default)]
+    pub smoothness_weight: f64,
     /// Evaluate the mean action every this many steps and at the end (0 = never).
     pub eval_every: u64,
     /// Episodes per evaluation.
@@ -117,6 +124,7 @@ impl Default for TrpoConfig {
             sub_sampling_factor: 1,
             orthogonal_init: true,
             exploration_hold: 1,
+            smoothness_weight: 0.0,
             eval_every: 20_480,
             eval_episodes: 10,
             seed: 0,
@@ -216,6 +224,9 @@ impl TrpoConfig {
                 "sub_sampling_factor",
                 "must be >= 1 and leave at least 2 rows of a rollout",
             );
+        }
+        if !(self.smoothness_weight.is_finite() && (0.0..=1e6).contains(&self.smoothness_weight)) {
+            return bad("smoothness_weight", "must be in [0, 1e6]");
         }
         if self.exploration_hold == 0 {
             return bad("exploration_hold", "must be >= 1 (1: a fresh draw every step)");
@@ -543,7 +554,26 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
         let old_logp: Vec<f64> = (0..n)
             .map(|i| log_prob(old_mean.row(i), &old_log_std, &actions[i * d..(i + 1) * d]))
             .collect();
-        let (objective, grad) = self.policy.surrogate_grad(&obs, &actions, &adv, &old_logp)?;
+        let (mut objective, mut grad) =
+            self.policy.surrogate_grad(&obs, &actions, &adv, &old_logp)?;
+        // The smoothness term over every row of the rollout: row `t * m + i` follows row
+        // `(t - 1) * m + i` unless that step ended its episode.
+        let m = self.envs.len();
+        let smooth = if c.smoothness_weight > 0.0 {
+            let pairs: Vec<(usize, usize)> = (0..n_value.saturating_sub(m))
+                .filter(|&k| !r.done[k])
+                .map(|k| (k, k + m))
+                .collect();
+            let all_obs = Tensor::from_vec(&[n_value, obs_dim], r.obs.clone())?;
+            let (value, g) = self.policy.smoothness_grad(&all_obs, &pairs)?;
+            objective -= c.smoothness_weight * value;
+            for (a, b) in grad.iter_mut().zip(&g) {
+                *a -= (c.smoothness_weight * f64::from(*b)) as f32;
+            }
+            Some((all_obs, pairs, value))
+        } else {
+            None
+        };
         if grad.iter().any(|g| !g.is_finite()) {
             return Err(Error::NonFinite { what: "policy gradient", step: self.step });
         }
@@ -583,6 +613,10 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
                 })
                 .sum::<f64>()
                 / n as f64;
+            if let Some((all_obs, pairs, _)) = &smooth {
+                let means = self.policy.means(all_obs)?;
+                new_objective -= c.smoothness_weight * crate::policy::smoothness(&means, pairs);
+            }
             if kl < c.target_kl && new_objective > objective {
                 accepted = true;
                 break;
@@ -618,13 +652,17 @@ impl<E: Env<Action = [f32]>> Trpo<E> {
                 batches += 1;
             }
         }
-        Ok(vec![
+        let mut logged = vec![
             ("kl".into(), kl),
             ("policy_improvement".into(), new_objective - objective),
             ("line_search_success".into(), if accepted { 1.0 } else { 0.0 }),
             ("value_loss".into(), value_loss / f64::from(batches.max(1))),
             ("std".into(), f64::from(self.policy.log_std[0]).exp()),
-        ])
+        ];
+        if let Some((_, _, value)) = smooth {
+            logged.push(("smoothness".into(), value));
+        }
+        Ok(logged)
     }
 }
 

@@ -470,3 +470,50 @@ fn trpo_checkpoint_counters_are_checked_on_load() {
     assert_eq!(resumed.steps(), 3 * 2 * 128);
     std::fs::remove_file(&path).unwrap();
 }
+
+/// The mean action's mean squared change over consecutive steps of three noise-free episodes.
+fn mean_action_roughness(agent: &mut Trpo<TimeLimit<Pendulum>>) -> f64 {
+    let mut env = pendulum_v1();
+    let (mut sum, mut count) = (0.0, 0);
+    for episode in 0..3 {
+        let mut obs = env.reset(Some(100 + episode)).unwrap().0;
+        let mut prev: Option<Vec<f32>> = None;
+        loop {
+            let a = agent.policy().mean_action(&obs).unwrap();
+            if let Some(p) = &prev {
+                sum += p.iter().zip(&a).map(|(x, y)| f64::from(y - x).powi(2)).sum::<f64>();
+                count += 1;
+            }
+            let step = env.step(&a).unwrap();
+            obs = step.obs.clone();
+            prev = Some(a);
+            if step.done() {
+                break;
+            }
+        }
+    }
+    sum / f64::from(count)
+}
+
+/// The smoothness term on the known problem first: Pendulum still swings up and holds, and the
+/// mean action changes less from step to step than plain TRPO's (same seed and budget).
+#[test]
+fn trpo_with_a_smoothness_term_learns_pendulum_with_a_smoother_mean() {
+    let mut plain = trpo(TrpoConfig { total_steps: 200_000, seed: 0, ..TrpoConfig::pendulum() });
+    plain.learn(u64::MAX, &mut ()).unwrap();
+    let config = TrpoConfig {
+        total_steps: 200_000,
+        seed: 0,
+        smoothness_weight: 1.0,
+        ..TrpoConfig::pendulum()
+    };
+    let mut smooth = trpo(config);
+    smooth.learn(u64::MAX, &mut ()).unwrap();
+    let final_return = smooth.log().recent_return(100).unwrap();
+    assert!(final_return > -200.0, "final return {final_return}");
+    let (rough_plain, rough_smooth) =
+        (mean_action_roughness(&mut plain), mean_action_roughness(&mut smooth));
+    assert!(rough_smooth < rough_plain, "{rough_smooth} against plain TRPO's {rough_plain}");
+    assert!(!smooth.log().series("smoothness").is_empty());
+    assert!(plain.log().series("smoothness").is_empty());
+}

@@ -1,11 +1,15 @@
 //! egli-m545's actuator-model stage on a short recording of the ground-truth machine: the MLP
-//! learns (beats the identity on held-out blocks), its file carries the normalisation it was
-//! trained with, and a rerun resumes from the checkpoint to the same result.
+//! learns (beats the identity on held-out blocks), the learned simulator holds still where the
+//! recording does, the file carries the normalisation it was trained with, and a rerun resumes
+//! from the checkpoint to the same result.
 
 use excavo_rl::tasks::m545_actuator::{
     ActuatorTraining, load_actuator_model, train_actuator_model,
 };
-use excavo_sim::hydraulic::{DatasetConfig, ExcitationConfig, collect_dataset};
+use excavo_rl::tasks::m545_sim::{ActuatorModel, EndStops, HISTORY_LEN, SampleHistory, step_arms};
+use excavo_sim::hydraulic::{
+    ArmKinematics, DatasetConfig, ExcitationConfig, M545Config, collect_dataset,
+};
 
 #[test]
 fn the_actuator_mlp_learns_and_its_file_carries_its_normalisation() {
@@ -35,6 +39,37 @@ fn the_actuator_mlp_learns_and_its_file_carries_its_normalisation() {
         );
         assert!(report.ridge_rmse[j] < report.identity_rmse[j], "{report:?}");
     }
+    // The operator's rests: wherever the recording holds still with closed valves, the learned
+    // simulator started from the recorded second before holds still too.
+    let samples = excavo_sim::hydraulic::read_log(&excavo_sim::mcap_log::read_file(&log).unwrap())
+        .unwrap()
+        .samples;
+    let model = ActuatorModel::load(&dir.join(&report.weights), &[64, 64]).unwrap();
+    assert!(model.has_still_head());
+    let kin = ArmKinematics::new(M545Config::default().geometry);
+    let stops = EndStops::of(&M545Config::default().geometry);
+    let rests: Vec<usize> = (HISTORY_LEN..samples.len())
+        .filter(|&t| {
+            samples[t + 1 - HISTORY_LEN..=t]
+                .iter()
+                .all(|s| s.valve_cmd == [0.0; 4] && s.joint_vel == [0.0; 4])
+        })
+        .step_by(HISTORY_LEN)
+        .collect();
+    assert!(rests.len() >= 3, "{} rests in 4 minutes", rests.len());
+    for &t in &rests {
+        let mut history = SampleHistory::from_samples(&samples[..=t]).unwrap();
+        let start = kin.shovel_position(&history.now().joint_pos);
+        let mut features = Vec::new();
+        for _ in 0..1000 {
+            step_arms(&model, &stops, &mut [&mut history], &mut features).unwrap();
+        }
+        let end = kin.shovel_position(&history.now().joint_pos);
+        let moved = (end[0] - start[0]).hypot(end[1] - start[1]);
+        assert!(moved <= 0.02, "rest at sample {t}: the contact moved {moved} m in 10 s");
+    }
+    assert!(report.still_accuracy.unwrap() > 0.8, "{:?}", report.still_accuracy);
+    assert!(report.simulator_rmse.is_some() && report.rest.contact_m.len() == 12);
     let (mlp, inputs, targets) =
         load_actuator_model(&dir.join(&report.weights), &[64, 64]).unwrap();
     assert_eq!(inputs.mean.len(), 186);

@@ -26,7 +26,12 @@ fn fixture(name: &str) -> (PathBuf, ActuatorModel) {
         seed: 3,
         machine: Default::default(),
         conditions: Default::default(),
-        excitation: ExcitationConfig { duration_s: 120.0, ..ExcitationConfig::default() },
+        // Rests every 10-20 s: two minutes hold several, as two hours hold many.
+        excitation: ExcitationConfig {
+            duration_s: 120.0,
+            rest_every_s: [10.0, 20.0],
+            ..ExcitationConfig::default()
+        },
     };
     collect_dataset(&data, &log, &mut |_| {}).unwrap();
     let mut config = ActuatorTraining { hidden: vec![32, 32], ..ActuatorTraining::default() };

@@ -227,7 +227,7 @@ fn actuator_section(view: &RunView<'_, Config>, section: &mut Section) -> anyhow
          recording. Beside it, on the same test rows: the identity (no velocity change, Table II's \
          baseline) and a ridge regression on the same features (lambda {}). RMSE of the \
          velocity change over 0.01 s. The paper prints Table II \
-         as an image only: its numbers are not in our copy.",
+         as an image only: its numbers are not in our copy.{}",
         c.hidden,
         c.fit.batch_size,
         c.fit.adam.lr,
@@ -237,6 +237,18 @@ fn actuator_section(view: &RunView<'_, Config>, section: &mut Section) -> anyhow
         r.rows[2],
         c.split.blocks,
         c.ridge_lambda,
+        if c.still_head {
+            format!(
+                " Ours beyond the paper: four more outputs, each joint's logit of standing still \
+                 at the next step (cross-entropy weight {}); the learned simulator stops a joint \
+                 whose logit is positive and that moves no faster than the recording's joints \
+                 stopped from. The MLP rows are its velocity-change outputs (the paper's model); \
+                 the simulator's step, stops included, is beside them.",
+                c.still_weight
+            )
+        } else {
+            String::new()
+        },
     ));
     let value = |v: f64| Ours::Value { value: v };
     let mut rows = Vec::new();
@@ -257,6 +269,21 @@ fn actuator_section(view: &RunView<'_, Config>, section: &mut Section) -> anyhow
             "",
             value(r.mlp_rmse[j] / r.ridge_rmse[j]),
         ));
+        if let Some(sim) = &r.simulator_rmse {
+            rows.push(Row::new(
+                format!("{joint}: learned simulator's step RMSE (stops included)"),
+                unit,
+                milli(sim[j]),
+            ));
+        }
+    }
+    rows.push(Row::new(
+        "test entries (rows x joints) standing still next",
+        "%",
+        value(100.0 * r.still_share),
+    ));
+    if let Some(acc) = r.still_accuracy {
+        rows.push(Row::new("still head: entries predicted right", "%", value(100.0 * acc)));
     }
     rows.push(Row::new(
         "epochs run (best)",
@@ -281,7 +308,48 @@ fn actuator_section(view: &RunView<'_, Config>, section: &mut Section) -> anyhow
         Some(vs_ridge == 4),
         format!("the MLP's test RMSE is below the ridge regression's for {vs_ridge} of 4 joints"),
     );
+    rest_section(&r, section);
     Ok(())
+}
+
+/// The contact drift at rest that counts as holding still (m over `RestCheck::duration_s`).
+const HOLDS_STILL_M: f64 = 0.02;
+
+/// The learned simulator with every setpoint zero, from the actuator stage.
+fn rest_section(r: &ActuatorReport, section: &mut Section) {
+    let d = &r.rest;
+    let cm: Vec<f64> = d.contact_m.iter().map(|m| 100.0 * m).collect();
+    let Some(stat) = crate::stats::mean_stat(&cm) else {
+        return;
+    };
+    let worst = d.contact_m.iter().copied().fold(0.0f64, f64::max);
+    let held = d.contact_m.iter().filter(|m| **m <= HOLDS_STILL_M).count();
+    section.text(format!(
+        "Holding still: the learned simulator started at rest (closed valves, zero velocity, as \
+         reaching episodes start) at {} configurations inside the joint limits, every setpoint \
+         zero for {} s; the machine holds still there.",
+        d.contact_m.len(),
+        d.duration_s
+    ));
+    section.table(
+        "rest",
+        "Table: the learned simulator's contact displacement with every setpoint zero (ours).",
+        vec![
+            Row::new("largest contact displacement per start", "cm", Ours::Mean(stat)),
+            Row::new("worst start", "cm", Ours::Value { value: 100.0 * worst }),
+        ],
+    );
+    section.claim(
+        "the learned simulator holds still where the machine does (ours: a contact drift at \
+         rest of at most 2 cm over 10 s)",
+        Some(held == d.contact_m.len()),
+        format!(
+            "{held} of {} starts move the contact at most {:.0} cm (the worst {:.1} cm)",
+            d.contact_m.len(),
+            100.0 * HOLDS_STILL_M,
+            100.0 * worst
+        ),
+    );
 }
 
 /// The joints in order.

@@ -144,6 +144,11 @@ impl Mlp {
         self.layers.first().map(|l| l.linear.d_in()).unwrap_or_else(|| self.out.d_in())
     }
 
+    /// Outputs.
+    pub fn d_out(&self) -> usize {
+        self.out.d_out()
+    }
+
     /// Eval mode.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();

@@ -3,6 +3,13 @@
 //! held-out blocks against the identity (Table II's baseline) and a ridge regression on the same
 //! features.
 //!
+//! With `still_head` (ours, beyond the paper) the network has four more outputs, each joint's
+//! logit of standing still at the next step, trained by binary cross-entropy beside the
+//! paper's MSE on the velocity changes; the learned simulator stops a joint whose logit is
+//! positive. Table II's RMSE is the velocity-change outputs' (the paper's model); the
+//! simulator's gated step is reported beside it. [`RestDrift`] measures what this is for:
+//! how far the learned simulator's contact moves with every setpoint zero.
+//!
 //! Minibatch Adam with early stopping on the validation blocks stands in for the paper's
 //! 20,000 full-batch epochs; a full-batch schedule is `batch_size` = the training rows. The
 //! weights go to `actuator.safetensors` with the normalisation statistics in its metadata, so
@@ -13,15 +20,22 @@ use std::path::Path;
 
 use excavo_nn::Tensor;
 use excavo_nn::layers::{Mlp, MlpConfig};
+use excavo_nn::module::{Module, Param};
 use excavo_nn::optim::AdamConfig;
-use excavo_nn::train::{Dataset, FitConfig, FitReport, RegressionBatch, fit};
+use excavo_nn::train::{Dataset, FitConfig, FitReport, Trainable, fit};
 use excavo_sim::hydraulic::actuator_baselines::{JointRmse, Ridge, identity_rmse, rmse};
 use excavo_sim::hydraulic::actuator_data::{
     self, FEATURES, Normalisation, Rows, Split, SplitConfig, TARGETS,
 };
 use serde::{Deserialize, Serialize};
 
-use crate::tasks::m545_sim::{ActuatorModel, HISTORY_LEN, OpenLoopRollout, open_loop_rollout};
+use excavo_sim::hydraulic::{ArmKinematics, GeometryConfig, M545Config};
+use rand::RngExt;
+
+use crate::tasks::m545_sim::{
+    ActuatorModel, EndStops, HISTORY_LEN, OpenLoopRollout, SampleHistory, model_outputs,
+    open_loop_rollout, step_arms,
+};
 use crate::{Error, Progress, Result};
 
 /// What the weights file's `task` metadata says.
@@ -44,6 +58,44 @@ pub struct ActuatorTraining {
     /// Length of the open-loop rollout of Fig. 6 (s), in the first test block (shortened to fit
     /// it).
     pub rollout_s: f64,
+    /// Whether the network also predicts which joints stand still next (ours; `false`: the
+    /// paper's velocity changes alone).
+    pub still_head: bool,
+    /// Weight of the still logits' cross-entropy against the velocity changes' MSE.
+    pub still_weight: f32,
+    /// How the learned simulator's holding still is measured.
+    pub rest: RestCheck,
+}
+
+/// The holding-still measurement: the learned simulator started at rest (closed valves, zero
+/// velocity, as the reaching episodes start) at `starts` configurations drawn inside the joint
+/// limits that violate nothing, run with every setpoint zero for `duration_s`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RestCheck {
+    /// Start configurations: 12.
+    pub starts: usize,
+    /// How long each is held (s): 10, a reaching episode.
+    pub duration_s: f64,
+    /// Seed of the configurations.
+    pub seed: u64,
+}
+
+impl Default for RestCheck {
+    fn default() -> Self {
+        Self { starts: 12, duration_s: 10.0, seed: 0 }
+    }
+}
+
+/// What [`RestCheck`] measured: per start, the contact's largest distance from where it started.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RestDrift {
+    /// How long each start was held (s).
+    pub duration_s: f64,
+    /// Largest contact displacement per start (m).
+    pub contact_m: Vec<f64>,
+    /// Largest joint speed reached per start (rad/s or m/s, the largest over the joints).
+    pub max_joint_speed: Vec<f64>,
 }
 
 impl Default for ActuatorTraining {
@@ -64,6 +116,9 @@ impl Default for ActuatorTraining {
             ridge_lambda: 1e-4,
             seed: 0,
             rollout_s: 15.0,
+            still_head: true,
+            still_weight: 1.0,
+            rest: RestCheck::default(),
         }
     }
 }
@@ -90,6 +145,23 @@ impl ActuatorTraining {
             return Err(Error::InvalidConfig {
                 field: "rollout_s".into(),
                 reason: format!("must be > 0, got {}", self.rollout_s),
+            });
+        }
+        if !(self.still_weight.is_finite() && self.still_weight > 0.0 && self.still_weight <= 1e6) {
+            return Err(Error::InvalidConfig {
+                field: "still_weight".into(),
+                reason: format!("must be in (0, 1e6], got {}", self.still_weight),
+            });
+        }
+        let r = &self.rest;
+        let duration_ok = (0.01..=3600.0).contains(&r.duration_s);
+        if !((1..=10_000).contains(&r.starts) && duration_ok) {
+            return Err(Error::InvalidConfig {
+                field: "rest".into(),
+                reason: format!(
+                    "needs 1 to 10,000 starts and 0.01 to 3600 s, got {} and {}",
+                    r.starts, r.duration_s
+                ),
             });
         }
         Ok(())
@@ -122,34 +194,113 @@ pub struct ActuatorReport {
     pub identity_rmse: JointRmse,
     /// Test RMSE of the ridge regression.
     pub ridge_rmse: JointRmse,
-    /// Test RMSE of the MLP.
+    /// Test RMSE of the MLP's velocity changes.
     pub mlp_rmse: JointRmse,
+    /// With a still head: test RMSE of the learned simulator's step (the velocity change, or
+    /// a stop where the still logit is positive).
+    pub simulator_rmse: Option<JointRmse>,
     /// The MLP's epochs.
     pub fit: FitReport,
     /// The weights' file name in the stage folder.
     pub weights: String,
     /// Fig. 6: the MLP rolled forward on its own predictions against the machine.
     pub rollout: RolloutSummary,
+    /// With a still head: the share of test entries (rows x joints) whose standing still it
+    /// predicts right.
+    pub still_accuracy: Option<f64>,
+    /// The share of test entries in which the joint stands still next.
+    pub still_share: f64,
+    /// The learned simulator holding still with every setpoint zero.
+    pub rest: RestDrift,
+}
+
+/// One minibatch: inputs, velocity-change targets and standing-still flags (all normalised
+/// rows of [`Rows`]).
+struct ActuatorBatch {
+    x: Tensor,
+    dv: Tensor,
+    still: Tensor,
 }
 
 struct RowsData<'a>(&'a Rows);
 
-impl Dataset<RegressionBatch> for RowsData<'_> {
+impl Dataset<ActuatorBatch> for RowsData<'_> {
     fn len(&self) -> usize {
         self.0.len()
     }
 
-    fn batch(&self, indices: &[usize]) -> excavo_nn::Result<RegressionBatch> {
+    fn batch(&self, indices: &[usize]) -> excavo_nn::Result<ActuatorBatch> {
         let mut x = Vec::with_capacity(indices.len() * FEATURES);
         let mut y = Vec::with_capacity(indices.len() * TARGETS);
+        let mut still = Vec::with_capacity(indices.len() * TARGETS);
         for &i in indices {
             x.extend_from_slice(&self.0.inputs[i * FEATURES..(i + 1) * FEATURES]);
             y.extend_from_slice(&self.0.targets[i * TARGETS..(i + 1) * TARGETS]);
+            still.extend_from_slice(&self.0.still[i * TARGETS..(i + 1) * TARGETS]);
         }
-        Ok(RegressionBatch {
+        Ok(ActuatorBatch {
             x: Tensor::from_vec(&[indices.len(), FEATURES], x)?,
-            y: Tensor::from_vec(&[indices.len(), TARGETS], y)?,
+            dv: Tensor::from_vec(&[indices.len(), TARGETS], y)?,
+            still: Tensor::from_vec(&[indices.len(), TARGETS], still)?,
         })
+    }
+}
+
+/// The actuator network as the training loop sees it: the paper's MSE on the velocity changes,
+/// plus with a still head the weighted cross-entropy of the still logits. Its parameters are the MLP's under the MLP's names.
+struct ActuatorNet {
+    mlp: Mlp,
+    still_weight: Option<f32>,
+}
+
+impl Module for ActuatorNet {
+    fn visit_params(&self, prefix: &str, f: &mut dyn FnMut(&str, &Param)) {
+        self.mlp.visit_params(prefix, f);
+    }
+
+    fn visit_params_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
+        self.mlp.visit_params_mut(prefix, f);
+    }
+}
+
+/// The loss of predictions `pred` (`rows x outputs`) and its gradient, with the still logits'
+/// weight where the network has a still head.
+fn actuator_loss(
+    still_weight: Option<f32>,
+    pred: &Tensor,
+    batch: &ActuatorBatch,
+) -> excavo_nn::Result<(f32, Tensor)> {
+    let Some(weight) = still_weight else {
+        return excavo_nn::loss::mse(pred, &batch.dv);
+    };
+    let rows = pred.rows();
+    let (mut dv, mut logits) = (Vec::with_capacity(rows * TARGETS), Vec::new());
+    for r in pred.data().chunks_exact(2 * TARGETS) {
+        dv.extend_from_slice(&r[..TARGETS]);
+        logits.extend_from_slice(&r[TARGETS..]);
+    }
+    let dv = Tensor::from_vec(&[rows, TARGETS], dv)?;
+    let logits = Tensor::from_vec(&[rows, TARGETS], logits)?;
+    let (l_dv, g_dv) = excavo_nn::loss::mse(&dv, &batch.dv)?;
+    let (l_still, g_still) = excavo_nn::loss::bce_with_logits(&logits, &batch.still)?;
+    let mut grad = Vec::with_capacity(rows * 2 * TARGETS);
+    for (a, b) in g_dv.data().chunks_exact(TARGETS).zip(g_still.data().chunks_exact(TARGETS)) {
+        grad.extend_from_slice(a);
+        grad.extend(b.iter().map(|g| g * weight));
+    }
+    Ok((l_dv + weight * l_still, Tensor::from_vec(pred.shape(), grad)?))
+}
+
+impl Trainable for ActuatorNet {
+    type Batch = ActuatorBatch;
+
+    fn train_batch(&mut self, batch: &ActuatorBatch) -> excavo_nn::Result<f32> {
+        let weight = self.still_weight;
+        self.mlp.train_step(&batch.x, &mut |pred| actuator_loss(weight, pred, batch))
+    }
+
+    fn eval_batch(&self, batch: &ActuatorBatch) -> excavo_nn::Result<f32> {
+        Ok(actuator_loss(self.still_weight, &self.mlp.forward(&batch.x)?, batch)?.0)
     }
 }
 
@@ -163,42 +314,140 @@ pub fn train_actuator_model(
     progress: &mut dyn FnMut(Progress),
 ) -> Result<ActuatorReport> {
     config.validate()?;
-    let samples = excavo_sim::hydraulic::read_log(&excavo_sim::mcap_log::read_file(log)?)?.samples;
+    let recording = excavo_sim::hydraulic::read_log(&excavo_sim::mcap_log::read_file(log)?)?;
+    let (machine, samples) = (recording.machine, recording.samples);
     let data = actuator_data::build(&samples, &config.split)?;
     let identity = identity_rmse(&data.test, &data.targets);
     let ridge = Ridge::fit(&data.train, config.ridge_lambda)?;
     let ridge_rmse = rmse(&data.test, &data.targets, |x, out| ridge.predict(x, out));
 
-    let mut mlp = MlpConfig::relu(FEATURES, &config.hidden, TARGETS)
+    let outputs = model_outputs(config.still_head);
+    let mlp = MlpConfig::relu(FEATURES, &config.hidden, outputs)
         .init(&mut crate::rng_from_seed(config.seed))?;
+    let mut net =
+        ActuatorNet { mlp, still_weight: config.still_head.then_some(config.still_weight) };
     let epochs = config.fit.epochs as u64;
     let report = fit(
-        &mut mlp,
+        &mut net,
         &RowsData(&data.train),
         Some(&RowsData(&data.validation)),
         &config.fit,
         Some(&dir.join("actuator.ckpt")),
         &mut |e| progress(Progress::new(e.epoch as u64 + 1, epochs, "epochs")),
     )?;
-    let mlp_rmse = mlp_test_rmse(&mlp, &data.test, &data.targets)?;
+    let mlp = net.mlp;
     let weights = "actuator.safetensors".to_string();
     let mut meta = BTreeMap::new();
     meta.insert("task".into(), TASK.into());
     meta.insert("hidden".into(), to_json(&config.hidden)?);
     meta.insert("inputs".into(), to_json(&data.inputs)?);
     meta.insert("targets".into(), to_json(&data.targets)?);
+    meta.insert("still_head".into(), to_json(&config.still_head)?);
+    let stop_speed = config.still_head.then(|| stop_speeds(&data.train, &data.inputs));
+    if let Some(speeds) = stop_speed {
+        meta.insert("stop_speed".into(), to_json(&speeds)?);
+    }
     excavo_nn::io::save(&mlp, &dir.join(&weights), &meta)?;
-    let model = ActuatorModel::new(mlp, config.hidden.clone(), data.inputs, data.targets)?;
-    let rollout = rollout_in_first_test_block(&model, &samples, &data.blocks, config.rollout_s)?;
+    let mut model = ActuatorModel::new(mlp, config.hidden.clone(), data.inputs, data.targets)?;
+    if let Some(speeds) = stop_speed {
+        model = model.with_stop_speed(speeds)?;
+    }
+    let scores = test_scores(&model, &data.test)?;
+    let geometry = machine.map_or_else(|| M545Config::default().geometry, |m| m.config.geometry);
+    let stops = EndStops::of(&geometry);
+    let rollout =
+        rollout_in_first_test_block(&model, &stops, &samples, &data.blocks, config.rollout_s)?;
     excavo_sim::stage::write_json(&dir.join("rollout.json"), &rollout.trace)?;
+    let rest = rest_drift(&model, &geometry, &samples, &config.rest)?;
+    let still = &data.test.still;
     Ok(ActuatorReport {
         rows: [data.train.len(), data.validation.len(), data.test.len()],
         identity_rmse: identity,
         ridge_rmse,
-        mlp_rmse,
+        mlp_rmse: scores.regression,
+        simulator_rmse: scores.gated,
         fit: report,
         weights,
         rollout: rollout.summary(&samples),
+        still_accuracy: scores.still_accuracy,
+        still_share: still.iter().map(|s| f64::from(*s)).sum::<f64>() / still.len().max(1) as f64,
+        rest,
+    })
+}
+
+/// Per joint, the speed below which the recording's moving joints came to a stop: the 99th
+/// percentile of `|v_t|` over the training rows where `v_t != 0` and `v_{t+1} = 0` (0 where
+/// none did: the model then only keeps a resting joint at rest).
+pub fn stop_speeds(rows: &Rows, inputs: &Normalisation) -> [f32; TARGETS] {
+    std::array::from_fn(|j| {
+        let mut speeds: Vec<f32> = rows
+            .inputs
+            .chunks_exact(FEATURES)
+            .zip(rows.still.chunks_exact(TARGETS))
+            .filter(|(_, still)| still[j] > 0.5)
+            .map(|(x, _)| (x[4 + j] * inputs.std[4 + j] + inputs.mean[4 + j]).abs())
+            .filter(|v| *v > 0.0)
+            .collect();
+        if speeds.is_empty() {
+            return 0.0;
+        }
+        speeds.sort_by(f32::total_cmp);
+        speeds[((speeds.len() - 1) as f64 * 0.99).round() as usize]
+    })
+}
+
+/// [`RestCheck`] on `model` over an arm of `geometry`, at the recording's first engine speed
+/// and oil temperature.
+pub fn rest_drift(
+    model: &ActuatorModel,
+    geometry: &GeometryConfig,
+    samples: &[excavo_sim::hydraulic::M545Sample],
+    check: &RestCheck,
+) -> Result<RestDrift> {
+    let kin = ArmKinematics::new(geometry.clone());
+    let stops = EndStops::of(geometry);
+    let (rpm, temp) = samples.first().map_or((1800.0, 50.0), |s| (s.engine_rpm, s.oil_temp_c));
+    let mut rng = crate::rng_from_seed(check.seed);
+    let steps = (check.duration_s / excavo_sim::hydraulic::STEP_S).round() as usize;
+    let mut features = Vec::new();
+    let mut out = RestDrift { duration_s: check.duration_s, ..RestDrift::default() };
+    for _ in 0..check.starts {
+        let q = allowed_configuration(&kin, geometry, &mut rng)?;
+        let start = kin.shovel_position(&q);
+        let mut history = SampleHistory::at_rest(q, rpm, temp);
+        let (mut far, mut fast) = (0.0f64, 0.0f64);
+        for _ in 0..steps {
+            step_arms(model, &stops, &mut [&mut history], &mut features)?;
+            let now = history.now();
+            let x = kin.shovel_position(&now.joint_pos);
+            far = far.max((x[0] - start[0]).hypot(x[1] - start[1]));
+            fast = now.joint_vel.iter().fold(fast, |m, v| m.max(v.abs()));
+        }
+        out.contact_m.push(far);
+        out.max_joint_speed.push(fast);
+    }
+    Ok(out)
+}
+
+/// A configuration inside the joint limits, shrunk by a tenth of each range, that violates
+/// nothing (the reaching task's starts).
+fn allowed_configuration(
+    kin: &ArmKinematics,
+    g: &GeometryConfig,
+    rng: &mut excavo_sim::ChaCha8Rng,
+) -> Result<[f64; 4]> {
+    for _ in 0..10_000 {
+        let q: [f64; 4] = std::array::from_fn(|j| {
+            let m = 0.1 * (g.joint_max[j] - g.joint_min[j]);
+            rng.random_range(g.joint_min[j] + m..=g.joint_max[j] - m)
+        });
+        if kin.violation(&q).is_none() {
+            return Ok(q);
+        }
+    }
+    Err(Error::InvalidConfig {
+        field: "rest".into(),
+        reason: "no allowed configuration in 10,000 draws".into(),
     })
 }
 
@@ -225,6 +474,7 @@ impl Rollout {
 /// long as `seconds` or the block allows.
 fn rollout_in_first_test_block(
     model: &ActuatorModel,
+    stops: &EndStops,
     samples: &[excavo_sim::hydraulic::M545Sample],
     blocks: &[Split],
     seconds: f64,
@@ -234,7 +484,7 @@ fn rollout_in_first_test_block(
     let start = b * block_len + HISTORY_LEN;
     let room = (b + 1) * block_len - start - 1;
     let steps = ((seconds / excavo_sim::hydraulic::STEP_S).round() as usize).min(room);
-    Ok(Rollout { start, trace: open_loop_rollout(model, samples, start, steps)? })
+    Ok(Rollout { start, trace: open_loop_rollout(model, stops, samples, start, steps)? })
 }
 
 fn to_json<T: Serialize>(value: &T) -> Result<String> {
@@ -242,15 +492,59 @@ fn to_json<T: Serialize>(value: &T) -> Result<String> {
         .map_err(|e| Error::InvalidConfig { field: "metadata".into(), reason: e.to_string() })
 }
 
-/// The MLP's test RMSE, predicting the whole split in one batch.
-fn mlp_test_rmse(mlp: &Mlp, rows: &Rows, targets: &Normalisation) -> Result<JointRmse> {
+/// The model on the test rows, predicted in one batch.
+struct TestScores {
+    /// RMSE of the velocity-change outputs (Table II).
+    regression: JointRmse,
+    /// With a still head: RMSE of the learned simulator's step, `-v` (the next velocity zero)
+    /// where the model stops the joint ([`ActuatorModel::stops`]), the predicted velocity
+    /// change elsewhere.
+    gated: Option<JointRmse>,
+    /// With a still head: the share of entries whose standing still it gets right.
+    still_accuracy: Option<f64>,
+}
+
+fn test_scores(model: &ActuatorModel, rows: &Rows) -> Result<TestScores> {
+    let (inputs, targets) = (model.input_statistics(), model.target_statistics());
     let x = Tensor::from_vec(&[rows.len(), FEATURES], rows.inputs.clone())?;
-    let pred = mlp.forward(&x)?;
+    let pred = model.mlp().forward(&x)?;
+    let width = pred.cols();
     let mut k = 0;
-    Ok(rmse(rows, targets, |_, out| {
-        out.copy_from_slice(&pred.data()[k * TARGETS..(k + 1) * TARGETS]);
+    let regression = rmse(rows, targets, |_, out| {
+        out.copy_from_slice(&pred.data()[k * width..k * width + TARGETS]);
         k += 1;
-    }))
+    });
+    if !model.has_still_head() {
+        return Ok(TestScores { regression, gated: None, still_accuracy: None });
+    }
+    let (mut k, mut right) = (0, 0usize);
+    let gated = rmse(rows, targets, |x, out| {
+        let r = &pred.data()[k * width..(k + 1) * width];
+        out.copy_from_slice(&r[..TARGETS]);
+        for j in 0..TARGETS {
+            let v = x[4 + j] * inputs.std[4 + j] + inputs.mean[4 + j];
+            let predicted_still = model.stops(j, r[TARGETS + j], v);
+            if predicted_still {
+                out[j] = (-v - targets.mean[j]) / targets.std[j];
+            }
+            right += usize::from(predicted_still == (rows.still[k * TARGETS + j] > 0.5));
+        }
+        k += 1;
+    });
+    let entries = (rows.len() * TARGETS).max(1) as f64;
+    Ok(TestScores { regression, gated: Some(gated), still_accuracy: Some(right as f64 / entries) })
+}
+
+/// The stop speeds a model file written by [`train_actuator_model`] carries (`None`: a model
+/// without a still head).
+pub fn read_stop_speed(path: &Path) -> Result<Option<[f32; TARGETS]>> {
+    let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
+    match excavo_nn::io::read_metadata(path)?.get("stop_speed") {
+        None => Ok(None),
+        Some(text) => serde_json::from_str(text)
+            .map(Some)
+            .map_err(|e| bad(format!("`stop_speed` metadata: {e}"))),
+    }
 }
 
 /// Loads a model written by [`train_actuator_model`] (`hidden` as trained) with its input and
@@ -260,7 +554,15 @@ pub fn load_actuator_model(
     hidden: &[usize],
 ) -> Result<(Mlp, Normalisation, Normalisation)> {
     let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
-    let mut mlp = MlpConfig::relu(FEATURES, hidden, TARGETS).init(&mut crate::rng_from_seed(0))?;
+    let header = excavo_nn::io::read_metadata(path)?;
+    // A file without the key predates the still head: velocity changes alone.
+    let still_head = match header.get("still_head").map(String::as_str) {
+        None | Some("false") => false,
+        Some("true") => true,
+        Some(other) => return Err(bad(format!("`still_head` metadata {other:?}"))),
+    };
+    let mut mlp = MlpConfig::relu(FEATURES, hidden, model_outputs(still_head))
+        .init(&mut crate::rng_from_seed(0))?;
     let meta = excavo_nn::io::load(&mut mlp, path)?;
     if meta.get("task").map(String::as_str) != Some(TASK) {
         return Err(bad(format!("not an {TASK} model (task {:?})", meta.get("task"))));

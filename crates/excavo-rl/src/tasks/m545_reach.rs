@@ -25,7 +25,7 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::env::check_continuous;
-use crate::tasks::m545_sim::{ActuatorModel, SampleHistory, step_arms};
+use crate::tasks::m545_sim::{ActuatorModel, EndStops, SampleHistory, step_arms};
 use crate::{Env, Error, Info, Result, SerdeRng, Space, Step};
 
 /// Observation components (Table III).
@@ -547,11 +547,19 @@ impl M545Reach {
         Ok(self)
     }
 
-    /// Makes every env of `envs` hold the first's model, refusing envs over another model (a
-    /// copy equal in value, as a resumed checkpoint's are, is shared from then on).
+    /// Makes every env of `envs` hold the first's model, refusing envs over another model or
+    /// another arm (a copy equal in value, as a resumed checkpoint's are, is shared from then
+    /// on).
     fn share_model(envs: &mut [Self]) -> Result<Arc<ActuatorModel>> {
         let model = Arc::clone(&envs[0].model);
+        let geometry = envs[0].config.geometry.clone();
         for env in &mut envs[1..] {
+            if env.config.geometry != geometry {
+                return Err(Error::InvalidConfig {
+                    field: "step_all".into(),
+                    reason: "the envs stepped together have different arms (end stops)".into(),
+                });
+            }
             if !Arc::ptr_eq(&env.model, &model) {
                 if *env.model != *model {
                     return Err(Error::InvalidConfig {
@@ -621,6 +629,7 @@ impl Env for M545Reach {
             env.state.begin(&env.config, action)?;
         }
         let mut features = std::mem::take(&mut envs[0].features);
+        let stops = EndStops::of(&envs[0].config.geometry);
         for _ in 0..LAG_SAMPLES {
             let mut live: Vec<&mut SampleHistory> = envs
                 .iter_mut()
@@ -630,7 +639,7 @@ impl Env for M545Reach {
             if live.is_empty() {
                 break;
             }
-            step_arms(&model, &mut live, &mut features)?;
+            step_arms(&model, &stops, &mut live, &mut features)?;
             for env in envs.iter_mut().filter(|e| !e.state.terminated) {
                 env.state.check(&env.kinematics);
             }

@@ -7,6 +7,17 @@
 //! ([`M545Sample`]): the model's inputs come from [`actuator_data::features_at`], the one
 //! definition of Table I, so the simulator feeds the model exactly what it was trained on.
 //!
+//! A model with a still head ([`ActuatorModel::has_still_head`]) also predicts, per joint, whether
+//! the machine measures it standing still at the next step; where it does and the joint is no
+//! faster than the recording's joints ever stopped from ([`ActuatorModel::stop_speed`]), the
+//! simulator stops the joint (velocity exactly zero) instead of adding a velocity change. The recording's joints
+//! stand still in about half its samples; a regression alone leaves a small velocity there that
+//! the integration turns into drift.
+//!
+//! The learned arm stops at the machine's end stops (the joint limits widened by
+//! `end_stop_margin`, as the ground-truth machine's cylinders): a joint driven into one stays
+//! there with zero velocity.
+//!
 //! [`open_loop_rollout`] is Fig. 6: the model started from a recorded state and fed the recorded
 //! setpoints, rolled forward on its own predictions, against what the machine did.
 
@@ -16,11 +27,13 @@ use excavo_nn::Tensor;
 use excavo_nn::layers::{Mlp, MlpConfig};
 use excavo_sim::hydraulic::actuator_data::{self, FEATURES, Normalisation, TARGETS};
 use excavo_sim::hydraulic::tracking::TrackedArm;
-use excavo_sim::hydraulic::{ArmKinematics, M545Config, M545Readings, M545Sample, STEP_S};
+use excavo_sim::hydraulic::{
+    ArmKinematics, GeometryConfig, M545Config, M545Readings, M545Sample, STEP_S,
+};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::checkpoint::Floats;
-use crate::tasks::m545_actuator::load_actuator_model;
+use crate::tasks::m545_actuator::{load_actuator_model, read_stop_speed};
 use crate::{Error, Result, params};
 
 /// Samples an arm keeps: the actuator model's 0.99 s and the controller's 1.0 s of setpoints.
@@ -33,6 +46,14 @@ pub struct ActuatorModel {
     hidden: Vec<usize>,
     inputs: Normalisation,
     targets: Normalisation,
+    /// With a still head: per joint, the fastest the joint may move and still be stopped.
+    stop_speed: Option<[f32; TARGETS]>,
+}
+
+/// Network outputs of an actuator model: the four velocity changes, then with a still head the
+/// four joints' standing-still logits.
+pub fn model_outputs(still_head: bool) -> usize {
+    if still_head { 2 * TARGETS } else { TARGETS }
 }
 
 #[derive(Serialize, Deserialize)]
@@ -41,6 +62,8 @@ struct ModelState {
     params: Floats,
     inputs: Normalisation,
     targets: Normalisation,
+    #[serde(default)]
+    stop_speed: Option<[f32; TARGETS]>,
 }
 
 impl Serialize for ActuatorModel {
@@ -50,6 +73,7 @@ impl Serialize for ActuatorModel {
             params: Floats(params::values(&self.mlp)),
             inputs: self.inputs.clone(),
             targets: self.targets.clone(),
+            stop_speed: self.stop_speed,
         }
         .serialize(s)
     }
@@ -59,45 +83,118 @@ impl<'de> Deserialize<'de> for ActuatorModel {
     fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
         use serde::de::Error as _;
         let state = ModelState::deserialize(d)?;
-        let mut mlp = MlpConfig::relu(FEATURES, &state.hidden, TARGETS)
+        let outputs =
+            model_outputs(state.params.0.len() != relu_param_count(&state.hidden, TARGETS));
+        let mut mlp = MlpConfig::relu(FEATURES, &state.hidden, outputs)
             .init(&mut crate::rng_from_seed(0))
             .map_err(D::Error::custom)?;
         if state.params.0.len() != params::values(&mlp).len() {
             return Err(D::Error::custom("actuator parameters of another architecture"));
         }
         params::set_values(&mut mlp, &state.params.0);
-        Self::new(mlp, state.hidden, state.inputs, state.targets).map_err(D::Error::custom)
+        let mut model =
+            Self::new(mlp, state.hidden, state.inputs, state.targets).map_err(D::Error::custom)?;
+        if let Some(speeds) = state.stop_speed {
+            model = model.with_stop_speed(speeds).map_err(D::Error::custom)?;
+        }
+        Ok(model)
     }
 }
 
+/// Parameters of a ReLU MLP from Table I's inputs through `hidden` to `outputs`.
+fn relu_param_count(hidden: &[usize], outputs: usize) -> usize {
+    let mut widths = vec![FEATURES];
+    widths.extend_from_slice(hidden);
+    widths.push(outputs);
+    widths.windows(2).map(|w| (w[0] + 1) * w[1]).sum()
+}
+
 impl ActuatorModel {
-    /// A model from its parts; the normalisations must have Table I's widths.
+    /// A model from its parts; the normalisations must have Table I's widths. A network with
+    /// [`TARGETS`] outputs predicts velocity changes alone; one with twice as many also the
+    /// still logits ([`model_outputs`]), and stops a joint at any speed until
+    /// [`ActuatorModel::with_stop_speed`] says otherwise.
     pub fn new(
         mlp: Mlp,
         hidden: Vec<usize>,
         inputs: Normalisation,
         targets: Normalisation,
     ) -> Result<Self> {
-        if inputs.mean.len() != FEATURES || targets.mean.len() != TARGETS || mlp.d_in() != FEATURES
+        let outputs_ok = mlp.d_out() == model_outputs(false) || mlp.d_out() == model_outputs(true);
+        if inputs.mean.len() != FEATURES
+            || targets.mean.len() != TARGETS
+            || mlp.d_in() != FEATURES
+            || !outputs_ok
         {
             return Err(Error::InvalidConfig {
                 field: "actuator_model".into(),
                 reason: format!(
-                    "needs {FEATURES} inputs and {TARGETS} targets, got a {}-input model with \
-                     {} / {} statistics",
+                    "needs {FEATURES} inputs and {TARGETS} targets (or twice as many outputs \
+                     with a still head), got a {}-input, {}-output model with {} / {} statistics",
                     mlp.d_in(),
+                    mlp.d_out(),
                     inputs.mean.len(),
                     targets.mean.len()
                 ),
             });
         }
-        Ok(Self { mlp, hidden, inputs, targets })
+        let stop_speed = (mlp.d_out() == model_outputs(true)).then_some([f32::INFINITY; TARGETS]);
+        Ok(Self { mlp, hidden, inputs, targets, stop_speed })
     }
 
-    /// Loads the weights the actuator stage wrote (`hidden` as trained).
+    /// The model with the fastest speed per joint from which its still head may stop the joint
+    /// (the recording's: a cylinder stops from a few resolution steps per sample, not at full
+    /// speed). An error for a model without a still head or a speed that is negative or NaN.
+    pub fn with_stop_speed(mut self, speeds: [f32; TARGETS]) -> Result<Self> {
+        if self.stop_speed.is_none() || speeds.iter().any(|s| s.is_nan() || *s < 0.0) {
+            return Err(Error::InvalidConfig {
+                field: "stop_speed".into(),
+                reason: format!(
+                    "needs a model with a still head and speeds >= 0, got {speeds:?} for a \
+                     model with{} one",
+                    if self.stop_speed.is_some() { "" } else { "out" }
+                ),
+            });
+        }
+        self.stop_speed = Some(speeds);
+        Ok(self)
+    }
+
+    /// Whether the model predicts which joints stand still at the next step.
+    pub fn has_still_head(&self) -> bool {
+        self.stop_speed.is_some()
+    }
+
+    /// With a still head: per joint, the fastest speed from which it stops the joint.
+    pub fn stop_speed(&self) -> Option<[f32; TARGETS]> {
+        self.stop_speed
+    }
+
+    /// Whether joint `j`, moving at `velocity` with still logit `logit`, stands still next: the
+    /// logit says more likely still than moving, and the joint is slow enough to stop.
+    pub fn stops(&self, j: usize, logit: f32, velocity: f32) -> bool {
+        self.stop_speed.is_some_and(|s| logit > 0.0 && velocity.abs() <= s[j])
+    }
+
+    /// The network.
+    pub fn mlp(&self) -> &Mlp {
+        &self.mlp
+    }
+
+    /// The statistics of the model's targets (the training rows' velocity changes).
+    pub fn target_statistics(&self) -> &Normalisation {
+        &self.targets
+    }
+
+    /// Loads the weights the actuator stage wrote (`hidden` as trained; the file says whether
+    /// it has a still head).
     pub fn load(path: &Path, hidden: &[usize]) -> Result<Self> {
         let (mlp, inputs, targets) = load_actuator_model(path, hidden)?;
-        Self::new(mlp, hidden.to_vec(), inputs, targets)
+        let model = Self::new(mlp, hidden.to_vec(), inputs, targets)?;
+        match read_stop_speed(path)? {
+            Some(speeds) => model.with_stop_speed(speeds),
+            None => Ok(model),
+        }
     }
 
     /// The statistics of the model's inputs (the dataset's training rows).
@@ -106,14 +203,35 @@ impl ActuatorModel {
     }
 
     /// Velocity changes (physical units, `rows x 4`) for raw feature rows (`rows x 186`,
-    /// normalised in place).
+    /// normalised in place). With a still head, a joint predicted to stand still gets minus its
+    /// current velocity (the next one is exactly zero).
     pub fn predict(&self, features: &mut Vec<f32>) -> Result<Vec<f32>> {
         let rows = features.len() / FEATURES;
+        let velocity: Vec<f32> = if self.has_still_head() {
+            features.chunks_exact(FEATURES).flat_map(|r| r[4..4 + TARGETS].to_vec()).collect()
+        } else {
+            Vec::new()
+        };
         self.inputs.apply(features);
         let x = Tensor::from_vec(&[rows, FEATURES], std::mem::take(features))?;
-        let mut out = self.mlp.forward(&x)?.into_vec();
+        let raw = self.mlp.forward(&x)?.into_vec();
         *features = x.into_vec();
+        let width = self.mlp.d_out();
+        let mut out: Vec<f32> =
+            raw.chunks_exact(width).flat_map(|r| r[..TARGETS].to_vec()).collect();
         self.targets.invert(&mut out);
+        if self.has_still_head() {
+            for (row, (o, r)) in
+                out.chunks_exact_mut(TARGETS).zip(raw.chunks_exact(width)).enumerate()
+            {
+                for j in 0..TARGETS {
+                    let v = velocity[row * TARGETS + j];
+                    if self.stops(j, r[TARGETS + j], v) {
+                        o[j] = -v;
+                    }
+                }
+            }
+        }
         Ok(out)
     }
 }
@@ -184,12 +302,50 @@ impl SampleHistory {
     }
 }
 
+/// Where the learned arm's joints stop: the machine's end stops, or nowhere.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EndStops {
+    /// Lowest position per joint.
+    pub low: [f64; 4],
+    /// Highest position per joint.
+    pub high: [f64; 4],
+}
+
+impl EndStops {
+    /// The end stops of an arm of `geometry`: its joint limits widened by `end_stop_margin`.
+    pub fn of(geometry: &GeometryConfig) -> Self {
+        Self {
+            low: std::array::from_fn(|j| geometry.joint_min[j] - geometry.end_stop_margin[j]),
+            high: std::array::from_fn(|j| geometry.joint_max[j] + geometry.end_stop_margin[j]),
+        }
+    }
+
+    /// No end stops (the model alone).
+    pub fn none() -> Self {
+        Self { low: [f64::NEG_INFINITY; 4], high: [f64::INFINITY; 4] }
+    }
+
+    /// Moves joint `j` from `q` by `v dt`, stopping at an end stop: the position is held there
+    /// and the velocity is zero (the recording measures a stopped cylinder as zero velocity).
+    fn integrate(&self, j: usize, q: f64, v: f64) -> (f64, f64) {
+        let next = q + v * STEP_S;
+        if next > self.high[j] {
+            (self.high[j].max(q), 0.0)
+        } else if next < self.low[j] {
+            (self.low[j].min(q), 0.0)
+        } else {
+            (next, v)
+        }
+    }
+}
+
 /// Advances every arm in `arms` by one 10 ms step through one batched model evaluation: the
 /// velocity change of each is predicted from its history, the velocity updated and the position
-/// integrated (`q += v dt`, the inverse of the sensors' differentiation). Engine speed and oil
-/// temperature carry over. `features` is scratch.
+/// integrated (`q += v dt`, the inverse of the sensors' differentiation) up to the end stops.
+/// Engine speed and oil temperature carry over. `features` is scratch.
 pub fn step_arms(
     model: &ActuatorModel,
+    stops: &EndStops,
     arms: &mut [&mut SampleHistory],
     features: &mut Vec<f32>,
 ) -> Result<()> {
@@ -205,8 +361,8 @@ pub fn step_arms(
         let mut next = now;
         next.time_s = now.time_s + STEP_S;
         for (j, dv) in d.iter().enumerate() {
-            next.joint_vel[j] = now.joint_vel[j] + f64::from(*dv);
-            next.joint_pos[j] = now.joint_pos[j] + next.joint_vel[j] * STEP_S;
+            let v = now.joint_vel[j] + f64::from(*dv);
+            (next.joint_pos[j], next.joint_vel[j]) = stops.integrate(j, now.joint_pos[j], v);
         }
         if next.joint_pos.iter().chain(&next.joint_vel).any(|v| !v.is_finite()) {
             return Err(Error::NonFinite { what: "learned simulator state", step: 0 });
@@ -222,6 +378,7 @@ pub fn step_arms(
 pub struct LearnedArm {
     model: ActuatorModel,
     kinematics: ArmKinematics,
+    stops: EndStops,
     history: SampleHistory,
     features: Vec<f32>,
 }
@@ -238,6 +395,7 @@ impl LearnedArm {
         Self {
             model,
             kinematics: ArmKinematics::new(machine.geometry.clone()),
+            stops: EndStops::of(&machine.geometry),
             history: SampleHistory::at_rest(q, rpm, oil_temp_c),
             features: Vec::new(),
         }
@@ -262,7 +420,7 @@ impl TrackedArm for LearnedArm {
 
     fn step(&mut self, u: [f64; 4]) -> excavo_sim::Result<M545Readings> {
         self.history.command(u.map(|c| if c.is_finite() { c.clamp(-1.0, 1.0) } else { 0.0 }));
-        step_arms(&self.model, &mut [&mut self.history], &mut self.features)
+        step_arms(&self.model, &self.stops, &mut [&mut self.history], &mut self.features)
             .map_err(|e| excavo_sim::Error::invalid_config("learned_arm", e.to_string()))?;
         Ok(readings_of(self.history.now()))
     }
@@ -332,9 +490,11 @@ fn rmse_of(a: &[[f64; 4]], b: &[[f64; 4]]) -> [f64; 4] {
 }
 
 /// Rolls `model` forward from recorded sample `start` for `steps` steps with the recorded
-/// setpoints, engine speed and oil temperature, on its own predicted positions and velocities.
+/// setpoints, engine speed and oil temperature, on its own predicted positions and velocities,
+/// within `stops`.
 pub fn open_loop_rollout(
     model: &ActuatorModel,
+    stops: &EndStops,
     samples: &[M545Sample],
     start: usize,
     steps: usize,
@@ -356,7 +516,7 @@ pub fn open_loop_rollout(
     for k in 0..steps {
         let recorded = &samples[start + k];
         history.command(recorded.valve_cmd);
-        step_arms(model, &mut [&mut history], &mut features)?;
+        step_arms(model, stops, &mut [&mut history], &mut features)?;
         let machine = &samples[start + k + 1];
         let mut now = *history.now();
         // Inputs the model does not predict come from the recording.
@@ -371,4 +531,28 @@ pub fn open_loop_rollout(
         out.model_vel.push(now.joint_vel);
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_learned_arm_stops_at_its_end_stops() {
+        let geometry = M545Config::default().geometry;
+        let stops = EndStops::of(&geometry);
+        let high = geometry.joint_max[0] + geometry.end_stop_margin[0];
+        let low = geometry.joint_min[0] - geometry.end_stop_margin[0];
+        assert_eq!((stops.high[0], stops.low[0]), (high, low));
+        // Driven into the stop: held there, the velocity zero.
+        assert_eq!(stops.integrate(0, high - 1e-4, 0.5), (high, 0.0));
+        assert_eq!(stops.integrate(0, low + 1e-4, -0.5), (low, 0.0));
+        // Inside: integrated; moving away from a stop: free.
+        let (q, v) = stops.integrate(0, 0.0, 0.5);
+        assert!((q - 0.005).abs() < 1e-12 && v == 0.5);
+        assert_eq!(stops.integrate(0, high, -0.5).1, -0.5);
+        // A joint already past a stop (a recorded start) is not pulled back to it.
+        assert_eq!(stops.integrate(0, high + 0.01, 0.5), (high + 0.01, 0.0));
+        assert_eq!(EndStops::none().integrate(0, 1e6, 1.0).1, 1.0);
+    }
 }

@@ -217,6 +217,7 @@ mod tests {
             inputs: vec![0.0; 2 * FEATURES],
             // Normalised targets; physical = 3 z + 1.
             targets: vec![1.0, 0.0, -1.0, 2.0, -1.0, 0.0, 1.0, 0.0],
+            still: vec![0.0; 2 * TARGETS],
             time_s: vec![0.0, 0.01],
         };
         let stats = Normalisation { mean: vec![1.0; TARGETS], std: vec![3.0; TARGETS] };

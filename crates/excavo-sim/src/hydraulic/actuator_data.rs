@@ -8,7 +8,10 @@
 //! - the valve setpoints at `t, t - 0.03 s, ..., t - 0.99 s` (34 lags x 4, lag-major);
 //! - the engine speed (rpm) and the oil temperature (deg C) at `t`.
 //!
-//! The target is the velocity change to the next sample, `v_{t+1} - v_t` (4). A sample needs
+//! The target is the velocity change to the next sample, `v_{t+1} - v_t` (4), with beside it
+//! whether each joint is measured standing still at `t + 1` (`v_{t+1} = 0` exactly: the
+//! draw-wire position did not change by one resolution step), which a model that holds still
+//! where the machine does learns separately from the velocity change. A sample needs
 //! [`HISTORY`] samples before it and one after it, all inside its block: windows never reach
 //! across a block boundary, so no input of one split is a sample of another.
 //!
@@ -137,6 +140,8 @@ pub struct Rows {
     pub inputs: Vec<f32>,
     /// `len x TARGETS` targets.
     pub targets: Vec<f32>,
+    /// `len x TARGETS`: 1 where the joint's next measured velocity is exactly zero, else 0.
+    pub still: Vec<f32>,
     /// Time of each row's sample (s).
     pub time_s: Vec<f64>,
 }
@@ -259,7 +264,9 @@ pub fn build(samples: &[M545Sample], split: &SplitConfig) -> Result<ActuatorData
             features_at(&samples[start..end], t - start, &mut row)?;
             part.inputs.extend_from_slice(&row);
             for j in 0..TARGETS {
-                part.targets.push((samples[t + 1].joint_vel[j] - samples[t].joint_vel[j]) as f32);
+                let next = samples[t + 1].joint_vel[j];
+                part.targets.push((next - samples[t].joint_vel[j]) as f32);
+                part.still.push(if next == 0.0 { 1.0 } else { 0.0 });
             }
             part.time_s.push(samples[t].time_s);
         }
@@ -404,6 +411,25 @@ mod tests {
         d.targets.invert(&mut back);
         let t0 = (d.test.time_s[0] / 0.01).round();
         assert!((back[3] - (2.0 * t0 + 1.0) as f32).abs() < 1e-2, "shovel: (t+1)^2 - t^2");
+        assert_eq!(d.test.still.len(), d.test.targets.len());
+        assert!(d.train.still.iter().all(|s| *s == 0.0), "every joint of the recording moves");
+    }
+
+    #[test]
+    fn still_flags_mark_a_next_velocity_of_exactly_zero() {
+        let mut s = recording(3000);
+        for (i, sample) in s.iter_mut().enumerate() {
+            if i.is_multiple_of(3) {
+                sample.joint_vel[1] = 0.0;
+            }
+        }
+        let d = build(&s, &SplitConfig::default()).unwrap();
+        for (k, t) in d.train.time_s.iter().enumerate() {
+            let next = (t / 0.01).round() as usize + 1;
+            let expected = if next.is_multiple_of(3) { 1.0 } else { 0.0 };
+            assert_eq!(d.train.still[k * TARGETS + 1], expected, "row at {t} s");
+            assert_eq!(d.train.still[k * TARGETS], 0.0);
+        }
     }
 
     #[test]

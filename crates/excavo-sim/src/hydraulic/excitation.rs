@@ -6,6 +6,11 @@
 //! telescope and shovel. Like the paper's operator, the script keeps the arm clear of the ground
 //! and of the cabin: when a short look-ahead of the arm comes too close, it raises the boom or
 //! swings the dipper out.
+//!
+//! Now and then the operator rests (ours: the paper's Fig. 5 does not show it, but an operator
+//! recording for 2 h stops): every valve closed, the sine paused, for a few seconds. The
+//! recording then holds the machine standing still with closed valves, the state the learned
+//! simulator's episodes start from.
 
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -44,6 +49,10 @@ pub struct ExcitationConfig {
     pub clearance_m: f64,
     /// How far ahead the operator extrapolates the arm's motion (s).
     pub lookahead_s: f64,
+    /// Range of how long the operator works between two rests (s).
+    pub rest_every_s: [f64; 2],
+    /// Range of how long a rest lasts (s); `[0, 0]`: no rests (eq. 1 without a pause).
+    pub rest_s: [f64; 2],
 }
 
 impl Default for ExcitationConfig {
@@ -61,6 +70,8 @@ impl Default for ExcitationConfig {
             limit_margin: [0.08, 0.08, 0.08, 0.1],
             clearance_m: 0.4,
             lookahead_s: 0.8,
+            rest_every_s: [30.0, 90.0],
+            rest_s: [2.0, 6.0],
         }
     }
 }
@@ -111,7 +122,15 @@ impl ExcitationConfig {
         )?;
         check("limit_margin", self.limit_margin.iter().all(|m| m.is_finite() && *m >= 0.0))?;
         check("clearance_m", self.clearance_m.is_finite() && self.clearance_m >= 0.0)?;
-        check("lookahead_s", self.lookahead_s.is_finite() && self.lookahead_s >= 0.0)
+        check("lookahead_s", self.lookahead_s.is_finite() && self.lookahead_s >= 0.0)?;
+        check("rest_every_s", range_ok(self.rest_every_s))?;
+        let r = self.rest_s;
+        check("rest_s", r == [0.0, 0.0] || (range_ok(r) && r[1] <= MAX_DURATION_S))
+    }
+
+    /// Whether the operator rests at all.
+    fn rests(&self) -> bool {
+        self.rest_s[1] > 0.0
     }
 
     /// Checks that the margins leave some of every joint's range `[q_min, q_max]` to excite
@@ -160,6 +179,9 @@ pub struct CollectionSummary {
     pub collision_steps: u64,
     /// Steps at which the operator's clearance reflex overrode the base signal.
     pub reflex_steps: u64,
+    /// Steps at which the operator rested (every valve closed).
+    #[serde(default)]
+    pub rest_steps: u64,
     /// Lowest height of the shovel contact above the ground seen (m).
     pub min_ground_clearance_m: f64,
 }
@@ -223,9 +245,25 @@ pub fn collect(
     let mut summary =
         CollectionSummary { min_ground_clearance_m: f64::INFINITY, ..Default::default() };
     let mut readings: M545Readings = *machine.readings();
+    let draw = |rng: &mut ChaCha8Rng, r: [f64; 2]| rng.random_range(r[0]..=r[1]);
+    // The next rest: (start, end).
+    let mut rest = config.rests().then(|| {
+        let start = draw(rng, config.rest_every_s);
+        (start, start + draw(rng, config.rest_s))
+    });
     for step in 0..n_steps {
         let t = step as f64 * STEP_S;
         let q = readings.joint_pos;
+        if let Some((start, end)) = rest {
+            if t >= end {
+                let next = end + draw(rng, config.rest_every_s);
+                rest = Some((next, next + draw(rng, config.rest_s)));
+            } else if t >= start {
+                summary.rest_steps += 1;
+                readings = advance(machine, &readings, [0.0; 4], &mut sink, &mut summary)?;
+                continue;
+            }
+        }
         let mut base = [0.0; 4];
         for (m, j) in manual.iter_mut().zip([0usize, 1]) {
             let error = m.target - q[j];
@@ -308,17 +346,30 @@ pub fn collect(
             let (phi1, phi2) = phases[j];
             (base[j] + modulated_sine(config.sine_amplitude, t, phi1, phi2)).clamp(-1.0, 1.0)
         });
-        sink(&M545Sample::new(&readings, u))?;
-        summary.samples += 1;
-        readings = machine.step(u);
-        let truth = machine.true_joint_positions();
-        use super::kinematics::ArmViolation;
-        if matches!(
-            machine.kinematics().violation(&truth),
-            Some(ArmViolation::GroundCollision | ArmViolation::SelfCollision)
-        ) {
-            summary.collision_steps += 1;
-        }
+        readings = advance(machine, &readings, u, &mut sink, &mut summary)?;
     }
     Ok(summary)
+}
+
+/// Records the sample of `readings` with setpoints `u`, steps the machine with them and counts a
+/// collision of the true arm; returns the next readings.
+fn advance(
+    machine: &mut M545,
+    readings: &M545Readings,
+    u: [f64; 4],
+    sink: &mut impl FnMut(&M545Sample) -> Result<()>,
+    summary: &mut CollectionSummary,
+) -> Result<M545Readings> {
+    sink(&M545Sample::new(readings, u))?;
+    summary.samples += 1;
+    let next = machine.step(u);
+    let truth = machine.true_joint_positions();
+    use super::kinematics::ArmViolation;
+    if matches!(
+        machine.kinematics().violation(&truth),
+        Some(ArmViolation::GroundCollision | ArmViolation::SelfCollision)
+    ) {
+        summary.collision_steps += 1;
+    }
+    Ok(next)
 }
