@@ -155,6 +155,25 @@ fn the_task_noise_terminations_and_batch_behave_as_specified() {
         }
     }
     assert!(terminated > 0 && truncated > 0, "{terminated} terminated, {truncated} truncated");
+    // The reward by hand on steps with the paper's noise: eq. (2) on the agent's clipped
+    // actions (not the noisy applied ones) and the contact the step ended at; without the
+    // change term in the reward, the same less `0.025 k2 |u - u_prev|`.
+    for change_in_reward in [true, false] {
+        let config = ReachConfig { change_in_reward, ..ReachConfig::default() };
+        let mut env = M545Reach::new(config, model.clone(), 0).unwrap();
+        env.set_iteration(100);
+        env.reset(Some(5)).unwrap();
+        let (a1, a2) = ([0.6f32, -0.2, 1.7, 0.0], [0.1f32, 0.3, -0.4, 0.2]);
+        env.step(&a1).unwrap();
+        let step = env.step(&a2).unwrap();
+        // The agent's actions, clipped to [-1, 1] (1.7 -> 1).
+        let (u, prev) = (a2.map(f64::from), a1.map(|a| f64::from(a).clamp(-1.0, 1.0)));
+        let prev = if change_in_reward { prev } else { u };
+        let expected = reward(env.goal(), env.contact(), &u, &prev, env.factors());
+        assert!(!step.terminated, "two small steps from seed 5's start violate nothing");
+        assert!((step.reward - expected).abs() < 1e-12, "{} against {expected}", step.reward);
+        assert_eq!(env.factors(), (5.5, 3.25));
+    }
     assert!(quiet.step(&[f32::NAN, 0.0, 0.0, 0.0]).is_err(), "non-finite action");
     assert!(quiet.step(&[0.0; 3]).is_err(), "wrong length");
     // A batch of arms steps as the single arms do (one batched model evaluation).

@@ -327,7 +327,7 @@ fn rest_section(r: &ActuatorReport, section: &mut Section) {
     section.text(format!(
         "Holding still: the learned simulator started at rest (closed valves, zero velocity, as \
          reaching episodes start) at {} configurations inside the joint limits, every setpoint \
-         zero for {} s; the machine holds still there.",
+         zero for {} s (the machine's own holding still is measured in the deployment section).",
         d.contact_m.len(),
         d.duration_s
     ));

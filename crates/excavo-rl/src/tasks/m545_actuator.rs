@@ -183,6 +183,10 @@ pub struct RolloutSummary {
     pub final_position_error: [f64; 4],
     /// Per joint, the machine's travel over the rollout (sum of |dq|).
     pub machine_travel: [f64; 4],
+    /// Every window of the same length that fits the test blocks back to back (this rollout the
+    /// first): per window and joint, the end error as a share of the machine's travel in it.
+    #[serde(default)]
+    pub windows_end_error_share: Vec<[f64; 4]>,
 }
 
 /// What the stage measured (deterministic for its config and recording).
@@ -358,6 +362,13 @@ pub fn train_actuator_model(
     let rollout =
         rollout_in_first_test_block(&model, &stops, &samples, &data.blocks, config.rollout_s)?;
     excavo_sim::stage::write_json(&dir.join("rollout.json"), &rollout.trace)?;
+    let windows = test_windows_end_error_share(
+        &model,
+        &stops,
+        &samples,
+        &data.blocks,
+        rollout.trace.time_s.len(),
+    )?;
     let rest = rest_drift(&model, &geometry, &samples, &config.rest)?;
     let still = &data.test.still;
     Ok(ActuatorReport {
@@ -368,7 +379,7 @@ pub fn train_actuator_model(
         simulator_rmse: scores.gated,
         fit: report,
         weights,
-        rollout: rollout.summary(&samples),
+        rollout: RolloutSummary { windows_end_error_share: windows, ..rollout.summary(&samples) },
         still_accuracy: scores.still_accuracy,
         still_share: still.iter().map(|s| f64::from(*s)).sum::<f64>() / still.len().max(1) as f64,
         rest,
@@ -466,6 +477,7 @@ impl Rollout {
             velocity_rmse: t.velocity_rmse(),
             final_position_error: t.final_position_error(),
             machine_travel: t.machine_travel(),
+            windows_end_error_share: Vec::new(),
         }
     }
 }
@@ -485,6 +497,32 @@ fn rollout_in_first_test_block(
     let room = (b + 1) * block_len - start - 1;
     let steps = ((seconds / excavo_sim::hydraulic::STEP_S).round() as usize).min(room);
     Ok(Rollout { start, trace: open_loop_rollout(model, stops, samples, start, steps)? })
+}
+
+/// Per window of `steps` that fits each test block back to back (from its first sample with a
+/// full history), the open-loop end error per joint as a share of the machine's travel.
+fn test_windows_end_error_share(
+    model: &ActuatorModel,
+    stops: &EndStops,
+    samples: &[excavo_sim::hydraulic::M545Sample],
+    blocks: &[Split],
+    steps: usize,
+) -> Result<Vec<[f64; 4]>> {
+    let block_len = samples.len() / blocks.len();
+    let mut out = Vec::new();
+    if steps == 0 {
+        return Ok(out);
+    }
+    for (b, _) in blocks.iter().enumerate().filter(|(_, s)| **s == Split::Test) {
+        let mut start = b * block_len + HISTORY_LEN;
+        while start + steps < (b + 1) * block_len {
+            let t = open_loop_rollout(model, stops, samples, start, steps)?;
+            let (err, travel) = (t.final_position_error(), t.machine_travel());
+            out.push(std::array::from_fn(|j| err[j] / travel[j].max(1e-9)));
+            start += steps;
+        }
+    }
+    Ok(out)
 }
 
 fn to_json<T: Serialize>(value: &T) -> Result<String> {

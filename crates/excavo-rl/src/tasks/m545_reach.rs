@@ -160,6 +160,11 @@ pub struct ReachConfig {
     /// Weight of eq. (2)'s two penalty terms (1: the paper's reward; 0: the goal term alone,
     /// an ablation).
     pub penalty_weight: f64,
+    /// Whether the reward charges the change of the action, eq. (2)'s `r^r` (`true`, the
+    /// paper's). `false` drops it from the reward, for a trainer that charges the change of its
+    /// mean action in the policy step instead (TRPO's `smoothness_weight`): the reward's term
+    /// charges the exploration noise too.
+    pub change_in_reward: bool,
     /// The arm the controller believes it has (the nominal M545's).
     pub geometry: GeometryConfig,
 }
@@ -175,6 +180,7 @@ impl Default for ReachConfig {
             noise: NoiseConfig::default(),
             curriculum: Curriculum::default(),
             penalty_weight: 1.0,
+            change_in_reward: true,
             geometry: M545Config::default().geometry,
         }
     }
@@ -440,13 +446,9 @@ impl ReachState {
         let r = if self.terminated {
             -1.0
         } else {
-            reward(
-                self.goal,
-                contact,
-                &self.action,
-                &self.prev_action,
-                (k.0, k.1 * config.penalty_weight),
-            )
+            // Without the change term the previous action is the action itself.
+            let prev = if config.change_in_reward { &self.prev_action } else { &self.action };
+            reward(self.goal, contact, &self.action, prev, (k.0, k.1 * config.penalty_weight))
         };
         let mut info = Info::new();
         info.insert("distance_m", (self.goal[0] - contact[0]).hypot(self.goal[1] - contact[1]));

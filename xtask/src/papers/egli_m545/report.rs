@@ -105,21 +105,60 @@ pub(super) fn rollout_section(
             format!("{joint}: model against machine, same setpoints (Fig. 6)."),
         );
     }
-    let travel_share: Vec<f64> =
-        (0..4).map(|j| s.final_position_error[j] / s.machine_travel[j].max(1e-9)).collect();
-    let worst = travel_share.iter().copied().fold(0.0, f64::max);
+    // Over every window of the test blocks (the first alone where a run predates them).
+    let windows: Vec<[f64; 4]> = if s.windows_end_error_share.is_empty() {
+        vec![std::array::from_fn(|j| s.final_position_error[j] / s.machine_travel[j].max(1e-9))]
+    } else {
+        s.windows_end_error_share.clone()
+    };
+    let mut rows = Vec::new();
+    let (mut means, mut lowers, mut uppers) = ([0.0; 4], [0.0; 4], [0.0; 4]);
+    for (j, joint) in JOINTS.iter().enumerate() {
+        let shares: Vec<f64> = windows.iter().map(|w| 100.0 * w[j]).collect();
+        if let Some(stat) = crate::stats::mean_stat(&shares) {
+            (means[j], lowers[j], uppers[j]) = (stat.mean, stat.ci95[0], stat.ci95[1]);
+            rows.push(Row::new(
+                format!("{joint}: end error / travel over the test windows"),
+                "%",
+                Ours::Mean(stat),
+            ));
+        }
+    }
+    section.table(
+        "rollout_windows",
+        format!(
+            "Table: the same rollout from every {:.1} s window of the test blocks, back to back \
+             ({} windows): the end error as a share of the machine's travel in the window.",
+            s.duration_s,
+            windows.len()
+        ),
+        rows,
+    );
+    let worst = means.iter().copied().fold(0.0, f64::max);
+    let upper = uppers.iter().copied().fold(0.0, f64::max);
+    // Holds when every joint's interval lies below 20 %, fails when one's lies above it.
+    let holds = if upper < 20.0 {
+        Some(true)
+    } else if lowers.iter().any(|l| *l >= 20.0) {
+        Some(false)
+    } else {
+        None
+    };
     section.claim(
         "the accumulated error of the rollout is small over a large range of motion (Fig. 6)",
-        Some(worst < 0.2),
+        holds,
         format!(
-            "over {:.1} s the end error is at most {:.0} % of the joint's travel (threshold 20 %; \
-             per joint {:.0} / {:.0} / {:.0} / {:.0} %)",
+            "over {} windows of {:.1} s the mean end error is at most {:.0} % of the joint's \
+             travel (threshold 20 %; per joint {:.0} / {:.0} / {:.0} / {:.0} %, the largest \
+             upper 95 % bound {:.0} %)",
+            windows.len(),
             s.duration_s,
-            100.0 * worst,
-            100.0 * travel_share[0],
-            100.0 * travel_share[1],
-            100.0 * travel_share[2],
-            100.0 * travel_share[3]
+            worst,
+            means[0],
+            means[1],
+            means[2],
+            means[3],
+            upper
         ),
     );
     Ok(())
@@ -137,7 +176,8 @@ pub(super) fn policy_section(
         "TRPO + GAE, policy and value MLPs {:?} ReLU, gamma {}, rollouts of {} steps ({} arms \
          stepping together), {} steps per seed ({} iterations); the curriculum k_c1, k_c2 from 1 to {} over {} and {} iterations; \
          episodes of {} s at 10 Hz over the actuator model at 100 Hz, goals at most {} m from the \
-         start; noise as the paper's. Seeds: {:?}. Reaching is measured afterwards with the mean \
+         start; noise as the paper's; exploration std starting at {:.3}, each draw held {} agent \
+         steps; {}. Seeds: {:?}. Reaching is measured afterwards with the mean \
          action, without noise, at the final curriculum, over {} episodes per seed.",
         c.trpo.hidden,
         c.trpo.gamma,
@@ -150,6 +190,9 @@ pub(super) fn policy_section(
         c.reach.curriculum.k2_iterations,
         c.reach.episode_s,
         c.reach.max_goal_distance_m,
+        f64::from(c.trpo.log_std_init).exp(),
+        c.trpo.exploration_hold,
+        smoothness_text(c),
         c.seeds,
         c.eval_episodes,
     ));
@@ -480,4 +523,28 @@ pub(super) fn tracking_section(
         ),
     );
     Ok(())
+}
+
+/// How the policy is kept smooth: eq. (2)'s change term in the reward, TRPO's smoothness term
+/// on the mean action, both, or neither (penalty weight 0).
+fn smoothness_text(c: &excavo_rl::tasks::m545_policy::PolicyTraining) -> String {
+    let reward = if c.reach.penalty_weight == 0.0 {
+        "eq. (2) without its penalty terms (weight 0)".to_string()
+    } else if c.reach.change_in_reward {
+        format!("eq. (2) with its penalty terms at weight {}", c.reach.penalty_weight)
+    } else {
+        format!(
+            "eq. (2) with its input term at weight {} and without its change term",
+            c.reach.penalty_weight
+        )
+    };
+    if c.trpo.smoothness_weight > 0.0 {
+        format!(
+            "{reward}; the policy step charges the mean action's squared change between steps \
+             at weight {} (ours, CAPS's temporal term)",
+            c.trpo.smoothness_weight
+        )
+    } else {
+        reward
+    }
 }
