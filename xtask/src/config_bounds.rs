@@ -150,6 +150,7 @@ const ACCEPTED: &[(&str, &[&str], &str)] = &[
     // Rewards and signed speeds (direction).
     ("*rewards.*", &["-1", "0"], "a reward term, any sign"),
     ("*penalty_weight", &["0"], "no penalty"),
+    ("*smoothness_weight", &["0"], "plain TRPO: no smoothness term"),
     ("*wheel_speed", &["-1", "0"], "a signed speed (direction)"),
     ("*drum_speed", &["-1", "0"], "a signed speed (direction)"),
     ("*drive_speed", &["-1", "0"], "a signed speed (direction)"),
