@@ -355,8 +355,8 @@ fn rest_section(r: &ActuatorReport, section: &mut Section) {
 /// The joints in order.
 pub(crate) const JOINTS: [&str; 4] = ["boom", "dipper", "telescope", "shovel"];
 
-/// The share of a joint's range that counts as "covering its motion range".
-const COVERAGE_CLAIM: f64 = 0.8;
+/// The share of a joint's range that counts as "covering its motion range" (the 90 %).
+const COVERAGE_CLAIM: f64 = 0.9;
 
 fn collect(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutput> {
     let log = env.file("m545.mcap");
