@@ -83,8 +83,7 @@ impl<'de> Deserialize<'de> for ActuatorModel {
     fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
         use serde::de::Error as _;
         let state = ModelState::deserialize(d)?;
-        let outputs =
-            model_outputs(state.params.0.len() != relu_param_count(&state.hidden, TARGETS));
+        let outputs = model_outputs(state.stop_speed.is_some());
         let mut mlp = MlpConfig::relu(FEATURES, &state.hidden, outputs)
             .init(&mut crate::rng_from_seed(0))
             .map_err(D::Error::custom)?;
@@ -99,14 +98,6 @@ impl<'de> Deserialize<'de> for ActuatorModel {
         }
         Ok(model)
     }
-}
-
-/// Parameters of a ReLU MLP from Table I's inputs through `hidden` to `outputs`.
-fn relu_param_count(hidden: &[usize], outputs: usize) -> usize {
-    let mut widths = vec![FEATURES];
-    widths.extend_from_slice(hidden);
-    widths.push(outputs);
-    widths.windows(2).map(|w| (w[0] + 1) * w[1]).sum()
 }
 
 impl ActuatorModel {
@@ -138,7 +129,8 @@ impl ActuatorModel {
                 ),
             });
         }
-        let stop_speed = (mlp.d_out() == model_outputs(true)).then_some([f32::INFINITY; TARGETS]);
+        // Any speed (finite, so that the model serialises as JSON).
+        let stop_speed = (mlp.d_out() == model_outputs(true)).then_some([f32::MAX; TARGETS]);
         Ok(Self { mlp, hidden, inputs, targets, stop_speed })
     }
 
@@ -207,28 +199,35 @@ impl ActuatorModel {
     /// current velocity (the next one is exactly zero).
     pub fn predict(&self, features: &mut Vec<f32>) -> Result<Vec<f32>> {
         let rows = features.len() / FEATURES;
-        let velocity: Vec<f32> = if self.has_still_head() {
-            features.chunks_exact(FEATURES).flat_map(|r| r[4..4 + TARGETS].to_vec()).collect()
-        } else {
-            Vec::new()
-        };
+        // The current velocities, before normalisation, where a joint may be stopped.
+        let mut velocity = Vec::new();
+        if self.has_still_head() {
+            velocity.reserve(rows * TARGETS);
+            for r in features.chunks_exact(FEATURES) {
+                velocity.extend_from_slice(&r[4..4 + TARGETS]);
+            }
+        }
         self.inputs.apply(features);
         let x = Tensor::from_vec(&[rows, FEATURES], std::mem::take(features))?;
         let raw = self.mlp.forward(&x)?.into_vec();
         *features = x.into_vec();
         let width = self.mlp.d_out();
-        let mut out: Vec<f32> =
-            raw.chunks_exact(width).flat_map(|r| r[..TARGETS].to_vec()).collect();
+        if width == TARGETS {
+            let mut out = raw;
+            self.targets.invert(&mut out);
+            return Ok(out);
+        }
+        let mut out = Vec::with_capacity(rows * TARGETS);
+        for r in raw.chunks_exact(width) {
+            out.extend_from_slice(&r[..TARGETS]);
+        }
         self.targets.invert(&mut out);
-        if self.has_still_head() {
-            for (row, (o, r)) in
-                out.chunks_exact_mut(TARGETS).zip(raw.chunks_exact(width)).enumerate()
-            {
-                for j in 0..TARGETS {
-                    let v = velocity[row * TARGETS + j];
-                    if self.stops(j, r[TARGETS + j], v) {
-                        o[j] = -v;
-                    }
+        for (row, (o, r)) in out.chunks_exact_mut(TARGETS).zip(raw.chunks_exact(width)).enumerate()
+        {
+            for j in 0..TARGETS {
+                let v = velocity[row * TARGETS + j];
+                if self.stops(j, r[TARGETS + j], v) {
+                    o[j] = -v;
                 }
             }
         }
