@@ -24,6 +24,7 @@
 pub mod actuator_baselines;
 pub mod actuator_data;
 mod config;
+mod cylinders;
 mod dataset;
 mod excitation;
 pub mod ik_controller;
@@ -40,6 +41,7 @@ pub use config::{
     LinkagesConfig, M545Config, OilConfig, OperatingConditions, PumpConfig, SensorConfig,
     VariationConfig,
 };
+pub use cylinders::CylinderMap;
 pub use dataset::{COVERAGE_BINS, DatasetConfig, DatasetSummary, collect_dataset};
 pub use excitation::{
     CollectionSummary, ExcitationConfig, MAX_DURATION_S, collect, modulated_sine,

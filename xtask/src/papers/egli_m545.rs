@@ -415,7 +415,6 @@ fn evaluate(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutp
         &config.train_actuator.hidden,
         &files,
         &config.train_policy.trpo.hidden,
-        &input(env, "collect")?.join("m545.mcap"),
         &dir,
         env.sink(),
     )?;

@@ -18,7 +18,8 @@ use excavo_sim::hydraulic::tracking::{
     Trajectory, ZeroSetpoints, joints_for, six_circles, track,
 };
 use excavo_sim::hydraulic::{
-    ArmKinematics, M545, M545Config, M545Readings, M545Sample, OperatingConditions, VariationConfig,
+    ArmKinematics, CylinderMap, M545, M545Config, M545Readings, M545Sample, OperatingConditions,
+    VariationConfig,
 };
 use serde::{Deserialize, Serialize};
 
@@ -235,8 +236,8 @@ fn run_all(
     })
 }
 
-/// The stage: identifies the IK baseline's table from the recording at `log`, draws the machine
-/// variant, and runs the IK controller and every policy (`(seed, file)`, `policy_hidden` wide)
+/// The stage: draws the machine variant, commissions the IK baseline's table on it, and runs the
+/// IK controller and every policy (`(seed, file)`, `policy_hidden` wide)
 /// on it, and every policy in the learned simulator over the actuator model at `actuator`.
 /// `progress` counts controller runs.
 #[allow(clippy::too_many_arguments)]
@@ -247,13 +248,10 @@ pub fn evaluate_tracking(
     actuator_hidden: &[usize],
     policies: &[(u64, PathBuf)],
     policy_hidden: &[usize],
-    log: &Path,
     dir: &Path,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<TrackingReport> {
     config.validate()?;
-    let samples = excavo_sim::hydraulic::read_log(&excavo_sim::mcap_log::read_file(log)?)?.samples;
-    let table = FeedForwardTable::identify(&samples)?;
     let nominal = M545Config::default();
     let variant = nominal
         .sample_variant(&config.variation, &mut excavo_sim::rng_from_seed(config.variant_seed))?;
@@ -284,9 +282,27 @@ pub fn evaluate_tracking(
         let q = start_of(&sim_kin, r)?;
         Ok(Box::new(LearnedArm::new(model.clone(), &sim_config, q, rpm, temp)))
     };
-    let mut ik = IkController::new(variant_kin.clone(), table.clone(), config.ik.clone());
+    // The IK's table is commissioned on the machine it runs on.
+    let variant_cylinders = CylinderMap::new(&variant)?;
+    let posture = OperatingConditions {
+        initial_joints: config.ik.commissioning.posture,
+        ..Default::default()
+    };
+    let table = FeedForwardTable::commission(
+        &mut M545::new(variant.clone(), posture)?,
+        &variant_kin,
+        &variant_cylinders,
+        &config.ik.commissioning,
+    )?;
+    let mut ik =
+        IkController::new(variant_kin.clone(), variant_cylinders, table.clone(), config.ik.clone());
     let ik_runs = run_all("IK", &refs, &mut on_machine, &mut ik, &mut traces)?;
-    let mut ik_nominal = IkController::new(sim_kin.clone(), table.clone(), config.ik.clone());
+    let mut ik_nominal = IkController::new(
+        sim_kin.clone(),
+        CylinderMap::new(&sim_config)?,
+        table.clone(),
+        config.ik.clone(),
+    );
     let ik_sim =
         run_all("IK in the learned simulator", &refs, &mut in_sim, &mut ik_nominal, &mut traces)?;
     let mut done = 1;

@@ -14,8 +14,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::config::{ActuatorConfig, M545Config, OperatingConditions};
+use super::cylinders::{CylinderMap, JointMap};
 use super::kinematics::{ArmKinematics, ArmPoints};
-use super::linkage::Linkage;
 use crate::Result;
 
 /// The control and sensor period of the machine (s): 100 Hz as on the M545.
@@ -36,38 +36,6 @@ pub struct M545Readings {
     pub engine_rpm: f64,
     /// Hydraulic oil temperature (deg C), quantised.
     pub oil_temp_c: f64,
-}
-
-/// How a joint's cylinder moves the joint.
-#[derive(Clone, Debug)]
-enum JointMap {
-    Linkage(Linkage),
-    /// The telescope: joint position is the cylinder's extension.
-    Direct,
-}
-
-impl JointMap {
-    fn joint(&self, length: f64) -> f64 {
-        match self {
-            Self::Linkage(l) => l.joint_from_length(length),
-            Self::Direct => length,
-        }
-    }
-
-    fn length(&self, q: f64) -> Option<f64> {
-        match self {
-            Self::Linkage(l) => l.length_from_joint(q),
-            Self::Direct => Some(q),
-        }
-    }
-
-    /// Joint position and dq/dL.
-    fn eval(&self, length: f64) -> (f64, f64) {
-        match self {
-            Self::Linkage(l) => l.eval(length),
-            Self::Direct => (length, 1.0),
-        }
-    }
 }
 
 /// Actuator parameters at the current oil temperature (refreshed when it changes).
@@ -126,18 +94,7 @@ impl M545 {
         let bounds = |j: usize| {
             (g.joint_min[j] - g.end_stop_margin[j], g.joint_max[j] + g.end_stop_margin[j])
         };
-        let linkage = |cfg, j: usize| {
-            let (lo, hi) = bounds(j);
-            Linkage::new(cfg, lo, hi)
-                .map(JointMap::Linkage)
-                .map_err(|reason| crate::Error::invalid_config(format!("linkages[{j}]"), reason))
-        };
-        let maps = [
-            linkage(&config.linkages.boom, 0)?,
-            linkage(&config.linkages.dipper, 1)?,
-            JointMap::Direct,
-            linkage(&config.linkages.shovel, 3)?,
-        ];
+        let maps = CylinderMap::new(&config)?.maps().clone();
         let mut strokes = [(0.0, 0.0); 4];
         let mut valve_sign = [1.0; 4];
         for j in 0..4 {

@@ -445,27 +445,64 @@ fn the_six_circles_lie_in_the_allowed_workspace() {
     }
 }
 
-#[test]
-fn the_ik_baseline_tracks_a_slow_circle_on_the_machine_within_centimetres() {
+/// The IK baseline on the nominal machine with its table commissioned there, from where the
+/// reference starts.
+fn ik_on_machine(
+    reference: &super::tracking::Trajectory,
+) -> (super::ik_controller::IkController, M545) {
     use super::ik_controller::{FeedForwardTable, IkConfig, IkController};
-    use super::tracking::{Trajectory, joints_for, track};
+    use super::tracking::joints_for;
     let config = M545Config::default();
-    let (samples, _) = collect_samples(&config, 5, 300.0);
-    let table = FeedForwardTable::identify(&samples).unwrap();
-    // Transport delay plus lags, 0.4-0.9 s: what bounds the loop gains.
-    assert!(table.delay_steps.iter().all(|d| (20..=99).contains(d)), "{:?}", table.delay_steps);
     let kin = ArmKinematics::new(config.geometry.clone());
-    let circle = Trajectory::circle("slow", [4.75, 0.19], 0.5, 0.05, 2.0).unwrap();
+    let cylinders = CylinderMap::new(&config).unwrap();
     let q0 =
-        joints_for(&kin, circle.start(), OperatingConditions::default().initial_joints).unwrap();
+        joints_for(&kin, reference.start(), OperatingConditions::default().initial_joints).unwrap();
     let conditions = OperatingConditions { initial_joints: q0, ..OperatingConditions::default() };
-    let mut machine = machine_with(config, conditions);
-    let mut ik = IkController::new(kin, table, IkConfig::default());
-    let trace = track(&mut machine, &mut ik, &circle).unwrap();
-    let m = trace.metrics();
-    eprintln!("{m:?}");
-    assert_eq!(trace.violation_steps, 0);
-    assert!(m.e_avg_m < 0.04 && m.e_max_m < 0.12, "{m:?}");
+    let ik = IkConfig::default();
+    let posture =
+        OperatingConditions { initial_joints: ik.commissioning.posture, ..conditions.clone() };
+    let mut bench = machine_with(config.clone(), posture);
+    let table =
+        FeedForwardTable::commission(&mut bench, &kin, &cylinders, &ik.commissioning).unwrap();
+    // Transport delay plus the pilot's lag to the dead zone: 0.3-0.9 s at the nominal machine.
+    assert!(table.delay_steps.iter().all(|d| (25..=95).contains(d)), "{:?}", table.delay_steps);
+    for j in 0..4 {
+        for side in &table.points[j] {
+            // The first level that moves sits past the 0.18 dead zone, within the breakaway band.
+            let (speed, u) = side[0];
+            assert!((0.18..0.4).contains(&u) && speed > 0.0, "joint {j}: {side:?}");
+            assert!(side.windows(2).all(|w| w[0].0 <= w[1].0 && w[0].1 < w[1].1), "{side:?}");
+        }
+    }
+    (IkController::new(kin, cylinders, table, ik), machine_with(config, conditions))
+}
+
+#[test]
+fn the_ik_baseline_tracks_a_slow_line_and_a_slow_circle_on_the_machine_within_centimetres() {
+    use super::tracking::{TargetSample, Trajectory, quintic, track};
+    let circle = Trajectory::circle("slow", [4.75, 0.19], 0.5, 0.05, 2.0).unwrap();
+    // A 0.6 m line down and out over 12 s, quintic-timed as the circles.
+    let (start, offset, duration_s) = ([4.6, 0.5], [0.4, -0.45], 12.0);
+    let n = (duration_s / STEP_S) as usize;
+    let targets = (1..=n)
+        .map(|k| {
+            let (s, ds) = quintic(k as f64 / n as f64);
+            TargetSample {
+                position: [start[0] + s * offset[0], start[1] + s * offset[1]],
+                velocity: [ds * offset[0] / duration_s, ds * offset[1] / duration_s],
+            }
+        })
+        .collect();
+    let line = Trajectory { name: "slow line".into(), hold_steps: 200, targets };
+    for reference in [line, circle] {
+        let (mut ik, mut machine) = ik_on_machine(&reference);
+        let trace = track(&mut machine, &mut ik, &reference).unwrap();
+        let m = trace.metrics();
+        eprintln!("{}: {m:?}", reference.name);
+        assert_eq!(trace.violation_steps, 0, "{}", reference.name);
+        // 1.5 / 3.1 cm on the line and 1.5 / 5.0 cm on the circle when written.
+        assert!(m.e_avg_m < 0.025 && m.e_max_m < 0.07, "{}: {m:?}", reference.name);
+    }
 }
 
 #[test]

@@ -323,8 +323,9 @@ pub(super) fn tracking_section(
         "The policies, trained only in the learned simulator, run at 100 Hz on a fresh variant of \
          the ground-truth M545 (variant seed {}, geometry spread {}, hydraulics spread {}; the data \
          came from the nominal machine), their observations built from its sensors. The IK \
-         baseline has the variant's geometry and a feed-forward table identified from the \
-         excitation recording (delays {:?} samples at 100 Hz), and is given the spline's \
+         baseline has the variant's geometry and cylinder-joint conversion, PI loops on cylinder \
+         speed and a feed-forward table commissioned on the variant with constant setpoints per \
+         joint and direction (onset delays {:?} samples at 100 Hz), and is given the spline's \
          velocities. Six circles of radius 0.5 m at a mean speed of 0.1 m/s (peak 0.1875 m/s), \
          each after a 2 s hold at its start; errors on the true contact point. Learned rows: mean \
          over policy seeds of each seed's six-circle average, with the seeds' 95 % interval.",
