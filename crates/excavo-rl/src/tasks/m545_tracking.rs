@@ -64,6 +64,14 @@ impl TrackingEvaluation {
     pub fn validate(&self) -> Result<()> {
         self.variation.validate()?;
         self.ik.validate()?;
+        // The variant is within a small spread of the nominal arm: its checks decide.
+        let posture = self.ik.commissioning.posture;
+        if let Some(v) = ArmKinematics::new(M545Config::default().geometry).violation(&posture) {
+            return Err(Error::InvalidConfig {
+                field: "evaluate.ik.commissioning.posture".into(),
+                reason: format!("{posture:?} is not an allowed configuration ({v:?})"),
+            });
+        }
         let ok = self.step_start.iter().all(|v| v.is_finite())
             && self.step_hold_s.is_finite()
             && self.step_hold_s >= 0.0
