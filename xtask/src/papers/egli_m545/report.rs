@@ -497,6 +497,26 @@ pub(super) fn tracking_section(
             200.0 * paper_e
         ),
     );
+    let ik_paper = |key: &str| -> anyhow::Result<f64> {
+        Ok(paper.get(key)?.value.unwrap_or(f64::NAN) / 100.0)
+    };
+    let (ik_avg, ik_max) = (ik_paper("table4.ik.e_avg_cm")?, ik_paper("table4.ik.e_max_cm")?);
+    let ik = &r.ik.mean;
+    section.claim(
+        "the IK baseline tracks the six circles on the machine (Table IV: |e|avg 1.4 cm, |e|max 3.6 cm)",
+        Some(
+            ik.e_avg_m <= 2.0 * ik_avg && ik.e_max_m <= 2.0 * ik_max && r.ik.violation_steps == 0,
+        ),
+        format!(
+            "|e|avg {:.2} cm, |e|max {:.2} cm, {} steps in a forbidden state (holds within twice \
+             the paper's, {:.1} / {:.1} cm, with none)",
+            100.0 * ik.e_avg_m,
+            100.0 * ik.e_max_m,
+            r.ik.violation_steps,
+            200.0 * ik_avg,
+            200.0 * ik_max
+        ),
+    );
     section.claim(
         "the IK controller tracks the circles more accurately than the learned controller (Table IV: 1.4 vs 7.8 cm)",
         moved.then_some(r.ik.mean.e_avg_m < learned_e),
