@@ -314,8 +314,8 @@ impl EndStops {
     /// The end stops of an arm of `geometry`: its joint limits widened by `end_stop_margin`.
     pub fn of(geometry: &GeometryConfig) -> Self {
         Self {
-            low: std::array::from_fn(|j| geometry.joint_min[j] - geometry.end_stop_margin[j]),
-            high: std::array::from_fn(|j| geometry.joint_max[j] + geometry.end_stop_margin[j]),
+            low: std::array::from_fn(|j| geometry.end_stops(j).0),
+            high: std::array::from_fn(|j| geometry.end_stops(j).1),
         }
     }
 

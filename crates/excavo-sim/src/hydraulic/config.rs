@@ -365,6 +365,12 @@ pub struct VariationConfig {
 }
 
 impl GeometryConfig {
+    /// Joint `j`'s end stops: its limits widened by `end_stop_margin` (where the cylinder's
+    /// stroke ends).
+    pub fn end_stops(&self, j: usize) -> (f64, f64) {
+        (self.joint_min[j] - self.end_stop_margin[j], self.joint_max[j] + self.end_stop_margin[j])
+    }
+
     /// Checks lengths, masses, the cabin box and the joint limits (finite, ordered, the
     /// telescope's end stop at extension >= 0).
     pub fn validate(&self) -> Result<()> {
@@ -522,17 +528,7 @@ impl M545Config {
     /// over the whole joint range. The error names the field.
     pub fn validate(&self) -> Result<()> {
         self.geometry.validate()?;
-        let geo = &self.geometry;
-        for (name, linkage, joint) in [
-            ("boom", &self.linkages.boom, 0),
-            ("dipper", &self.linkages.dipper, 1),
-            ("shovel", &self.linkages.shovel, 3),
-        ] {
-            let lo = geo.joint_min[joint] - geo.end_stop_margin[joint];
-            let hi = geo.joint_max[joint] + geo.end_stop_margin[joint];
-            super::linkage::Linkage::new(linkage, lo, hi)
-                .map_err(|reason| Error::invalid_config(format!("linkages.{name}"), reason))?;
-        }
+        super::cylinders::CylinderMap::new(self)?;
         let names = ["boom", "dipper", "telescope", "shovel"];
         for (name, a) in names.iter().zip(self.actuators.in_joint_order()) {
             let f = |field: &str| format!("actuators.{name}.{field}");

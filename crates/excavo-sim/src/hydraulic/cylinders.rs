@@ -52,27 +52,25 @@ impl CylinderMap {
     /// The conversion of `config`'s linkages over its joint ranges widened by the end-stop
     /// margins. Fails where a linkage does not assemble or is near a toggle in that range.
     pub fn new(config: &M545Config) -> Result<Self> {
-        let g = &config.geometry;
-        let linkage = |cfg, j: usize| {
-            let (lo, hi) =
-                (g.joint_min[j] - g.end_stop_margin[j], g.joint_max[j] + g.end_stop_margin[j]);
+        let linkage = |name: &str, cfg, j: usize| {
+            let (lo, hi) = config.geometry.end_stops(j);
             Linkage::new(cfg, lo, hi)
                 .map(JointMap::Linkage)
-                .map_err(|reason| crate::Error::invalid_config(format!("linkages[{j}]"), reason))
+                .map_err(|reason| crate::Error::invalid_config(format!("linkages.{name}"), reason))
         };
         Ok(Self {
             maps: [
-                linkage(&config.linkages.boom, 0)?,
-                linkage(&config.linkages.dipper, 1)?,
+                linkage("boom", &config.linkages.boom, 0)?,
+                linkage("dipper", &config.linkages.dipper, 1)?,
                 JointMap::Direct,
-                linkage(&config.linkages.shovel, 3)?,
+                linkage("shovel", &config.linkages.shovel, 3)?,
             ],
         })
     }
 
-    /// The joint maps, for the machine.
-    pub(crate) fn maps(&self) -> &[JointMap; 4] {
-        &self.maps
+    /// Joint `j`'s map, for the machine.
+    pub(crate) fn map(&self, j: usize) -> &JointMap {
+        &self.maps[j]
     }
 
     /// Joint `j`'s cylinder length at joint position `q` (m), `None` where it does not assemble.

@@ -386,12 +386,12 @@ impl IkController {
     /// slowest against its breakaway speed first) while more than two move.
     pub fn plan(&self, q: &[f64; 4], v: [f64; 2]) -> Result<([f64; 4], [bool; 4])> {
         let mut held = [false; 4];
+        let lever = self.lever_arms(q);
         loop {
             let qd = self.joint_velocities(q, v, &held)?;
             if self.config.hold_below == 0.0 || held.iter().filter(|h| !**h).count() <= 2 {
                 return Ok((qd, held));
             }
-            let lever = self.lever_arms(q);
             let slowest = (0..4)
                 .filter(|&j| !held[j])
                 .map(|j| {

@@ -191,8 +191,7 @@ mod tests {
         [(&cfg.linkages.boom, 0), (&cfg.linkages.dipper, 1), (&cfg.linkages.shovel, 3)]
             .into_iter()
             .map(|(l, j)| {
-                let (lo, hi) =
-                    (g.joint_min[j] - g.end_stop_margin[j], g.joint_max[j] + g.end_stop_margin[j]);
+                let (lo, hi) = g.end_stops(j);
                 (Linkage::new(l, lo, hi).unwrap(), lo, hi)
             })
             .collect()

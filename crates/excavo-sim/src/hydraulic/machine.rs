@@ -14,7 +14,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::config::{ActuatorConfig, M545Config, OperatingConditions};
-use super::cylinders::{CylinderMap, JointMap};
+use super::cylinders::CylinderMap;
 use super::kinematics::{ArmKinematics, ArmPoints};
 use crate::Result;
 
@@ -59,7 +59,7 @@ pub struct M545 {
     config: M545Config,
     conditions: OperatingConditions,
     kinematics: ArmKinematics,
-    maps: [JointMap; 4],
+    cylinders: CylinderMap,
     /// Mechanical end stops as cylinder lengths `(min, max)`.
     strokes: [(f64, f64); 4],
     /// +1 or -1: the sign of dq/dL, so that positive `u` increases the joint position.
@@ -90,18 +90,16 @@ impl M545 {
     pub fn new(config: M545Config, conditions: OperatingConditions) -> Result<Self> {
         config.validate()?;
         conditions.validate(&config)?;
-        let g = &config.geometry;
-        let bounds = |j: usize| {
-            (g.joint_min[j] - g.end_stop_margin[j], g.joint_max[j] + g.end_stop_margin[j])
-        };
-        let maps = CylinderMap::new(&config)?.maps().clone();
+        let cylinders = CylinderMap::new(&config)?;
         let mut strokes = [(0.0, 0.0); 4];
         let mut valve_sign = [1.0; 4];
         for j in 0..4 {
-            let (lo, hi) = bounds(j);
+            let (lo, hi) = config.geometry.end_stops(j);
             // Validated linkages assemble over the whole range, so these lengths exist.
-            let (a, b) =
-                (maps[j].length(lo).unwrap_or(f64::NAN), maps[j].length(hi).unwrap_or(f64::NAN));
+            let (a, b) = (
+                cylinders.length(j, lo).unwrap_or(f64::NAN),
+                cylinders.length(j, hi).unwrap_or(f64::NAN),
+            );
             strokes[j] = (a.min(b), a.max(b));
             valve_sign[j] = if b >= a { 1.0 } else { -1.0 };
         }
@@ -113,7 +111,7 @@ impl M545 {
         let kinematics = ArmKinematics::new(config.geometry.clone());
         let mut machine = Self {
             kinematics,
-            maps,
+            cylinders,
             strokes,
             valve_sign,
             mech_alpha,
@@ -144,7 +142,7 @@ impl M545 {
         };
         for j in 0..4 {
             let q = machine.conditions.initial_joints[j];
-            machine.cylinder_m[j] = machine.maps[j].length(q).unwrap_or(f64::NAN);
+            machine.cylinder_m[j] = machine.cylinders.length(j, q).unwrap_or(f64::NAN);
         }
         machine.update_truth();
         machine.refresh_warm_params(true);
@@ -359,7 +357,7 @@ impl M545 {
 
     fn update_truth(&mut self) {
         for j in 0..4 {
-            (self.true_q[j], self.dq_dl[j]) = self.maps[j].eval(self.cylinder_m[j]);
+            (self.true_q[j], self.dq_dl[j]) = self.cylinders.map(j).eval(self.cylinder_m[j]);
         }
     }
 
@@ -370,7 +368,7 @@ impl M545 {
 
     fn measure_joints(&self) -> [f64; 4] {
         let lengths = self.quantised_lengths();
-        std::array::from_fn(|j| self.maps[j].joint(lengths[j]))
+        std::array::from_fn(|j| self.cylinders.map(j).joint(lengths[j]))
     }
 
     fn read_sensors(&self, previous_q: [f64; 4]) -> M545Readings {
