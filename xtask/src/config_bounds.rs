@@ -130,6 +130,7 @@ const ACCEPTED: &[(&str, &[&str], &str)] = &[
     ("*joint_min[]", &["-1", "0"], "a joint limit, any sign (below joint_max)"),
     ("*initial_joints[]", &["-1", "0"], "a start inside the joint limits"),
     ("*commissioning.posture[]", &["-1", "0"], "a configuration the arm allows (checked)"),
+    ("*excitation.fold_*", &["-1", "0"], "a joint angle in [-pi, pi], any sign"),
     ("*offset_rad", &["-1", "0"], "a linkage's angle offset, any sign"),
     ("*dig_site[]", &["-1", "0"], "an interval, any sign (ordered)"),
     ("*step_start[]", &["-1", "0"], "a position, any sign"),

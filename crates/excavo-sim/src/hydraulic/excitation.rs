@@ -4,8 +4,9 @@
 //! The base signal is "manual" for boom and dipper — here a scripted operator who picks target
 //! positions and drives to them with a smoothed, saturated stick — and randomised ramps for
 //! telescope and shovel. Like the paper's operator, the script keeps the arm clear of the ground
-//! and of the cabin: when a short look-ahead of the arm comes too close, it raises the boom or
-//! swings the dipper out.
+//! and of the cabin: when a short look-ahead of the arm comes too close, it folds the arm or
+//! raises the boom, or swings the dipper out. The bottom of the boom's range is clear only with
+//! the arm folded, so the operator folds it for low boom targets.
 //!
 //! Now and then the operator rests (ours: the paper's Fig. 5 does not show it, but an operator
 //! recording for 2 h stops): every valve closed, the sine paused, for a few seconds. The
@@ -32,6 +33,9 @@ pub struct ExcitationConfig {
     pub manual_stick_max: f64,
     /// Operator's stick per unit of joint-position error (1/rad).
     pub manual_gain: f64,
+    /// Stick deflection the operator adds in the direction of the error: the valves move
+    /// nothing below about 0.2, and an operator who knows it does not stall short of a target.
+    pub manual_breakaway: f64,
     /// Time constant of the operator's thumb smoothing the stick (s).
     pub manual_smoothing_s: f64,
     /// Range of how long the operator holds a target before picking the next (s).
@@ -45,8 +49,15 @@ pub struct ExcitationConfig {
     /// Distance from the joint limits at which targets stop and ramps turn back (rad or m),
     /// joint order.
     pub limit_margin: [f64; 4],
-    /// Clearance to the ground and the cabin below which the operator intervenes (m).
+    /// Clearance to the ground and the cabin below which the operator intervenes (m); half of
+    /// it to the cabin with the arm folded, which brings the shovel that close.
     pub clearance_m: f64,
+    /// Boom targets below this angle (rad) are reached with the arm folded (dipper at
+    /// `fold_dipper_rad`, telescope in, shovel curled): the bottom of the boom's range is clear
+    /// of the ground and the cabin only so.
+    pub fold_below_rad: f64,
+    /// The dipper's angle in the folded posture (rad).
+    pub fold_dipper_rad: f64,
     /// How far ahead the operator extrapolates the arm's motion (s).
     pub lookahead_s: f64,
     /// Range of how long the operator works between two rests (s).
@@ -62,13 +73,16 @@ impl Default for ExcitationConfig {
             sine_amplitude: 0.3,
             manual_stick_max: 0.8,
             manual_gain: 2.5,
+            manual_breakaway: 0.25,
             manual_smoothing_s: 0.3,
             manual_hold_s: [0.5, 4.0],
             manual_timeout_s: 15.0,
             ramp_duration_s: [1.0, 5.0],
             ramp_level_max: 0.75,
-            limit_margin: [0.08, 0.08, 0.08, 0.1],
+            limit_margin: [0.04, 0.08, 0.08, 0.1],
             clearance_m: 0.4,
+            fold_below_rad: -0.1,
+            fold_dipper_rad: -2.5,
             lookahead_s: 0.8,
             rest_every_s: [30.0, 90.0],
             rest_s: [2.0, 6.0],
@@ -107,6 +121,10 @@ impl ExcitationConfig {
         )?;
         check("manual_gain", self.manual_gain.is_finite() && self.manual_gain > 0.0)?;
         check(
+            "manual_breakaway",
+            self.manual_breakaway.is_finite() && (0.0..=1.0).contains(&self.manual_breakaway),
+        )?;
+        check(
             "manual_smoothing_s",
             self.manual_smoothing_s.is_finite() && self.manual_smoothing_s > 0.0,
         )?;
@@ -122,6 +140,9 @@ impl ExcitationConfig {
         )?;
         check("limit_margin", self.limit_margin.iter().all(|m| m.is_finite() && *m >= 0.0))?;
         check("clearance_m", self.clearance_m.is_finite() && self.clearance_m >= 0.0)?;
+        let angle = |a: f64| a.is_finite() && a.abs() <= std::f64::consts::PI;
+        check("fold_below_rad", angle(self.fold_below_rad))?;
+        check("fold_dipper_rad", angle(self.fold_dipper_rad))?;
         check("lookahead_s", self.lookahead_s.is_finite() && self.lookahead_s >= 0.0)?;
         check("rest_every_s", range_ok(self.rest_every_s))?;
         let r = self.rest_s;
@@ -265,7 +286,13 @@ pub fn collect(
             }
         }
         let mut base = [0.0; 4];
+        // Folded at a higher boom angle, the arm would swing into the cabin: the operator folds
+        // once the boom is down there (the ground reflex folds the dipper on the way).
+        let fold = manual[0].target < config.fold_below_rad && q[0] < config.fold_below_rad;
         for (m, j) in manual.iter_mut().zip([0usize, 1]) {
+            if fold && j == 1 {
+                m.target = config.fold_dipper_rad.clamp(lo(1), hi(1));
+            }
             let error = m.target - q[j];
             if m.reached_at.is_none()
                 && (error.abs() < 0.03 || t - m.started_at > config.manual_timeout_s)
@@ -278,8 +305,12 @@ pub fn collect(
                 m.reached_at = None;
                 m.started_at = t;
             }
-            let wanted = (config.manual_gain * error)
-                .clamp(-config.manual_stick_max, config.manual_stick_max);
+            let wanted = if m.reached_at.is_some() {
+                0.0
+            } else {
+                (config.manual_gain * error + config.manual_breakaway * error.signum())
+                    .clamp(-config.manual_stick_max, config.manual_stick_max)
+            };
             m.stick += (wanted - m.stick) * smooth;
             base[j] = m.stick;
         }
@@ -291,7 +322,10 @@ pub fn collect(
             }
             // Turn back near a limit: positive setpoints increase the joint position.
             let level = r.level(t);
-            base[j] = if q[j] > hi(j) {
+            base[j] = if fold {
+                // Telescope in, shovel curled: toward the lower limit, and stop there.
+                if q[j] > lo(j) { -config.ramp_level_max } else { 0.0 }
+            } else if q[j] > hi(j) {
                 -level.abs()
             } else if q[j] < lo(j) {
                 level.abs()
@@ -307,41 +341,50 @@ pub fn collect(
         let pts = kin.points(&ahead);
         summary.min_ground_clearance_m =
             summary.min_ground_clearance_m.min(now.contact[1] - geometry.ground_z_m);
-        let lowest =
-            pts.contact[1].min(pts.shovel_pivot[1]).min(now.contact[1]).min(now.shovel_pivot[1]);
+        // The points the collision check watches (the shovel's middle too), now and ahead.
+        let watched = |p: &super::kinematics::ArmPoints| {
+            let mid = [
+                0.5 * (p.shovel_pivot[0] + p.contact[0]),
+                0.5 * (p.shovel_pivot[1] + p.contact[1]),
+            ];
+            [p.dipper_pivot, p.shovel_pivot, mid, p.contact]
+        };
+        let points = [watched(&now), watched(&pts)].concat();
+        let lowest = points.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
         let [x0, x1, z0, z1] = geometry.cabin_box_m;
-        let c = config.clearance_m;
-        let near_cabin = [pts.contact, pts.shovel_pivot, now.contact, now.shovel_pivot]
-            .iter()
-            .any(|p| p[0] > x0 - c && p[0] < x1 + c && p[1] > z0 - c && p[1] < z1 + c);
-        // The reflex moves every joint in the direction that gains clearance (the sign of the
-        // contact point's Jacobian), and moves the operator's targets along, so that the script
-        // does not steer straight back.
-        let mut reflex = false;
+        let cabin_c = if fold { 0.5 * config.clearance_m } else { config.clearance_m };
+        let near_cabin = points.iter().any(|p| {
+            p[0] > x0 - cabin_c && p[0] < x1 + cabin_c && p[1] > z0 - cabin_c && p[1] < z1 + cabin_c
+        });
+        // The reflex moves the joints it takes over in the direction that gains clearance (the
+        // sign of the contact point's Jacobian), and moves the operator's targets along, so that
+        // the script does not steer straight back.
         let level = |j: usize| if j < 2 { config.manual_stick_max } else { config.ramp_level_max };
-        let ground = lowest < geometry.ground_z_m + c;
+        let ground_c = config.clearance_m;
+        let ground = lowest < geometry.ground_z_m + ground_c;
         // Only an intervening operator needs the Jacobian (the rare case: ~2 % of steps).
         let jac = if ground || near_cabin { kin.jacobian(&q) } else { [[0.0; 4]; 2] };
-        if ground {
-            for j in 0..4 {
-                base[j] = level(j) * jac[1][j].signum();
-            }
-            reflex = true;
-        } else if near_cabin {
-            for j in 1..3 {
-                base[j] = level(j) * jac[0][j].signum();
-            }
-            reflex = true;
+        // The joints the reflex takes over. The bottom of the boom's range is clear of the
+        // ground only with the arm folded: near the ground the operator folds the dipper and the
+        // shovel first, and raises the boom and pulls in the telescope only once the clearance
+        // has halved (or the cabin is near too), so that low boom targets stay reachable. Near
+        // the cabin the dipper and the telescope swing out, whatever the ground asks.
+        let emergency = ground && (lowest < geometry.ground_z_m + 0.5 * ground_c || near_cabin);
+        let overridden = [emergency, ground || near_cabin, emergency || near_cabin, ground];
+        for j in (0..4).filter(|&j| overridden[j]) {
+            // Row 1 of the Jacobian: up, away from the ground; row 0: out, away from the cabin.
+            let row = if near_cabin && (j == 1 || j == 2) { 0 } else { 1 };
+            base[j] = level(j) * jac[row][j].signum();
         }
-        if reflex {
-            for (m, j) in manual.iter_mut().zip([0usize, 1]) {
+        for (m, j) in manual.iter_mut().zip([0usize, 1]) {
+            if overridden[j] {
                 m.stick = base[j];
                 m.target = (q[j] + 0.2 * base[j].signum()).clamp(lo(j), hi(j));
                 m.reached_at = None;
                 m.started_at = t;
             }
         }
-        summary.reflex_steps += u64::from(reflex);
+        summary.reflex_steps += u64::from(overridden.contains(&true));
         let u: [f64; 4] = std::array::from_fn(|j| {
             let (phi1, phi2) = phases[j];
             (base[j] + modulated_sine(config.sine_amplitude, t, phi1, phi2)).clamp(-1.0, 1.0)

@@ -312,9 +312,9 @@ fn collection_covers_the_joint_ranges_without_collisions() {
         let lo = samples.iter().map(|s| s.joint_pos[j]).fold(f64::INFINITY, f64::min);
         let hi = samples.iter().map(|s| s.joint_pos[j]).fold(f64::NEG_INFINITY, f64::max);
         let covered = (hi - lo) / (g.joint_max[j] - g.joint_min[j]);
-        // Ten minutes with the operator's rests; the paper's two hours cover more (ours: the
-        // boom 64 %, the others 89-100 %). Boom extremes put the shovel in the ground or the
-        // cabin for most dipper positions, so the operator avoids them.
+        eprintln!("joint {j}: [{lo:.3}, {hi:.3}] covers {covered:.3}");
+        // Ten minutes with the operator's rests; the paper's two hours cover more (ours: 90 %
+        // or more of every joint).
         assert!(covered > 0.35, "joint {j} covered {covered:.2} of its range");
     }
     // Setpoints use the whole range and the engine sags at times.
@@ -519,4 +519,19 @@ fn zero_setpoints_hold_the_machine_still() {
     // Closed valves hold the arm: under a millimetre in 12 s.
     assert!(trace.displacement_m() < 1e-3, "moved {} m", trace.displacement_m());
     assert_eq!(trace.violation_steps, 0);
+}
+
+#[test]
+fn the_operator_folds_the_arm_to_reach_the_bottom_of_the_booms_range() {
+    // The bottom of the boom's range is clear of the ground and the cabin only with the dipper,
+    // telescope and shovel folded; an operator who only raises the boom when the ground is near
+    // never gets below -0.06 rad in 2 h.
+    let config = M545Config::default();
+    let (samples, summary) = collect_samples(&config, 1, 1800.0);
+    assert_eq!(summary.collision_steps, 0, "{summary:?}");
+    let lowest = samples.iter().map(|s| s.joint_pos[0]).fold(f64::INFINITY, f64::min);
+    eprintln!("lowest boom {lowest:.3}");
+    assert!(lowest < -0.25, "the boom went down to {lowest:.3} rad only");
+    let folded = samples.iter().filter(|s| s.joint_pos[0] < -0.2);
+    assert!(folded.clone().all(|s| s.joint_pos[1] < -2.0), "a low boom with the dipper out");
 }
