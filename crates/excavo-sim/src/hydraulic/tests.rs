@@ -312,7 +312,6 @@ fn collection_covers_the_joint_ranges_without_collisions() {
         let lo = samples.iter().map(|s| s.joint_pos[j]).fold(f64::INFINITY, f64::min);
         let hi = samples.iter().map(|s| s.joint_pos[j]).fold(f64::NEG_INFINITY, f64::max);
         let covered = (hi - lo) / (g.joint_max[j] - g.joint_min[j]);
-        eprintln!("joint {j}: [{lo:.3}, {hi:.3}] covers {covered:.3}");
         // Ten minutes with the operator's rests; the paper's two hours cover more (ours: 90 %
         // or more of every joint).
         assert!(covered > 0.35, "joint {j} covered {covered:.2} of its range");
@@ -530,7 +529,6 @@ fn the_operator_folds_the_arm_to_reach_the_bottom_of_the_booms_range() {
     let (samples, summary) = collect_samples(&config, 1, 1800.0);
     assert_eq!(summary.collision_steps, 0, "{summary:?}");
     let lowest = samples.iter().map(|s| s.joint_pos[0]).fold(f64::INFINITY, f64::min);
-    eprintln!("lowest boom {lowest:.3}");
     assert!(lowest < -0.25, "the boom went down to {lowest:.3} rad only");
     let folded = samples.iter().filter(|s| s.joint_pos[0] < -0.2);
     assert!(folded.clone().all(|s| s.joint_pos[1] < -2.0), "a low boom with the dipper out");
