@@ -30,8 +30,8 @@ use excavo_sim::hydraulic::actuator_data::{
 use serde::{Deserialize, Serialize};
 
 use excavo_sim::hydraulic::{ArmKinematics, GeometryConfig, M545Config};
-use rand::RngExt;
 
+use crate::tasks::m545_reach::sample_allowed_joints;
 use crate::tasks::m545_sim::{
     ActuatorModel, EndStops, HISTORY_LEN, OpenLoopRollout, SampleHistory, model_outputs,
     open_loop_rollout, step_arms,
@@ -423,7 +423,8 @@ pub fn rest_drift(
     let mut features = Vec::new();
     let mut out = RestDrift { duration_s: check.duration_s, ..RestDrift::default() };
     for _ in 0..check.starts {
-        let q = allowed_configuration(&kin, geometry, &mut rng)?;
+        // Where the reaching task starts (its default margin).
+        let q = sample_allowed_joints(&kin, 0.1, &mut rng, "rest")?;
         let start = kin.shovel_position(&q);
         let mut history = SampleHistory::at_rest(q, rpm, temp);
         let (mut far, mut fast) = (0.0f64, 0.0f64);
@@ -438,28 +439,6 @@ pub fn rest_drift(
         out.max_joint_speed.push(fast);
     }
     Ok(out)
-}
-
-/// A configuration inside the joint limits, shrunk by a tenth of each range, that violates
-/// nothing (the reaching task's starts).
-fn allowed_configuration(
-    kin: &ArmKinematics,
-    g: &GeometryConfig,
-    rng: &mut excavo_sim::ChaCha8Rng,
-) -> Result<[f64; 4]> {
-    for _ in 0..10_000 {
-        let q: [f64; 4] = std::array::from_fn(|j| {
-            let m = 0.1 * (g.joint_max[j] - g.joint_min[j]);
-            rng.random_range(g.joint_min[j] + m..=g.joint_max[j] - m)
-        });
-        if kin.violation(&q).is_none() {
-            return Ok(q);
-        }
-    }
-    Err(Error::InvalidConfig {
-        field: "rest".into(),
-        reason: "no allowed configuration in 10,000 draws".into(),
-    })
 }
 
 struct Rollout {
@@ -573,24 +552,26 @@ fn test_scores(model: &ActuatorModel, rows: &Rows) -> Result<TestScores> {
     Ok(TestScores { regression, gated: Some(gated), still_accuracy: Some(right as f64 / entries) })
 }
 
-/// The stop speeds a model file written by [`train_actuator_model`] carries (`None`: a model
-/// without a still head).
-pub fn read_stop_speed(path: &Path) -> Result<Option<[f32; TARGETS]>> {
-    let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
-    match excavo_nn::io::read_metadata(path)?.get("stop_speed") {
-        None => Ok(None),
-        Some(text) => serde_json::from_str(text)
-            .map(Some)
-            .map_err(|e| bad(format!("`stop_speed` metadata: {e}"))),
-    }
-}
-
 /// Loads a model written by [`train_actuator_model`] (`hidden` as trained) with its input and
 /// target normalisation; a file of another task or architecture is an error.
 pub fn load_actuator_model(
     path: &Path,
     hidden: &[usize],
 ) -> Result<(Mlp, Normalisation, Normalisation)> {
+    load_actuator_file(path, hidden).map(|f| (f.mlp, f.inputs, f.targets))
+}
+
+/// Everything a model file of [`train_actuator_model`] holds.
+pub(crate) struct ActuatorFile {
+    pub(crate) mlp: Mlp,
+    pub(crate) inputs: Normalisation,
+    pub(crate) targets: Normalisation,
+    /// The still head's stop speeds (`None`: a model without a still head).
+    pub(crate) stop_speed: Option<[f32; TARGETS]>,
+}
+
+/// Reads a model file once (its header first, for the output width the still head needs).
+pub(crate) fn load_actuator_file(path: &Path, hidden: &[usize]) -> Result<ActuatorFile> {
     let bad = |reason: String| Error::BadCheckpoint { path: path.to_path_buf(), reason };
     let header = excavo_nn::io::read_metadata(path)?;
     // A file without the key predates the still head: velocity changes alone.
@@ -613,5 +594,11 @@ pub fn load_actuator_model(
     if inputs.mean.len() != FEATURES || targets.mean.len() != TARGETS {
         return Err(bad("normalisation of another feature layout".into()));
     }
-    Ok((mlp, inputs, targets))
+    let stop_speed = match meta.get("stop_speed") {
+        None => None,
+        Some(text) => Some(
+            serde_json::from_str(text).map_err(|e| bad(format!("`stop_speed` metadata: {e}")))?,
+        ),
+    };
+    Ok(ActuatorFile { mlp, inputs, targets, stop_speed })
 }

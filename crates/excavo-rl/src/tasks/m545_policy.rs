@@ -93,6 +93,15 @@ pub struct ReachEvaluation {
     pub terminated: u64,
     /// Mean return.
     pub mean_return: f64,
+    /// Mean over episodes of the closest the contact came to the goal (m): below the final
+    /// distance, the policy got there and did not stay.
+    #[serde(default)]
+    pub mean_closest_m: f64,
+    /// Mean over episodes of the largest valve setpoint |u| over the last 2 s, averaged over
+    /// those steps: near 1 at a goal, the policy drives the valves bang-bang instead of closing
+    /// them.
+    #[serde(default)]
+    pub final_setpoint: f64,
 }
 
 /// One seed's run.
@@ -228,18 +237,31 @@ pub fn evaluate_reaching(
     let mut env = M545Reach::new(quiet, model.clone(), 0)?.with_scaling(scaling.clone())?;
     env.set_iteration(u64::MAX);
     let (mut dist, mut within, mut terminated, mut ret) = (0.0, 0, 0, 0.0);
+    let (mut closest_sum, mut setpoint_sum) = (0.0, 0.0);
+    // The last 2 s of agent steps.
+    const LAST: usize = 20;
     for k in 0..episodes {
         let (mut obs, _) = env.reset(Some(super::training::EVAL_FIRST_SEED + k))?;
+        let mut closest = f64::INFINITY;
+        let mut largest = std::collections::VecDeque::with_capacity(LAST);
         loop {
             let mut action = policy_action(policy, &obs)?;
             env.action_space().clip(&mut action);
+            if largest.len() == LAST {
+                largest.pop_front();
+            }
+            largest.push_back(action.iter().fold(0.0f32, |m, a| m.max(a.abs())));
             let step = env.step(&action)?;
             ret += step.reward;
+            let d = step.info.get("distance_m").copied().unwrap_or(f64::NAN);
+            closest = closest.min(d);
             if step.done() {
-                let d = step.info.get("distance_m").copied().unwrap_or(f64::NAN);
                 dist += d;
                 within += u64::from(d < 0.1);
                 terminated += u64::from(step.terminated);
+                closest_sum += closest;
+                setpoint_sum += largest.iter().map(|a| f64::from(*a)).sum::<f64>()
+                    / largest.len().max(1) as f64;
                 break;
             }
             obs = step.obs;
@@ -252,6 +274,8 @@ pub fn evaluate_reaching(
         within_10cm: within,
         terminated,
         mean_return: ret / n,
+        mean_closest_m: closest_sum / n,
+        final_setpoint: setpoint_sum / n,
     })
 }
 

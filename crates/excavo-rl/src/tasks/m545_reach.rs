@@ -333,6 +333,31 @@ impl ObsScaling {
     }
 }
 
+/// A configuration drawn uniformly inside each joint's limits shrunk by `margin` of its range on
+/// each side that violates nothing (no limit, self- or ground collision): the reaching task's
+/// starts and goals. `field` names the setting to blame when 10,000 draws find none.
+pub fn sample_allowed_joints(
+    kin: &ArmKinematics,
+    margin: f64,
+    rng: &mut crate::ChaCha8Rng,
+    field: &str,
+) -> Result<[f64; 4]> {
+    let g = kin.geometry();
+    for _ in 0..10_000 {
+        let q: [f64; 4] = std::array::from_fn(|j| {
+            let m = margin * (g.joint_max[j] - g.joint_min[j]);
+            rng.random_range(g.joint_min[j] + m..=g.joint_max[j] - m)
+        });
+        if kin.violation(&q).is_none() {
+            return Ok(q);
+        }
+    }
+    Err(Error::InvalidConfig {
+        field: field.into(),
+        reason: "no allowed configuration found in 10,000 draws".into(),
+    })
+}
+
 /// One episode's state, apart from the model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct ReachState {
@@ -359,22 +384,8 @@ impl ReachState {
         }
     }
 
-    /// A configuration inside the margin-shrunk limits that violates nothing.
     fn sample_joints(&mut self, config: &ReachConfig, kin: &ArmKinematics) -> Result<[f64; 4]> {
-        let g = &config.geometry;
-        for _ in 0..10_000 {
-            let q: [f64; 4] = std::array::from_fn(|j| {
-                let m = config.start_margin * (g.joint_max[j] - g.joint_min[j]);
-                self.rng.0.random_range(g.joint_min[j] + m..=g.joint_max[j] - m)
-            });
-            if kin.violation(&q).is_none() {
-                return Ok(q);
-            }
-        }
-        Err(Error::InvalidConfig {
-            field: "reach.start_margin".into(),
-            reason: "no allowed configuration found in 10,000 draws".into(),
-        })
+        sample_allowed_joints(kin, config.start_margin, &mut self.rng.0, "reach.start_margin")
     }
 
     fn reset(&mut self, config: &ReachConfig, kin: &ArmKinematics) -> Result<()> {

@@ -33,7 +33,7 @@ use excavo_sim::hydraulic::{
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::checkpoint::Floats;
-use crate::tasks::m545_actuator::{load_actuator_model, read_stop_speed};
+use crate::tasks::m545_actuator::load_actuator_file;
 use crate::{Error, Result, params};
 
 /// Samples an arm keeps: the actuator model's 0.99 s and the controller's 1.0 s of setpoints.
@@ -181,9 +181,9 @@ impl ActuatorModel {
     /// Loads the weights the actuator stage wrote (`hidden` as trained; the file says whether
     /// it has a still head).
     pub fn load(path: &Path, hidden: &[usize]) -> Result<Self> {
-        let (mlp, inputs, targets) = load_actuator_model(path, hidden)?;
-        let model = Self::new(mlp, hidden.to_vec(), inputs, targets)?;
-        match read_stop_speed(path)? {
+        let file = load_actuator_file(path, hidden)?;
+        let model = Self::new(file.mlp, hidden.to_vec(), file.inputs, file.targets)?;
+        match file.stop_speed {
             Some(speeds) => model.with_stop_speed(speeds),
             None => Ok(model),
         }

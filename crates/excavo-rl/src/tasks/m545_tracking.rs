@@ -122,7 +122,7 @@ pub struct TrackingReport {
     /// The feed-forward table's identified delays (samples).
     pub table_delays: [usize; 4],
     /// Holding still: every setpoint zero from each reference's start for its duration.
-    pub rest: RestDrift,
+    pub rest: ZeroSetpointDrift,
 }
 
 /// How far the contact moves with every setpoint zero ([`ZeroSetpoints`]), per reference (the
@@ -130,7 +130,7 @@ pub struct TrackingReport {
 /// on the machine, and in the learned simulator, where the contact moves by whatever the
 /// actuator model predicts at rest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RestDrift {
+pub struct ZeroSetpointDrift {
     /// The references' lengths (s, hold included).
     pub duration_s: Vec<f64>,
     /// Contact displacement on the machine (m).
@@ -333,7 +333,7 @@ pub fn evaluate_tracking(
             .map(|r| Ok(track(make(r)?.as_mut(), &mut ZeroSetpoints, r)?.displacement_m()))
             .collect::<Result<Vec<f64>>>()
     };
-    let rest = RestDrift {
+    let rest = ZeroSetpointDrift {
         duration_s: refs
             .iter()
             .map(|r| (r.hold_steps + r.targets.len()) as f64 * excavo_sim::hydraulic::STEP_S)

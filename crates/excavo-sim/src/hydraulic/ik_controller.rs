@@ -385,8 +385,17 @@ impl IkController {
     /// joints are held still: joints too slow to move steadily are held one at a time (the
     /// slowest against its breakaway speed first) while more than two move.
     pub fn plan(&self, q: &[f64; 4], v: [f64; 2]) -> Result<([f64; 4], [bool; 4])> {
+        self.plan_with(q, v, &self.lever_arms(q))
+    }
+
+    /// [`IkController::plan`] with the lever arms at `q` already taken.
+    fn plan_with(
+        &self,
+        q: &[f64; 4],
+        v: [f64; 2],
+        lever: &[f64; 4],
+    ) -> Result<([f64; 4], [bool; 4])> {
         let mut held = [false; 4];
-        let lever = self.lever_arms(q);
         loop {
             let qd = self.joint_velocities(q, v, &held)?;
             if self.config.hold_below == 0.0 || held.iter().filter(|h| !**h).count() <= 2 {
@@ -557,11 +566,11 @@ impl TrackingController for IkController {
             target.velocity[0] + c.task_gain * (target.position[0] - x[0]),
             target.velocity[1] + c.task_gain * (target.position[1] - x[1]),
         ];
-        let (qd, held) = self.plan(&q, v)?;
+        let lever = self.lever_arms(&q);
+        let (qd, held) = self.plan_with(&q, v, &lever)?;
         self.held = held;
         self.last_joint_velocity = qd;
         let jac = self.kinematics.jacobian(&q);
-        let lever = self.lever_arms(&q);
         let mut u = [0.0; 4];
         for i in 0..4 {
             self.velocity[i] = c.velocity_filter * self.velocity[i]

@@ -16,8 +16,9 @@ use crate::pipeline::RunView;
 use crate::report::{Ours, Row, Section};
 use crate::stats::mean_stat;
 
-/// A reaching policy ends its episodes on average closer to the goal than this.
-const REACHED_M: f64 = 0.2;
+/// A reaching policy ends at least this share of its episodes within 10 cm of the goal (#24's
+/// target; the paper shows no training result).
+const REACHED_SHARE: f64 = 80.0;
 
 /// A policy whose six-circle |e|avg in the learned simulator is below this tracks there.
 const SIM_TRACKING_M: f64 = 0.2;
@@ -207,6 +208,8 @@ pub(super) fn policy_section(
         .iter()
         .map(|x| 100.0 * x.reach.terminated as f64 / x.reach.episodes.max(1) as f64)
         .collect();
+    let closest: Vec<f64> = r.runs.iter().map(|x| x.reach.mean_closest_m).collect();
+    let setpoint: Vec<f64> = r.runs.iter().map(|x| x.reach.final_setpoint).collect();
     let stat = |v: &[f64]| mean_stat(v).map_or(Ours::Text { text: "-".into() }, Ours::Mean);
     let rows = vec![
         Row::new(
@@ -216,14 +219,21 @@ pub(super) fn policy_section(
         ),
         Row::new("episodes ending within 10 cm of the goal", "%", stat(&within)),
         Row::new("episodes ended by a limit or collision", "%", stat(&term)),
+        Row::new("closest approach to the goal (per-seed means)", "m", stat(&closest)),
+        Row::new(
+            "largest valve setpoint |u| over the episode's last 2 s (per-seed means)",
+            "",
+            stat(&setpoint),
+        ),
     ];
     section.table("policy", "Table: reaching in the learned simulator after training.", rows);
-    let mean_dist = dists.iter().sum::<f64>() / dists.len().max(1) as f64;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let (mean_dist, share) = (mean(&dists), mean(&within));
     let stds: Vec<f64> =
         r.runs.iter().filter_map(|x| x.curve.last().and_then(|p| p.policy_std)).collect();
     // Only what the run measured: the exploration's end and, where the policies fail, how
     // far the simulator they trained in moves on its own (the holding-still table).
-    let why = if mean_dist < REACHED_M {
+    let why = if share >= REACHED_SHARE {
         String::new()
     } else {
         let rest: Option<TrackingReport> = view.summary("evaluate").ok();
@@ -238,20 +248,23 @@ pub(super) fn policy_section(
             })
             .unwrap_or_default();
         format!(
-            "; the policies' standard deviation ended at {:.3} (mean over seeds){drift}",
-            stds.iter().sum::<f64>() / stds.len().max(1) as f64
+            "; on the way it comes within {:.2} m of the goal on average, and over the last 2 s \
+             its largest setpoint is {:.2} on average (1 = a valve fully open); the policies' \
+             standard deviation ended at {:.3} (mean over seeds){drift}",
+            mean(&closest),
+            mean(&setpoint),
+            mean(&stds)
         )
     };
     section.claim(
         "TRPO learns to reach the goal in the learned simulator (Sec. III-D; ours: the paper shows no training result)",
-        Some(mean_dist < REACHED_M),
+        Some(share >= REACHED_SHARE),
         format!(
-            "the mean-action policy ends {:.2} m from the goal on average over {} (holds below \
-             {:.1} m); {:.0} % of its episodes end by a limit or collision{why}",
-            mean_dist,
+            "the mean-action policy ends {share:.0} % of its episodes within 10 cm of the goal \
+             over {} (holds from {REACHED_SHARE:.0} %), {mean_dist:.2} m from it on average; \
+             {:.0} % of its episodes end by a limit or collision{why}",
             seeds(dists.len()),
-            REACHED_M,
-            term.iter().sum::<f64>() / term.len().max(1) as f64
+            mean(&term)
         ),
     );
     let dir = view.figures_dir()?;
