@@ -423,8 +423,9 @@ pub fn rest_drift(
     let mut features = Vec::new();
     let mut out = RestDrift { duration_s: check.duration_s, ..RestDrift::default() };
     for _ in 0..check.starts {
-        // Where the reaching task starts (its default margin).
-        let q = sample_allowed_joints(&kin, 0.1, &mut rng, "rest")?;
+        // Where the reaching task starts.
+        let margin = super::m545_reach::ReachConfig::default().start_margin;
+        let q = sample_allowed_joints(&kin, margin, &mut rng, "rest")?;
         let start = kin.shovel_position(&q);
         let mut history = SampleHistory::at_rest(q, rpm, temp);
         let (mut far, mut fast) = (0.0f64, 0.0f64);

@@ -341,15 +341,8 @@ pub fn collect(
         let pts = kin.points(&ahead);
         summary.min_ground_clearance_m =
             summary.min_ground_clearance_m.min(now.contact[1] - geometry.ground_z_m);
-        // The points the collision check watches (the shovel's middle too), now and ahead.
-        let watched = |p: &super::kinematics::ArmPoints| {
-            let mid = [
-                0.5 * (p.shovel_pivot[0] + p.contact[0]),
-                0.5 * (p.shovel_pivot[1] + p.contact[1]),
-            ];
-            [p.dipper_pivot, p.shovel_pivot, mid, p.contact]
-        };
-        let points = [watched(&now), watched(&pts)].concat();
+        // The points the collision check watches, now and ahead.
+        let points = [now.collision_points(), pts.collision_points()].concat();
         let lowest = points.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
         let [x0, x1, z0, z1] = geometry.cabin_box_m;
         let cabin_c = if fold { 0.5 * config.clearance_m } else { config.clearance_m };

@@ -23,6 +23,15 @@ pub struct ArmPoints {
     pub link_angles: [f64; 3],
 }
 
+impl ArmPoints {
+    /// The points the ground and self-collision checks watch: dipper pivot, shovel pivot, the
+    /// shovel's middle and its contact point.
+    pub fn collision_points(&self) -> [[f64; 2]; 4] {
+        let shovel_mid = scale(add(self.shovel_pivot, self.contact), 0.5);
+        [self.dipper_pivot, self.shovel_pivot, shovel_mid, self.contact]
+    }
+}
+
 /// Why a configuration is not allowed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ArmViolation {
@@ -87,9 +96,7 @@ impl ArmKinematics {
         if let Some(j) = (0..4).find(|&j| !(q[j] >= g.joint_min[j] && q[j] <= g.joint_max[j])) {
             return Some(ArmViolation::JointLimit(j));
         }
-        let p = self.points(q);
-        let shovel_mid = scale(add(p.shovel_pivot, p.contact), 0.5);
-        let tips = [p.dipper_pivot, p.shovel_pivot, shovel_mid, p.contact];
+        let tips = self.points(q).collision_points();
         if tips.iter().any(|pt| pt[1] < g.ground_z_m) {
             return Some(ArmViolation::GroundCollision);
         }
