@@ -20,8 +20,11 @@
 //!   in the learned simulator afterwards).
 //! - [`m545_tracking`]: the evaluation stage (policies and the IK baseline on a fresh machine
 //!   variant, the step and six circles, Table IV, the same policies in the learned simulator).
+//! - [`m545_dyna`]: beyond the paper, Dyna refresh rounds (deploy on the machine, retrain the
+//!   actuator model on the deployments too, fine-tune the policies, evaluate again).
 
 pub mod m545_actuator;
+pub mod m545_dyna;
 pub mod m545_policy;
 pub mod m545_reach;
 pub mod m545_sim;

@@ -26,7 +26,7 @@ fn the_actuator_mlp_learns_and_its_file_carries_its_normalisation() {
     let mut config = ActuatorTraining { hidden: vec![64, 64], ..ActuatorTraining::default() };
     config.fit.epochs = 20;
     config.fit.patience = None;
-    let report = train_actuator_model(&config, &log, &dir, &mut |_| {}).unwrap();
+    let report = train_actuator_model(&config, &log, &[], &dir, &mut |_| {}).unwrap();
     // 24,000 samples in 20 blocks of 1,200: 1,100 rows each, 16 / 2 / 2 blocks.
     assert_eq!(report.rows, [17600, 2200, 2200]);
     assert_eq!(report.fit.epochs.len(), 20);
@@ -77,10 +77,10 @@ fn the_actuator_mlp_learns_and_its_file_carries_its_normalisation() {
     assert_eq!(mlp.layers.len(), 2, "two hidden blocks");
     assert!(load_actuator_model(&dir.join(&report.weights), &[128, 128, 128]).is_err());
     // The checkpoint holds every epoch: a rerun resumes from it to the same report.
-    assert_eq!(train_actuator_model(&config, &log, &dir, &mut |_| {}).unwrap(), report);
+    assert_eq!(train_actuator_model(&config, &log, &[], &dir, &mut |_| {}).unwrap(), report);
     // Bad settings are errors naming the field.
     let bad = ActuatorTraining { ridge_lambda: -1.0, ..config.clone() };
-    let err = train_actuator_model(&bad, &log, &dir, &mut |_| {}).unwrap_err().to_string();
+    let err = train_actuator_model(&bad, &log, &[], &dir, &mut |_| {}).unwrap_err().to_string();
     assert!(err.contains("ridge_lambda"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

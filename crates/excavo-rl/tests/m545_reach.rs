@@ -1,6 +1,7 @@
 //! egli-m545's reaching task and policy stage over an actuator model learnt from a short
 //! recording: eq. (2) and the curriculum by hand, Table III's layout, the noise amplitudes,
-//! terminations, the batch matching single arms, and the TRPO stage's resume.
+//! terminations, the batch matching single arms, the TRPO stage's resume, and the Dyna refresh
+//! (deployment logs, retraining on them, fine-tuning, resume).
 
 use std::path::PathBuf;
 
@@ -38,7 +39,7 @@ fn fixture(name: &str) -> (PathBuf, ActuatorModel) {
     config.split.blocks = 5;
     config.fit.epochs = 30;
     config.fit.patience = None;
-    let report = train_actuator_model(&config, &log, &dir, &mut |_| {}).unwrap();
+    let report = train_actuator_model(&config, &log, &[], &dir, &mut |_| {}).unwrap();
     assert!(report.rollout.duration_s > 5.0, "{:?}", report.rollout);
     let model = ActuatorModel::load(&dir.join(&report.weights), &[32, 32]).unwrap();
     (dir, model)
@@ -263,5 +264,111 @@ fn the_policy_stage_trains_saves_and_resumes() {
     // Finished seeds are kept; a deleted result retrains to the same numbers.
     std::fs::remove_file(dir.join("trpo-seed-1.json")).unwrap();
     assert_eq!(run(&mut |_| {}), report);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_deployment_records_each_episode_as_its_own_segment() {
+    use excavo_nn::layers::MlpConfig;
+    use excavo_rl::tasks::m545_reach::ObsScaling;
+    use excavo_rl::tasks::m545_tracking::{PolicyController, deploy_reaching};
+    use excavo_sim::hydraulic::actuator_data::segments;
+    let (dir, model) = fixture("deploy");
+    let reach = ReachConfig { episode_s: 2.0, ..ReachConfig::default() };
+    let scaling = ObsScaling::from_inputs(model.input_statistics(), &reach.noise).unwrap();
+    let policy = MlpConfig::relu(OBS_DIM, &[16], 4).init(&mut rng_from_seed(5)).unwrap();
+    let machine = M545Config::default();
+    let deploy = |seed: u64, name: &str| {
+        let mut c = PolicyController::new(policy.clone(), scaling.clone(), &reach).unwrap();
+        let log = dir.join(name);
+        let out = deploy_reaching(&machine, &reach, &mut c, 3, seed, &log).unwrap();
+        let bytes = std::fs::read(&log).unwrap();
+        (out, excavo_sim::hydraulic::read_log(&bytes).unwrap())
+    };
+    let (out, log) = deploy(7, "a.mcap");
+    assert_eq!(out.episodes, 3);
+    assert_eq!(out.samples as usize, log.samples.len());
+    let parts = segments(&log.samples);
+    assert_eq!(parts.len(), 3, "one segment per episode");
+    for (e, part) in parts.iter().enumerate() {
+        assert!(part.len() <= 200 && (part.len() == 200 || out.terminated > 0));
+        assert!(
+            (part[0].time_s - 3.0 * e as f64).abs() < 1e-9,
+            "episode {e} starts at {} s",
+            part[0].time_s
+        );
+    }
+    assert_eq!(log.machine.as_ref().unwrap().config, machine);
+    assert!(out.mean_final_distance_m.is_finite() && out.within_10cm <= 3);
+    // Deterministic for its seed; another seed draws other starts.
+    assert_eq!(deploy(7, "b.mcap"), (out.clone(), log.clone()));
+    assert_ne!(deploy(8, "c.mcap").1.samples[0].joint_pos, log.samples[0].joint_pos);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_refresh_round_retrains_on_its_deployments_fine_tunes_and_resumes() {
+    use excavo_rl::tasks::m545_dyna::{DynaConfig, DynaStart, refresh_rounds};
+    use excavo_rl::tasks::m545_tracking::TrackingEvaluation;
+    let (dir, _) = fixture("dyna");
+    let mut actuator = ActuatorTraining { hidden: vec![32, 32], ..ActuatorTraining::default() };
+    actuator.split.blocks = 5;
+    actuator.fit.epochs = 2;
+    let training = PolicyTraining {
+        reach: ReachConfig { episode_s: 2.0, ..ReachConfig::default() },
+        trpo: TrpoConfig {
+            total_steps: 256,
+            n_steps: 64,
+            n_envs: 4,
+            hidden: vec![16, 16],
+            eval_every: 0,
+            ..TrpoConfig::egli_m545()
+        },
+        seeds: vec![0],
+        checkpoint_every: 256,
+        eval_episodes: 2,
+    };
+    let policy_dir = dir.join("policy");
+    std::fs::create_dir_all(&policy_dir).unwrap();
+    let policies = train_policy(
+        &training,
+        &dir.join("actuator.safetensors"),
+        &[32, 32],
+        [1750.0, 1800.0],
+        [40.0, 45.0],
+        &policy_dir,
+        &mut |_| {},
+    )
+    .unwrap();
+    let recording = dir.join("m545.mcap");
+    let evaluation = TrackingEvaluation::default();
+    let start = DynaStart {
+        recording: &recording,
+        actuator: &actuator,
+        training: &training,
+        policies: &policies,
+        policy_dir: &policy_dir,
+        evaluation: &evaluation,
+    };
+    let config = DynaConfig { rounds: 1, episodes: 2, fine_tune_steps: 256, seed: 0 };
+    let out = dir.join("dyna");
+    let report = refresh_rounds(&config, &start, &out, &mut |_| {}).unwrap();
+    let round = &report.rounds[0];
+    assert_eq!(round.deployments.len(), 1);
+    let samples = round.deployments[0].deployment.samples as usize;
+    // Each 2 s episode gives its samples less the 0.99 s window and the last sample as rows.
+    assert!(round.actuator.deployment_rows > 0 && round.actuator.deployment_rows < samples);
+    assert_eq!(round.policies.runs.len(), 1);
+    assert_eq!(round.tracking.learned.len(), 1);
+    let tuned =
+        load_policy(&out.join("round-1/policy").join(&round.policies.runs[0].weights), &[16, 16]);
+    let first = load_policy(&policy_dir.join(&policies.runs[0].weights), &[16, 16]).unwrap();
+    assert_ne!(excavo_rl::params::values(&tuned.unwrap().0), excavo_rl::params::values(&first.0));
+    // A finished round is read back; a removed one reruns to the same numbers.
+    assert_eq!(refresh_rounds(&config, &start, &out, &mut |_| {}).unwrap(), report);
+    std::fs::remove_file(out.join("round-1/round.json")).unwrap();
+    std::fs::remove_file(out.join("round-1/policy/trpo-seed-0.json")).unwrap();
+    std::fs::remove_dir_all(out.join("round-1/actuator")).unwrap();
+    assert_eq!(refresh_rounds(&config, &start, &out, &mut |_| {}).unwrap(), report);
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -8,6 +8,7 @@ mod report;
 use std::path::PathBuf;
 
 use excavo_rl::tasks::m545_actuator::{self, ActuatorReport, ActuatorTraining};
+use excavo_rl::tasks::m545_dyna::{self, DynaConfig, DynaStart};
 use excavo_rl::tasks::m545_policy::{self, PolicyReport, PolicyTraining};
 use excavo_rl::tasks::m545_tracking::{self, TrackingEvaluation};
 use excavo_sim::hydraulic::{self, DatasetConfig, DatasetSummary};
@@ -36,6 +37,9 @@ pub(crate) struct Config {
     /// Deployment on the machine variant (the library defaults where a key is left out).
     #[serde(default)]
     pub(crate) evaluate: TrackingEvaluation,
+    /// Beyond the paper: Dyna refresh rounds (the library defaults where a key is left out).
+    #[serde(default)]
+    pub(crate) dyna: DynaConfig,
 }
 
 impl Paper for EgliM545 {
@@ -52,6 +56,7 @@ impl Paper for EgliM545 {
         config.train_actuator.validate()?;
         config.train_policy.validate()?;
         config.evaluate.validate()?;
+        config.dyna.validate()?;
         Ok(())
     }
 
@@ -98,6 +103,21 @@ impl Paper for EgliM545 {
                     }))
                 },
                 run: evaluate,
+                merge: None,
+            },
+            Stage {
+                name: "dyna",
+                inputs: &["collect", "train-actuator", "train-policy"],
+                sharding: Sharding::None,
+                config: |c| {
+                    Ok(serde_json::json!({
+                        "dyna": c.dyna,
+                        "actuator": c.train_actuator,
+                        "policy": c.train_policy,
+                        "evaluate": c.evaluate,
+                    }))
+                },
+                run: dyna,
                 merge: None,
             },
         ]
@@ -211,6 +231,7 @@ impl Paper for EgliM545 {
         report::rollout_section(view, &mut section)?;
         report::policy_section(view, &mut section)?;
         report::tracking_section(view, &mut section)?;
+        report::dyna_section(view, &mut section)?;
         Ok(section)
     }
 }
@@ -369,7 +390,7 @@ fn train_actuator(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<Sta
     let log = collected.join("m545.mcap");
     let dir = env.dir.clone();
     let report =
-        m545_actuator::train_actuator_model(&config.train_actuator, &log, &dir, env.sink())?;
+        m545_actuator::train_actuator_model(&config.train_actuator, &log, &[], &dir, env.sink())?;
     StageOutput::new(&report, &[("epochs", report.fit.epochs.len() as f64)])
 }
 
@@ -419,4 +440,21 @@ fn evaluate(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutp
         env.sink(),
     )?;
     StageOutput::new(&report, &[("controllers", (1 + 2 * report.learned.len()) as f64)])
+}
+
+fn dyna(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutput> {
+    let recording = input(env, "collect")?.join("m545.mcap");
+    let policy_dir = input(env, "train-policy")?;
+    let policies: PolicyReport = read_summary(&policy_dir)?;
+    let start = DynaStart {
+        recording: &recording,
+        actuator: &config.train_actuator,
+        training: &config.train_policy,
+        policies: &policies,
+        policy_dir: &policy_dir,
+        evaluation: &config.evaluate,
+    };
+    let dir = env.dir.clone();
+    let report = m545_dyna::refresh_rounds(&config.dyna, &start, &dir, env.sink())?;
+    StageOutput::new(&report, &[("rounds", report.rounds.len() as f64)])
 }

@@ -16,7 +16,7 @@
 //! that the learned simulator rebuilds exactly the inputs the model was trained on.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use excavo_nn::Tensor;
 use excavo_nn::layers::{Mlp, MlpConfig};
@@ -194,6 +194,9 @@ pub struct RolloutSummary {
 pub struct ActuatorReport {
     /// Rows of the training, validation and test splits.
     pub rows: [usize; 3],
+    /// Of the training rows, those from deployment logs.
+    #[serde(default)]
+    pub deployment_rows: usize,
     /// Test RMSE per joint of the identity (no velocity change).
     pub identity_rmse: JointRmse,
     /// Test RMSE of the ridge regression.
@@ -308,19 +311,29 @@ impl Trainable for ActuatorNet {
     }
 }
 
-/// The stage: reads the recording at `log`, builds the dataset, fits the ridge baseline and the
-/// MLP (checkpointed to `dir/actuator.ckpt`, resumed from it), and measures all three on the
-/// test blocks. `progress` counts epochs.
+/// The stage: reads the recording at `log`, builds the dataset, adds to its training rows every
+/// row of the logs at `deployments` (a policy's runs on the machine, each episode a segment;
+/// [`actuator_data::extra_rows`], scaled with the recording's statistics), fits the ridge
+/// baseline and the MLP (checkpointed to `dir/actuator.ckpt`, resumed from it), and measures
+/// all three on the recording's test blocks. `progress` counts epochs.
 pub fn train_actuator_model(
     config: &ActuatorTraining,
     log: &Path,
+    deployments: &[PathBuf],
     dir: &Path,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<ActuatorReport> {
     config.validate()?;
     let recording = excavo_sim::hydraulic::read_log(&excavo_sim::mcap_log::read_file(log)?)?;
     let (machine, samples) = (recording.machine, recording.samples);
-    let data = actuator_data::build(&samples, &config.split)?;
+    let mut data = actuator_data::build(&samples, &config.split)?;
+    let mut deployment_rows = 0;
+    for path in deployments {
+        let deployed = excavo_sim::hydraulic::read_log(&excavo_sim::mcap_log::read_file(path)?)?;
+        let rows = actuator_data::extra_rows(&deployed.samples, &data.inputs, &data.targets)?;
+        deployment_rows += rows.len();
+        data.train.extend(&rows);
+    }
     let identity = identity_rmse(&data.test, &data.targets);
     let ridge = Ridge::fit(&data.train, config.ridge_lambda)?;
     let ridge_rmse = rmse(&data.test, &data.targets, |x, out| ridge.predict(x, out));
@@ -373,6 +386,7 @@ pub fn train_actuator_model(
     let still = &data.test.still;
     Ok(ActuatorReport {
         rows: [data.train.len(), data.validation.len(), data.test.len()],
+        deployment_rows,
         identity_rmse: identity,
         ridge_rmse,
         mlp_rmse: scores.regression,

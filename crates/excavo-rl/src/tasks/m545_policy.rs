@@ -152,8 +152,7 @@ pub fn train_policy(
     let total = steps * config.seeds.len() as u64;
     let work = |i: usize, report: &mut dyn FnMut(u64)| -> Result<PolicyRun> {
         let seed = config.seeds[i];
-        let result = seed_file(dir, "trpo", seed, "json");
-        if let Some(run) = finished(&result)? {
+        if let Some(run) = finished(&seed_file(dir, "trpo", seed, "json"))? {
             report(steps);
             return Ok(run);
         }
@@ -176,26 +175,110 @@ pub fn train_policy(
             report,
             &mut curriculum,
         )?;
-        let curve = learning_curve(trpo.log(), &reach);
-        let policy = trpo.policy().mean.clone();
-        let scaling = trpo.env().scaling().clone();
-        let reach_eval =
-            evaluate_reaching(&policy, &scaling, &reach, &model, config.eval_episodes)?;
-        let weights = format!("policy-seed-{seed}.safetensors");
-        let mut meta = BTreeMap::new();
-        meta.insert("task".to_string(), TASK.to_string());
-        meta.insert("hidden".to_string(), format!("{:?}", config.trpo.hidden));
-        let scaling = serde_json::to_string(trpo.env().scaling()).map_err(|e| {
-            Error::InvalidConfig { field: "obs_scaling".into(), reason: e.to_string() }
-        })?;
-        meta.insert("obs_scaling".to_string(), scaling);
-        excavo_nn::io::save(&policy, &dir.join(&weights), &meta)?;
-        let run = PolicyRun { seed, curve, reach: reach_eval, weights };
-        save_json(&result, &run)?;
-        remove_if_exists(&ckpt)?;
-        Ok(run)
+        finish_run(&mut trpo, config, &model, seed, dir)
     };
     let runs = per_seed(config.seeds.len(), total, progress, &work)?;
+    Ok(PolicyReport { reach, runs })
+}
+
+/// A finished seed: its learning curve, its mean action's reaching in the learned simulator of
+/// `model`, the policy file and the run's record (`trpo-seed-<s>.json`) written to `dir`, and
+/// the checkpoint removed.
+fn finish_run(
+    trpo: &mut Trpo<M545Reach>,
+    config: &PolicyTraining,
+    model: &ActuatorModel,
+    seed: u64,
+    dir: &Path,
+) -> Result<PolicyRun> {
+    let policy = trpo.policy().mean.clone();
+    let reach = trpo.env().config();
+    let curve = learning_curve(trpo.log(), reach);
+    let scaling = trpo.env().scaling();
+    let reach_eval = evaluate_reaching(&policy, scaling, reach, model, config.eval_episodes)?;
+    let weights = format!("policy-seed-{seed}.safetensors");
+    let mut meta = BTreeMap::new();
+    meta.insert("task".to_string(), TASK.to_string());
+    meta.insert("hidden".to_string(), format!("{:?}", config.trpo.hidden));
+    let scaling = serde_json::to_string(scaling)
+        .map_err(|e| Error::InvalidConfig { field: "obs_scaling".into(), reason: e.to_string() })?;
+    meta.insert("obs_scaling".to_string(), scaling);
+    excavo_nn::io::save(&policy, &dir.join(&weights), &meta)?;
+    let run = PolicyRun { seed, curve, reach: reach_eval, weights };
+    save_json(&seed_file(dir, "trpo", seed, "json"), &run)?;
+    remove_if_exists(&seed_file(dir, "trpo", seed, "ckpt.json"))?;
+    Ok(run)
+}
+
+/// Fine-tunes the policies of `start` (files in `start_dir`) in the learned simulator over the
+/// actuator model at `actuator`, `steps` env steps per seed at the curriculum's final factors:
+/// each seed's TRPO starts from its policy's mean network, with every log standard deviation
+/// at its run's last recorded one (`config.trpo.log_std_init` where none was) and a fresh
+/// value function. The observation scaling must be the one the policies were trained with
+/// (an actuator model retrained on more data keeps its recording's statistics). Files,
+/// checkpoints and resumption as [`train_policy`]'s, in `dir`.
+#[allow(clippy::too_many_arguments)]
+pub fn fine_tune_policy(
+    config: &PolicyTraining,
+    start: &PolicyReport,
+    start_dir: &Path,
+    actuator: &Path,
+    actuator_hidden: &[usize],
+    steps: u64,
+    dir: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<PolicyReport> {
+    config.validate()?;
+    let model = ActuatorModel::load(actuator, actuator_hidden)?;
+    let reach = start.reach.clone();
+    let total = steps * start.runs.len() as u64;
+    let work = |i: usize, report: &mut dyn FnMut(u64)| -> Result<PolicyRun> {
+        let run = &start.runs[i];
+        let seed = run.seed;
+        if let Some(done) = finished(&seed_file(dir, "trpo", seed, "json"))? {
+            report(steps);
+            return Ok(done);
+        }
+        let ckpt = seed_file(dir, "trpo", seed, "ckpt.json");
+        let log_std = run
+            .curve
+            .last()
+            .and_then(|p| p.policy_std)
+            .map_or(config.trpo.log_std_init, |s| (s as f32).ln());
+        let c =
+            TrpoConfig { seed, total_steps: steps, log_std_init: log_std, ..config.trpo.clone() };
+        let mut trpo = if ckpt.exists() {
+            let t = Trpo::<M545Reach>::load_checkpoint(&ckpt)?;
+            same_config(&ckpt, t.config() == &c && t.env().config() == &reach)?;
+            t
+        } else {
+            let (mean, scaling) = load_policy(&start_dir.join(&run.weights), &config.trpo.hidden)?;
+            let env = M545Reach::new(reach.clone(), model.clone(), seed)?;
+            if env.scaling() != &scaling {
+                return Err(Error::InvalidConfig {
+                    field: "fine_tune.actuator".into(),
+                    reason: "the actuator model's input statistics give another observation \
+                             scaling than the policy was trained with"
+                        .into(),
+                });
+            }
+            let eval = M545Reach::new(reach.clone(), model.clone(), seed)?;
+            let mut t = Trpo::new(c, env, eval)?;
+            t.policy().mean = mean;
+            t
+        };
+        let mut at_final_factors = |_: u64, env: &mut M545Reach| env.set_iteration(u64::MAX);
+        learn_with_curriculum(
+            &mut trpo,
+            steps,
+            config.checkpoint_every,
+            &ckpt,
+            report,
+            &mut at_final_factors,
+        )?;
+        finish_run(&mut trpo, config, &model, seed, dir)
+    };
+    let runs = per_seed(start.runs.len(), total, progress, &work)?;
     Ok(PolicyReport { reach, runs })
 }
 

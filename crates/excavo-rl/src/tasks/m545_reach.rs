@@ -358,6 +358,32 @@ pub fn sample_allowed_joints(
     })
 }
 
+/// An episode's engine speed and oil temperature, drawn uniformly from the config's ranges.
+pub fn sample_conditions(config: &ReachConfig, rng: &mut crate::ChaCha8Rng) -> (f64, f64) {
+    let rpm = rng.random_range(config.rpm_range[0]..=config.rpm_range[1]);
+    let temp = rng.random_range(config.oil_temp_range_c[0]..=config.oil_temp_range_c[1]);
+    (rpm, temp)
+}
+
+/// An episode's start configuration and goal: both allowed configurations
+/// ([`sample_allowed_joints`]), the goal the contact position of the second, redrawn until it
+/// lies within `max_goal_distance_m` of the start's.
+pub fn sample_start_and_goal(
+    config: &ReachConfig,
+    kin: &ArmKinematics,
+    rng: &mut crate::ChaCha8Rng,
+) -> Result<([f64; 4], [f64; 2])> {
+    let field = "reach.start_margin";
+    let q0 = sample_allowed_joints(kin, config.start_margin, rng, field)?;
+    let x0 = kin.shovel_position(&q0);
+    loop {
+        let g = kin.shovel_position(&sample_allowed_joints(kin, config.start_margin, rng, field)?);
+        if (g[0] - x0[0]).hypot(g[1] - x0[1]) <= config.max_goal_distance_m {
+            return Ok((q0, g));
+        }
+    }
+}
+
 /// One episode's state, apart from the model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct ReachState {
@@ -384,21 +410,9 @@ impl ReachState {
         }
     }
 
-    fn sample_joints(&mut self, config: &ReachConfig, kin: &ArmKinematics) -> Result<[f64; 4]> {
-        sample_allowed_joints(kin, config.start_margin, &mut self.rng.0, "reach.start_margin")
-    }
-
     fn reset(&mut self, config: &ReachConfig, kin: &ArmKinematics) -> Result<()> {
-        let rpm = self.rng.0.random_range(config.rpm_range[0]..=config.rpm_range[1]);
-        let temp = self.rng.0.random_range(config.oil_temp_range_c[0]..=config.oil_temp_range_c[1]);
-        let q0 = self.sample_joints(config, kin)?;
-        let x0 = kin.shovel_position(&q0);
-        let goal = loop {
-            let g = kin.shovel_position(&self.sample_joints(config, kin)?);
-            if (g[0] - x0[0]).hypot(g[1] - x0[1]) <= config.max_goal_distance_m {
-                break g;
-            }
-        };
+        let (rpm, temp) = sample_conditions(config, &mut self.rng.0);
+        let (q0, goal) = sample_start_and_goal(config, kin, &mut self.rng.0)?;
         self.history = SampleHistory::at_rest(q0, rpm, temp);
         self.goal = goal;
         self.prev_action = [0.0; 4];

@@ -18,13 +18,15 @@ use excavo_sim::hydraulic::tracking::{
     Trajectory, ZeroSetpoints, joints_for, six_circles, track,
 };
 use excavo_sim::hydraulic::{
-    ArmKinematics, CylinderMap, M545, M545Config, M545Readings, M545Sample, OperatingConditions,
-    VariationConfig,
+    ArmKinematics, CylinderMap, M545, M545Config, M545LogWriter, M545Readings, M545Sample,
+    MachineRecord, OperatingConditions, VariationConfig,
 };
 use serde::{Deserialize, Serialize};
 
 use super::m545_policy::{load_policy, policy_action};
-use super::m545_reach::{OBS_DIM, ObsScaling, ReachConfig, raw_observation};
+use super::m545_reach::{
+    OBS_DIM, ObsScaling, ReachConfig, raw_observation, sample_conditions, sample_start_and_goal,
+};
 use super::m545_sim::{ActuatorModel, LearnedArm, SampleHistory};
 use crate::{Error, Progress, Result};
 
@@ -60,6 +62,13 @@ impl Default for TrackingEvaluation {
 }
 
 impl TrackingEvaluation {
+    /// The machine variant deployed on (the config checked first).
+    pub fn variant(&self) -> Result<M545Config> {
+        self.validate()?;
+        let rng = &mut excavo_sim::rng_from_seed(self.variant_seed);
+        Ok(M545Config::default().sample_variant(&self.variation, rng)?)
+    }
+
     /// Checks the variation, the IK baseline's gains and the step's settings.
     pub fn validate(&self) -> Result<()> {
         self.variation.validate()?;
@@ -199,6 +208,86 @@ impl TrackingController for PolicyController {
     }
 }
 
+/// A policy's reaching episodes on a machine ([`deploy_reaching`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Deployment {
+    /// Episodes run.
+    pub episodes: u64,
+    /// Samples recorded.
+    pub samples: u64,
+    /// Mean distance from the contact to the goal at the episode's end (m).
+    pub mean_final_distance_m: f64,
+    /// Episodes ending within 0.1 m of the goal.
+    pub within_10cm: u64,
+    /// Episodes ended early in a forbidden state (the machine's controller stops there, as the
+    /// training episodes terminate).
+    pub terminated: u64,
+}
+
+/// Runs `controller` on `machine` (a machine config) for `episodes` reaching episodes of the
+/// training task `reach`: each from rest at a start and towards a goal drawn as in training
+/// ([`sample_start_and_goal`], the machine's own kinematics), the engine speed and oil
+/// temperature drawn from the task's ranges, for the episode's length or until the arm is in
+/// a forbidden state. Every 100 Hz sample goes to an M545 log at `log`, episode `e` from
+/// `e * (episode_s + 1)` s on, so that the 1 s gaps separate episodes
+/// ([`excavo_sim::hydraulic::actuator_data::segments`]). Deterministic for `seed`.
+pub fn deploy_reaching(
+    machine: &M545Config,
+    reach: &ReachConfig,
+    controller: &mut dyn TrackingController,
+    episodes: u64,
+    seed: u64,
+    log: &Path,
+) -> Result<Deployment> {
+    reach.validate()?;
+    let kin = ArmKinematics::new(machine.geometry.clone());
+    let record =
+        MachineRecord { config: machine.clone(), conditions: OperatingConditions::default() };
+    let mut writer = M545LogWriter::create(log, &record)?;
+    let rng = &mut excavo_sim::rng_from_seed(seed);
+    let steps = (reach.episode_s / excavo_sim::hydraulic::STEP_S).round() as u64;
+    let mut out = Deployment {
+        episodes,
+        samples: 0,
+        mean_final_distance_m: 0.0,
+        within_10cm: 0,
+        terminated: 0,
+    };
+    for e in 0..episodes {
+        let (rpm, temp) = sample_conditions(reach, rng);
+        let (q0, goal) = sample_start_and_goal(reach, &kin, rng)?;
+        let conditions = OperatingConditions {
+            rpm_setpoint: rpm,
+            initial_oil_temp_c: temp,
+            initial_joints: q0,
+            ..Default::default()
+        };
+        let mut arm = M545::new(machine.clone(), conditions)?;
+        let offset = e as f64 * (reach.episode_s + 1.0);
+        let target = [TargetSample { position: goal, velocity: [0.0; 2] }];
+        let mut readings = TrackedArm::readings(&arm);
+        controller.reset(&readings);
+        for _ in 0..steps {
+            let u = controller.command(&readings, &target)?;
+            let sample =
+                M545Sample { time_s: offset + readings.time_s, ..M545Sample::new(&readings, u) };
+            writer.write(&sample)?;
+            out.samples += 1;
+            readings = TrackedArm::step(&mut arm, u)?;
+            if arm.violates() {
+                out.terminated += 1;
+                break;
+            }
+        }
+        let c = arm.contact();
+        let d = (c[0] - goal[0]).hypot(c[1] - goal[1]);
+        out.mean_final_distance_m += d / episodes.max(1) as f64;
+        out.within_10cm += u64::from(d <= 0.1);
+    }
+    writer.finish()?;
+    Ok(out)
+}
+
 /// The references: the step, then the six circles.
 fn references(config: &TrackingEvaluation) -> Result<Vec<Trajectory>> {
     let step =
@@ -259,10 +348,8 @@ pub fn evaluate_tracking(
     dir: &Path,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<TrackingReport> {
-    config.validate()?;
+    let variant = config.variant()?;
     let nominal = M545Config::default();
-    let variant = nominal
-        .sample_variant(&config.variation, &mut excavo_sim::rng_from_seed(config.variant_seed))?;
     let model = ActuatorModel::load(actuator, actuator_hidden)?;
     let refs = references(config)?;
     let total = (1 + 2 * policies.len()) as u64;

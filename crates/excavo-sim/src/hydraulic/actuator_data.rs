@@ -259,17 +259,7 @@ pub fn build(samples: &[M545Sample], split: &SplitConfig) -> Result<ActuatorData
         let start = b * block_len;
         // The last block takes the remainder.
         let end = if b + 1 == split.blocks { samples.len() } else { start + block_len };
-        let part = &mut parts[*which as usize];
-        for t in start + HISTORY..end - 1 {
-            features_at(&samples[start..end], t - start, &mut row)?;
-            part.inputs.extend_from_slice(&row);
-            for j in 0..TARGETS {
-                let next = samples[t + 1].joint_vel[j];
-                part.targets.push((next - samples[t].joint_vel[j]) as f32);
-                part.still.push(if next == 0.0 { 1.0 } else { 0.0 });
-            }
-            part.time_s.push(samples[t].time_s);
-        }
+        push_rows(&samples[start..end], &mut parts[*which as usize], &mut row)?;
     }
     let [mut train, mut validation, mut test] = parts;
     let inputs = Normalisation::fit(&train.inputs, FEATURES);
@@ -279,6 +269,78 @@ pub fn build(samples: &[M545Sample], split: &SplitConfig) -> Result<ActuatorData
         targets.apply(&mut rows.targets);
     }
     Ok(ActuatorDataset { train, validation, test, blocks, inputs, targets })
+}
+
+/// Appends the unnormalised rows of every sample of `segment` whose window lies inside it.
+fn push_rows(segment: &[M545Sample], part: &mut Rows, row: &mut [f32]) -> Result<()> {
+    for t in HISTORY..segment.len().saturating_sub(1) {
+        features_at(segment, t, row)?;
+        part.inputs.extend_from_slice(row);
+        for j in 0..TARGETS {
+            let next = segment[t + 1].joint_vel[j];
+            part.targets.push((next - segment[t].joint_vel[j]) as f32);
+            part.still.push(if next == 0.0 { 1.0 } else { 0.0 });
+        }
+        part.time_s.push(segment[t].time_s);
+    }
+    Ok(())
+}
+
+/// The contiguous 100 Hz runs of `samples`: a new one starts wherever the time step is not
+/// 0.01 s, so that a log of several episodes, written with a gap between them, yields each
+/// episode on its own.
+pub fn segments(samples: &[M545Sample]) -> Vec<&[M545Sample]> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for i in 1..=samples.len() {
+        let gap = i == samples.len()
+            || ((samples[i].time_s - samples[i - 1].time_s) - super::STEP_S).abs() > 1e-6;
+        if gap {
+            out.push(&samples[start..i]);
+            start = i;
+        }
+    }
+    out
+}
+
+/// Training rows from another recording (a policy's deployment, say): every row of every
+/// segment ([`segments`]) whose window lies inside it, normalised with `inputs` and `targets`
+/// (an existing dataset's statistics, so that a model keeps its input scaling). A non-finite
+/// value is an error naming the sample; segments too short for one row give none.
+pub fn extra_rows(
+    samples: &[M545Sample],
+    inputs: &Normalisation,
+    targets: &Normalisation,
+) -> Result<Rows> {
+    if inputs.mean.len() != FEATURES || targets.mean.len() != TARGETS {
+        return Err(Error::invalid_config(
+            "actuator_data.extra_rows",
+            format!(
+                "statistics of {} inputs and {} targets, Table I has {FEATURES} and {TARGETS}",
+                inputs.mean.len(),
+                targets.mean.len()
+            ),
+        ));
+    }
+    let mut rows = Rows::default();
+    let mut row = vec![0.0f32; FEATURES];
+    for segment in segments(samples) {
+        check_samples(segment)?;
+        push_rows(segment, &mut rows, &mut row)?;
+    }
+    inputs.apply(&mut rows.inputs);
+    targets.apply(&mut rows.targets);
+    Ok(rows)
+}
+
+impl Rows {
+    /// Appends every row of `other`.
+    pub fn extend(&mut self, other: &Rows) {
+        self.inputs.extend_from_slice(&other.inputs);
+        self.targets.extend_from_slice(&other.targets);
+        self.still.extend_from_slice(&other.still);
+        self.time_s.extend_from_slice(&other.time_s);
+    }
 }
 
 /// Every value finite and the samples 0.01 s apart (within 1 us).
@@ -450,5 +512,36 @@ mod tests {
         assert!(bad.validate().is_err(), "nothing left to train on");
         let text = toml::to_string(&SplitConfig::default()).unwrap() + "bogus = 1\n";
         assert!(toml::from_str::<SplitConfig>(&text).is_err());
+    }
+
+    #[test]
+    fn extra_rows_stay_inside_each_episode_and_take_the_given_statistics() {
+        // Two episodes of 150 samples with a 1 s gap between them: 50 rows each, none across.
+        let mut s = recording(150);
+        let second: Vec<M545Sample> = recording(150)
+            .into_iter()
+            .map(|mut x| {
+                x.time_s += 2.5;
+                x
+            })
+            .collect();
+        s.extend(second);
+        assert_eq!(segments(&s).len(), 2);
+        assert_eq!(segments(&s)[1][0].time_s, 2.5);
+        let d = build(&recording(3000), &SplitConfig::default()).unwrap();
+        let rows = extra_rows(&s, &d.inputs, &d.targets).unwrap();
+        assert_eq!(rows.len(), 2 * (150 - HISTORY - 1));
+        assert!(rows.time_s.iter().all(|t| (0.99..1.49).contains(t) || (3.48..3.99).contains(t)));
+        // Normalised with the dataset's statistics: the first row's position column.
+        let expected = (99.0 - d.inputs.mean[0]) / d.inputs.std[0];
+        assert!((rows.inputs[0] - expected).abs() < 1e-4, "{} vs {expected}", rows.inputs[0]);
+        // A NaN is an error naming it; statistics of another layout too.
+        s[200].joint_vel[2] = f64::NAN;
+        assert!(
+            extra_rows(&s, &d.inputs, &d.targets).unwrap_err().to_string().contains("joint_vel")
+        );
+        assert!(extra_rows(&s, &d.targets, &d.targets).is_err());
+        // An episode shorter than one window gives no rows, not an error.
+        assert!(extra_rows(&recording(50), &d.inputs, &d.targets).unwrap().is_empty());
     }
 }

@@ -1,10 +1,12 @@
 //! egli-m545's report sections beyond the dataset and Table II: the open-loop rollout (Fig. 6),
-//! the policy's learning curves, and deployment (Figs. 7-8, Table IV, the sim-to-real gap).
+//! the policy's learning curves, deployment (Figs. 7-8, Table IV, the sim-to-real gap), and the
+//! Dyna refresh rounds beyond the paper.
 
 use std::collections::BTreeMap;
 
 use excavo_rl::tasks::m545_actuator::ActuatorReport;
-use excavo_rl::tasks::m545_policy::PolicyReport;
+use excavo_rl::tasks::m545_dyna::DynaReport;
+use excavo_rl::tasks::m545_policy::{PolicyReport, ReachEvaluation};
 use excavo_rl::tasks::m545_sim::OpenLoopRollout;
 use excavo_rl::tasks::m545_tracking::{ControllerRuns, TrackingReport};
 use excavo_sim::hydraulic::tracking::{SETTLING_BAND_M, TrackingTrace};
@@ -581,4 +583,190 @@ fn smoothness_text(c: &excavo_rl::tasks::m545_policy::PolicyTraining) -> String 
     } else {
         reward
     }
+}
+
+/// The per-seed mean of `f` over `runs`, as a report cell.
+fn seeds_mean(runs: &[ControllerRuns], f: fn(&ControllerRuns) -> f64) -> Ours {
+    let v: Vec<f64> = runs.iter().map(f).collect();
+    mean_stat(&v).map_or(Ours::Text { text: "-".into() }, Ours::Mean)
+}
+
+/// The reaching evaluations' mean final distance (cm) and share within 10 cm, as cells.
+fn reach_cells(evals: &[&ReachEvaluation]) -> (Ours, Ours) {
+    let d: Vec<f64> = evals.iter().map(|e| 100.0 * e.mean_final_distance_m).collect();
+    let (k, n) = evals.iter().fold((0, 0), |(k, n), e| (k + e.within_10cm, n + e.episodes));
+    (
+        mean_stat(&d).map_or(Ours::Text { text: "-".into() }, Ours::Mean),
+        Ours::Proportion(crate::stats::proportion(k, n)),
+    )
+}
+
+/// A paired comparison over seeds: `Some(true)` when the 95 % interval of the per-seed
+/// differences `after - before` lies below 0, `Some(false)` above, `None` when it holds 0 or
+/// there are fewer than two seeds.
+fn paired_decrease(before: &[f64], after: &[f64]) -> (Option<bool>, String) {
+    let d: Vec<f64> = after.iter().zip(before).map(|(a, b)| 100.0 * (a - b)).collect();
+    match mean_stat(&d) {
+        Some(s) if s.n >= 2 => {
+            let decided = if s.ci95[1] < 0.0 {
+                Some(true)
+            } else if s.ci95[0] > 0.0 {
+                Some(false)
+            } else {
+                None
+            };
+            (
+                decided,
+                format!(
+                    "{:+.1} cm [{:+.1}, {:+.1}] over {} seeds",
+                    s.mean, s.ci95[0], s.ci95[1], s.n
+                ),
+            )
+        }
+        Some(s) => (None, format!("{:+.1} cm on 1 seed", s.mean)),
+        None => (None, "no seeds".into()),
+    }
+}
+
+/// Beyond the paper: the Dyna refresh rounds against round 0 (the evaluate stage).
+pub(super) fn dyna_section(
+    view: &RunView<'_, Config>,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let d: DynaReport = view.summary("dyna")?;
+    if d.rounds.is_empty() {
+        return Ok(());
+    }
+    let c = &view.config.dyna;
+    let first: TrackingReport = view.summary("evaluate")?;
+    let trained: PolicyReport = view.summary("train-policy")?;
+    section.heading("Dyna refresh rounds (beyond the paper: its future work)");
+    section.text(format!(
+        "Each round deploys every policy on the machine variant of the deployment section for \
+         {} reaching episodes of its training task (starts and goals drawn as in training, on the \
+         machine's kinematics; never Table IV's references), retrains the actuator model with the \
+         stage's settings on the excitation recording plus every deployment so far (as training \
+         rows; the test blocks stay the recording's), fine-tunes each policy from its weights for \
+         {} env steps at the curriculum's final factors (its last standard deviation, a fresh \
+         value function), and evaluates again. Round 0 is the deployment section. Reaching on the \
+         machine is measured by the next round's deployment, so the last round has none. \
+         Seeds' 95 % intervals; reaching shares with Wilson intervals.",
+        c.episodes, c.fine_tune_steps
+    ));
+    let mut rows = Vec::new();
+    let evals = |r: &PolicyReport| r.runs.iter().map(|x| x.reach.clone()).collect::<Vec<_>>();
+    let mut rounds: Vec<(usize, &TrackingReport, Vec<ReachEvaluation>)> =
+        vec![(0, &first, evals(&trained))];
+    for r in &d.rounds {
+        rounds.push((r.round, &r.tracking, evals(&r.policies)));
+    }
+    for (i, (round, tracking, sim_reach)) in rounds.iter().enumerate() {
+        let p = format!("round {round}");
+        if let Some(next) = d.rounds.get(i) {
+            let machine: Vec<ReachEvaluation> = next
+                .deployments
+                .iter()
+                .map(|s| ReachEvaluation {
+                    episodes: s.deployment.episodes,
+                    mean_final_distance_m: s.deployment.mean_final_distance_m,
+                    within_10cm: s.deployment.within_10cm,
+                    terminated: s.deployment.terminated,
+                    mean_return: f64::NAN,
+                    mean_closest_m: f64::NAN,
+                    final_setpoint: f64::NAN,
+                })
+                .collect();
+            let (dist, share) = reach_cells(&machine.iter().collect::<Vec<_>>());
+            rows.push(Row::new(
+                format!("{p}: reaching on the machine, final distance"),
+                "cm",
+                dist,
+            ));
+            rows.push(Row::new(format!("{p}: reaching on the machine, within 10 cm"), "", share));
+            let stopped: u64 = machine.iter().map(|m| m.terminated).sum();
+            rows.push(Row::new(
+                format!("{p}: reaching on the machine, episodes ended in a forbidden state"),
+                "",
+                value(stopped as f64),
+            ));
+        }
+        let (dist, share) = reach_cells(&sim_reach.iter().collect::<Vec<_>>());
+        rows.push(Row::new(
+            format!("{p}: reaching in its learned simulator, final distance"),
+            "cm",
+            dist,
+        ));
+        rows.push(Row::new(
+            format!("{p}: reaching in its learned simulator, within 10 cm"),
+            "",
+            share,
+        ));
+        rows.push(Row::new(
+            format!("{p}: circles on the machine, |e|avg"),
+            "cm",
+            seeds_mean(&tracking.learned, |x| 100.0 * x.mean.e_avg_m),
+        ));
+        rows.push(Row::new(
+            format!("{p}: circles on the machine, |e|max"),
+            "cm",
+            seeds_mean(&tracking.learned, |x| 100.0 * x.mean.e_max_m),
+        ));
+        rows.push(Row::new(
+            format!("{p}: circles on the machine, |v|max"),
+            "cm/s",
+            seeds_mean(&tracking.learned, |x| 100.0 * x.mean.v_max_m_s),
+        ));
+        rows.push(Row::new(
+            format!("{p}: circles in its learned simulator, |e|avg"),
+            "cm",
+            seeds_mean(&tracking.learned_sim, |x| 100.0 * x.mean.e_avg_m),
+        ));
+        let forbidden: u64 = tracking.learned.iter().map(|x| x.violation_steps).sum();
+        rows.push(Row::new(
+            format!("{p}: steps in a forbidden state on the machine (all seeds)"),
+            "",
+            value(forbidden as f64),
+        ));
+        if let Some(r) = d.rounds.iter().find(|r| r.round == *round) {
+            rows.push(Row::new(
+                format!("{p}: actuator model's training rows from deployments"),
+                "",
+                value(r.actuator.deployment_rows as f64),
+            ));
+            let ratio: f64 =
+                (0..4).map(|j| r.actuator.mlp_rmse[j] / r.actuator.ridge_rmse[j]).sum::<f64>()
+                    / 4.0;
+            rows.push(Row::new(
+                format!("{p}: actuator MLP / ridge test RMSE (mean over joints)"),
+                "",
+                value(ratio),
+            ));
+        }
+    }
+    section.table("dyna", "Table: Dyna refresh rounds (ours).", rows);
+    let Some(last) = d.rounds.last() else { return Ok(()) };
+    let e = |t: &TrackingReport| t.learned.iter().map(|x| x.mean.e_avg_m).collect::<Vec<f64>>();
+    let gap = |t: &TrackingReport| {
+        t.learned
+            .iter()
+            .zip(&t.learned_sim)
+            .map(|(m, s)| (m.mean.e_avg_m - s.mean.e_avg_m).abs())
+            .collect::<Vec<f64>>()
+    };
+    let (decided, text) = paired_decrease(&e(&first), &e(&last.tracking));
+    section.claim(
+        "the refresh rounds lower the learned controller's |e|avg on the circles (ours)",
+        decided,
+        format!(
+            "round {} minus round 0, per seed: {text} (decided when the interval excludes 0)",
+            last.round
+        ),
+    );
+    let (decided, text) = paired_decrease(&gap(&first), &gap(&last.tracking));
+    section.claim(
+        "the refresh rounds narrow the sim-to-real gap (ours: |machine - learned simulator| of the circles' |e|avg)",
+        decided,
+        format!("round {} minus round 0, per seed: {text} (decided when the interval excludes 0)", last.round),
+    );
+    Ok(())
 }
