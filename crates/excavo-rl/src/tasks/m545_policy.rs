@@ -102,6 +102,10 @@ pub struct ReachEvaluation {
     /// them.
     #[serde(default)]
     pub final_setpoint: f64,
+    /// Mean distance from the contact to the goal at the episode's start (m): where holding
+    /// still ends.
+    #[serde(default)]
+    pub mean_start_distance_m: f64,
 }
 
 /// One seed's run.
@@ -320,11 +324,13 @@ pub fn evaluate_reaching(
     let mut env = M545Reach::new(quiet, model.clone(), 0)?.with_scaling(scaling.clone())?;
     env.set_iteration(u64::MAX);
     let (mut dist, mut within, mut terminated, mut ret) = (0.0, 0, 0, 0.0);
-    let (mut closest_sum, mut setpoint_sum) = (0.0, 0.0);
+    let (mut closest_sum, mut setpoint_sum, mut start_sum) = (0.0, 0.0, 0.0);
     // The last 2 s of agent steps.
     const LAST: usize = 20;
     for k in 0..episodes {
         let (mut obs, _) = env.reset(Some(super::training::EVAL_FIRST_SEED + k))?;
+        let (goal, start) = (env.goal(), env.contact());
+        start_sum += (goal[0] - start[0]).hypot(goal[1] - start[1]);
         let mut closest = f64::INFINITY;
         let mut largest = std::collections::VecDeque::with_capacity(LAST);
         loop {
@@ -359,6 +365,7 @@ pub fn evaluate_reaching(
         mean_return: ret / n,
         mean_closest_m: closest_sum / n,
         final_setpoint: setpoint_sum / n,
+        mean_start_distance_m: start_sum / n,
     })
 }
 

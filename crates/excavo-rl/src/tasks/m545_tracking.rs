@@ -215,6 +215,9 @@ pub struct Deployment {
     pub episodes: u64,
     /// Samples recorded.
     pub samples: u64,
+    /// Mean distance from the contact to the goal at the episode's start (m): where holding
+    /// still ends.
+    pub mean_start_distance_m: f64,
     /// Mean distance from the contact to the goal at the episode's end (m).
     pub mean_final_distance_m: f64,
     /// Episodes ending within 0.1 m of the goal.
@@ -249,6 +252,7 @@ pub fn deploy_reaching(
     let mut out = Deployment {
         episodes,
         samples: 0,
+        mean_start_distance_m: 0.0,
         mean_final_distance_m: 0.0,
         within_10cm: 0,
         terminated: 0,
@@ -266,6 +270,9 @@ pub fn deploy_reaching(
         let offset = e as f64 * (reach.episode_s + 1.0);
         let target = [TargetSample { position: goal, velocity: [0.0; 2] }];
         let mut readings = TrackedArm::readings(&arm);
+        let c = arm.contact();
+        out.mean_start_distance_m +=
+            (c[0] - goal[0]).hypot(c[1] - goal[1]) / episodes.max(1) as f64;
         controller.reset(&readings);
         for _ in 0..steps {
             let u = controller.command(&readings, &target)?;
@@ -282,7 +289,7 @@ pub fn deploy_reaching(
         let c = arm.contact();
         let d = (c[0] - goal[0]).hypot(c[1] - goal[1]);
         out.mean_final_distance_m += d / episodes.max(1) as f64;
-        out.within_10cm += u64::from(d <= 0.1);
+        out.within_10cm += u64::from(d < 0.1);
     }
     writer.finish()?;
     Ok(out)

@@ -8,7 +8,7 @@ use excavo_rl::tasks::m545_actuator::ActuatorReport;
 use excavo_rl::tasks::m545_dyna::DynaReport;
 use excavo_rl::tasks::m545_policy::{PolicyReport, ReachEvaluation};
 use excavo_rl::tasks::m545_sim::OpenLoopRollout;
-use excavo_rl::tasks::m545_tracking::{ControllerRuns, TrackingReport};
+use excavo_rl::tasks::m545_tracking::{ControllerRuns, Deployment, TrackingReport};
 use excavo_sim::hydraulic::tracking::{SETTLING_BAND_M, TrackingTrace};
 
 use super::{Config, JOINTS};
@@ -211,9 +211,15 @@ pub(super) fn policy_section(
         .map(|x| 100.0 * x.reach.terminated as f64 / x.reach.episodes.max(1) as f64)
         .collect();
     let closest: Vec<f64> = r.runs.iter().map(|x| x.reach.mean_closest_m).collect();
+    let start: Vec<f64> = r.runs.iter().map(|x| x.reach.mean_start_distance_m).collect();
     let setpoint: Vec<f64> = r.runs.iter().map(|x| x.reach.final_setpoint).collect();
     let stat = |v: &[f64]| mean_stat(v).map_or(Ours::Text { text: "-".into() }, Ours::Mean);
     let rows = vec![
+        Row::new(
+            "mean distance to the goal at the episode's start: holding still (per-seed means)",
+            "m",
+            stat(&start),
+        ),
         Row::new(
             "mean distance to the goal at the episode's end (per-seed means)",
             "m",
@@ -663,32 +669,35 @@ pub(super) fn dyna_section(
     for (i, (round, tracking, sim_reach)) in rounds.iter().enumerate() {
         let p = format!("round {round}");
         if let Some(next) = d.rounds.get(i) {
-            let machine: Vec<ReachEvaluation> = next
-                .deployments
-                .iter()
-                .map(|s| ReachEvaluation {
-                    episodes: s.deployment.episodes,
-                    mean_final_distance_m: s.deployment.mean_final_distance_m,
-                    within_10cm: s.deployment.within_10cm,
-                    terminated: s.deployment.terminated,
-                    mean_return: f64::NAN,
-                    mean_closest_m: f64::NAN,
-                    final_setpoint: f64::NAN,
-                })
-                .collect();
-            let (dist, share) = reach_cells(&machine.iter().collect::<Vec<_>>());
-            rows.push(Row::new(
-                format!("{p}: reaching on the machine, final distance"),
-                "cm",
-                dist,
-            ));
-            rows.push(Row::new(format!("{p}: reaching on the machine, within 10 cm"), "", share));
-            let stopped: u64 = machine.iter().map(|m| m.terminated).sum();
-            rows.push(Row::new(
-                format!("{p}: reaching on the machine, episodes ended in a forbidden state"),
-                "",
-                value(stopped as f64),
-            ));
+            let m: Vec<&Deployment> = next.deployments.iter().map(|s| &s.deployment).collect();
+            let cm = |f: fn(&Deployment) -> f64| {
+                let v: Vec<f64> = m.iter().map(|x| 100.0 * f(x)).collect();
+                mean_stat(&v).map_or(Ours::Text { text: "-".into() }, Ours::Mean)
+            };
+            let (k, n) = m.iter().fold((0, 0), |(k, n), x| (k + x.within_10cm, n + x.episodes));
+            let stopped: u64 = m.iter().map(|x| x.terminated).sum();
+            rows.extend([
+                Row::new(
+                    format!("{p}: reaching on the machine, start distance (holding still)"),
+                    "cm",
+                    cm(|x| x.mean_start_distance_m),
+                ),
+                Row::new(
+                    format!("{p}: reaching on the machine, final distance"),
+                    "cm",
+                    cm(|x| x.mean_final_distance_m),
+                ),
+                Row::new(
+                    format!("{p}: reaching on the machine, within 10 cm"),
+                    "",
+                    Ours::Proportion(crate::stats::proportion(k, n)),
+                ),
+                Row::new(
+                    format!("{p}: reaching on the machine, episodes ended in a forbidden state"),
+                    "",
+                    value(stopped as f64),
+                ),
+            ]);
         }
         let (dist, share) = reach_cells(&sim_reach.iter().collect::<Vec<_>>());
         rows.push(Row::new(
