@@ -334,7 +334,7 @@ fn actuator_section(view: &RunView<'_, Config>, section: &mut Section) -> anyhow
 }
 
 /// The contact drift at rest that counts as holding still (m over `RestCheck::duration_s`).
-const HOLDS_STILL_M: f64 = 0.02;
+pub(super) const HOLDS_STILL_M: f64 = 0.02;
 
 /// The learned simulator with every setpoint zero, from the actuator stage.
 fn rest_section(r: &ActuatorReport, section: &mut Section) {

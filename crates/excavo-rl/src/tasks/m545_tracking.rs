@@ -217,6 +217,7 @@ pub struct Deployment {
     pub samples: u64,
     /// Mean distance from the contact to the goal at the episode's start (m): where holding
     /// still ends.
+    #[serde(default)]
     pub mean_start_distance_m: f64,
     /// Mean distance from the contact to the goal at the episode's end (m).
     pub mean_final_distance_m: f64,

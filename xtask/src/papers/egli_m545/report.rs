@@ -11,7 +11,7 @@ use excavo_rl::tasks::m545_sim::OpenLoopRollout;
 use excavo_rl::tasks::m545_tracking::{ControllerRuns, Deployment, TrackingReport};
 use excavo_sim::hydraulic::tracking::{SETTLING_BAND_M, TrackingTrace};
 
-use super::{Config, JOINTS};
+use super::{Config, HOLDS_STILL_M, JOINTS};
 use crate::figures::{self, Chart, Series};
 use crate::papers::{PaperName, numbers};
 use crate::pipeline::RunView;
@@ -499,13 +499,28 @@ pub(super) fn tracking_section(
     let why = if tracks {
         String::new()
     } else {
+        // Where the policy tracks as badly in the simulator it trained in, the cause is its
+        // training, not the transfer.
+        let transfer = if sim_e >= 0.5 * learned_e {
+            "no better where it was trained"
+        } else {
+            "better where it was trained: the transfer loses the difference"
+        };
+        let drift = mean_cm(&r.rest.learned_sim_m);
+        let drift = if drift > 100.0 * HOLDS_STILL_M {
+            format!(
+                "; with every setpoint zero the learned simulator moves the contact {drift:.0} cm \
+                 on average where the machine moves {:.1} cm (the holding-still table)",
+                mean_cm(&r.rest.machine_m)
+            )
+        } else {
+            String::new()
+        };
         format!(
-            "; its fastest contact speed is {:.1} cm/s (largest over seeds); with every setpoint \
-             zero the learned simulator the policies trained in moves the contact {:.0} cm on \
-             average where the machine moves {:.1} cm (the holding-still table)",
+            "; on the same references in the learned simulator its |e|avg is {:.1} cm: it tracks \
+             {transfer}; its fastest contact speed is {:.1} cm/s (largest over seeds){drift}",
+            100.0 * sim_e,
             100.0 * v_max,
-            mean_cm(&r.rest.learned_sim_m),
-            mean_cm(&r.rest.machine_m)
         )
     };
     section.claim(
@@ -542,12 +557,19 @@ pub(super) fn tracking_section(
         "the IK controller tracks the circles more accurately than the learned controller (Table IV: 1.4 vs 7.8 cm)",
         moved.then_some(r.ik.mean.e_avg_m < learned_e),
         format!(
-            "|e|avg IK {:.1} cm, learned {:.1} cm (mean over {}; undecided while the learned \
-             controller does not move: |v|max below {:.0} cm/s on every seed)",
+            "|e|avg IK {:.1} cm, learned {:.1} cm (mean over {}){}",
             100.0 * r.ik.mean.e_avg_m,
             100.0 * learned_e,
             seeds(r.learned.len()),
-            100.0 * MOVED_M_S
+            if moved {
+                String::new()
+            } else {
+                format!(
+                    "; undecided: the learned controller does not move (|v|max below {:.0} cm/s \
+                     on every seed)",
+                    100.0 * MOVED_M_S
+                )
+            }
         ),
     );
     // The gap is only meaningful for a policy that tracks where it was trained.
