@@ -118,8 +118,9 @@ pub struct DynaReport {
     pub rounds: Vec<DynaRound>,
 }
 
-/// The stage: `config.rounds` rounds from `start` in `dir` (module docs). `progress` counts
-/// rounds' phases.
+/// The stage: `config.rounds` rounds from `start` in `dir` (module docs). `progress` gets each
+/// phase's own progress in turn (the actuator's epochs, the fine-tuning's env steps, the
+/// evaluation's controllers) and the rounds done between phases.
 pub fn refresh_rounds(
     config: &DynaConfig,
     start: &DynaStart<'_>,
@@ -187,7 +188,7 @@ pub fn refresh_rounds(
             &start.actuator.hidden,
             config.fine_tune_steps,
             &tuned_dir,
-            &mut |_| {},
+            progress,
         )?;
         progress(phase(3));
         let files: Vec<(u64, PathBuf)> =
@@ -200,7 +201,7 @@ pub fn refresh_rounds(
             &files,
             hidden,
             &round_dir,
-            &mut |_| {},
+            progress,
         )?;
         progress(phase(4));
         let round = DynaRound { round: r, deployments, actuator, policies: tuned, tracking };
