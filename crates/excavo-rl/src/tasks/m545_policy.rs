@@ -179,7 +179,7 @@ pub fn train_policy(
             report,
             &mut curriculum,
         )?;
-        finish_run(&mut trpo, config, &model, seed, dir)
+        finish_run(&mut trpo, &|i| reach.curriculum.factors(i), config, &model, seed, dir)
     };
     let runs = per_seed(config.seeds.len(), total, progress, &work)?;
     Ok(PolicyReport { reach, runs })
@@ -190,6 +190,7 @@ pub fn train_policy(
 /// the checkpoint removed.
 fn finish_run(
     trpo: &mut Trpo<M545Reach>,
+    factors: &dyn Fn(u64) -> (f64, f64),
     config: &PolicyTraining,
     model: &ActuatorModel,
     seed: u64,
@@ -197,7 +198,7 @@ fn finish_run(
 ) -> Result<PolicyRun> {
     let policy = trpo.policy().mean.clone();
     let reach = trpo.env().config();
-    let curve = learning_curve(trpo.log(), reach);
+    let curve = learning_curve(trpo.log(), factors);
     let scaling = trpo.env().scaling();
     let reach_eval = evaluate_reaching(&policy, scaling, reach, model, config.eval_episodes)?;
     let weights = format!("policy-seed-{seed}.safetensors");
@@ -280,14 +281,19 @@ pub fn fine_tune_policy(
             report,
             &mut at_final_factors,
         )?;
-        finish_run(&mut trpo, config, &model, seed, dir)
+        let last = reach.curriculum.factors(u64::MAX);
+        finish_run(&mut trpo, &|_| last, config, &model, seed, dir)
     };
     let runs = per_seed(start.runs.len(), total, progress, &work)?;
     Ok(PolicyReport { reach, runs })
 }
 
-/// One point per update: the episodes that ended since the previous one.
-fn learning_curve(log: &crate::log::TrainingLog, reach: &ReachConfig) -> Vec<CurvePoint> {
+/// One point per update: the episodes that ended since the previous one; `factors(i)` is what
+/// update `i` trained with.
+fn learning_curve(
+    log: &crate::log::TrainingLog,
+    factors: &dyn Fn(u64) -> (f64, f64),
+) -> Vec<CurvePoint> {
     let mut out = Vec::with_capacity(log.updates.len());
     let mut e = 0;
     for (i, u) in log.updates.iter().enumerate() {
@@ -304,7 +310,7 @@ fn learning_curve(log: &crate::log::TrainingLog, reach: &ReachConfig) -> Vec<Cur
             mean_return: mean(sum),
             mean_length: mean(len),
             eval_return: u.values.iter().find(|(k, _)| k == "eval_return").map(|(_, v)| *v),
-            factors: reach.curriculum.factors(i as u64),
+            factors: factors(i as u64),
             policy_std: u.values.iter().find(|(k, _)| k == "std").map(|(_, v)| *v),
         });
     }
