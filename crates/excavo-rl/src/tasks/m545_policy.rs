@@ -94,18 +94,19 @@ pub struct ReachEvaluation {
     /// Mean return.
     pub mean_return: f64,
     /// Mean over episodes of the closest the contact came to the goal (m): below the final
-    /// distance, the policy got there and did not stay.
+    /// distance, the policy got there and did not stay. `None` in summaries written before it
+    /// was measured, as are the two below.
     #[serde(default)]
-    pub mean_closest_m: f64,
+    pub mean_closest_m: Option<f64>,
     /// Mean over episodes of the largest valve setpoint |u| over the last 2 s, averaged over
     /// those steps: near 1 at a goal, the policy drives the valves bang-bang instead of closing
     /// them.
     #[serde(default)]
-    pub final_setpoint: f64,
+    pub final_setpoint: Option<f64>,
     /// Mean distance from the contact to the goal at the episode's start (m): where holding
     /// still ends.
     #[serde(default)]
-    pub mean_start_distance_m: f64,
+    pub mean_start_distance_m: Option<f64>,
 }
 
 /// One seed's run.
@@ -369,9 +370,9 @@ pub fn evaluate_reaching(
         within_10cm: within,
         terminated,
         mean_return: ret / n,
-        mean_closest_m: closest_sum / n,
-        final_setpoint: setpoint_sum / n,
-        mean_start_distance_m: start_sum / n,
+        mean_closest_m: Some(closest_sum / n),
+        final_setpoint: Some(setpoint_sum / n),
+        mean_start_distance_m: Some(start_sum / n),
     })
 }
 

@@ -216,9 +216,9 @@ pub struct Deployment {
     /// Samples recorded.
     pub samples: u64,
     /// Mean distance from the contact to the goal at the episode's start (m): where holding
-    /// still ends.
+    /// still ends. `None` in summaries written before it was measured.
     #[serde(default)]
-    pub mean_start_distance_m: f64,
+    pub mean_start_distance_m: Option<f64>,
     /// Mean distance from the contact to the goal at the episode's end (m).
     pub mean_final_distance_m: f64,
     /// Episodes ending within 0.1 m of the goal.
@@ -253,11 +253,12 @@ pub fn deploy_reaching(
     let mut out = Deployment {
         episodes,
         samples: 0,
-        mean_start_distance_m: 0.0,
+        mean_start_distance_m: None,
         mean_final_distance_m: 0.0,
         within_10cm: 0,
         terminated: 0,
     };
+    let mut start_sum = 0.0;
     for e in 0..episodes {
         let (rpm, temp) = sample_conditions(reach, rng);
         let (q0, goal) = sample_start_and_goal(reach, &kin, rng)?;
@@ -272,8 +273,7 @@ pub fn deploy_reaching(
         let target = [TargetSample { position: goal, velocity: [0.0; 2] }];
         let mut readings = TrackedArm::readings(&arm);
         let c = arm.contact();
-        out.mean_start_distance_m +=
-            (c[0] - goal[0]).hypot(c[1] - goal[1]) / episodes.max(1) as f64;
+        start_sum += (c[0] - goal[0]).hypot(c[1] - goal[1]);
         controller.reset(&readings);
         for _ in 0..steps {
             let u = controller.command(&readings, &target)?;
@@ -293,6 +293,7 @@ pub fn deploy_reaching(
         out.within_10cm += u64::from(d < 0.1);
     }
     writer.finish()?;
+    out.mean_start_distance_m = Some(start_sum / episodes.max(1) as f64);
     Ok(out)
 }
 

@@ -210,10 +210,12 @@ pub(super) fn policy_section(
         .iter()
         .map(|x| 100.0 * x.reach.terminated as f64 / x.reach.episodes.max(1) as f64)
         .collect();
-    let closest: Vec<f64> = r.runs.iter().map(|x| x.reach.mean_closest_m).collect();
-    let start: Vec<f64> = r.runs.iter().map(|x| x.reach.mean_start_distance_m).collect();
-    let setpoint: Vec<f64> = r.runs.iter().map(|x| x.reach.final_setpoint).collect();
-    let stat = |v: &[f64]| mean_stat(v).map_or(Ours::Text { text: "-".into() }, Ours::Mean);
+    // Summaries written before these were measured have none.
+    let closest: Vec<f64> = r.runs.iter().filter_map(|x| x.reach.mean_closest_m).collect();
+    let start: Vec<f64> = r.runs.iter().filter_map(|x| x.reach.mean_start_distance_m).collect();
+    let setpoint: Vec<f64> = r.runs.iter().filter_map(|x| x.reach.final_setpoint).collect();
+    let stat =
+        |v: &[f64]| mean_stat(v).map_or(Ours::Text { text: "not measured".into() }, Ours::Mean);
     let rows = vec![
         Row::new(
             "mean distance to the goal at the episode's start: holding still (per-seed means)",
@@ -245,22 +247,29 @@ pub(super) fn policy_section(
         String::new()
     } else {
         let rest: Option<TrackingReport> = view.summary("evaluate").ok();
+        // The simulator's own drift, only where it is large enough to explain anything.
         let drift = rest
-            .map(|t| {
-                let v = &t.rest.learned_sim_m;
+            .map(|t| 100.0 * mean(&t.rest.learned_sim_m))
+            .filter(|cm| *cm > 100.0 * HOLDS_STILL_M)
+            .map(|cm| {
                 format!(
-                    "; with every setpoint zero that simulator moves the contact {:.0} cm on \
-                     average (the holding-still table)",
-                    100.0 * v.iter().sum::<f64>() / v.len().max(1) as f64
+                    "; with every setpoint zero that simulator moves the contact {cm:.0} cm on \
+                     average (the holding-still table)"
                 )
             })
             .unwrap_or_default();
+        let approach = if closest.is_empty() || setpoint.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; on the way it comes within {:.2} m of the goal on average, and over the last \
+                 2 s its largest setpoint is {:.2} on average (1 = a valve fully open)",
+                mean(&closest),
+                mean(&setpoint),
+            )
+        };
         format!(
-            "; on the way it comes within {:.2} m of the goal on average, and over the last 2 s \
-             its largest setpoint is {:.2} on average (1 = a valve fully open); the policies' \
-             standard deviation ended at {:.3} (mean over seeds){drift}",
-            mean(&closest),
-            mean(&setpoint),
+            "{approach}; the policies' standard deviation ended at {:.3} (mean over seeds){drift}",
             mean(&stds)
         )
     };
@@ -692,9 +701,9 @@ pub(super) fn dyna_section(
         let p = format!("round {round}");
         if let Some(next) = d.rounds.get(i) {
             let m: Vec<&Deployment> = next.deployments.iter().map(|s| &s.deployment).collect();
-            let cm = |f: fn(&Deployment) -> f64| {
-                let v: Vec<f64> = m.iter().map(|x| 100.0 * f(x)).collect();
-                mean_stat(&v).map_or(Ours::Text { text: "-".into() }, Ours::Mean)
+            let cm = |f: fn(&Deployment) -> Option<f64>| {
+                let v: Vec<f64> = m.iter().filter_map(|x| f(x)).map(|v| 100.0 * v).collect();
+                mean_stat(&v).map_or(Ours::Text { text: "not measured".into() }, Ours::Mean)
             };
             let (k, n) = m.iter().fold((0, 0), |(k, n), x| (k + x.within_10cm, n + x.episodes));
             let stopped: u64 = m.iter().map(|x| x.terminated).sum();
@@ -707,7 +716,7 @@ pub(super) fn dyna_section(
                 Row::new(
                     format!("{p}: reaching on the machine, final distance"),
                     "cm",
-                    cm(|x| x.mean_final_distance_m),
+                    cm(|x| Some(x.mean_final_distance_m)),
                 ),
                 Row::new(
                     format!("{p}: reaching on the machine, within 10 cm"),
