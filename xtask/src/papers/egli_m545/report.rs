@@ -622,8 +622,11 @@ fn smoothness_text(c: &excavo_rl::tasks::m545_policy::PolicyTraining) -> String 
     }
 }
 
+/// A number read from a controller's runs.
+type RunsValue = fn(&ControllerRuns) -> f64;
+
 /// The per-seed mean of `f` over `runs`, as a report cell.
-fn seeds_mean(runs: &[ControllerRuns], f: fn(&ControllerRuns) -> f64) -> Ours {
+fn seeds_mean(runs: &[ControllerRuns], f: RunsValue) -> Ours {
     let v: Vec<f64> = runs.iter().map(f).collect();
     mean_stat(&v).map_or(Ours::Text { text: "-".into() }, Ours::Mean)
 }
@@ -741,21 +744,18 @@ pub(super) fn dyna_section(
             "",
             share,
         ));
-        rows.push(Row::new(
-            format!("{p}: circles on the machine, |e|avg"),
-            "cm",
-            seeds_mean(&tracking.learned, |x| 100.0 * x.mean.e_avg_m),
-        ));
-        rows.push(Row::new(
-            format!("{p}: circles on the machine, |e|max"),
-            "cm",
-            seeds_mean(&tracking.learned, |x| 100.0 * x.mean.e_max_m),
-        ));
-        rows.push(Row::new(
-            format!("{p}: circles on the machine, |v|max"),
-            "cm/s",
-            seeds_mean(&tracking.learned, |x| 100.0 * x.mean.v_max_m_s),
-        ));
+        let circles: [(&str, &str, RunsValue); 3] = [
+            ("|e|avg", "cm", |x| 100.0 * x.mean.e_avg_m),
+            ("|e|max", "cm", |x| 100.0 * x.mean.e_max_m),
+            ("|v|max", "cm/s", |x| 100.0 * x.mean.v_max_m_s),
+        ];
+        for (name, unit, f) in circles {
+            rows.push(Row::new(
+                format!("{p}: circles on the machine, {name}"),
+                unit,
+                seeds_mean(&tracking.learned, f),
+            ));
+        }
         rows.push(Row::new(
             format!("{p}: circles in its learned simulator, |e|avg"),
             "cm",
