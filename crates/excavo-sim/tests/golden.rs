@@ -87,5 +87,5 @@ fn rassor_3d_digest() {
 // Recorded on x86_64 Linux, Rust 1.95, rapier 0.36.1 (commit of this file).
 const GOLDEN_M545: u64 = 0x5f65_b4e3_3adb_18c3;
 const GOLDEN_ROCKS: u64 = 0x8184_4a2b_dd51_7151;
-const GOLDEN_RASSOR_2D: u64 = 0xaa46_e609_912d_7f4e;
-const GOLDEN_RASSOR_3D: u64 = 0x8f3b_566e_6632_9a84;
+const GOLDEN_RASSOR_2D: u64 = 0xbdd2_c6fe_70c9_f25c;
+const GOLDEN_RASSOR_3D: u64 = 0x299c_53c0_2e72_d1ed;

@@ -60,10 +60,11 @@ pub struct PowerConfig {
     pub hotel_w: f64,
     /// B: drum friction current per rad/s (A s): 0.15.
     pub drum_b: f64,
-    /// C: drum current per kg of drum and regolith (A/kg): 0.1 (ours: a full drum pair's free
-    /// current, 5.55 A at 5 rad/s, nears auto dig's 6 A setpoint, so that the routine raises
-    /// its drums as they fill, as the paper's does: "the depth of the trench decreases as the
-    /// controller approaches the drum motor setpoint", Fig. 17).
+    /// C: drum current per kg of drum and regolith (A/kg): 0.12 (ours: a full drum pair's free
+    /// current is 6.51 A at 5 rad/s, so a fixed setpoint below it raises the drums clear of the
+    /// soil before they fill, as the paper's: "without manually incrementing the setpoint,
+    /// RASSOR would slowly raise its arms over the course of excavation until the drums no
+    /// longer engaged with the soil", Sec. VI).
     pub drum_c: f64,
     /// The excavation current.
     pub excavation: ExcavationCurrent,
@@ -82,7 +83,7 @@ impl Default for PowerConfig {
             capacity_ah: 20.0,
             hotel_w: 20.0,
             drum_b: 0.15,
-            drum_c: 0.1,
+            drum_c: 0.12,
             excavation: ExcavationCurrent::Monotone { k: 60.0, exponent: 0.8 },
             arm_d: 2.0,
             arm_e: 0.5,
