@@ -166,12 +166,16 @@ fn cloud_rassor_training_resumes_from_its_checkpoint_and_its_policies_drive_the_
         series_dt_s: 0.5,
         auto_dig: Default::default(),
         operator: Default::default(),
+        auto_dig_sweep: trials::SetpointSweep { setpoints_a: vec![5.5], trials: 1 },
     };
     let e = trials::evaluate(&task, &evaluation, &mut policies, &whole, &mut |_| {}).unwrap();
     for m in Method::ALL {
         assert_eq!(e.of(m).trials.len(), 1, "{m:?}");
         assert!(whole.join(format!("{}-0.mcap", m.name())).exists());
     }
+    assert_eq!(e.auto_dig_sweep.len(), 1);
+    assert_eq!((e.auto_dig_sweep[0].setpoint_a, e.auto_dig_sweep[0].trials.len()), (5.5, 1));
+    assert!(whole.join("auto_dig-at-5.5A-0.mcap").exists());
     assert_eq!(e.learner.trials[0].policy, Some(0));
     std::fs::remove_dir_all(&whole).unwrap();
     std::fs::remove_dir_all(&killed).unwrap();

@@ -171,6 +171,7 @@ const ACCEPTED: &[(&str, &[&str], &str)] = &[
     ("*variation.*", &["0"], "the nominal machine"),
     ("*drum_soil.damping", &["0"], "an undamped drum-soil contact"),
     ("*drum_soil.friction", &["0"], "a frictionless drum body: the soil pushes, never drags"),
+    ("*auto_dig_sweep.trials", &["0"], "auto dig at its own setpoint only"),
     ("*dyna.rounds", &["0"], "no refresh rounds"),
     ("*link_mass_kg[]", &["0"], "a massless link"),
     ("*sag_rpm_per_kw", &["0"], "an engine that holds its speed"),

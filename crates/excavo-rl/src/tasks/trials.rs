@@ -20,6 +20,10 @@
 //!   skimming the surface", "balances the drums"): the distance driven (the chassis path along
 //!   the dig axis), the share of frames moving faster than 2 cm/s, the share of frames in which
 //!   both drum pairs take regolith, and the mean drum heights above the surface.
+//!
+//! Auto dig has one setting the paper leaves to its operator, the drum-current setpoint it
+//! starts from; [`SetpointSweep`] runs it again from other setpoints, so that a comparison with
+//! it can say how much it rests on that choice.
 
 use std::path::Path;
 
@@ -81,6 +85,25 @@ impl TrialCounts {
     }
 }
 
+/// Auto dig again from other starting setpoints, on the same seeds as the main trials.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SetpointSweep {
+    /// The starting setpoints (A).
+    pub setpoints_a: Vec<f64>,
+    /// Trials at each setpoint, from seeds `first_seed ..`.
+    pub trials: u64,
+}
+
+/// Auto dig's trials from one starting setpoint.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SweepPoint {
+    /// The starting setpoint (A).
+    pub setpoint_a: f64,
+    /// Each trial's metrics.
+    pub trials: Vec<TrialMetrics>,
+}
+
 /// The evaluation's settings (the task is the one the learner was trained in).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -97,6 +120,9 @@ pub struct EvaluationConfig {
     pub first_seed: u64,
     /// Spacing of the time series in the summary (s).
     pub series_dt_s: f64,
+    /// Auto dig from other starting setpoints (none unless given).
+    #[serde(default)]
+    pub auto_dig_sweep: SetpointSweep,
 }
 
 impl EvaluationConfig {
@@ -111,6 +137,13 @@ impl EvaluationConfig {
             return Err(Error::InvalidConfig {
                 field: "trials".into(),
                 reason: "at least one trial, at most 10,000 per method".into(),
+            });
+        }
+        let sweep = &self.auto_dig_sweep;
+        if sweep.trials > 10_000 || sweep.setpoints_a.iter().any(|a| !(a.is_finite() && *a > 0.0)) {
+            return Err(Error::InvalidConfig {
+                field: "auto_dig_sweep".into(),
+                reason: "setpoints must be finite and > 0, at most 10,000 trials each".into(),
             });
         }
         if !(self.series_dt_s.is_finite() && self.series_dt_s > 0.0) {
@@ -383,6 +416,9 @@ pub struct Evaluation3d {
     pub auto_dig: MethodTrials,
     /// The teleoperator model's.
     pub teleoperation: MethodTrials,
+    /// Auto dig from the sweep's other starting setpoints.
+    #[serde(default)]
+    pub auto_dig_sweep: Vec<SweepPoint>,
 }
 
 impl Evaluation3d {
@@ -426,40 +462,59 @@ pub fn evaluate(
         });
     }
     let mut env = Trench3d::new(task.clone())?;
-    let total: u64 = Method::ALL.iter().map(|m| config.trials.of(*m)).sum();
+    let sweep = &config.auto_dig_sweep;
+    let total: u64 = Method::ALL.iter().map(|m| config.trials.of(*m)).sum::<u64>()
+        + sweep.trials * sweep.setpoints_a.len() as u64;
     let mut done = 0;
     let mut out = Evaluation3d::default();
     let limits = task.sim.robot.arm_limits;
+    let mut measured = |env: &mut Trench3d, seed, controller: Controller<'_>, log: &Path| {
+        let outcome = run_trial(env, seed, controller, log)?;
+        let recorded = read_log_3d(&read_file(log)?)?.whole()?;
+        done += 1;
+        progress(Progress::new(done, total, "trials"));
+        trial_metrics(&recorded, seed, outcome, task.fill_target_kg, config.series_dt_s)
+    };
+    let start_arms = |env: &mut Trench3d, seed| -> Result<[f64; 2]> {
+        env.reset(Some(seed))?;
+        Ok(env.readings().map_or([0.0; 2], |r| r.arms))
+    };
     for method in Method::ALL {
         for i in 0..config.trials.of(method) {
             let seed = config.first_seed + i;
             let log = dir.join(format!("{}-{seed}.mcap", method.name()));
-            let (_, _) = env.reset(Some(seed))?;
-            let start_arms = env.readings().map_or([0.0; 2], |r| r.arms);
+            let arms = start_arms(&mut env, seed)?;
             let policy = i as usize % policies.len().max(1);
             let controller = match method {
                 Method::Learner => Controller::Policy(&mut *policies[policy]),
                 Method::AutoDig => {
-                    Controller::AutoDig(AutoDig::new(config.auto_dig.clone(), start_arms, limits)?)
+                    Controller::AutoDig(AutoDig::new(config.auto_dig.clone(), arms, limits)?)
                 }
                 Method::Teleoperation => Controller::Operator(Operator::new(
                     config.operator.clone(),
-                    start_arms,
+                    arms,
                     limits,
                     seed,
                 )?),
             };
-            let outcome = run_trial(&mut env, seed, controller, &log)?;
-            let recorded = read_log_3d(&read_file(&log)?)?.whole()?;
-            let (mut metrics, series) =
-                trial_metrics(&recorded, seed, outcome, task.fill_target_kg, config.series_dt_s)?;
+            let (mut metrics, series) = measured(&mut env, seed, controller, &log)?;
             metrics.policy = (method == Method::Learner).then_some(policy);
             let slot = out.of_mut(method);
             slot.trials.push(metrics);
             slot.series.push(series);
-            done += 1;
-            progress(Progress::new(done, total, "trials"));
         }
+    }
+    for &setpoint_a in &sweep.setpoints_a {
+        let settings = AutoDigConfig { current_setpoint_a: setpoint_a, ..config.auto_dig.clone() };
+        let mut point = SweepPoint { setpoint_a, trials: Vec::new() };
+        for i in 0..sweep.trials {
+            let seed = config.first_seed + i;
+            let log = dir.join(format!("auto_dig-at-{setpoint_a}A-{seed}.mcap"));
+            let arms = start_arms(&mut env, seed)?;
+            let controller = Controller::AutoDig(AutoDig::new(settings.clone(), arms, limits)?);
+            point.trials.push(measured(&mut env, seed, controller, &log)?.0);
+        }
+        out.auto_dig_sweep.push(point);
     }
     Ok(out)
 }

@@ -703,10 +703,62 @@ fn evaluation(
         section.figure(format!("figures/{file}"), caption);
     }
     ordering(&e, &effs, auto_power, section);
+    setpoint_sweep(&e, view.config.evaluate.auto_dig.current_setpoint_a, section);
     behaviour(&e, section);
     per_policy(&e, section);
     scale_and_charge(&e, &effs, paper, section)?;
     Ok(())
+}
+
+/// Auto dig from other starting setpoints beside the learner: how much the comparison rests on
+/// the one setting the paper leaves to auto dig's operator.
+fn setpoint_sweep(e: &Evaluation3d, setpoint_a: f64, section: &mut Section) {
+    if e.auto_dig_sweep.is_empty() {
+        return;
+    }
+    let eff =
+        |trials: &[TrialMetrics]| stats::mean_stat(&values(trials, |t| t.efficiency_cm3_per_j));
+    let learner = eff(&e.learner.trials);
+    let mut points: Vec<(f64, &[TrialMetrics])> =
+        e.auto_dig_sweep.iter().map(|p| (p.setpoint_a, p.trials.as_slice())).collect();
+    points.push((setpoint_a, &e.auto_dig.trials));
+    points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut rows = Vec::new();
+    let mut verdicts = Vec::new();
+    for (a, trials) in points {
+        let name = format!("auto dig from {a} A");
+        let Some(s) = eff(trials) else { continue };
+        rows.push(Row::new(format!("{name}: efficiency"), "cm³/J", Ours::Mean(s)));
+        let full = trials.iter().filter(|t| t.outcome == Outcome3d::Full).count() as u64;
+        rows.push(Row::new(
+            format!("{name}: trials that filled the drums"),
+            "",
+            Ours::Proportion(stats::proportion(full, trials.len() as u64)),
+        ));
+        let times: Vec<f64> = trials.iter().filter_map(|t| t.time_to_full_s).collect();
+        rows.extend(mean_row(format!("{name}: time to full drums (filled trials)"), "s", &times));
+        if let Some(l) = &learner {
+            let verdict = match separated(&s, l, true) {
+                Some(true) => "the learner above",
+                Some(false) => "auto dig above",
+                None => "not decided",
+            };
+            verdicts.push(format!("{a} A: {verdict}"));
+        }
+    }
+    section.table(
+        "auto_dig_setpoints",
+        "Table: auto dig from other starting setpoints, on the same seeds (the operator's steps \
+         as in the main trials).",
+        rows,
+    );
+    if !verdicts.is_empty() {
+        section.text(format!(
+            "The learner's efficiency against auto dig's by auto dig's starting setpoint (95 % \
+             intervals): {}.",
+            verdicts.join("; ")
+        ));
+    }
 }
 
 /// What each method does (the paper's description of its learner), and its claim lines.
