@@ -710,15 +710,39 @@ fn evaluation(
     Ok(())
 }
 
+fn efficiency_stat(trials: &[TrialMetrics]) -> Option<MeanStat> {
+    stats::mean_stat(&values(trials, |t| t.efficiency_cm3_per_j))
+}
+
+fn filled_only(trials: &[TrialMetrics]) -> Vec<TrialMetrics> {
+    trials.iter().filter(|t| t.outcome == Outcome3d::Full).cloned().collect()
+}
+
+/// Whether `higher`'s efficiency is above `lower`'s (95 % intervals apart). A trial that ends
+/// unfilled (out of bounds, tilted, timed out) has not done the task, and one that ends early
+/// scores its light early drums: where there are such trials, it must hold over the filled
+/// trials alone as well.
+fn efficiency_above(lower: &[TrialMetrics], higher: &[TrialMetrics]) -> Option<bool> {
+    let (Some(lo), Some(hi)) = (efficiency_stat(lower), efficiency_stat(higher)) else {
+        return None;
+    };
+    let all = separated(&lo, &hi, true);
+    let (fl, fh) = (filled_only(lower), filled_only(higher));
+    if fl.len() == lower.len() && fh.len() == higher.len() {
+        return all;
+    }
+    match (efficiency_stat(&fl), efficiency_stat(&fh)) {
+        (Some(lo), Some(hi)) => all_of(&[all, separated(&lo, &hi, true)]),
+        _ => None,
+    }
+}
+
 /// Auto dig from other starting setpoints beside the learner: how much the comparison rests on
 /// the one setting the paper leaves to auto dig's operator.
 fn setpoint_sweep(e: &Evaluation3d, setpoint_a: f64, section: &mut Section) {
     if e.auto_dig_sweep.is_empty() {
         return;
     }
-    let eff =
-        |trials: &[TrialMetrics]| stats::mean_stat(&values(trials, |t| t.efficiency_cm3_per_j));
-    let learner = eff(&e.learner.trials);
     let mut points: Vec<(f64, &[TrialMetrics])> =
         e.auto_dig_sweep.iter().map(|p| (p.setpoint_a, p.trials.as_slice())).collect();
     points.push((setpoint_a, &e.auto_dig.trials));
@@ -727,7 +751,7 @@ fn setpoint_sweep(e: &Evaluation3d, setpoint_a: f64, section: &mut Section) {
     let mut verdicts = Vec::new();
     for (a, trials) in points {
         let name = format!("auto dig from {a} A");
-        let Some(s) = eff(trials) else { continue };
+        let Some(s) = efficiency_stat(trials) else { continue };
         rows.push(Row::new(format!("{name}: efficiency"), "cm³/J", Ours::Mean(s)));
         let full = trials.iter().filter(|t| t.outcome == Outcome3d::Full).count() as u64;
         rows.push(Row::new(
@@ -737,8 +761,9 @@ fn setpoint_sweep(e: &Evaluation3d, setpoint_a: f64, section: &mut Section) {
         ));
         let times: Vec<f64> = trials.iter().filter_map(|t| t.time_to_full_s).collect();
         rows.extend(mean_row(format!("{name}: time to full drums (filled trials)"), "s", &times));
-        if let Some(l) = &learner {
-            let verdict = match separated(&s, l, true) {
+        if !e.learner.trials.is_empty() {
+            let above = efficiency_above(trials, &e.learner.trials);
+            let verdict = match above {
                 Some(true) => "the learner above",
                 Some(false) => "auto dig above",
                 None => "not decided",
@@ -940,19 +965,29 @@ fn ordering(e: &Evaluation3d, effs: &[(Method, MeanStat)], auto_power: f64, sect
         );
         return;
     };
-    let holds = all_of(&[separated(&a, &l, true), separated(&t, &a, true)]);
-    let separated = holds.is_some();
-    section.claim(
-        "efficiency: learner > auto dig > teleoperation (Sec. VI-B)",
-        holds,
-        format!(
-            "{} / {} / {} cm³/J{}",
-            with_interval(&l, 2),
-            with_interval(&a, 2),
-            with_interval(&t, 2),
-            if separated { "" } else { " (an interval overlaps its neighbour's)" }
-        ),
+    let of = |m: Method| e.of(m).trials.as_slice();
+    let holds = all_of(&[
+        efficiency_above(of(Method::AutoDig), of(Method::Learner)),
+        efficiency_above(of(Method::Teleoperation), of(Method::AutoDig)),
+    ]);
+    let mut evidence = format!(
+        "{} / {} / {} cm³/J",
+        with_interval(&l, 2),
+        with_interval(&a, 2),
+        with_interval(&t, 2)
     );
+    let filled = Method::ALL.map(|m| filled_only(of(m)));
+    if Method::ALL.iter().zip(&filled).any(|(m, f)| f.len() < of(*m).len()) {
+        let shown: Vec<String> = filled
+            .iter()
+            .map(|f| efficiency_stat(f).map_or("none".into(), |s| with_interval(&s, 2)))
+            .collect();
+        evidence += &format!("; over the trials that filled the drums: {} cm³/J", shown.join(" / "));
+    }
+    if holds.is_none() {
+        evidence += " (an interval overlaps its neighbour's)";
+    }
+    section.claim("efficiency: learner > auto dig > teleoperation (Sec. VI-B)", holds, evidence);
     section.text(why(e, l.mean > a.mean, auto_power));
 }
 
@@ -960,10 +995,7 @@ fn ordering(e: &Evaluation3d, effs: &[(Method, MeanStat)], auto_power: f64, sect
 /// they mean. Every clause is guarded by the data it needs.
 fn why(e: &Evaluation3d, learner_wins: bool, auto_power: f64) -> String {
     let (learner, auto) = (&e.learner.trials, &e.auto_dig.trials);
-    let full = |trials: &[TrialMetrics]| -> Vec<TrialMetrics> {
-        trials.iter().filter(|t| t.outcome == Outcome3d::Full).cloned().collect()
-    };
-    let (lf, af) = (full(learner), full(auto));
+    let (lf, af) = (filled_only(learner), filled_only(auto));
     let power = |trials: &[TrialMetrics]| mean(&values(trials, |t| t.mean_power_w));
     let learner_power = power(learner);
     let mut text = format!(
