@@ -982,7 +982,8 @@ fn ordering(e: &Evaluation3d, effs: &[(Method, MeanStat)], auto_power: f64, sect
             .iter()
             .map(|f| efficiency_stat(f).map_or("none".into(), |s| with_interval(&s, 2)))
             .collect();
-        evidence += &format!("; over the trials that filled the drums: {} cm³/J", shown.join(" / "));
+        evidence +=
+            &format!("; over the trials that filled the drums: {} cm³/J", shown.join(" / "));
     }
     if holds.is_none() {
         evidence += " (an interval overlaps its neighbour's)";
@@ -1130,4 +1131,56 @@ fn why(e: &Evaluation3d, learner_wins: bool, auto_power: f64) -> String {
             if timed_out == unfilled.len() { "; every one ran to the time limit." } else { "." };
     }
     text.trim_end().to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trial(efficiency: f64, outcome: Outcome3d) -> TrialMetrics {
+        TrialMetrics {
+            seed: 0,
+            policy: None,
+            outcome,
+            frames: 1,
+            duration_s: 30.0,
+            volume_cm3: [1.0, 1.0],
+            charge_ah: 0.1,
+            mean_power_w: 500.0,
+            energy_j: 1.0,
+            efficiency_cm3_per_j: efficiency,
+            time_averaged_efficiency_cm3_per_w: 0.0,
+            balance_deviation_pct: 0.0,
+            time_to_full_s: None,
+            mean_drum_height_cm: [0.0; 2],
+            std_drum_height_cm: [0.0; 2],
+            distance_m: 0.0,
+            moving_share: 0.0,
+            both_digging_share: 0.0,
+            energy_parts_j: [0.0; 4],
+        }
+    }
+
+    fn trials(efficiencies: &[(f64, Outcome3d)]) -> Vec<TrialMetrics> {
+        efficiencies.iter().map(|(e, o)| trial(*e, *o)).collect()
+    }
+
+    #[test]
+    fn an_efficiency_carried_by_unfilled_trials_is_not_decided() {
+        use Outcome3d::{Full, OutOfBounds};
+        let auto = trials(&[(3.0, Full), (3.1, Full), (2.9, Full), (3.0, Full)]);
+        let filled_above = trials(&[(3.5, Full), (3.6, Full), (3.4, Full), (3.5, Full)]);
+        assert_eq!(efficiency_above(&auto, &filled_above), Some(true));
+        assert_eq!(efficiency_above(&filled_above, &auto), Some(false));
+        // Above over all trials only because two left the site early with light drums.
+        let mut early = trials(&[(3.0, Full), (3.05, Full)]);
+        early.extend(trials(&[(3.8, OutOfBounds), (3.9, OutOfBounds), (3.85, OutOfBounds)]));
+        early.extend(trials(&[(3.8, OutOfBounds), (3.9, OutOfBounds), (3.85, OutOfBounds)]));
+        let all = efficiency_stat(&early).unwrap();
+        assert_eq!(separated(&efficiency_stat(&auto).unwrap(), &all, true), Some(true));
+        assert_eq!(efficiency_above(&auto, &early), None);
+        // No filled trial at all: nothing to decide on.
+        let none = trials(&[(5.0, OutOfBounds), (5.1, OutOfBounds)]);
+        assert_eq!(efficiency_above(&auto, &none), None);
+    }
 }
