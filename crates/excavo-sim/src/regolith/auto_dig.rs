@@ -259,8 +259,7 @@ mod tests {
         assert_eq!(setpoints, [6.0; 2]);
         assert!(clear.removed.iter().all(|r| *r == 0.0), "drums clear: {clear:?}");
         assert!(clear.fill.iter().all(|f| *f < 36.0), "before they fill: {:?}", clear.fill);
-        let (stepped, setpoints) =
-            dig_for(AutoDigConfig { setpoint_step_a: 0.5, ..fixed }, 38.0);
+        let (stepped, setpoints) = dig_for(AutoDigConfig { setpoint_step_a: 0.5, ..fixed }, 38.0);
         assert!(setpoints.iter().all(|s| *s > 6.0), "the operator stepped up: {setpoints:?}");
         for k in 0..2 {
             assert!(stepped.fill[k] > clear.fill[k] + 2.0, "and it dug on: {stepped:?}");
