@@ -989,7 +989,8 @@ fn ordering(e: &Evaluation3d, effs: &[(Method, MeanStat)], auto_power: f64, sect
         evidence += " (an interval overlaps its neighbour's)";
     }
     section.claim("efficiency: learner > auto dig > teleoperation (Sec. VI-B)", holds, evidence);
-    section.text(why(e, l.mean > a.mean, auto_power));
+    let learner_wins = efficiency_above(of(Method::AutoDig), of(Method::Learner)) == Some(true);
+    section.text(why(e, learner_wins, auto_power));
 }
 
 /// The measured differences between the learner and auto dig behind the ordering, and what
@@ -1078,11 +1079,19 @@ fn why(e: &Evaluation3d, learner_wins: bool, auto_power: f64) -> String {
         return text;
     }
     text += &format!(
-        "The learner does not score above auto dig: it spends {:.3} Wh/L against auto dig's \
-         {:.3} Wh/L. Table 1's rewards pay for captures and full drums and nothing for energy. ",
+        "The learner does not score above auto dig: over all trials it spends {:.3} Wh/L against \
+         auto dig's {:.3} Wh/L",
         wh_per_l(learner),
         wh_per_l(auto)
     );
+    if (lf.len() < learner.len() || af.len() < auto.len()) && !lf.is_empty() && !af.is_empty() {
+        text += &format!(
+            ", over the filled trials {:.3} against {:.3} Wh/L",
+            wh_per_l(&lf),
+            wh_per_l(&af)
+        );
+    }
+    text += ". Table 1's rewards pay for captures and full drums and nothing for energy. ";
     if !lf.is_empty() && filled_balance > 50.0 {
         text += "Even where it fills, it digs with one drum pair at a time: the stage the paper \
                  describes before its learner converged to skimming the surface while moving \
