@@ -641,15 +641,12 @@ fn evaluation(
         if let Some(s) = stats::mean_stat(&values(trials, |t| t.mean_power_w)) {
             rows.push(Row::new(format!("{name}: mean bus power"), "W", Ours::Mean(s)));
         }
-        let full = trials.iter().filter(|t| t.outcome == Outcome3d::Full).count() as u64;
-        let row = Row::new(
-            format!("{name}: trials that filled the drums"),
-            "",
-            Ours::Proportion(stats::proportion(full, n)),
-        );
-        rows.push(if m == Method::Learner { row.paper(paper.get("learner.filled")?) } else { row });
-        let times: Vec<f64> = trials.iter().filter_map(|t| t.time_to_full_s).collect();
-        rows.extend(mean_row(format!("{name}: time to full drums (filled trials)"), "s", &times));
+        let [filled, time] = fill_rows(name, trials);
+        if let Some(row) = filled {
+            let learner = m == Method::Learner;
+            rows.push(if learner { row.paper(paper.get("learner.filled")?) } else { row });
+        }
+        rows.extend(time);
         let wh_per_l: Vec<f64> =
             trials.iter().filter_map(TrialMetrics::energy_wh_per_litre).collect();
         rows.extend(mean_row(format!("{name}: energy per litre (ours)"), "Wh/L", &wh_per_l));
@@ -710,6 +707,20 @@ fn evaluation(
     Ok(())
 }
 
+/// The rows of `name`'s trials that filled the drums and of their time to full drums.
+fn fill_rows(name: &str, trials: &[TrialMetrics]) -> [Option<Row>; 2] {
+    let full = trials.iter().filter(|t| t.outcome == Outcome3d::Full).count() as u64;
+    let filled = (!trials.is_empty()).then(|| {
+        Row::new(
+            format!("{name}: trials that filled the drums"),
+            "",
+            Ours::Proportion(stats::proportion(full, trials.len() as u64)),
+        )
+    });
+    let times: Vec<f64> = trials.iter().filter_map(|t| t.time_to_full_s).collect();
+    [filled, mean_row(format!("{name}: time to full drums (filled trials)"), "s", &times)]
+}
+
 fn efficiency_stat(trials: &[TrialMetrics]) -> Option<MeanStat> {
     stats::mean_stat(&values(trials, |t| t.efficiency_cm3_per_j))
 }
@@ -753,14 +764,7 @@ fn setpoint_sweep(e: &Evaluation3d, setpoint_a: f64, section: &mut Section) {
         let name = format!("auto dig from {a} A");
         let Some(s) = efficiency_stat(trials) else { continue };
         rows.push(Row::new(format!("{name}: efficiency"), "cm³/J", Ours::Mean(s)));
-        let full = trials.iter().filter(|t| t.outcome == Outcome3d::Full).count() as u64;
-        rows.push(Row::new(
-            format!("{name}: trials that filled the drums"),
-            "",
-            Ours::Proportion(stats::proportion(full, trials.len() as u64)),
-        ));
-        let times: Vec<f64> = trials.iter().filter_map(|t| t.time_to_full_s).collect();
-        rows.extend(mean_row(format!("{name}: time to full drums (filled trials)"), "s", &times));
+        rows.extend(fill_rows(&name, trials).into_iter().flatten());
         if !e.learner.trials.is_empty() {
             let above = efficiency_above(trials, &e.learner.trials);
             let verdict = match above {
@@ -966,10 +970,9 @@ fn ordering(e: &Evaluation3d, effs: &[(Method, MeanStat)], auto_power: f64, sect
         return;
     };
     let of = |m: Method| e.of(m).trials.as_slice();
-    let holds = all_of(&[
-        efficiency_above(of(Method::AutoDig), of(Method::Learner)),
-        efficiency_above(of(Method::Teleoperation), of(Method::AutoDig)),
-    ]);
+    let learner_above = efficiency_above(of(Method::AutoDig), of(Method::Learner));
+    let holds =
+        all_of(&[learner_above, efficiency_above(of(Method::Teleoperation), of(Method::AutoDig))]);
     let mut evidence = format!(
         "{} / {} / {} cm³/J",
         with_interval(&l, 2),
@@ -986,11 +989,14 @@ fn ordering(e: &Evaluation3d, effs: &[(Method, MeanStat)], auto_power: f64, sect
             &format!("; over the trials that filled the drums: {} cm³/J", shown.join(" / "));
     }
     if holds.is_none() {
-        evidence += " (an interval overlaps its neighbour's)";
+        evidence += if filled.iter().any(Vec::is_empty) {
+            " (a method has no filled trial to compare)"
+        } else {
+            " (an interval overlaps its neighbour's)"
+        };
     }
     section.claim("efficiency: learner > auto dig > teleoperation (Sec. VI-B)", holds, evidence);
-    let learner_wins = efficiency_above(of(Method::AutoDig), of(Method::Learner)) == Some(true);
-    section.text(why(e, learner_wins, auto_power));
+    section.text(why(e, learner_above == Some(true), auto_power));
 }
 
 /// The measured differences between the learner and auto dig behind the ordering, and what
