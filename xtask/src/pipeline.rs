@@ -254,6 +254,12 @@ impl<C> RunView<'_, C> {
             .ok_or_else(|| anyhow!("no stage `{name}` in this pipeline"))
     }
 
+    /// Stage `name`'s wall time (s), from its `done.json` (`None` while it has not run).
+    pub(crate) fn stage_wall_s(&self, name: &str) -> Option<f64> {
+        let dir = self.stage_dir(name).ok()?;
+        read_done(dir).ok().flatten().map(|d| d.wall_s)
+    }
+
     /// Where figures go (`figures/`, created).
     pub(crate) fn figures_dir(&self) -> anyhow::Result<PathBuf> {
         let dir = self.root.join("figures");

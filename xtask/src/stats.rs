@@ -64,6 +64,52 @@ pub(crate) fn bootstrap_mean(values: &[f64], seed: u64) -> Option<MeanStat> {
     Some(stat)
 }
 
+/// The difference `A - B` of two model rows' mean losses over the same test units, with a seeded
+/// two-level percentile bootstrap (2,000 resamples): the test units (trajectories) resampled
+/// together for both rows, since both are measured on them, and each row's training seeds
+/// resampled on their own. `a[s][t]` is seed `s`'s loss on unit `t`, `weights[t]` the unit's
+/// share of the mean (its windows). The interval covers both where the models come from and
+/// what they were tested on; `n` is the number of test units. `None` without data or when a
+/// seed's losses do not cover the units.
+pub(crate) fn paired_difference(
+    a: &[Vec<f64>],
+    b: &[Vec<f64>],
+    weights: &[f64],
+    seed: u64,
+) -> Option<MeanStat> {
+    use rand::RngExt;
+    let units = weights.len();
+    let fits = |r: &[Vec<f64>]| !r.is_empty() && r.iter().all(|s| s.len() == units);
+    if units == 0 || !fits(a) || !fits(b) {
+        return None;
+    }
+    let row_mean = |r: &[Vec<f64>], seeds: &[usize], picked: &[usize]| {
+        let total: f64 = picked.iter().map(|&t| weights[t]).sum::<f64>().max(f64::MIN_POSITIVE);
+        seeds
+            .iter()
+            .map(|&s| picked.iter().map(|&t| weights[t] * r[s][t]).sum::<f64>() / total)
+            .sum::<f64>()
+            / seeds.len() as f64
+    };
+    let all_units: Vec<usize> = (0..units).collect();
+    let (sa, sb): (Vec<usize>, Vec<usize>) = ((0..a.len()).collect(), (0..b.len()).collect());
+    let mean = row_mean(a, &sa, &all_units) - row_mean(b, &sb, &all_units);
+    let mut rng = excavo_sim::rng_from_seed(seed);
+    let mut draws: Vec<f64> = (0..2000)
+        .map(|_| {
+            let picked: Vec<usize> = (0..units).map(|_| rng.random_range(0..units)).collect();
+            let ra: Vec<usize> = (0..a.len()).map(|_| rng.random_range(0..a.len())).collect();
+            let rb: Vec<usize> = (0..b.len()).map(|_| rng.random_range(0..b.len())).collect();
+            row_mean(a, &ra, &picked) - row_mean(b, &rb, &picked)
+        })
+        .collect();
+    let m = draws.iter().sum::<f64>() / draws.len() as f64;
+    let std =
+        (draws.iter().map(|d| (d - m).powi(2)).sum::<f64>() / (draws.len() - 1) as f64).sqrt();
+    draws.sort_by(f64::total_cmp);
+    Some(MeanStat { mean, std, n: units as u64, ci95: [draws[49], draws[1949]] })
+}
+
 /// `k` of `n` with the Wilson score interval at 95 %.
 pub(crate) fn proportion(k: u64, n: u64) -> Proportion {
     if n == 0 {
@@ -123,6 +169,30 @@ mod tests {
         assert!(s.ci95[0] >= 0.0 && s.ci95[1] <= 150.0, "{s:?}");
         assert!(s.ci95[0] < s.mean && s.mean < s.ci95[1]);
         assert!(mean_stat(&masses).unwrap().ci95[0] < 0.0, "the t-interval would reach below 0");
+    }
+
+    #[test]
+    fn a_paired_difference_separates_only_what_the_units_and_seeds_support() {
+        // B is A plus 1 on every unit and seed: the difference is -1 whatever is resampled.
+        let a = vec![vec![1.0, 5.0, 3.0], vec![2.0, 4.0, 3.0]];
+        let b: Vec<Vec<f64>> = a.iter().map(|s| s.iter().map(|v| v + 1.0).collect()).collect();
+        let w = [1.0, 2.0, 1.0];
+        let d = paired_difference(&a, &b, &w, 3).unwrap();
+        assert!((d.mean + 1.0).abs() < 1e-12 && (d.ci95[0] + 1.0).abs() < 1e-12, "{d:?}");
+        assert!((d.ci95[1] + 1.0).abs() < 1e-12 && d.n == 3);
+        // A row that is better on one unit and worse on another does not separate.
+        let c = vec![vec![0.0, 6.0, 3.0]];
+        let e = vec![vec![2.0, 4.0, 3.0]];
+        let d = paired_difference(&c, &e, &[1.0, 1.0, 1.0], 3).unwrap();
+        assert!(d.ci95[0] < 0.0 && d.ci95[1] > 0.0, "{d:?}");
+        assert_eq!(d, paired_difference(&c, &e, &[1.0, 1.0, 1.0], 3).unwrap(), "seeded");
+        // Weights: a unit counted twice moves the mean towards its difference (-2, 2, 0).
+        assert!(d.mean.abs() < 1e-12);
+        let d = paired_difference(&c, &e, &[1.0, 2.0, 1.0], 3).unwrap();
+        assert!((d.mean - 0.5).abs() < 1e-12);
+        let d = paired_difference(&c, &e, &[2.0, 1.0, 1.0], 3).unwrap();
+        assert!((d.mean + 0.5).abs() < 1e-12, "{d:?}");
+        assert!(paired_difference(&c, &[vec![1.0]], &[1.0, 1.0, 1.0], 3).is_none());
     }
 
     #[test]

@@ -435,20 +435,32 @@ pub(crate) fn tiny_frame(images: bool) -> FrameEncoderConfig {
 
 #[test]
 fn seq2seq_dynamics() {
-    let mut rng = rng_from_seed(8);
+    check_seq2seq(false, 8);
+}
+
+/// The residual pose decoder: each step's pose change moves every later pose, so the pose
+/// head's gradient collects the later steps' (a reverse cumulative sum).
+#[test]
+fn seq2seq_dynamics_with_a_residual_pose() {
+    check_seq2seq(true, 28);
+}
+
+fn check_seq2seq(residual_pose: bool, seed: u64) {
+    let mut rng = rng_from_seed(seed);
     let cfg = Seq2SeqConfig {
         history: 3,
-        horizon: 2,
+        horizon: 3,
         frame: tiny_frame(true),
         hidden: 5,
         action_feature: 3,
         attn_dim: 4,
         head_hidden: 4,
+        residual_pose,
     };
     let mut model = cfg.init(&mut rng).unwrap();
-    let batch = tiny_batch(4, 3, 2, true, &mut rng);
-    let w = random_tensor(&[4 * 2 * STATE_DIM], &mut rng).into_vec();
-    let dy = Tensor::from_vec(&[8, STATE_DIM], w.clone()).unwrap();
+    let batch = tiny_batch(4, 3, 3, true, &mut rng);
+    let w = random_tensor(&[4 * 3 * STATE_DIM], &mut rng).into_vec();
+    let dy = Tensor::from_vec(&[12, STATE_DIM], w.clone()).unwrap();
     let loss = |m: &mut Seq2SeqDynamics| weighted_sum(&m.forward_train(&batch).unwrap().0, &w);
     let grad = |m: &mut Seq2SeqDynamics| {
         m.zero_grad();
@@ -472,6 +484,7 @@ fn seq2seq_dynamics_with_a_frozen_image_encoder() {
         action_feature: 3,
         attn_dim: 4,
         head_hidden: 4,
+        residual_pose: false,
     };
     let mut model = cfg.init(&mut rng).unwrap();
     model.frame.image_frozen = true;

@@ -7,10 +7,12 @@
 //! only adds its action's precomputed input gates and applies the GRU's element-wise update.
 //! Brute force over `n^k` sequences then costs matrix products for the `1 + n + ... + n^(k-1)`
 //! parents and element-wise work for the `n + ... + n^k` nodes, instead of `k n^k` full steps.
+//! A model with a residual pose adds each node's predicted pose change to its parent's pose
+//! (the root's being the last history pose).
 
 use crate::fastmath;
 use crate::layers::{Activation, Linear};
-use crate::models::{Frames, N_ACTIONS, STATE_DIM, Seq2SeqDynamics};
+use crate::models::{Frames, N_ACTIONS, POSE_DIM, STATE_DIM, Seq2SeqDynamics};
 use crate::ops::{add_row_bias, gemm};
 use crate::{Error, Result, Tensor};
 
@@ -80,6 +82,8 @@ struct Scratch {
     tmp: Vec<f32>,
     pose: Vec<f32>,
     force: Vec<f32>,
+    /// The parents' predicted poses `[P, 4]` (residual pose only).
+    parent_poses: Vec<f32>,
 }
 
 /// One decision's history, encoded: what every tree node attends to.
@@ -91,6 +95,8 @@ pub struct HistoryContext {
     keys: Vec<f32>,
     /// The encoder's last state `[H]`, the decoder's start.
     last: Vec<f32>,
+    /// The last history pose `[4]` (normalised), which a residual pose starts from.
+    pose: Vec<f32>,
 }
 
 /// Predictions of a tree: `levels[d]` holds `[n^(d+1), 7]`, node `i` of level `d` being the
@@ -128,6 +134,7 @@ pub struct Seq2SeqInference {
     v: Vec<f32>,
     pose_head: FoldedMlp,
     force_head: FoldedMlp,
+    residual_pose: bool,
     scratch: Scratch,
 }
 
@@ -177,6 +184,7 @@ impl Seq2SeqInference {
             v: att.v.weight.value.data().to_vec(),
             pose_head: FoldedMlp::from_mlp(&model.pose_head),
             force_head: FoldedMlp::from_mlp(&model.force_head),
+            residual_pose: model.residual_pose(),
             scratch: Scratch::default(),
         })
     }
@@ -193,7 +201,8 @@ impl Seq2SeqInference {
         let z = model.frame.forward(frames)?;
         let (enc, last) = model.encode(&z, 1)?;
         let keys = model.attention.keys(&enc).into_vec();
-        Ok(HistoryContext { enc: enc.into_vec(), keys, last: last.into_vec() })
+        let pose = frames.poses.row(model.history() - 1).to_vec();
+        Ok(HistoryContext { enc: enc.into_vec(), keys, last: last.into_vec(), pose })
     }
 
     /// Shared per-parent work: the attention context and both gate products, into
@@ -283,9 +292,30 @@ impl Seq2SeqInference {
         update_children(inp, pairs, &mut scratch.children);
         std::mem::swap(&mut scratch.states, &mut scratch.children);
         let states = std::mem::take(&mut scratch.states);
-        let pred = self.heads(&states, pairs.len(), scratch);
+        let mut pred = self.heads(&states, pairs.len(), scratch);
         scratch.states = states;
+        if self.residual_pose {
+            let parents = std::mem::take(&mut scratch.parent_poses);
+            scratch.parent_poses.clear();
+            for (row, &(p, _)) in pairs.iter().enumerate() {
+                let out = &mut pred.data_mut()[row * STATE_DIM..row * STATE_DIM + POSE_DIM];
+                out.iter_mut().zip(&parents[p * POSE_DIM..(p + 1) * POSE_DIM]).for_each(
+                    |(o, p)| {
+                        *o += p;
+                    },
+                );
+                scratch.parent_poses.extend_from_slice(out);
+            }
+        }
         pred
+    }
+
+    /// Puts the decoder at the tree's root: the encoder's last state, the last history pose.
+    fn start(ctx: &HistoryContext, scratch: &mut Scratch) {
+        scratch.states.clear();
+        scratch.states.extend_from_slice(&ctx.last);
+        scratch.parent_poses.clear();
+        scratch.parent_poses.extend_from_slice(&ctx.pose);
     }
 
     /// Predictions for every sequence of `depth` actions drawn from `actions` (each in `0..10`),
@@ -299,8 +329,7 @@ impl Seq2SeqInference {
         check_actions(actions)?;
         let n = actions.len();
         let mut scratch = std::mem::take(&mut self.scratch);
-        scratch.states.clear();
-        scratch.states.extend_from_slice(&ctx.last);
+        Self::start(ctx, &mut scratch);
         let mut parents = 1usize;
         let mut levels = Vec::with_capacity(depth);
         for _ in 0..depth {
@@ -334,8 +363,7 @@ impl Seq2SeqInference {
         }
         let n = sequences.len() / k;
         let mut scratch = std::mem::take(&mut self.scratch);
-        scratch.states.clear();
-        scratch.states.extend_from_slice(&ctx.last);
+        Self::start(ctx, &mut scratch);
         let mut out = Tensor::zeros(&[n * k, STATE_DIM]);
         // The prefix-trie node of every sequence at the previous level (the root first).
         let mut node = vec![0usize; n];

@@ -12,7 +12,7 @@ fn random(shape: &[usize], rng: &mut excavo_nn::ChaCha8Rng) -> Tensor {
     Tensor::from_vec(shape, (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect()).unwrap()
 }
 
-fn model(images: bool) -> Seq2SeqDynamics {
+fn model(images: bool, residual_pose: bool) -> Seq2SeqDynamics {
     let mut rng = rng_from_seed(3);
     let cfg = Seq2SeqConfig {
         history: 4,
@@ -38,6 +38,7 @@ fn model(images: bool) -> Seq2SeqDynamics {
         action_feature: 6,
         attn_dim: 10,
         head_hidden: 8,
+        residual_pose,
     };
     let mut m = cfg.init(&mut rng).unwrap();
     // Move the running statistics away from (0, 1) so that folding is exercised.
@@ -59,8 +60,8 @@ fn model(images: bool) -> Seq2SeqDynamics {
 
 #[test]
 fn tree_predictions_equal_the_models_for_every_sequence() {
-    for images in [false, true] {
-        let m = model(images);
+    for (images, residual_pose) in [(false, false), (true, false), (false, true), (true, true)] {
+        let m = model(images, residual_pose);
         let mut rng = rng_from_seed(4);
         let frames = Frames {
             image_features: None,
@@ -126,7 +127,7 @@ fn tree_predictions_equal_the_models_for_every_sequence() {
 
 #[test]
 fn bad_actions_and_histories_are_errors() {
-    let m = model(false);
+    let m = model(false, false);
     let mut inf = Seq2SeqInference::new(&m).unwrap();
     let mut rng = rng_from_seed(5);
     let short = Frames {
@@ -151,7 +152,7 @@ fn bad_actions_and_histories_are_errors() {
 /// the same first action, and a shorter history is read as given.
 #[test]
 fn the_model_predicts_at_any_history_and_horizon() {
-    let mut m = model(false);
+    let mut m = model(false, false);
     let mut rng = rng_from_seed(9);
     let frames = |rows: usize, rng: &mut excavo_nn::ChaCha8Rng| Frames {
         image_features: None,
@@ -175,4 +176,32 @@ fn the_model_predicts_at_any_history_and_horizon() {
         .unwrap();
     assert_eq!(out.shape(), [5, 7]);
     assert!(m.set_shape(0, 1).is_err() && m.set_shape(1, 0).is_err());
+}
+
+/// A residual pose is the last history pose plus the pose head's changes so far, and the
+/// force head is untouched: the same weights read absolutely give the changes themselves.
+#[test]
+fn a_residual_pose_sums_the_heads_changes_onto_the_last_history_pose() {
+    let residual = model(false, true);
+    let mut rng = rng_from_seed(11);
+    let frames = Frames {
+        image_features: None,
+        images: None,
+        poses: random(&[2 * 4, 4], &mut rng),
+        wrenches: random(&[2 * 4, 3], &mut rng),
+    };
+    let batch = DynamicsBatch { batch: 2, frames, actions: vec![0, 5, 8, 2, 2, 7] };
+    let out = residual.forward(&batch).unwrap();
+    let absolute = model(false, false).forward(&batch).unwrap();
+    for b in 0..2 {
+        let mut pose = batch.frames.poses.row(b * 4 + 3).to_vec();
+        for j in 0..3 {
+            let (r, a) = (out.row(b * 3 + j), absolute.row(b * 3 + j));
+            for d in 0..4 {
+                pose[d] += a[d];
+                assert!((r[d] - pose[d]).abs() < 1e-5, "window {b} step {j} dim {d}");
+            }
+            assert_eq!(&r[4..], &a[4..], "the force is absolute");
+        }
+    }
 }

@@ -207,6 +207,7 @@ fn seq2seq_config() -> Seq2SeqConfig {
         action_feature: 4,
         attn_dim: 5,
         head_hidden: 5,
+        residual_pose: false,
     }
 }
 

@@ -326,9 +326,23 @@ impl<'a> DynamicsData<'a> {
         batch_size: usize,
         predict: &mut dyn FnMut(&DynamicsBatch) -> Result<Tensor>,
     ) -> Result<Vec<PhysicalErrors>> {
+        Ok(self.physical_errors_by_trajectory(batch_size, predict)?.0)
+    }
+
+    /// [`physical_errors`](Self::physical_errors), and the errors over each trajectory's windows
+    /// (by trajectory id, in the order of the trajectories): the units an interval over test
+    /// data resamples, since windows of one trajectory overlap and are not independent.
+    #[allow(clippy::type_complexity)]
+    pub fn physical_errors_by_trajectory(
+        &self,
+        batch_size: usize,
+        predict: &mut dyn FnMut(&DynamicsBatch) -> Result<Tensor>,
+    ) -> Result<(Vec<PhysicalErrors>, Vec<(u32, PhysicalErrors)>)> {
         let k = self.windows.first().map_or(0, |w| w.targets.len());
         let mut pred: Vec<Vec<[f64; 7]>> = vec![Vec::new(); k];
         let mut truth: Vec<Vec<[f64; 7]>> = vec![Vec::new(); k];
+        let n = self.trajectories.len();
+        let mut by_trajectory: Vec<(Vec<[f64; 7]>, Vec<[f64; 7]>)> = vec![Default::default(); n];
         let all: Vec<usize> = (0..self.windows.len()).collect();
         for chunk in all.chunks(batch_size.max(1)) {
             let out = predict(&self.input(chunk)?)?;
@@ -343,20 +357,31 @@ impl<'a> DynamicsData<'a> {
                 });
             }
             for (b, &i) in chunk.iter().enumerate() {
+                let own = &mut by_trajectory[self.windows[i].trajectory];
                 for (j, t) in self.truth(i).into_iter().enumerate() {
-                    pred[j].push(state_array(&self.scaling.denormalise(out.row(b * k + j))));
+                    let p = state_array(&self.scaling.denormalise(out.row(b * k + j)));
+                    own.0.push(p);
+                    own.1.push(t);
+                    pred[j].push(p);
                     truth[j].push(t);
                 }
             }
         }
+        let std = &self.scaling.std;
         let mut per_step: Vec<PhysicalErrors> = pred
             .iter()
             .zip(&truth)
-            .map(|(p, t)| PhysicalErrors::of(p, t))
+            .map(|(p, t)| PhysicalErrors::scaled(p, t, std))
             .collect::<Result<_>>()?;
         let (p, t): (Vec<[f64; 7]>, Vec<[f64; 7]>) = (pred.concat(), truth.concat());
-        per_step.push(PhysicalErrors::of(&p, &t)?);
-        Ok(per_step)
+        per_step.push(PhysicalErrors::scaled(&p, &t, std)?);
+        let mut per_trajectory = Vec::new();
+        for (traj, (p, t)) in self.trajectories.iter().zip(&by_trajectory) {
+            if !p.is_empty() {
+                per_trajectory.push((traj.id, PhysicalErrors::scaled(p, t, std)?));
+            }
+        }
+        Ok((per_step, per_trajectory))
     }
 }
 
@@ -615,8 +640,12 @@ pub const LOSS_WEIGHTS: [f64; 7] = [10.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0];
 pub struct PhysicalErrors {
     /// Loss (1): mean over steps of `sum_d c_d e_d^2` ([`LOSS_WEIGHTS`]).
     pub loss: f64,
-    /// The force terms' part of `loss`.
+    /// The force terms' part of `loss` (the rest is the pose part).
     pub loss_force: f64,
+    /// Loss (1) on the standardised state (each dimension's error over the training split's
+    /// deviation; the same weights): what training minimises, comparable across force scales.
+    #[serde(default)]
+    pub loss_standardised: f64,
     /// Mean Euclidean position error (mm).
     pub position_mm: f64,
     /// Mean absolute pitch error (rad).
@@ -629,8 +658,14 @@ pub struct PhysicalErrors {
 
 impl PhysicalErrors {
     /// The errors of `predicted` against `truth`, one `[x, y, z, pitch, fx, fy, fz]` row per
-    /// predicted step; rows of different counts or non-finite values are errors.
+    /// predicted step; rows of different counts or non-finite values are errors. The
+    /// standardised loss is the physical one (unit deviations).
     pub fn of(predicted: &[[f64; 7]], truth: &[[f64; 7]]) -> Result<Self> {
+        Self::scaled(predicted, truth, &[1.0; 7])
+    }
+
+    /// [`of`](Self::of), the standardised loss over the deviations `std`.
+    pub fn scaled(predicted: &[[f64; 7]], truth: &[[f64; 7]], std: &[f64; 7]) -> Result<Self> {
         if predicted.len() != truth.len() {
             return Err(Error::InvalidConfig {
                 field: "physical_errors".into(),
@@ -649,6 +684,8 @@ impl PhysicalErrors {
             out.loss += e.iter().zip(LOSS_WEIGHTS).map(|(e, c)| c * e * e).sum::<f64>();
             out.loss_force +=
                 e[4..].iter().zip(&LOSS_WEIGHTS[4..]).map(|(e, c)| c * e * e).sum::<f64>();
+            out.loss_standardised +=
+                (0..7).map(|d| LOSS_WEIGHTS[d] * (e[d] / std[d]).powi(2)).sum::<f64>();
             out.position_mm += 1000.0 * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
             out.angle_rad += e[3].abs();
             out.force_n += (e[4] * e[4] + e[5] * e[5] + e[6] * e[6]).sqrt();
@@ -656,6 +693,7 @@ impl PhysicalErrors {
         let n = out.steps.max(1) as f64;
         out.loss /= n;
         out.loss_force /= n;
+        out.loss_standardised /= n;
         out.position_mm /= n;
         out.angle_rad /= n;
         out.force_n /= n;
@@ -803,6 +841,13 @@ mod tests {
         assert!((all.loss - 10.0 * 0.01 * 0.01).abs() < 1e-6, "{}", all.loss);
         assert!((all.position_mm - 10.0).abs() < 1e-3);
         assert_eq!(all.steps, 5 * 2);
+        let expected = 10.0 * (0.01 / scaling.std[0]).powi(2);
+        assert!((all.loss_standardised - expected).abs() < 1e-4 * expected, "standardised");
+        // Per trajectory: each one's windows on their own, the same error in each.
+        let (_, per) = data.physical_errors_by_trajectory(1, &mut off).unwrap();
+        let steps: usize = per.iter().map(|(_, e)| e.steps).sum();
+        assert_eq!(steps, all.steps, "every step in one trajectory");
+        assert!(per.iter().all(|(_, e)| (e.loss - 10.0 * 0.01 * 0.01).abs() < 1e-6), "{per:?}");
         // Windows naming steps that do not exist, or images the data lacks, are refused.
         let mut bad = w.windows.clone();
         bad[0].targets[0] = 99;

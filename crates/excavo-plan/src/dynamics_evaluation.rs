@@ -2,14 +2,17 @@
 //! trajectories in physical units (loss (1), position, angle, force; per horizon step), the
 //! RNN over a grid of history lengths and horizons (Fig. 5: one model, re-shaped per cell), and
 //! its predictions along one trajectory (Fig. 6). Evaluation runs in eval mode, so each image's
-//! features are computed once ([`ImageFeatures`]) and shared by every window and cell.
+//! features are computed once ([`ImageFeatures`]) and shared by every window and cell. The
+//! kinematic baseline ([`KinematicModel`]) is measured the same way, on the same windows.
 
-use excavo_nn::models::Seq2SeqDynamics;
+use excavo_nn::Tensor;
+use excavo_nn::models::{DynamicsBatch, Seq2SeqDynamics};
 use excavo_sim::rocks::Trajectory;
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::{DynamicsData, ImageFeatures, PhysicalErrors, WindowShape, windows};
 use crate::dynamics_training::DynamicsNet;
+use crate::kinematic::KinematicModel;
 use crate::learned::{StateScaling, state_array};
 use crate::{Error, Result};
 
@@ -29,6 +32,10 @@ pub struct TestErrors {
     pub per_step: Vec<PhysicalErrors>,
     /// Over all steps.
     pub all: PhysicalErrors,
+    /// Over each test trajectory's windows, by trajectory id (what intervals over the test
+    /// data resample).
+    #[serde(default)]
+    pub per_trajectory: Vec<(u32, PhysicalErrors)>,
 }
 
 /// The features of `model`'s image encoder for `trajectories` (none without vision).
@@ -52,21 +59,48 @@ pub fn test_errors<M: DynamicsNet>(
     features: Option<&ImageFeatures>,
 ) -> Result<Option<TestErrors>> {
     let images = model.frame_mut().image.is_some();
+    let features = if images {
+        Some(features.ok_or_else(|| Error::InvalidHistory("no image features".into()))?)
+    } else {
+        None
+    };
+    // Eval mode reads the given features only with the encoder marked frozen.
+    let was = std::mem::replace(&mut model.frame_mut().image_frozen, true);
+    let result = errors_of(test, shape, scaling, features, &mut |b| model.predict(b));
+    model.frame_mut().image_frozen = was;
+    result
+}
+
+/// The kinematic baseline's errors on `test` at `shape`, on the windows a model is measured on.
+pub fn kinematic_errors(
+    baseline: &KinematicModel,
+    test: &[&Trajectory],
+    shape: WindowShape,
+    scaling: StateScaling,
+) -> Result<Option<TestErrors>> {
+    let (l, k) = (shape.history, shape.horizon);
+    errors_of(test, shape, scaling, None, &mut |b| baseline.predict_batch(b, l, k, &scaling))
+}
+
+/// The errors of the normalised predictions `predict` makes for the windows of `test` at
+/// `shape` (with `features` in place of the images, for a predictor that reads them).
+fn errors_of(
+    test: &[&Trajectory],
+    shape: WindowShape,
+    scaling: StateScaling,
+    features: Option<&ImageFeatures>,
+    predict: &mut dyn FnMut(&DynamicsBatch) -> Result<Tensor>,
+) -> Result<Option<TestErrors>> {
     let w = windows(test, shape)?;
     if w.windows.is_empty() {
         return Ok(None);
     }
     let n = w.windows.len();
-    let mut data = DynamicsData::new(test.iter().copied(), w.windows, scaling, images)?;
-    if images {
-        let f = features.ok_or_else(|| Error::InvalidHistory("no image features".into()))?;
+    let mut data = DynamicsData::new(test.iter().copied(), w.windows, scaling, features.is_some())?;
+    if let Some(f) = features {
         data = data.with_image_features(f)?;
     }
-    // Eval mode reads the given features only with the encoder marked frozen.
-    let was = std::mem::replace(&mut model.frame_mut().image_frozen, true);
-    let result = data.physical_errors(BATCH, &mut |b| model.predict(b));
-    model.frame_mut().image_frozen = was;
-    let mut per_step = result?;
+    let (mut per_step, per_trajectory) = data.physical_errors_by_trajectory(BATCH, predict)?;
     let all = per_step.pop().unwrap_or_default();
     Ok(Some(TestErrors {
         history: shape.history,
@@ -74,7 +108,27 @@ pub fn test_errors<M: DynamicsNet>(
         windows: n,
         per_step,
         all,
+        per_trajectory,
     }))
+}
+
+/// The kinematic baseline at every `(l, k)` of `histories` x `horizons` (Fig. 5's cells: it reads
+/// only the last state, so l changes only which windows there are).
+pub fn kinematic_grid(
+    baseline: &KinematicModel,
+    test: &[&Trajectory],
+    scaling: StateScaling,
+    histories: &[usize],
+    horizons: &[usize],
+) -> Result<Vec<TestErrors>> {
+    let mut out = Vec::new();
+    for &l in histories {
+        for &k in horizons {
+            let shape = WindowShape { history: l, horizon: k };
+            out.extend(kinematic_errors(baseline, test, shape, scaling)?);
+        }
+    }
+    Ok(out)
 }
 
 /// The RNN's test errors at every `(l, k)` of `histories` x `horizons`, re-shaping one trained
@@ -122,6 +176,31 @@ pub fn snapshots<M: DynamicsNet>(
     steps: &[usize],
 ) -> Result<Vec<Snapshot>> {
     let images = model.frame_mut().image.is_some();
+    snapshots_of(shape, trajectory, scaling, steps, images, &mut |b| model.predict(b))
+}
+
+/// The kinematic baseline's predictions along `trajectory`, as [`snapshots`] gives a model's.
+pub fn kinematic_snapshots(
+    baseline: &KinematicModel,
+    shape: WindowShape,
+    trajectory: &Trajectory,
+    scaling: StateScaling,
+    steps: &[usize],
+) -> Result<Vec<Snapshot>> {
+    let (l, k) = (shape.history, shape.horizon);
+    snapshots_of(shape, trajectory, scaling, steps, false, &mut |b| {
+        baseline.predict_batch(b, l, k, &scaling)
+    })
+}
+
+fn snapshots_of(
+    shape: WindowShape,
+    trajectory: &Trajectory,
+    scaling: StateScaling,
+    steps: &[usize],
+    images: bool,
+    predict: &mut dyn FnMut(&DynamicsBatch) -> Result<Tensor>,
+) -> Result<Vec<Snapshot>> {
     let all = windows(&[trajectory], shape)?.windows;
     let chosen: Vec<_> =
         all.into_iter().filter(|w| w.history.last().is_some_and(|s| steps.contains(s))).collect();
@@ -131,7 +210,7 @@ pub fn snapshots<M: DynamicsNet>(
     let at: Vec<usize> = chosen.iter().filter_map(|w| w.history.last().copied()).collect();
     let data = DynamicsData::new([trajectory], chosen, scaling, images)?;
     let idx: Vec<usize> = (0..at.len()).collect();
-    let out = model.predict(&data.input(&idx)?)?;
+    let out = predict(&data.input(&idx)?)?;
     let k = shape.horizon;
     Ok(at
         .iter()

@@ -2,7 +2,9 @@
 //! every model of Table I (the modality ablation and the pretrained-encoder rows, per seed),
 //! the FF baseline of Fig. 5 and the final model for planning, each trained with
 //! [`crate::dynamics_training`] into its own folder (resumable) and evaluated with
-//! [`crate::dynamics_evaluation`].
+//! [`crate::dynamics_evaluation`]. [`train_units`] trains several units side by side, one per
+//! thread: each unit is seeded on its own and trains on one core, so the thread count changes
+//! how fast the study runs, never what it finds.
 
 use std::path::Path;
 
@@ -40,6 +42,11 @@ pub struct StudyConfig {
     pub ff_horizon: usize,
     /// Fig. 5's largest history and horizon (the paper: 7).
     pub grid: usize,
+    /// Whether the RNN's pose head predicts pose changes summed onto the current pose
+    /// ([`Seq2SeqConfig::residual_pose`]; ours, docs/papers.md) rather than absolute poses.
+    pub residual_pose: bool,
+    /// Units trained at once, one per thread (how fast, not what: results do not depend on it).
+    pub threads: usize,
 }
 
 impl StudyConfig {
@@ -53,6 +60,9 @@ impl StudyConfig {
         };
         if !(1..=20).contains(&self.seeds) {
             return bad("seeds", format!("{}: need 1 to 20", self.seeds));
+        }
+        if !(1..=256).contains(&self.threads) {
+            return bad("threads", format!("{}: need 1 to 256", self.threads));
         }
         if !(1..=20).contains(&self.ff_horizon)
             || !self.ff_histories.iter().all(|h| (1..=20).contains(h))
@@ -188,10 +198,11 @@ pub fn check_camera(world: &RocksConfig) -> Result<()> {
     Ok(())
 }
 
-/// The RNN's config for `variant` at `shape`.
-pub fn rnn_config(variant: Variant, shape: WindowShape) -> Seq2SeqConfig {
+/// The RNN's config for `variant` at `shape` in `study`.
+pub fn rnn_config(study: &StudyConfig, variant: Variant, shape: WindowShape) -> Seq2SeqConfig {
     let mut c = Seq2SeqConfig::zhu_rocks(shape.horizon, true);
     c.history = shape.history;
+    c.residual_pose = study.residual_pose;
     if matches!(variant, Variant::NoVision | Variant::Neither) {
         c.frame.image = None;
     }
@@ -292,7 +303,7 @@ pub fn train_unit(
         let params = [model.num_params() - model.frame.num_params(), model.num_params()];
         return Ok(Trained::new(unit, params, &[&fit]));
     }
-    let model_config = rnn_config(unit.variant, unit.shape);
+    let model_config = rnn_config(study, unit.variant, unit.shape);
     let rnn = RnnTraining {
         model: model_config.clone(),
         stage1: FitConfig { seed: unit.seed, ..study.stage1.clone() },
@@ -317,8 +328,79 @@ pub fn train_unit(
     Ok(Trained::new(unit, params, &[&fits.stage1, &fits.stage2]))
 }
 
-/// `unit`'s model from `model_path` and its errors on `on` at its shape (`None`: no window).
+/// How [`train_units`] trains one unit: the unit, and a callback it calls with the epochs it
+/// has finished.
+pub type TrainOne<'a, E> =
+    dyn Fn(&Unit, &mut dyn FnMut(usize)) -> std::result::Result<Trained, E> + Sync + 'a;
+
+/// Trains `units` with `train` on `threads` threads at once, each thread taking the next unit
+/// as it finishes one; returns the records in unit order. `train` gets a unit and a callback it
+/// calls with the epochs it has finished; `progress` is called on this thread with the epochs
+/// finished over all units. The first error stops the units not yet started and is returned
+/// once the running ones end.
+pub fn train_units<E: Send>(
+    units: &[&Unit],
+    threads: usize,
+    train: &TrainOne<'_, E>,
+    progress: &mut dyn FnMut(usize),
+) -> std::result::Result<Vec<Trained>, E> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::mpsc;
+    enum Event<E> {
+        Epochs(usize, usize),
+        Done(usize, std::result::Result<Trained, E>),
+    }
+    let next = AtomicUsize::new(0);
+    let n = units.len();
+    let mut results: Vec<Option<std::result::Result<Trained, E>>> = (0..n).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let (tx, rx) = mpsc::channel::<Event<E>>();
+        for _ in 0..threads.clamp(1, n.max(1)) {
+            let (tx, next) = (tx.clone(), &next);
+            scope.spawn(move || {
+                loop {
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(unit) = units.get(k) else { break };
+                    let epochs = tx.clone();
+                    let result = train(unit, &mut |e| {
+                        let _ = epochs.send(Event::Epochs(k, e));
+                    });
+                    let failed = result.is_err();
+                    if tx.send(Event::Done(k, result)).is_err() || failed {
+                        next.store(n, Ordering::Relaxed);
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        let mut epochs = vec![0usize; n];
+        for event in rx {
+            match event {
+                Event::Epochs(k, e) => {
+                    epochs[k] = e;
+                    progress(epochs.iter().sum());
+                }
+                Event::Done(k, r) => results[k] = Some(r),
+            }
+        }
+    });
+    let mut out = Vec::with_capacity(n);
+    for r in results {
+        // A unit never started (after an error) has no result; the error is among the others.
+        match r {
+            Some(Ok(t)) => out.push(t),
+            Some(Err(e)) => return Err(e),
+            None => {}
+        }
+    }
+    Ok(out)
+}
+
+/// `unit`'s model of `study` from `model_path` and its errors on `on` at its shape (`None`: no
+/// window).
 pub fn evaluate_unit(
+    study: &StudyConfig,
     unit: &Unit,
     model_path: &Path,
     on: &[&Trajectory],
@@ -333,7 +415,7 @@ pub fn evaluate_unit(
         let f = eval_features(&mut m, on)?;
         return Ok((None, test_errors(&mut m, on, unit.shape, scaling, f.as_ref())?));
     }
-    let config = rnn_config(unit.variant, unit.shape);
+    let config = rnn_config(study, unit.variant, unit.shape);
     let (mut m, _) = load_dynamics::<Seq2SeqDynamics>(model_path, &config, Some(&scaling))?;
     let f = eval_features(&mut m, on)?;
     let e = test_errors(&mut m, on, unit.shape, scaling, f.as_ref())?;
@@ -354,6 +436,8 @@ mod tests {
             ff_histories: vec![1, 3, 5],
             ff_horizon: 5,
             grid: 7,
+            residual_pose: true,
+            threads: 2,
         }
     }
 
@@ -374,11 +458,42 @@ mod tests {
         assert!(StudyConfig { grid: 8, ..study() }.validate(window).is_err());
     }
 
+    /// Units run side by side come back in unit order, every one trained once, progress summed
+    /// over them; an error is returned and stops the units not yet started.
+    #[test]
+    fn units_train_side_by_side_and_come_back_in_order() {
+        let window = WindowShape { history: 7, horizon: 7 };
+        let all = units(&study(), window);
+        let refs: Vec<&Unit> = all.iter().collect();
+        let calls = std::sync::atomic::AtomicUsize::new(0);
+        let train = |u: &Unit, p: &mut dyn FnMut(usize)| -> std::result::Result<Trained, String> {
+            calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            p(1);
+            p(2);
+            Ok(Trained::new(u, [0, 0], &[]))
+        };
+        let mut last = 0;
+        let out = train_units(&refs, 3, &train, &mut |n| last = last.max(n)).unwrap();
+        assert_eq!(out.iter().map(|t| &t.unit).collect::<Vec<_>>(), refs);
+        assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), refs.len());
+        assert_eq!(last, 2 * refs.len(), "every unit's epochs counted");
+        let failing =
+            |u: &Unit, _: &mut dyn FnMut(usize)| -> std::result::Result<Trained, String> {
+                if u.name == all[2].name {
+                    Err(format!("{} failed", u.name))
+                } else {
+                    Ok(Trained::new(u, [0, 0], &[]))
+                }
+            };
+        let err = train_units(&refs, 1, &failing, &mut |_| {}).unwrap_err();
+        assert_eq!(err, format!("{} failed", all[2].name));
+    }
+
     #[test]
     fn each_row_reads_its_modalities() {
         let shape = WindowShape { history: 7, horizon: 7 };
         let m = |v: Variant| {
-            let f = rnn_config(v, shape).frame;
+            let f = rnn_config(&study(), v, shape).frame;
             [f.image.is_some(), f.pose_feature.is_some(), f.wrench_feature.is_some()]
         };
         assert_eq!(m(Variant::All), [true, true, true]);

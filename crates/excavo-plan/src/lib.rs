@@ -5,7 +5,8 @@
 //!   batch of primitive sequences, or for the whole prefix tree of `9^k` sequences — and the
 //!   [`History`] it conditions on. Implementations: [`learned::Seq2SeqModel`] (excavo-nn's
 //!   multimodal GRU through its prefix-tree inference), [`learned::FeedForwardModel`] (the FF
-//!   baseline) and [`analytic::AnalyticModel`] (nominal kinematics and a depth-dependent force).
+//!   baseline), [`kinematic::KinematicModel`] (dead reckoning: the baseline a learned model must
+//!   beat) and [`analytic::AnalyticModel`] (nominal kinematics and a depth-dependent force).
 //! - [`path`]: reference paths in the x-z plane with dig, drag and close phases, closest-point
 //!   queries, and shallow / medium / deep generators.
 //! - [`cost`]: the paper's objective `J = w1 g_prog + w2 g_track + w3 g_col`, maximised.
@@ -37,6 +38,7 @@ pub mod dynamics_evaluation;
 pub mod dynamics_study;
 pub mod dynamics_training;
 mod error;
+pub mod kinematic;
 pub mod learned;
 mod mcts;
 pub mod model;

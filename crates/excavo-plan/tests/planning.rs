@@ -77,6 +77,7 @@ fn tree_evaluation_equals_separate_sequences() {
         action_feature: 8,
         attn_dim: 8,
         head_hidden: 8,
+        residual_pose: false,
     };
     let net = config.init(&mut excavo_nn::rng_from_seed(3)).unwrap();
     let scaling = StateScaling {

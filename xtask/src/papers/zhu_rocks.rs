@@ -111,7 +111,14 @@ impl Paper for ZhuRocks {
                 inputs: &["collect", "dataset", "pretrain"],
                 // One model per unit: a cluster trains them side by side in the run folder.
                 sharding: Sharding::InPlace,
-                config: |c| Ok(serde_json::to_value(&c.dynamics)?),
+                // The thread count changes how fast, not what.
+                config: |c| {
+                    let mut v = serde_json::to_value(&c.dynamics)?;
+                    if let Some(o) = v.as_object_mut() {
+                        o.remove("threads");
+                    }
+                    Ok(v)
+                },
                 run: dynamics::train,
                 merge: None,
             },

@@ -5,6 +5,11 @@
 //!
 //! The decoder starts from the encoder's last state; at step j the attention query is the
 //! decoder state before the step (Bahdanau). Outputs are rows `b * k + j`.
+//!
+//! With [`Seq2SeqConfig::residual_pose`] the pose head predicts each step's pose *change*, and
+//! the predicted pose is the last history pose plus the changes so far: a model that has learnt
+//! only each action's nominal displacement already predicts as well as kinematics, and the
+//! network spends its capacity on how the rocks make the motion differ from it.
 
 use serde::{Deserialize, Serialize};
 
@@ -38,6 +43,10 @@ pub struct Seq2SeqConfig {
     pub attn_dim: usize,
     /// Hidden width of each output head.
     pub head_hidden: usize,
+    /// Whether the pose head predicts pose changes, summed onto the last history pose (module
+    /// docs); `false` (absolute poses, the paper's reading) in files written before it existed.
+    #[serde(default)]
+    pub residual_pose: bool,
 }
 
 impl Seq2SeqConfig {
@@ -58,6 +67,7 @@ impl Seq2SeqConfig {
             action_feature: 32,
             attn_dim: 64,
             head_hidden: 64,
+            residual_pose: true,
         }
     }
 
@@ -97,6 +107,7 @@ impl Seq2SeqConfig {
             frame,
             history: self.history,
             horizon: self.horizon,
+            residual_pose: self.residual_pose,
         })
     }
 }
@@ -162,6 +173,7 @@ pub struct Seq2SeqDynamics {
     pub force_head: Mlp,
     history: usize,
     horizon: usize,
+    residual_pose: bool,
 }
 
 /// What [`Seq2SeqDynamics::backward`] needs.
@@ -215,6 +227,55 @@ impl Seq2SeqDynamics {
         self.encoder.hidden()
     }
 
+    /// Whether the pose head predicts pose changes ([`Seq2SeqConfig::residual_pose`]).
+    pub fn residual_pose(&self) -> bool {
+        self.residual_pose
+    }
+
+    /// With a residual pose, `changes: [B * k, 4]` summed onto each window's last history pose
+    /// (rows `b * l + l - 1` of `poses`); otherwise `changes` as they are.
+    fn poses_from(&self, poses: &Tensor, changes: Tensor, batch: usize) -> Tensor {
+        if !self.residual_pose {
+            return changes;
+        }
+        let (l, k) = (self.history, self.horizon);
+        let mut out = changes;
+        for b in 0..batch {
+            let mut acc: [f32; POSE_DIM] =
+                std::array::from_fn(|d| poses.data()[(b * l + l - 1) * POSE_DIM + d]);
+            for j in 0..k {
+                let row = &mut out.data_mut()[(b * k + j) * POSE_DIM..(b * k + j + 1) * POSE_DIM];
+                for (a, r) in acc.iter_mut().zip(row.iter_mut()) {
+                    *a += *r;
+                    *r = *a;
+                }
+            }
+        }
+        out
+    }
+
+    /// The gradient with respect to the pose head's outputs from that with respect to the
+    /// poses: with a residual pose, step j's change moves every later pose, so it collects the
+    /// gradients of steps j..k.
+    fn pose_head_gradient(&self, d_pose: Tensor, batch: usize) -> Tensor {
+        if !self.residual_pose {
+            return d_pose;
+        }
+        let k = self.horizon;
+        let mut out = d_pose;
+        for b in 0..batch {
+            let mut acc = [0.0f32; POSE_DIM];
+            for j in (0..k).rev() {
+                let row = &mut out.data_mut()[(b * k + j) * POSE_DIM..(b * k + j + 1) * POSE_DIM];
+                for (a, r) in acc.iter_mut().zip(row.iter_mut()) {
+                    *a += *r;
+                    *r = *a;
+                }
+            }
+        }
+        out
+    }
+
     /// Reads `history` states and predicts `horizon` steps from now on: no weight depends on
     /// either (the GRUs step, the attention spans whatever the encoder saw), so one model trains
     /// at horizon 1, then at k, and is measured at every (l, k) (zhu-rocks' Fig. 5).
@@ -244,7 +305,7 @@ impl Seq2SeqDynamics {
             s = self.decoder.forward(&x, &s)?;
             scatter_step(&mut dec, &s, self.horizon, j);
         }
-        let pose = self.pose_head.forward(&dec)?;
+        let pose = self.poses_from(&batch.frames.poses, self.pose_head.forward(&dec)?, batch.batch);
         let force = self.force_head.forward(&dec)?;
         Tensor::concat_cols(&[&pose, &force])
     }
@@ -289,6 +350,7 @@ impl Seq2SeqDynamics {
             scatter_step(&mut dec, &s, k, j);
         }
         let (pose, pose_head) = self.pose_head.forward_train(&dec)?;
+        let pose = self.poses_from(&batch.frames.poses, pose, b);
         let (force, force_head) = self.force_head.forward_train(&dec)?;
         let out = Tensor::concat_cols(&[&pose, &force])?;
         Ok((
@@ -319,9 +381,12 @@ impl Seq2SeqDynamics {
             &[b * k, STATE_DIM],
             &[d_out.rows(), d_out.cols()],
         )?;
-        let parts = d_out.split_cols(&[POSE_DIM, WRENCH_DIM])?;
-        let mut d_dec = self.pose_head.backward(&cache.pose_head, &parts[0]);
-        let d_force = self.force_head.backward(&cache.force_head, &parts[1]);
+        let mut parts = d_out.split_cols(&[POSE_DIM, WRENCH_DIM])?.into_iter();
+        let (d_pose, d_force) =
+            (parts.next().unwrap_or_default(), parts.next().unwrap_or_default());
+        let d_pose = self.pose_head_gradient(d_pose, b);
+        let mut d_dec = self.pose_head.backward(&cache.pose_head, &d_pose);
+        let d_force = self.force_head.backward(&cache.force_head, &d_force);
         d_dec.add_assign(&d_force);
         let a_dim = self.action.d_out();
         let mut d_enc = Tensor::zeros(&[b, l, hd]);

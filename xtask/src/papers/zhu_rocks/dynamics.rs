@@ -10,10 +10,15 @@ use excavo_nn::models::Seq2SeqDynamics;
 use excavo_nn::train::FitConfig;
 use excavo_plan::collection::CollectionSummary;
 use excavo_plan::dataset::{WindowShape, prepare_dataset, select};
-use excavo_plan::dynamics_evaluation::{Snapshot, TestErrors, rnn_grid, snapshots};
-use excavo_plan::dynamics_study::{
-    Encoders, Trained, Unit, Variant, epochs_of, evaluate_unit, image_encoder, train_unit, units,
+use excavo_plan::dynamics_evaluation::{
+    Snapshot, TestErrors, kinematic_errors, kinematic_grid, kinematic_snapshots, rnn_grid,
+    snapshots,
 };
+use excavo_plan::dynamics_study::{
+    Encoders, Trained, Unit, Variant, epochs_of, evaluate_unit, image_encoder, train_unit,
+    train_units, units,
+};
+use excavo_plan::kinematic::KinematicModel;
 use excavo_plan::pretraining::{
     AuxiliaryDataConfig, PretrainConfig, PretrainReport, PretrainTask, collect_auxiliary,
     load_encoder, pretrain_encoder, save_encoder,
@@ -139,22 +144,17 @@ pub(crate) fn train(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<S
     let mine: Vec<&Unit> =
         all.iter().enumerate().filter(|(u, _)| shard.owns(*u)).map(|p| p.1).collect();
     let total: u64 = mine.iter().map(|u| epochs_of(d, u) as u64).sum();
-    let mut done = 0u64;
-    let mut models = Vec::new();
     std::fs::create_dir_all(env.dir.join("models"))?;
-    for unit in mine {
-        let unit_dir = env.dir.join("units").join(&unit.name);
+    let dir = env.dir.clone();
+    let record_of = |unit: &Unit| dir.join("units").join(&unit.name).join("trained.json");
+    // A finished unit is read back; the others train `d.threads` at a time.
+    let (finished, todo): (Vec<&Unit>, Vec<&Unit>) =
+        mine.iter().partition(|u| record_of(u).exists());
+    let done: u64 = finished.iter().map(|u| epochs_of(d, u) as u64).sum();
+    let train_one = |unit: &Unit, epochs: &mut dyn FnMut(usize)| -> anyhow::Result<Trained> {
+        let unit_dir = dir.join("units").join(&unit.name);
         std::fs::create_dir_all(&unit_dir)?;
-        let record = unit_dir.join("trained.json");
-        if record.exists() {
-            models.push(serde_json::from_slice(&std::fs::read(&record)?)?);
-            done += epochs_of(d, unit) as u64;
-            continue;
-        }
         let start = Instant::now();
-        let base = done;
-        let model_path = model_file(&env.dir, unit);
-        let sink = env.sink();
         let trained = train_unit(
             unit,
             d,
@@ -163,14 +163,24 @@ pub(crate) fn train(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<S
             report.scaling,
             encoders,
             &unit_dir,
-            &model_path,
-            &mut |n| sink(Progress::new(base + n as u64, total, "training epochs")),
+            &model_file(&dir, unit),
+            epochs,
         )?;
         let trained = Trained { wall_s: start.elapsed().as_secs_f64(), ..trained };
-        excavo_sim::stage::write_atomic(&record, &serde_json::to_vec_pretty(&trained)?)?;
-        done += epochs_of(d, unit) as u64;
-        models.push(trained);
+        excavo_sim::stage::write_atomic(&record_of(unit), &serde_json::to_vec_pretty(&trained)?)?;
+        Ok(trained)
+    };
+    let sink = env.sink();
+    let trained = train_units(&todo, d.threads, &train_one, &mut |n| {
+        sink(Progress::new(done + n as u64, total, "training epochs"))
+    })?;
+    let mut by_name: std::collections::BTreeMap<String, Trained> =
+        trained.into_iter().map(|t| (t.unit.name.clone(), t)).collect();
+    for unit in &finished {
+        by_name
+            .insert(unit.name.clone(), serde_json::from_slice(&std::fs::read(record_of(unit))?)?);
     }
+    let models: Vec<Trained> = mine.iter().filter_map(|u| by_name.remove(&u.name)).collect();
     let n = models.len() as f64;
     StageOutput::new(&TrainSummary { models }, &[("models", n)])
 }
@@ -194,6 +204,9 @@ pub(crate) struct Along {
     pub(crate) path: Vec<(f64, f64)>,
     /// The predictions at four instants.
     pub(crate) snapshots: Vec<Snapshot>,
+    /// The kinematic baseline's at the same instants.
+    #[serde(default)]
+    pub(crate) kinematic: Vec<Snapshot>,
 }
 
 /// What the evaluation stage reports.
@@ -203,6 +216,13 @@ pub(crate) struct EvalSummary {
     pub(crate) models: Vec<Evaluated>,
     /// Fig. 5: the seed-0 all-modalities RNN at every (l, k) up to the grid size.
     pub(crate) grid: Vec<TestErrors>,
+    /// The kinematic baseline (current pose plus nominal displacements, last force held) on the
+    /// test split at the Table I shape.
+    #[serde(default)]
+    pub(crate) kinematic: Option<TestErrors>,
+    /// The kinematic baseline at every cell of the grid.
+    #[serde(default)]
+    pub(crate) kinematic_grid: Vec<TestErrors>,
     /// Fig. 6.
     pub(crate) along: Option<Along>,
     /// Test trajectories and windows at the Table I shape.
@@ -216,6 +236,7 @@ pub(crate) fn evaluate(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Resul
     let test = select(&trajectories, &report.split.test);
     let val = select(&trajectories, &report.split.validation);
     let all = units(&config.dynamics, config.dataset.window);
+    let baseline = KinematicModel::new(config.collect.world.primitives)?;
     let mut models = Vec::new();
     let mut grid = Vec::new();
     let mut along = None;
@@ -223,22 +244,32 @@ pub(crate) fn evaluate(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Resul
         env.sink()(Progress::new(i as u64, all.len() as u64, "models evaluated"));
         // The final model trained on the test split: it is measured on validation.
         let on = if unit.variant == Variant::Final { &val } else { &test };
-        let (rnn, errors) = evaluate_unit(unit, &model_file(&train_dir, unit), on, report.scaling)?;
+        let file = model_file(&train_dir, unit);
+        let (rnn, errors) = evaluate_unit(&config.dynamics, unit, &file, on, report.scaling)?;
         if let Some(mut m) = rnn.filter(|_| unit.variant == Variant::All && unit.seed == 0) {
             let g: Vec<usize> = (1..=config.dynamics.grid).collect();
             grid = rnn_grid(&m, &test, report.scaling, &g, &g)?;
-            along = fig6(&mut m, unit.shape, &test, report.scaling)?;
+            along = fig6(&mut m, &baseline, unit.shape, &test, report.scaling)?;
         }
         models.push(Evaluated { unit: unit.clone(), errors });
     }
     let windows = excavo_plan::dataset::windows(&test, config.dataset.window)?.windows.len();
-    let summary = EvalSummary { models, grid, along, test: (test.len(), windows) };
+    let g: Vec<usize> = (1..=config.dynamics.grid).collect();
+    let summary = EvalSummary {
+        models,
+        grid,
+        kinematic: kinematic_errors(&baseline, &test, config.dataset.window, report.scaling)?,
+        kinematic_grid: kinematic_grid(&baseline, &test, report.scaling, &g, &g)?,
+        along,
+        test: (test.len(), windows),
+    };
     StageOutput::new(&summary, &[("models", all.len() as f64)])
 }
 
 /// Predictions at four instants, evenly spread, of the longest test trajectory.
 fn fig6(
     model: &mut Seq2SeqDynamics,
+    baseline: &KinematicModel,
     shape: WindowShape,
     test: &[&excavo_sim::rocks::Trajectory],
     scaling: excavo_plan::learned::StateScaling,
@@ -252,6 +283,7 @@ fn fig6(
     }
     let steps: Vec<usize> = (0..4).map(|i| i * last / 3).collect();
     let snaps = snapshots(model, shape, t, scaling, &steps)?;
+    let kinematic = kinematic_snapshots(baseline, shape, t, scaling, &steps)?;
     let path = t.steps.iter().map(|s| (s.state.pose.x, s.state.pose.z)).collect();
-    Ok(Some(Along { trajectory: t.id, path, snapshots: snaps }))
+    Ok(Some(Along { trajectory: t.id, path, snapshots: snaps, kinematic }))
 }

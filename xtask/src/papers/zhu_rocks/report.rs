@@ -70,25 +70,17 @@ pub(crate) fn dynamics_section(
     for t in &pre.tasks {
         let last = t.fit.epochs.last().map_or(f64::NAN, |e| e.train_loss);
         if t.explained() < 0.05 {
-            let cause = match t.task {
-                excavo_plan::pretraining::PretrainTask::HeightMap => {
-                    " A likely cause: excavo's camera shades each surface by its normal under one \
-                     light, with no shadows, so an image shows the rocks' slopes and outlines more \
-                     than their heights."
-                }
-                excavo_plan::pretraining::PretrainTask::Reconstruction => {
-                    " The likely cause: too few training piles for what carries to a new pile."
-                }
-            };
             section.text(format!(
                 "Found: the {} encoder explains {} of the held-out piles' variance while its training \
-                 loss falls to {}: it memorises the {} training piles without features that carry to \
-                 new ones.{cause} The rows below that start from it start from features that do not \
-                 generalise.",
+                 loss falls to {}: what it learns on the {} training piles does not carry to new \
+                 ones (its best validation epoch is {} of {}). The rows below that start from it \
+                 start from features that do not generalise.",
                 t.task.name(),
                 fmt_num(t.explained()),
                 fmt_num(last),
-                c.pretrain.data.piles - (c.pretrain.data.piles as f64 * c.pretrain.validation).round() as usize
+                c.pretrain.data.piles - (c.pretrain.data.piles as f64 * c.pretrain.validation).round() as usize,
+                t.fit.best_epoch + 1,
+                t.fit.epochs.len()
             ));
         }
     }
@@ -136,6 +128,7 @@ pub(crate) fn dynamics_section(
         Variant::HeightMapTuned => "all w/ height-map pretrained CNN, fine-tuned (ours)",
         _ => "",
     };
+    let kinematic = eval.kinematic.as_ref();
     let mut rows = Vec::new();
     let mut detail = Vec::new();
     for v in Variant::TABLE {
@@ -145,18 +138,20 @@ pub(crate) fn dynamics_section(
             row = row.paper(paper.get(key)?);
         }
         rows.push(row);
-        for (what, unit, f) in [
-            (
-                "position error",
-                "mm",
-                &(|e: &TestErrors| e.all.position_mm) as &dyn Fn(&TestErrors) -> f64,
-            ),
-            ("angle error", "rad", &|e: &TestErrors| e.all.angle_rad),
-            ("force error", "N", &|e: &TestErrors| e.all.force_n),
-        ] {
-            if let Some(s) = stats::mean_stat(&of(v, f)) {
+        for (what, unit, f) in ERRORS {
+            if let Some(s) = stats::mean_stat(&of(v, &f)) {
                 detail.push(Row::new(format!("{}: {what}", label(v)), unit, Ours::Mean(s)));
             }
+        }
+    }
+    if let Some(e) = kinematic {
+        rows.push(Row::new(KINEMATIC, "", Ours::Value { value: e.all.loss }));
+        for (what, unit, f) in ERRORS {
+            detail.push(Row::new(
+                format!("{KINEMATIC}: {what}"),
+                unit,
+                Ours::Value { value: f(e) },
+            ));
         }
     }
     section.table("table1", "Table I: test loss per modality set (ours over seeds).", rows);
@@ -165,43 +160,56 @@ pub(crate) fn dynamics_section(
         "Table: mean absolute errors per predicted step, same models.",
         detail,
     );
-    // Why vision may not help here: what the images tell of the pile, from the pretraining.
-    let height =
-        pre.tasks.iter().find(|t| t.task == excavo_plan::pretraining::PretrainTask::HeightMap);
-    let vision_why = height.map_or(String::new(), |t| {
-        format!(
-            ". What an image tells of the pile: an encoder trained to read the height map from \
-             it explains {} of new piles' heights (pretraining, above)",
-            fmt_num(t.explained())
-        )
-    });
+    table1_parts(section, &paper, &eval, &of)?;
+
+    // Claims, decided by intervals over the test trajectories and the seeds.
+    let vision_why = pre
+        .tasks
+        .iter()
+        .find(|t| t.task == excavo_plan::pretraining::PretrainTask::HeightMap)
+        .map_or(String::new(), |t| {
+            format!(
+                ". What an image tells of the pile: an encoder trained to read the height map \
+                 from it explains {} of new piles' heights (pretraining, above)",
+                fmt_num(t.explained())
+            )
+        });
     let claim_less = |section: &mut Section, claim: &str, a: Variant, b: Variant, why_not: &str| {
         let (Some(x), Some(y)) = (loss(a), loss(b)) else {
             section.claim(claim, None, "not measured at this scale");
             return;
         };
-        let overlap = x.ci95[1] >= y.ci95[0] && y.ci95[1] >= x.ci95[0];
-        let holds = x.mean < y.mean;
+        let d = per_trajectory(&eval, a, pose_and_force)
+            .zip(per_trajectory(&eval, b, pose_and_force))
+            .and_then(|(pa, pb)| stats::paired_difference(&pa.0, &pb.0, &pa.1, 7));
+        let holds = decide_below(d.as_ref());
         section.claim(
             claim,
-            Some(holds),
+            holds,
             format!(
-                "{} {} vs {} {} (n = {}){}{}",
+                "{} {} vs {} {} (n = {} seeds){}{}",
                 label(a),
                 fmt_mean(&x),
                 label(b),
                 fmt_mean(&y),
                 x.n,
-                if overlap { "; the 95 % intervals overlap" } else { "" },
-                if holds { "" } else { why_not }
+                fmt_difference(d.as_ref()),
+                if holds == Some(false) { why_not } else { "" }
             ),
         );
     };
     claim_less(
         section,
-        "vision decreases the loss (Table I)",
+        "vision decreases the loss with touch: all modalities below no vision (Table I)",
         Variant::All,
         Variant::NoVision,
+        &vision_why,
+    );
+    claim_less(
+        section,
+        "vision decreases the loss without touch: no tactile below neither (Table I)",
+        Variant::NoTactile,
+        Variant::Neither,
         &vision_why,
     );
     claim_less(section, "touch decreases the loss (Table I)", Variant::All, Variant::NoTactile, "");
@@ -226,6 +234,25 @@ pub(crate) fn dynamics_section(
         Variant::All,
         &vision_why,
     );
+    if let (Some(rnn), Some(base)) = (per_trajectory(&eval, Variant::All, pose_part), kinematic) {
+        let kin: Vec<Vec<f64>> =
+            vec![base.per_trajectory.iter().map(|(_, e)| pose_part(e)).collect()];
+        let d = stats::paired_difference(&rnn.0, &kin, &rnn.1, 11);
+        section.claim(
+            "the learned model predicts the pose better than kinematics (ours: the baseline a model must beat)",
+            decide_below(d.as_ref()),
+            format!(
+                "pose part of loss (1), x 1e-3, at l = {l}, k = {k}: all modalities {} over {}, {KINEMATIC} {}{}",
+                fmt_num(
+                    stats::mean_stat(&of(Variant::All, &|e| pose_part(&e.all)))
+                        .map_or(f64::NAN, |m| m.mean)
+                ),
+                count(rnn.0.len(), "seed"),
+                fmt_num(pose_part(&base.all)),
+                fmt_difference(d.as_ref()),
+            ),
+        );
+    }
     if let Some(all) = loss(Variant::All) {
         let force: Vec<f64> =
             of(Variant::All, &|e| e.all.loss_force / e.all.loss.max(f64::MIN_POSITIVE));
@@ -245,14 +272,15 @@ pub(crate) fn dynamics_section(
                 "all modalities {} against the paper's {}, {}x. The force terms are {} % of ours: \
                  the force error is {} N per step, where the paper's scale example has 0.10 N, and \
                  the recorded forces spread {} N (std of the force vector over the training \
-                 states): the rock world's bucket pushes wooden blocks up to its 60 N halt. The \
-                 ranking of the rows, not their absolute values, is what compares.",
+                 states), below the world's {} N halt. The ratios between the rows (above), not \
+                 their absolute values, are what compares.",
                 fmt_num(all.mean),
                 fmt_num(paper_all),
                 fmt_num(ratio),
                 fmt_num(100.0 * share),
                 fmt_num(force_n),
-                fmt_num(spread)
+                fmt_num(spread),
+                fmt_num(c.collect.world.bucket.jam_force)
             ),
         );
     }
@@ -304,6 +332,168 @@ pub(crate) fn dynamics_section(
     Ok(())
 }
 
+/// A row's values of a per-model quantity, one per seed.
+type RowValues<'a> = dyn Fn(Variant, &dyn Fn(&TestErrors) -> f64) -> Vec<f64> + 'a;
+
+/// The kinematic baseline's name in tables.
+const KINEMATIC: &str = "kinematics + last force (no learning)";
+
+/// A per-step error of a model's test errors.
+type ErrorOf = fn(&TestErrors) -> f64;
+
+/// The mean absolute errors reported per row.
+const ERRORS: [(&str, &str, ErrorOf); 3] = [
+    ("position error", "mm", |e| e.all.position_mm),
+    ("angle error", "rad", |e| e.all.angle_rad),
+    ("force error", "N", |e| e.all.force_n),
+];
+
+/// Loss (1) of some errors.
+fn pose_and_force(e: &excavo_plan::dataset::PhysicalErrors) -> f64 {
+    e.loss
+}
+
+/// The pose part of loss (1), in thousandths (the tables' "x 1e-3": a pose part is a few
+/// thousandths, below the reports' three decimals).
+fn pose_part(e: &excavo_plan::dataset::PhysicalErrors) -> f64 {
+    1e3 * (e.loss - e.loss_force)
+}
+
+/// Row `v`'s `f` per seed and test trajectory (`[seed][trajectory]`, the trajectories in the
+/// first seed's order) and each trajectory's steps: what [`stats::paired_difference`] resamples.
+/// `None` when a seed was measured on other trajectories.
+fn per_trajectory(
+    eval: &EvalSummary,
+    v: Variant,
+    f: fn(&excavo_plan::dataset::PhysicalErrors) -> f64,
+) -> Option<(Vec<Vec<f64>>, Vec<f64>)> {
+    let rows: Vec<&TestErrors> = eval
+        .models
+        .iter()
+        .filter(|m| m.unit.variant == v)
+        .filter_map(|m| m.errors.as_ref())
+        .collect();
+    let first = rows.first()?;
+    let ids: Vec<u32> = first.per_trajectory.iter().map(|(id, _)| *id).collect();
+    if ids.is_empty()
+        || rows.iter().any(|r| r.per_trajectory.iter().map(|p| p.0).ne(ids.iter().copied()))
+    {
+        return None;
+    }
+    let weights = first.per_trajectory.iter().map(|(_, e)| e.steps as f64).collect();
+    Some((
+        rows.iter().map(|r| r.per_trajectory.iter().map(|(_, e)| f(e)).collect()).collect(),
+        weights,
+    ))
+}
+
+/// Holds when the difference's interval lies below 0, does not when above, else undecided.
+fn decide_below(d: Option<&MeanStat>) -> Option<bool> {
+    let d = d?;
+    if d.ci95[1] < 0.0 {
+        Some(true)
+    } else if d.ci95[0] > 0.0 {
+        Some(false)
+    } else {
+        None
+    }
+}
+
+/// `; difference -0.01 [-0.02, -0.001] over 5 test trajectories and the seeds`.
+fn fmt_difference(d: Option<&MeanStat>) -> String {
+    d.map_or("; no interval (fewer than two test trajectories measured alike)".into(), |d| {
+        format!(
+            "; difference {} [{}, {}], 95 % bootstrap interval over {} test trajectories and the seeds",
+            fmt_num(d.mean),
+            fmt_num(d.ci95[0]),
+            fmt_num(d.ci95[1]),
+            d.n
+        )
+    })
+}
+
+/// Table I's rows split into loss (1)'s pose and force parts, the standardised loss, and each
+/// row's ratio to all modalities beside the paper's ratio.
+fn table1_parts(
+    section: &mut Section,
+    paper: &crate::report::PaperNumbers,
+    eval: &EvalSummary,
+    of: &RowValues<'_>,
+) -> anyhow::Result<()> {
+    let paper_all_value = paper.get("table1.all")?;
+    let paper_all = paper_all_value.value;
+    let all = stats::mean_stat(&of(Variant::All, &|e| e.all.loss)).map(|m| m.mean);
+    let mut rows = Vec::new();
+    for (v, key) in [
+        (Variant::All, "table1.all"),
+        (Variant::ReconstructionFrozen, "table1.pretrained_cnn"),
+        (Variant::NoVision, "table1.no_vision"),
+        (Variant::NoTactile, "table1.no_tactile"),
+        (Variant::Neither, "table1.neither"),
+        (Variant::HeightMapFrozen, ""),
+        (Variant::HeightMapTuned, ""),
+    ] {
+        let Some(loss) = stats::mean_stat(&of(v, &|e| e.all.loss)) else { continue };
+        let name = v.name();
+        for (what, f) in [
+            ("pose part (x 1e-3)", (|e: &TestErrors| pose_part(&e.all)) as ErrorOf),
+            ("force part", |e| e.all.loss_force),
+            ("standardised loss", |e| e.all.loss_standardised),
+        ] {
+            if let Some(m) = stats::mean_stat(&of(v, &f)) {
+                rows.push(Row::new(format!("{name}: {what}"), "", Ours::Mean(m)));
+            }
+        }
+        let Some(all) = all else { continue };
+        let mut row =
+            Row::new(format!("{name}: ratio to all"), "", Ours::Value { value: loss.mean / all });
+        if let (Ok(p), Some(pa)) = (paper.get(key), paper_all)
+            && let Some(pv) = p.value
+        {
+            row = row.paper(crate::report::PaperValue {
+                value: Some(pv / pa),
+                std: None,
+                text: format!("{} ({} / {})", fmt_num(pv / pa), p.text, paper_all_value.text),
+                source: "Table I (ratio)".into(),
+            });
+        }
+        rows.push(row);
+    }
+    if let Some(k) = &eval.kinematic {
+        let e = &k.all;
+        rows.push(Row::new(
+            format!("{KINEMATIC}: pose part (x 1e-3)"),
+            "",
+            Ours::Value { value: pose_part(e) },
+        ));
+        rows.push(Row::new(
+            format!("{KINEMATIC}: force part"),
+            "",
+            Ours::Value { value: e.loss_force },
+        ));
+        rows.push(Row::new(
+            format!("{KINEMATIC}: standardised loss"),
+            "",
+            Ours::Value { value: e.loss_standardised },
+        ));
+        if let Some(all) = all {
+            rows.push(Row::new(
+                format!("{KINEMATIC}: ratio to all"),
+                "",
+                Ours::Value { value: e.loss / all },
+            ));
+        }
+    }
+    section.table(
+        "table1_parts",
+        "Table: loss (1)'s pose part (weight 10 on x, y, z, pitch) and force part, the loss on \
+         the standardised state (what training minimises), and each row's loss over all \
+         modalities' beside the paper's ratio.",
+        rows,
+    );
+    Ok(())
+}
+
 /// `1 seed`, `3 seeds`.
 fn count(n: usize, what: &str) -> String {
     format!("{n} {what}{}", if n == 1 { "" } else { "s" })
@@ -332,7 +522,15 @@ fn fig5(
             .find(|m| m.unit.variant == Variant::FeedForward && m.unit.shape.history == l)
             .and_then(|m| m.errors.as_ref().map(|e| e.all.loss))
     };
+    let kin =
+        |l: usize, k: usize| eval.kinematic_grid.iter().find(|g| g.history == l && g.horizon == k);
     let labels: Vec<String> = (1..=n).map(|v| v.to_string()).collect();
+    let kinematic_panel = HeatPanel {
+        title: "kinematics + last force (no learning)".into(),
+        rows: labels.clone(),
+        cols: labels.clone(),
+        values: (1..=n).map(|l| (1..=n).map(|k| kin(l, k).map(|g| g.all.loss)).collect()).collect(),
+    };
     let rnn_panel = HeatPanel {
         title: format!("RNN (one model, trained at l = k = {})", c.dataset.window.history),
         rows: labels.clone(),
@@ -356,10 +554,13 @@ fn fig5(
             title: "Test loss (1), physical units".into(),
             x_label: "horizon k".into(),
             y_label: "history l".into(),
-            panels: vec![rnn_panel, ff_panel],
+            panels: vec![rnn_panel, ff_panel, kinematic_panel],
         },
     )?;
-    section.figure(format!("figures/{file}"), "Fig. 5: test loss of the RNN and FF.");
+    section.figure(
+        format!("figures/{file}"),
+        "Fig. 5: test loss of the RNN, FF and the kinematic baseline.",
+    );
     let mut rows = Vec::new();
     for l in 1..=n {
         let text =
@@ -371,7 +572,68 @@ fn fig5(
             rows.push(Row::new(format!("FF, l = {l}, k = {fk}"), "", Ours::Value { value: v }));
         }
     }
+    let pose_cells = |f: &dyn Fn(usize) -> Option<f64>| {
+        (1..=n).map(|k| f(k).map_or("—".into(), fmt_num)).collect::<Vec<_>>().join(" / ")
+    };
+    let lw = c.dataset.window.history.min(n);
+    let rnn_pose = |k: usize| {
+        eval.grid.iter().find(|g| g.history == lw && g.horizon == k).map(|g| pose_part(&g.all))
+    };
+    let kin_pose = |k: usize| kin(lw, k).map(|g| pose_part(&g.all));
+    rows.push(Row::new(
+        format!("RNN, l = {lw}, k = 1..{n}: pose part (x 1e-3)"),
+        "",
+        Ours::Text { text: pose_cells(&rnn_pose) },
+    ));
+    rows.push(Row::new(
+        format!("{KINEMATIC}, l = {lw}, k = 1..{n}: pose part (x 1e-3)"),
+        "",
+        Ours::Text { text: pose_cells(&kin_pose) },
+    ));
     section.table("fig05", "Table: Fig. 5's cells (seed 0).", rows);
+    // The pose part against kinematics at every horizon, over the test trajectories.
+    let mut verdicts = Vec::new();
+    let mut evidence = Vec::new();
+    for k in 1..=n {
+        let (Some(r), Some(b)) =
+            (eval.grid.iter().find(|g| g.history == lw && g.horizon == k), kin(lw, k))
+        else {
+            continue;
+        };
+        let parts =
+            |e: &TestErrors| vec![e.per_trajectory.iter().map(|(_, p)| pose_part(p)).collect()];
+        let weights: Vec<f64> = r.per_trajectory.iter().map(|(_, p)| p.steps as f64).collect();
+        let same = r.per_trajectory.iter().map(|p| p.0).eq(b.per_trajectory.iter().map(|p| p.0));
+        let d =
+            same.then(|| stats::paired_difference(&parts(r), &parts(b), &weights, 13)).flatten();
+        verdicts.push(decide_below(d.as_ref()));
+        evidence.push(format!(
+            "k = {k}: {} vs {}{}",
+            fmt_num(pose_part(&r.all)),
+            fmt_num(pose_part(&b.all)),
+            d.map_or(String::new(), |d| format!(
+                " (difference [{}, {}])",
+                fmt_num(d.ci95[0]),
+                fmt_num(d.ci95[1])
+            ))
+        ));
+    }
+    let holds = if verdicts.is_empty() || verdicts.contains(&Some(false)) {
+        (!verdicts.is_empty()).then_some(false)
+    } else if verdicts.iter().all(|v| *v == Some(true)) {
+        Some(true)
+    } else {
+        None
+    };
+    section.claim(
+        "the RNN predicts the pose better than kinematics at every horizon (Fig. 5; ours)",
+        holds,
+        format!(
+            "pose part of loss (1), x 1e-3, RNN (seed 0) vs {KINEMATIC}, at l = {lw}: {}; 95 % bootstrap \
+             intervals over the test trajectories",
+            evidence.join("; ")
+        ),
+    );
     // Claims: count the pairs that move as the paper says.
     let pairs = |along_l: bool| {
         let (mut ok, mut all) = (0, 0);
@@ -521,6 +783,37 @@ fn fig6(
          (blue crosses) and the predicted ones coloured by position error, above the camera image \
          of each instant.",
     );
+    // The same instants predicted by kinematics: mean position error over the predicted steps.
+    let mean_mm = |s: &excavo_plan::dynamics_evaluation::Snapshot| {
+        let e: Vec<f64> = s
+            .predicted
+            .iter()
+            .zip(&s.truth)
+            .map(|(p, t)| {
+                1000.0
+                    * ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
+            })
+            .collect();
+        e.iter().sum::<f64>() / e.len().max(1) as f64
+    };
+    let rows = along
+        .snapshots
+        .iter()
+        .zip(&along.kinematic)
+        .map(|(r, k)| {
+            Row::new(
+                format!("state {}: RNN / kinematics", r.step),
+                "mm",
+                Ours::Text { text: format!("{} / {}", fmt_num(mean_mm(r)), fmt_num(mean_mm(k))) },
+            )
+        })
+        .collect();
+    section.table(
+        "fig06",
+        "Table: Fig. 6's instants, mean position error over the predicted steps, the RNN and the \
+         kinematic baseline.",
+        rows,
+    );
     Ok(())
 }
 
@@ -587,16 +880,23 @@ fn timing(
         ));
     }
     // Times vary run to run: a text table, kept out of results.json.
+    let threads = c.dynamics.threads;
+    let stage_s = view.stage_wall_s("train-dynamics");
     section.text(format!(
-        "Training time on this machine (the models one after another):\n\n\
+        "Training time on this machine ({} at a time, one per thread; wall per model):\n\n\
          | model | trained | wall (s) | ms per window and epoch |\n| --- | --- | --- | --- |\n{}\n\n\
-         All models: {} s measured. The full profile, estimated from this run's cost per window \
-         and epoch, its epochs and units, and its dataset scaled by primitives recorded ({}x): \
-         {} h on this machine, one model after another (early stopping ignored).",
+         All models: {} s of model training measured{}. The full profile, estimated from this \
+         run's cost per window and epoch, its epochs and units, and its dataset scaled by \
+         primitives recorded ({}x): {} h of model training, {} h on {} (the full profile's \
+         threads; early stopping ignored).",
+        count(threads, "model"),
         rows.join("\n"),
         fmt_num(measured),
+        stage_s.map_or(String::new(), |w| format!(", the stage {} s wall", fmt_num(w))),
         fmt_num(scale),
-        fmt_num(estimate / 3600.0)
+        fmt_num(estimate / 3600.0),
+        fmt_num(estimate / 3600.0 / full.dynamics.threads.max(1) as f64),
+        count(full.dynamics.threads, "thread")
     ));
     Ok(())
 }
