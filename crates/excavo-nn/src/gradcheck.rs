@@ -435,17 +435,24 @@ pub(crate) fn tiny_frame(images: bool) -> FrameEncoderConfig {
 
 #[test]
 fn seq2seq_dynamics() {
-    check_seq2seq(false, 8);
+    check_seq2seq(false, false, 8);
 }
 
 /// The residual pose decoder: each step's pose change moves every later pose, so the pose
 /// head's gradient collects the later steps' (a reverse cumulative sum).
 #[test]
 fn seq2seq_dynamics_with_a_residual_pose() {
-    check_seq2seq(true, 28);
+    check_seq2seq(true, false, 28);
 }
 
-fn check_seq2seq(residual_pose: bool, seed: u64) {
+/// The residual on each action's prior change: the prior is a constant, and the head's output
+/// layer, zero at the start, is moved away from zero first so that every path is exercised.
+#[test]
+fn seq2seq_dynamics_with_a_residual_on_a_pose_prior() {
+    check_seq2seq(true, true, 38);
+}
+
+fn check_seq2seq(residual_pose: bool, prior: bool, seed: u64) {
     let mut rng = rng_from_seed(seed);
     let cfg = Seq2SeqConfig {
         history: 3,
@@ -456,8 +463,15 @@ fn check_seq2seq(residual_pose: bool, seed: u64) {
         attn_dim: 4,
         head_hidden: 4,
         residual_pose,
+        pose_prior: prior.then(|| {
+            (0..N_ACTIONS).map(|a| std::array::from_fn(|d| 0.1 * (a + d) as f32 - 0.3)).collect()
+        }),
     };
     let mut model = cfg.init(&mut rng).unwrap();
+    if prior {
+        let w = random_tensor(model.pose_head.out.weight.value.shape(), &mut rng);
+        model.pose_head.out.weight.value = w;
+    }
     let batch = tiny_batch(4, 3, 3, true, &mut rng);
     let w = random_tensor(&[4 * 3 * STATE_DIM], &mut rng).into_vec();
     let dy = Tensor::from_vec(&[12, STATE_DIM], w.clone()).unwrap();
@@ -485,6 +499,7 @@ fn seq2seq_dynamics_with_a_frozen_image_encoder() {
         attn_dim: 4,
         head_hidden: 4,
         residual_pose: false,
+        pose_prior: None,
     };
     let mut model = cfg.init(&mut rng).unwrap();
     model.frame.image_frozen = true;

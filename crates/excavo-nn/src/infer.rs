@@ -135,6 +135,8 @@ pub struct Seq2SeqInference {
     pose_head: FoldedMlp,
     force_head: FoldedMlp,
     residual_pose: bool,
+    /// Each action's prior pose change (zeros without one).
+    pose_prior: Vec<[f32; POSE_DIM]>,
     scratch: Scratch,
 }
 
@@ -185,6 +187,9 @@ impl Seq2SeqInference {
             pose_head: FoldedMlp::from_mlp(&model.pose_head),
             force_head: FoldedMlp::from_mlp(&model.force_head),
             residual_pose: model.residual_pose(),
+            pose_prior: model
+                .pose_prior()
+                .map_or_else(|| vec![[0.0; POSE_DIM]; N_ACTIONS], <[_]>::to_vec),
             scratch: Scratch::default(),
         })
     }
@@ -297,13 +302,12 @@ impl Seq2SeqInference {
         if self.residual_pose {
             let parents = std::mem::take(&mut scratch.parent_poses);
             scratch.parent_poses.clear();
-            for (row, &(p, _)) in pairs.iter().enumerate() {
+            for (row, &(p, a)) in pairs.iter().enumerate() {
                 let out = &mut pred.data_mut()[row * STATE_DIM..row * STATE_DIM + POSE_DIM];
-                out.iter_mut().zip(&parents[p * POSE_DIM..(p + 1) * POSE_DIM]).for_each(
-                    |(o, p)| {
-                        *o += p;
-                    },
-                );
+                let parent = &parents[p * POSE_DIM..(p + 1) * POSE_DIM];
+                for ((o, p), d) in out.iter_mut().zip(parent).zip(self.pose_prior[a]) {
+                    *o += p + d;
+                }
                 scratch.parent_poses.extend_from_slice(out);
             }
         }

@@ -12,9 +12,17 @@ fn random(shape: &[usize], rng: &mut excavo_nn::ChaCha8Rng) -> Tensor {
     Tensor::from_vec(shape, (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect()).unwrap()
 }
 
+/// Each action's prior pose change in the tests: distinct per action and dimension.
+fn prior() -> Vec<[f32; 4]> {
+    (0..N_ACTIONS).map(|a| std::array::from_fn(|d| 0.05 * a as f32 - 0.1 * d as f32)).collect()
+}
+
 fn model(images: bool, residual_pose: bool) -> Seq2SeqDynamics {
-    let mut rng = rng_from_seed(3);
-    let cfg = Seq2SeqConfig {
+    model_with(images, residual_pose, None)
+}
+
+fn model_config(images: bool, pose_prior: Option<Vec<[f32; 4]>>) -> Seq2SeqConfig {
+    Seq2SeqConfig {
         history: 4,
         horizon: 3,
         frame: FrameEncoderConfig {
@@ -38,8 +46,18 @@ fn model(images: bool, residual_pose: bool) -> Seq2SeqDynamics {
         action_feature: 6,
         attn_dim: 10,
         head_hidden: 8,
-        residual_pose,
-    };
+        residual_pose: pose_prior.is_some(),
+        pose_prior,
+    }
+}
+
+fn model_with(
+    images: bool,
+    residual_pose: bool,
+    pose_prior: Option<Vec<[f32; 4]>>,
+) -> Seq2SeqDynamics {
+    let mut rng = rng_from_seed(3);
+    let cfg = Seq2SeqConfig { residual_pose, ..model_config(images, pose_prior) };
     let mut m = cfg.init(&mut rng).unwrap();
     // Move the running statistics away from (0, 1) so that folding is exercised.
     for _ in 0..5 {
@@ -60,8 +78,20 @@ fn model(images: bool, residual_pose: bool) -> Seq2SeqDynamics {
 
 #[test]
 fn tree_predictions_equal_the_models_for_every_sequence() {
-    for (images, residual_pose) in [(false, false), (true, false), (false, true), (true, true)] {
-        let m = model(images, residual_pose);
+    for (images, residual_pose, with_prior) in [
+        (false, false, false),
+        (true, false, false),
+        (false, true, false),
+        (true, true, false),
+        (false, true, true),
+    ] {
+        let mut m = model_with(images, residual_pose, with_prior.then(prior));
+        if with_prior {
+            // Away from the zero start, so that the head's corrections count too.
+            let mut rng = rng_from_seed(6);
+            let shape = m.pose_head.out.weight.value.shape().to_vec();
+            m.pose_head.out.weight.value = random(&shape, &mut rng);
+        }
         let mut rng = rng_from_seed(4);
         let frames = Frames {
             image_features: None,
@@ -204,4 +234,33 @@ fn a_residual_pose_sums_the_heads_changes_onto_the_last_history_pose() {
             assert_eq!(&r[4..], &a[4..], "the force is absolute");
         }
     }
+}
+
+/// With a pose prior the untrained model is kinematics in the model's units: the last history
+/// pose plus each action's prior change, the head's output layer starting at zero.
+#[test]
+fn an_untrained_model_with_a_pose_prior_predicts_the_prior() {
+    let m = model_with(false, true, Some(prior()));
+    let mut rng = rng_from_seed(12);
+    let frames = Frames {
+        image_features: None,
+        images: None,
+        poses: random(&[4, 4], &mut rng),
+        wrenches: random(&[4, 3], &mut rng),
+    };
+    let actions = vec![3, 9, 1];
+    let out =
+        m.forward(&DynamicsBatch { batch: 1, frames: frames.clone(), actions: actions.clone() });
+    let out = out.unwrap();
+    let mut pose = frames.poses.row(3).to_vec();
+    for (j, &a) in actions.iter().enumerate() {
+        for d in 0..4 {
+            pose[d] += prior()[a][d];
+            assert!((out.row(j)[d] - pose[d]).abs() < 1e-6, "step {j} dim {d}");
+        }
+    }
+    let bad = Seq2SeqConfig { residual_pose: false, ..model_config(false, Some(prior())) };
+    assert!(bad.init(&mut rng_from_seed(0)).is_err(), "a prior needs the residual pose");
+    let short = model_config(false, Some(prior()[..3].to_vec()));
+    assert!(short.init(&mut rng_from_seed(0)).is_err(), "one row per action");
 }

@@ -262,6 +262,7 @@ fn seq2seq_fits_a_small_dynamical_system() {
         attn_dim: 16,
         head_hidden: 16,
         residual_pose: false,
+        pose_prior: None,
     };
     let mut model = cfg.init(&mut rng_from_seed(5)).unwrap();
     let before = evaluate(&model, &val, 50).unwrap();

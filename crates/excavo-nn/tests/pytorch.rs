@@ -208,6 +208,7 @@ fn seq2seq_config() -> Seq2SeqConfig {
         attn_dim: 5,
         head_hidden: 5,
         residual_pose: false,
+        pose_prior: None,
     }
 }
 

@@ -12,7 +12,7 @@ use excavo_nn::Module;
 use excavo_nn::layers::{ImageEncoder, ImageEncoderConfig};
 use excavo_nn::models::{FeedForwardConfig, FeedForwardDynamics, Seq2SeqConfig, Seq2SeqDynamics};
 use excavo_nn::train::{FitConfig, FitReport};
-use excavo_sim::rocks::{RocksConfig, Trajectory};
+use excavo_sim::rocks::{PrimitiveParams, RocksConfig, Trajectory};
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::{TrajectorySplit, WindowShape};
@@ -42,14 +42,38 @@ pub struct StudyConfig {
     pub ff_horizon: usize,
     /// Fig. 5's largest history and horizon (the paper: 7).
     pub grid: usize,
-    /// Whether the RNN's pose head predicts pose changes summed onto the current pose
-    /// ([`Seq2SeqConfig::residual_pose`]; ours, docs/papers.md) rather than absolute poses.
-    pub residual_pose: bool,
+    /// What the RNN's pose head predicts (ours, docs/papers.md).
+    pub pose_output: PoseOutput,
     /// Units trained at once, one per thread (how fast, not what: results do not depend on it).
     pub threads: usize,
 }
 
+/// What the RNN's pose head predicts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PoseOutput {
+    /// The pose itself (normalised).
+    Absolute,
+    /// Each step's pose change, summed onto the current pose
+    /// ([`Seq2SeqConfig::residual_pose`]).
+    Change,
+    /// Each step's correction to its primitive's nominal displacement, summed onto the current
+    /// pose ([`Seq2SeqConfig::pose_prior`]): the untrained model is kinematics.
+    KinematicResidual,
+}
+
 impl StudyConfig {
+    /// The RNN's pose prior under this study: each action's nominal displacement in the
+    /// model's normalised units (`None` unless [`PoseOutput::KinematicResidual`]).
+    pub fn pose_prior(
+        &self,
+        primitives: &PrimitiveParams,
+        scaling: &StateScaling,
+    ) -> Option<Vec<[f32; 4]>> {
+        (self.pose_output == PoseOutput::KinematicResidual)
+            .then(|| crate::kinematic::normalised_displacements(primitives, scaling))
+    }
+
     /// Checks the ranges.
     pub fn validate(&self, window: WindowShape) -> Result<()> {
         for f in [&self.stage1, &self.stage2, &self.ff] {
@@ -198,11 +222,18 @@ pub fn check_camera(world: &RocksConfig) -> Result<()> {
     Ok(())
 }
 
-/// The RNN's config for `variant` at `shape` in `study`.
-pub fn rnn_config(study: &StudyConfig, variant: Variant, shape: WindowShape) -> Seq2SeqConfig {
+/// The RNN's config for `variant` at `shape` in `study`, with `prior` from
+/// [`StudyConfig::pose_prior`].
+pub fn rnn_config(
+    study: &StudyConfig,
+    variant: Variant,
+    shape: WindowShape,
+    prior: Option<Vec<[f32; 4]>>,
+) -> Seq2SeqConfig {
     let mut c = Seq2SeqConfig::zhu_rocks(shape.horizon, true);
     c.history = shape.history;
-    c.residual_pose = study.residual_pose;
+    c.residual_pose = study.pose_output != PoseOutput::Absolute;
+    c.pose_prior = prior;
     if matches!(variant, Variant::NoVision | Variant::Neither) {
         c.frame.image = None;
     }
@@ -278,10 +309,12 @@ pub fn epochs_of(study: &StudyConfig, unit: &Unit) -> usize {
 
 /// Trains `unit` on `split` (the final model: with the test trajectories added), its
 /// checkpoints in `dir`, and saves the model to `model_path`; `progress` counts its epochs.
+/// `primitives` are the world's (the kinematic prior's displacements).
 #[allow(clippy::too_many_arguments)]
 pub fn train_unit(
     unit: &Unit,
     study: &StudyConfig,
+    primitives: &PrimitiveParams,
     trajectories: &[Trajectory],
     split: &TrajectorySplit,
     scaling: StateScaling,
@@ -303,7 +336,8 @@ pub fn train_unit(
         let params = [model.num_params() - model.frame.num_params(), model.num_params()];
         return Ok(Trained::new(unit, params, &[&fit]));
     }
-    let model_config = rnn_config(study, unit.variant, unit.shape);
+    let prior = study.pose_prior(primitives, &scaling);
+    let model_config = rnn_config(study, unit.variant, unit.shape, prior);
     let rnn = RnnTraining {
         model: model_config.clone(),
         stage1: FitConfig { seed: unit.seed, ..study.stage1.clone() },
@@ -401,6 +435,7 @@ pub fn train_units<E: Send>(
 /// window).
 pub fn evaluate_unit(
     study: &StudyConfig,
+    primitives: &PrimitiveParams,
     unit: &Unit,
     model_path: &Path,
     on: &[&Trajectory],
@@ -415,7 +450,8 @@ pub fn evaluate_unit(
         let f = eval_features(&mut m, on)?;
         return Ok((None, test_errors(&mut m, on, unit.shape, scaling, f.as_ref())?));
     }
-    let config = rnn_config(study, unit.variant, unit.shape);
+    let prior = study.pose_prior(primitives, &scaling);
+    let config = rnn_config(study, unit.variant, unit.shape, prior);
     let (mut m, _) = load_dynamics::<Seq2SeqDynamics>(model_path, &config, Some(&scaling))?;
     let f = eval_features(&mut m, on)?;
     let e = test_errors(&mut m, on, unit.shape, scaling, f.as_ref())?;
@@ -436,7 +472,7 @@ mod tests {
             ff_histories: vec![1, 3, 5],
             ff_horizon: 5,
             grid: 7,
-            residual_pose: true,
+            pose_output: PoseOutput::KinematicResidual,
             threads: 2,
         }
     }
@@ -493,7 +529,7 @@ mod tests {
     fn each_row_reads_its_modalities() {
         let shape = WindowShape { history: 7, horizon: 7 };
         let m = |v: Variant| {
-            let f = rnn_config(&study(), v, shape).frame;
+            let f = rnn_config(&study(), v, shape, None).frame;
             [f.image.is_some(), f.pose_feature.is_some(), f.wrench_feature.is_some()]
         };
         assert_eq!(m(Variant::All), [true, true, true]);

@@ -69,6 +69,21 @@ impl KinematicModel {
     }
 }
 
+/// Each action's nominal displacement `[dx, dy, dz, dpitch]` in a model's normalised units
+/// (over `scaling`'s deviations; the means cancel in a change), one row per action slot, the
+/// null action's zero: the prior a residual pose head corrects.
+pub fn normalised_displacements(
+    primitives: &PrimitiveParams,
+    scaling: &StateScaling,
+) -> Vec<[f32; 4]> {
+    (0..excavo_sim::rocks::N_ACTION_SLOTS)
+        .map(|a| {
+            let d = Primitive::from_index(a).map_or([0.0; 4], |p| primitives.displacement(p));
+            std::array::from_fn(|i| (d[i] / scaling.std[i]) as f32)
+        })
+        .collect()
+}
+
 impl DynamicsModel for KinematicModel {
     fn name(&self) -> &'static str {
         "kinematics"
@@ -161,5 +176,10 @@ mod tests {
         assert!((p[2].pose.pitch - 0.3).abs() < 1e-12 && (p[1].pose.x - 0.515).abs() < 1e-12);
         assert_eq!(model.step(&history[1], NULL_ACTION), history[1]);
         assert!(model.predict_batch(&batch, 3, 3, &scaling).is_err(), "wrong history length");
+        // The same displacements as a residual model's prior, in its normalised units.
+        let prior = normalised_displacements(&PrimitiveParams::default(), &scaling);
+        assert_eq!(prior.len(), 10);
+        assert!((prior[Primitive::ZMinus.index()][2] - (-0.015 / 0.05) as f32).abs() < 1e-6);
+        assert_eq!(prior[NULL_ACTION], [0.0; 4]);
     }
 }

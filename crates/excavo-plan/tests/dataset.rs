@@ -56,6 +56,7 @@ fn recorded_trajectories_become_windows_a_seq2seq_model_learns_from() {
         attn_dim: 8,
         head_hidden: 8,
         residual_pose: false,
+        pose_prior: None,
     };
     let mut model = model_config.init(&mut excavo_nn::rng_from_seed(0)).unwrap();
     let before = data.physical_errors(4, &mut |b| Ok(model.forward(b)?)).unwrap();

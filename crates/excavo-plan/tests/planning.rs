@@ -78,6 +78,7 @@ fn tree_evaluation_equals_separate_sequences() {
         attn_dim: 8,
         head_hidden: 8,
         residual_pose: false,
+        pose_prior: None,
     };
     let net = config.init(&mut excavo_nn::rng_from_seed(3)).unwrap();
     let scaling = StateScaling {

@@ -234,6 +234,20 @@ impl Paper for ZhuRocks {
                 Ours::Proportion(stats::proportion(jammed, ts.len() as u64)),
             ));
         }
+        // Follow alone per depth: the paper's Follow jams more the deeper the path (Table II).
+        for depth in [Depth::Shallow, Depth::Medium, Depth::Deep] {
+            let ts: Vec<_> = s
+                .trajectories
+                .iter()
+                .filter(|t| t.depth == depth && t.policy == CollectionPolicy::Follow)
+                .collect();
+            let jammed = ts.iter().filter(|t| t.jammed).count() as u64;
+            rows.push(Row::new(
+                format!("follow on {} paths: jammed", depth_name(depth)),
+                "",
+                Ours::Proportion(stats::proportion(jammed, ts.len() as u64)),
+            ));
+        }
         section.table("policies", "Table: per collection policy and per path depth.", rows);
         let dir = view.figures_dir()?;
         let file = figures::render(

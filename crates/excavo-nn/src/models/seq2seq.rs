@@ -7,9 +7,11 @@
 //! decoder state before the step (Bahdanau). Outputs are rows `b * k + j`.
 //!
 //! With [`Seq2SeqConfig::residual_pose`] the pose head predicts each step's pose *change*, and
-//! the predicted pose is the last history pose plus the changes so far: a model that has learnt
-//! only each action's nominal displacement already predicts as well as kinematics, and the
-//! network spends its capacity on how the rocks make the motion differ from it.
+//! the predicted pose is the last history pose plus the changes so far. With a
+//! [`Seq2SeqConfig::pose_prior`] as well, each step's change is the prior change of its action
+//! (the primitive's nominal displacement) plus the head's correction, and the head's output
+//! layer starts at zero: the untrained model is kinematics, and the network spends its capacity
+//! on how the rocks make the motion differ from it.
 
 use serde::{Deserialize, Serialize};
 
@@ -47,6 +49,11 @@ pub struct Seq2SeqConfig {
     /// docs); `false` (absolute poses, the paper's reading) in files written before it existed.
     #[serde(default)]
     pub residual_pose: bool,
+    /// With a residual pose: each action's expected pose change (one row per action slot, in
+    /// the units the model predicts), which the pose head corrects; `None`: the head predicts
+    /// the whole change.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose_prior: Option<Vec<[f32; POSE_DIM]>>,
 }
 
 impl Seq2SeqConfig {
@@ -68,6 +75,7 @@ impl Seq2SeqConfig {
             attn_dim: 64,
             head_hidden: 64,
             residual_pose: true,
+            pose_prior: None,
         }
     }
 
@@ -79,6 +87,23 @@ impl Seq2SeqConfig {
                 reason: "history, horizon and hidden must be > 0".into(),
             });
         }
+        if let Some(prior) = &self.pose_prior {
+            if !self.residual_pose || prior.len() != N_ACTIONS {
+                return Err(Error::InvalidConfig {
+                    field: "seq2seq.pose_prior".into(),
+                    reason: format!(
+                        "needs residual_pose and one row per action ({N_ACTIONS}), got {} rows",
+                        prior.len()
+                    ),
+                });
+            }
+            if prior.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(Error::InvalidConfig {
+                    field: "seq2seq.pose_prior".into(),
+                    reason: "not finite".into(),
+                });
+            }
+        }
         let frame = self.frame.init(rng)?;
         let latent = frame.latent();
         let head = |d_out| MlpConfig {
@@ -88,6 +113,14 @@ impl Seq2SeqConfig {
             activation: Activation::LEAKY_RELU,
             batch_norm: true,
         };
+        let mut pose_head = head(POSE_DIM).init(rng)?;
+        if self.pose_prior.is_some() {
+            // Start at the prior (zero correction): the head learns what kinematics misses.
+            pose_head.out.weight.value.data_mut().iter_mut().for_each(|w| *w = 0.0);
+            if let Some(b) = &mut pose_head.out.bias {
+                b.value.data_mut().iter_mut().for_each(|w| *w = 0.0);
+            }
+        }
         Ok(Seq2SeqDynamics {
             encoder: GruCellConfig { input: latent, hidden: self.hidden }.init(rng),
             action: DenseConfig::bn_leaky(N_ACTIONS, self.action_feature).init(rng),
@@ -102,12 +135,13 @@ impl Seq2SeqConfig {
                 hidden: self.hidden,
             }
             .init(rng),
-            pose_head: head(POSE_DIM).init(rng)?,
+            pose_head,
             force_head: head(WRENCH_DIM).init(rng)?,
             frame,
             history: self.history,
             horizon: self.horizon,
             residual_pose: self.residual_pose,
+            pose_prior: self.pose_prior.clone(),
         })
     }
 }
@@ -174,6 +208,7 @@ pub struct Seq2SeqDynamics {
     history: usize,
     horizon: usize,
     residual_pose: bool,
+    pose_prior: Option<Vec<[f32; POSE_DIM]>>,
 }
 
 /// What [`Seq2SeqDynamics::backward`] needs.
@@ -232,9 +267,16 @@ impl Seq2SeqDynamics {
         self.residual_pose
     }
 
-    /// With a residual pose, `changes: [B * k, 4]` summed onto each window's last history pose
-    /// (rows `b * l + l - 1` of `poses`); otherwise `changes` as they are.
-    fn poses_from(&self, poses: &Tensor, changes: Tensor, batch: usize) -> Tensor {
+    /// Each action's prior pose change ([`Seq2SeqConfig::pose_prior`]).
+    pub fn pose_prior(&self) -> Option<&[[f32; POSE_DIM]]> {
+        self.pose_prior.as_deref()
+    }
+
+    /// With a residual pose, `changes: [B * k, 4]` (plus each action's prior change) summed
+    /// onto each window's last history pose (rows `b * l + l - 1` of `poses`); otherwise
+    /// `changes` as they are.
+    fn poses_from(&self, batch: &DynamicsBatch, changes: Tensor) -> Tensor {
+        let (poses, actions, batch) = (&batch.frames.poses, &batch.actions, batch.batch);
         if !self.residual_pose {
             return changes;
         }
@@ -244,9 +286,11 @@ impl Seq2SeqDynamics {
             let mut acc: [f32; POSE_DIM] =
                 std::array::from_fn(|d| poses.data()[(b * l + l - 1) * POSE_DIM + d]);
             for j in 0..k {
+                let prior =
+                    self.pose_prior.as_ref().map_or([0.0; POSE_DIM], |p| p[actions[b * k + j]]);
                 let row = &mut out.data_mut()[(b * k + j) * POSE_DIM..(b * k + j + 1) * POSE_DIM];
-                for (a, r) in acc.iter_mut().zip(row.iter_mut()) {
-                    *a += *r;
+                for ((a, r), p) in acc.iter_mut().zip(row.iter_mut()).zip(prior) {
+                    *a += *r + p;
                     *r = *a;
                 }
             }
@@ -305,7 +349,7 @@ impl Seq2SeqDynamics {
             s = self.decoder.forward(&x, &s)?;
             scatter_step(&mut dec, &s, self.horizon, j);
         }
-        let pose = self.poses_from(&batch.frames.poses, self.pose_head.forward(&dec)?, batch.batch);
+        let pose = self.poses_from(batch, self.pose_head.forward(&dec)?);
         let force = self.force_head.forward(&dec)?;
         Tensor::concat_cols(&[&pose, &force])
     }
@@ -350,7 +394,7 @@ impl Seq2SeqDynamics {
             scatter_step(&mut dec, &s, k, j);
         }
         let (pose, pose_head) = self.pose_head.forward_train(&dec)?;
-        let pose = self.poses_from(&batch.frames.poses, pose, b);
+        let pose = self.poses_from(batch, pose);
         let (force, force_head) = self.force_head.forward_train(&dec)?;
         let out = Tensor::concat_cols(&[&pose, &force])?;
         Ok((

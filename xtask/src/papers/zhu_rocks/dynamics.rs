@@ -158,6 +158,7 @@ pub(crate) fn train(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<S
         let trained = train_unit(
             unit,
             d,
+            &config.collect.world.primitives,
             &trajectories,
             &report.split,
             report.scaling,
@@ -245,7 +246,9 @@ pub(crate) fn evaluate(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Resul
         // The final model trained on the test split: it is measured on validation.
         let on = if unit.variant == Variant::Final { &val } else { &test };
         let file = model_file(&train_dir, unit);
-        let (rnn, errors) = evaluate_unit(&config.dynamics, unit, &file, on, report.scaling)?;
+        let primitives = &config.collect.world.primitives;
+        let (rnn, errors) =
+            evaluate_unit(&config.dynamics, primitives, unit, &file, on, report.scaling)?;
         if let Some(mut m) = rnn.filter(|_| unit.variant == Variant::All && unit.seed == 0) {
             let g: Vec<usize> = (1..=config.dynamics.grid).collect();
             grid = rnn_grid(&m, &test, report.scaling, &g, &g)?;
