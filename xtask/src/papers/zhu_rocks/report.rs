@@ -92,13 +92,19 @@ pub(crate) fn dynamics_section(
          mean over predicted steps of sum_d c_d e_d^2, the reading under which the paper's example \
          gives 0.33), on {} test trajectories ({} windows), mean ± std over {} per row. \
          Training: RNN stage 1 {} at horizon 1, stage 2 {} at horizon {k} (the paper: 200 and \
-         100 epochs), batch {}, the best validation epoch kept.",
+         100 epochs), batch {}, the best validation epoch kept; {} of {} trajectories recorded. \
+         The kinematic baseline (current pose plus each primitive's nominal displacement, the \
+         last force held; no learning) is measured on the same windows. A comparison between \
+         rows holds only when the 95 % bootstrap interval of their difference (the test \
+         trajectories resampled for both rows alike, each row's seeds on their own) excludes 0.",
         eval.test.0,
         eval.test.1,
         count(c.dynamics.seeds, "seed"),
         count(c.dynamics.stage1.epochs, "epoch"),
         count(c.dynamics.stage2.epochs, "epoch"),
-        c.dynamics.stage1.batch_size
+        c.dynamics.stage1.batch_size,
+        data.read,
+        c.collect.trajectories
     ));
     let of = |v: Variant, f: &dyn Fn(&TestErrors) -> f64| -> Vec<f64> {
         eval.models
