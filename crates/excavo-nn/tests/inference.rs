@@ -254,9 +254,9 @@ fn an_untrained_model_with_a_pose_prior_predicts_the_prior() {
     let out = out.unwrap();
     let mut pose = frames.poses.row(3).to_vec();
     for (j, &a) in actions.iter().enumerate() {
-        for d in 0..4 {
-            pose[d] += prior()[a][d];
-            assert!((out.row(j)[d] - pose[d]).abs() < 1e-6, "step {j} dim {d}");
+        for (d, p) in pose.iter_mut().enumerate() {
+            *p += prior()[a][d];
+            assert!((out.row(j)[d] - *p).abs() < 1e-6, "step {j} dim {d}");
         }
     }
     let bad = Seq2SeqConfig { residual_pose: false, ..model_config(false, Some(prior())) };
