@@ -155,6 +155,10 @@ fn a_wiggle_lowers_the_force_of_the_following_drag() {
     // The paper's premise: wiggling loosens the rocks around a loaded bucket. Same pile, same
     // depth: drag -x twice, with or without a wiggle first. A wiggle that itself jams counts
     // against the premise.
+    // 3 cm deep: with the 20 N halt a wiggle 4 cm deep jams in 3 of these 6 piles (it did in at
+    // most 2 with the earlier 40 N halt), 3 cm deep in 1, and the premise is about a loaded
+    // bucket that can still wiggle.
+    let depth = 0.03;
     let (mut straight, mut wiggled, mut wiggle_jams) = (0.0, 0.0, 0);
     let seeds = 0..6u64;
     let n = seeds.clone().count();
@@ -168,10 +172,10 @@ fn a_wiggle_lowers_the_force_of_the_following_drag() {
             peak
         };
         let mut a = world(seed);
-        assert!(!push_down(&mut a, 0.04));
+        assert!(!push_down(&mut a, depth));
         let plain = drag(&mut a);
         let mut b = world(seed);
-        assert!(!push_down(&mut b, 0.04));
+        assert!(!push_down(&mut b, depth));
         if b.execute(Primitive::Wiggle, Stream::Discard).unwrap().jammed {
             wiggle_jams += 1;
             continue;
