@@ -173,13 +173,19 @@ mod tests {
 
     #[test]
     fn a_paired_difference_separates_only_what_the_units_and_seeds_support() {
-        // B is A plus 1 on every unit and seed: the difference is -1 whatever is resampled.
-        let a = vec![vec![1.0, 5.0, 3.0], vec![2.0, 4.0, 3.0]];
+        // B is A plus 1 on every unit (one seed each): the difference is -1 whatever units
+        // are resampled.
+        let a = vec![vec![1.0, 5.0, 3.0]];
         let b: Vec<Vec<f64>> = a.iter().map(|s| s.iter().map(|v| v + 1.0).collect()).collect();
         let w = [1.0, 2.0, 1.0];
         let d = paired_difference(&a, &b, &w, 3).unwrap();
         assert!((d.mean + 1.0).abs() < 1e-12 && (d.ci95[0] + 1.0).abs() < 1e-12, "{d:?}");
         assert!((d.ci95[1] + 1.0).abs() < 1e-12 && d.n == 3);
+        // Seeds that disagree widen the interval: each row's seeds are resampled on their own.
+        let a2 = vec![vec![1.0, 5.0, 3.0], vec![2.0, 4.0, 3.0]];
+        let b2: Vec<Vec<f64>> = a2.iter().map(|s| s.iter().map(|v| v + 1.0).collect()).collect();
+        let d2 = paired_difference(&a2, &b2, &w, 3).unwrap();
+        assert!((d2.mean + 1.0).abs() < 1e-12 && d2.ci95[0] < -1.0 && d2.ci95[1] > -1.0, "{d2:?}");
         // A row that is better on one unit and worse on another does not separate.
         let c = vec![vec![0.0, 6.0, 3.0]];
         let e = vec![vec![2.0, 4.0, 3.0]];
