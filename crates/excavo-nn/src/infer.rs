@@ -84,6 +84,8 @@ struct Scratch {
     force: Vec<f32>,
     /// The parents' predicted poses `[P, 4]` (residual pose only).
     parent_poses: Vec<f32>,
+    /// The children's, which become the next level's parents.
+    child_poses: Vec<f32>,
 }
 
 /// One decision's history, encoded: what every tree node attends to.
@@ -300,16 +302,17 @@ impl Seq2SeqInference {
         let mut pred = self.heads(&states, pairs.len(), scratch);
         scratch.states = states;
         if self.residual_pose {
-            let parents = std::mem::take(&mut scratch.parent_poses);
-            scratch.parent_poses.clear();
+            scratch.child_poses.clear();
+            let parents = &scratch.parent_poses;
             for (row, &(p, a)) in pairs.iter().enumerate() {
                 let out = &mut pred.data_mut()[row * STATE_DIM..row * STATE_DIM + POSE_DIM];
                 let parent = &parents[p * POSE_DIM..(p + 1) * POSE_DIM];
                 for ((o, p), d) in out.iter_mut().zip(parent).zip(self.pose_prior[a]) {
                     *o += p + d;
                 }
-                scratch.parent_poses.extend_from_slice(out);
+                scratch.child_poses.extend_from_slice(out);
             }
+            std::mem::swap(&mut scratch.parent_poses, &mut scratch.child_poses);
         }
         pred
     }

@@ -11,7 +11,7 @@
 use excavo_sim::rocks::{BucketState, Primitive, PrimitiveParams};
 use serde::{Deserialize, Serialize};
 
-use crate::model::{DynamicsModel, History, TreeStates};
+use crate::model::{DynamicsModel, History, TreeStates, check_sequences};
 use crate::mpc::{Executed, Plant};
 use crate::{Error, Result};
 
@@ -150,12 +150,7 @@ impl DynamicsModel for AnalyticModel {
         sequences: &[Primitive],
         k: usize,
     ) -> Result<Vec<BucketState>> {
-        if k == 0 || !sequences.len().is_multiple_of(k) {
-            return Err(Error::InvalidConfig {
-                field: "k".into(),
-                reason: format!("{} actions in sequences of {k}", sequences.len()),
-            });
-        }
+        check_sequences(sequences, k)?;
         let mut out = Vec::with_capacity(sequences.len());
         let loosened = history.last_action == Some(Primitive::Wiggle);
         for seq in sequences.chunks(k) {

@@ -9,7 +9,7 @@ use excavo_nn::models::DynamicsBatch;
 use excavo_sim::rocks::{BucketState, Primitive, PrimitiveParams};
 
 use crate::learned::StateScaling;
-use crate::model::{DynamicsModel, History, check_predictions};
+use crate::model::{DynamicsModel, History, check_predictions, check_sequences};
 use crate::{Error, Result};
 
 /// Kinematics for the pose, the last force held (module docs).
@@ -28,8 +28,7 @@ impl KinematicModel {
     /// The state after `action` from `state`; the null action (index 9, which pads trajectory
     /// starts) holds still.
     pub fn step(&self, state: &BucketState, action: usize) -> BucketState {
-        let delta =
-            Primitive::from_index(action).map_or([0.0; 4], |p| self.primitives.displacement(p));
+        let delta = nominal_displacement(&self.primitives, action);
         BucketState { pose: state.pose.offset(delta), force: state.force }
     }
 
@@ -69,6 +68,11 @@ impl KinematicModel {
     }
 }
 
+/// Action slot `action`'s nominal displacement `[dx, dy, dz, dpitch]`; the null action's is zero.
+fn nominal_displacement(primitives: &PrimitiveParams, action: usize) -> [f64; 4] {
+    Primitive::from_index(action).map_or([0.0; 4], |p| primitives.displacement(p))
+}
+
 /// Each action's nominal displacement `[dx, dy, dz, dpitch]` in a model's normalised units
 /// (over `scaling`'s deviations; the means cancel in a change), one row per action slot, the
 /// null action's zero: the prior a residual pose head corrects.
@@ -78,7 +82,7 @@ pub fn normalised_displacements(
 ) -> Vec<[f32; 4]> {
     (0..excavo_sim::rocks::N_ACTION_SLOTS)
         .map(|a| {
-            let d = Primitive::from_index(a).map_or([0.0; 4], |p| primitives.displacement(p));
+            let d = nominal_displacement(primitives, a);
             std::array::from_fn(|i| (d[i] / scaling.std[i]) as f32)
         })
         .collect()
@@ -99,12 +103,7 @@ impl DynamicsModel for KinematicModel {
         sequences: &[Primitive],
         k: usize,
     ) -> Result<Vec<BucketState>> {
-        if k == 0 || !sequences.len().is_multiple_of(k) {
-            return Err(Error::InvalidConfig {
-                field: "sequences".into(),
-                reason: format!("{} actions are not sequences of {k}", sequences.len()),
-            });
-        }
+        check_sequences(sequences, k)?;
         let mut out = Vec::with_capacity(sequences.len());
         for seq in sequences.chunks(k) {
             let mut s = *history.current();

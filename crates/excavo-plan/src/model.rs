@@ -123,6 +123,18 @@ pub trait DynamicsModel {
     }
 }
 
+/// Checks `sequences` is a whole number of sequences of `k >= 1` primitives (what
+/// [`DynamicsModel::predict`] takes).
+pub(crate) fn check_sequences(sequences: &[Primitive], k: usize) -> Result<()> {
+    if k == 0 || !sequences.len().is_multiple_of(k) {
+        return Err(Error::InvalidConfig {
+            field: "k".into(),
+            reason: format!("{} actions in sequences of {k}", sequences.len()),
+        });
+    }
+    Ok(())
+}
+
 /// Checks a model returned `expected` finite states.
 pub(crate) fn check_predictions(
     model: &'static str,
