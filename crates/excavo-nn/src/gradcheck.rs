@@ -316,7 +316,8 @@ fn check_conv(cfg: Conv2dConfig, x_shape: &[usize], rng: &mut ChaCha8Rng) {
 /// Checks an image encoder's parameter and image gradients on `batch` random images.
 fn check_image_encoder(cfg: &ImageEncoderConfig, batch: usize, rng: &mut ChaCha8Rng) {
     let mut enc = cfg.init(rng).unwrap();
-    let img = random_tensor(&[batch, cfg.in_channels, cfg.image_size, cfg.image_size], rng);
+    let [h, w] = cfg.image_shape();
+    let img = random_tensor(&[batch, cfg.in_channels, h, w], rng);
     let w = random_tensor(&[batch * cfg.feature_dim], rng).into_vec();
     let dy = Tensor::from_vec(&[batch, cfg.feature_dim], w.clone()).unwrap();
     let loss = |m: &mut ImageEncoder| weighted_sum(&m.forward_train(&img).unwrap().0, &w);
@@ -348,6 +349,7 @@ fn conv2d_and_image_encoder() {
     check_conv(conv(2, 3, 3, 2, 1), &[2, 2, 7, 7], &mut rng);
     let cfg = ImageEncoderConfig {
         image_size: 16,
+        image_width: None,
         in_channels: 3,
         convs: vec![conv(3, 4, 5, 2, 2), conv(4, 4, 3, 1, 1)],
         feature_dim: 5,
@@ -363,11 +365,14 @@ fn conv2d_and_image_encoder_odd_shapes() {
     check_conv(conv(2, 3, 2, 3, 0), &[2, 2, 10, 8], &mut rng);
     let cfg = ImageEncoderConfig {
         image_size: 15,
+        image_width: None,
         in_channels: 2,
         convs: vec![conv(2, 3, 3, 1, 0), conv(3, 3, 2, 1, 1)],
         feature_dim: 4,
     };
     check_image_encoder(&cfg, 3, &mut rng);
+    // A wide image (the zhu-rocks camera's 2:1) with a fourth (height) channel.
+    check_image_encoder(&cfg.clone().for_images(4, 8, 14), 2, &mut rng);
 }
 
 #[test]
@@ -417,6 +422,7 @@ pub(crate) fn tiny_frame(images: bool) -> FrameEncoderConfig {
     FrameEncoderConfig {
         image: images.then(|| ImageEncoderConfig {
             image_size: 8,
+            image_width: None,
             in_channels: 3,
             convs: vec![Conv2dConfig {
                 in_channels: 3,

@@ -28,6 +28,7 @@ fn model_config(images: bool, pose_prior: Option<Vec<[f32; 4]>>) -> Seq2SeqConfi
         frame: FrameEncoderConfig {
             image: images.then(|| ImageEncoderConfig {
                 image_size: 16,
+                image_width: None,
                 in_channels: 3,
                 convs: vec![Conv2dConfig {
                     in_channels: 3,

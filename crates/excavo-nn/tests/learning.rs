@@ -328,6 +328,7 @@ fn an_image_regressor_finds_a_square_on_new_images() {
         |i, o| Conv2dConfig { in_channels: i, out_channels: o, kernel: 3, stride: 1, padding: 1 };
     let encoder = ImageEncoderConfig {
         image_size: 16,
+        image_width: None,
         in_channels: 3,
         convs: vec![conv(3, 8), conv(8, 8)],
         feature_dim: 16,

@@ -145,6 +145,7 @@ fn image_encoder() {
     let st = st();
     let cfg = ImageEncoderConfig {
         image_size: 32,
+        image_width: None,
         in_channels: 3,
         convs: vec![conv(3, 4, 5, 2, 2), conv(4, 6, 3, 1, 1)],
         feature_dim: 5,
@@ -175,6 +176,7 @@ fn small_frame() -> FrameEncoderConfig {
     FrameEncoderConfig {
         image: Some(ImageEncoderConfig {
             image_size: 16,
+            image_width: None,
             in_channels: 3,
             convs: vec![conv(3, 4, 5, 2, 2), conv(4, 4, 3, 1, 1)],
             feature_dim: 6,

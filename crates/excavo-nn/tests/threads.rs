@@ -59,6 +59,7 @@ fn two_threads_give_the_sequential_results() {
     let mut rng = rng_from_seed(21);
     let cfg = ImageEncoderConfig {
         image_size: 24,
+        image_width: None,
         in_channels: 3,
         convs: vec![
             Conv2dConfig { in_channels: 3, out_channels: 6, kernel: 5, stride: 2, padding: 2 },

@@ -241,7 +241,7 @@ pub fn record_trajectory(config: &CollectionConfig, i: usize) -> Result<(Traject
         }
     };
     let capture = if config.images { Capture::WithImage } else { Capture::StateOnly };
-    let mut plant = RocksPlant::new(world, Capture::StateOnly).recording(capture);
+    let mut plant = RocksPlant::new(world, None).recording(capture);
     let (jammed, mass) = if approach.jammed {
         // The pile reached above the path's start: a trajectory of its first state only.
         plant.observe()?;

@@ -27,10 +27,10 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use excavo_nn::Tensor;
-use excavo_nn::layers::ImageEncoder;
+use excavo_nn::layers::{ImageEncoder, ImageEncoderConfig};
 use excavo_nn::models::{DynamicsBatch, Frames};
 use excavo_nn::train::{Dataset, DynamicsTrainBatch};
-use excavo_sim::rocks::Trajectory;
+use excavo_sim::rocks::{CameraInput, Trajectory, TrajectoryStep};
 
 use crate::collection::{CollectionPolicy, TrajectoryRecord};
 use crate::learned::{StateScaling, state_array};
@@ -150,13 +150,13 @@ pub fn windows<T: std::borrow::Borrow<Trajectory>>(
 
 /// The windows of one split over the trajectories they were cut from, as minibatches for
 /// excavo-nn's training loop: frames and targets normalised by the training split's
-/// [`StateScaling`], images as `[3, S, S]` floats when the model reads them, and loss (1)'s
-/// weights.
+/// [`StateScaling`], images as `[C, H, W]` floats when the model reads them ([`CameraInput`]),
+/// and loss (1)'s weights.
 pub struct DynamicsData<'a> {
     trajectories: Vec<&'a Trajectory>,
     windows: Vec<Window>,
     scaling: StateScaling,
-    images: bool,
+    images: Option<CameraInput>,
     /// Given to the model in place of the images.
     image_features: Option<&'a ImageFeatures>,
 }
@@ -169,6 +169,16 @@ pub struct DynamicsData<'a> {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ImageFeatures(BTreeMap<u32, Vec<Vec<f32>>>);
 
+/// What an image encoder of `config` reads from the camera (`None` without one).
+pub fn camera_input(config: Option<&ImageEncoderConfig>) -> Result<Option<CameraInput>> {
+    config.map(|c| CameraInput::from_channels(c.in_channels)).transpose().map_err(Error::from)
+}
+
+/// The camera tensor `input` takes from `step` (`None` where the step lacks an image it reads).
+fn step_tensor(input: CameraInput, step: &TrajectoryStep) -> Option<Vec<f32>> {
+    input.tensor(step.image.as_ref(), step.height_image.as_ref())
+}
+
 impl ImageFeatures {
     /// `encoder`'s features of the images of `trajectories`.
     pub fn compute<T: std::borrow::Borrow<Trajectory>>(
@@ -176,21 +186,23 @@ impl ImageFeatures {
         trajectories: &[T],
     ) -> Result<Self> {
         const CHUNK: usize = 64;
+        let input = CameraInput::from_channels(encoder.in_channels())?;
         let mut all = BTreeMap::new();
         for t in trajectories {
             let t = t.borrow();
             let mut per_step = vec![Vec::new(); t.steps.len()];
             let with: Vec<usize> =
-                (0..t.steps.len()).filter(|s| t.steps[*s].image.is_some()).collect();
+                (0..t.steps.len()).filter(|s| step_tensor(input, &t.steps[*s]).is_some()).collect();
             for chunk in with.chunks(CHUNK) {
                 let mut size = (0, 0);
                 let mut data = Vec::new();
-                for im in chunk.iter().filter_map(|s| t.steps[*s].image.as_ref()) {
-                    size = (im.height, im.width);
-                    data.extend(im.to_chw());
+                for s in chunk {
+                    let step = &t.steps[*s];
+                    size = step.image.as_ref().map_or(size, |im| (im.height, im.width));
+                    data.extend(step_tensor(input, step).unwrap_or_default());
                 }
-                let f =
-                    encoder.forward(&Tensor::from_vec(&[chunk.len(), 3, size.0, size.1], data)?)?;
+                let shape = [chunk.len(), input.channels(), size.0, size.1];
+                let f = encoder.forward(&Tensor::from_vec(&shape, data)?)?;
                 for (j, &s) in chunk.iter().enumerate() {
                     per_step[s] = f.row(j).to_vec();
                 }
@@ -203,12 +215,12 @@ impl ImageFeatures {
 
 impl<'a> DynamicsData<'a> {
     /// The windows `windows` (cut from `trajectories`, in that order); with `images`, every
-    /// state they reference must carry its image.
+    /// state they reference must carry the images it names.
     pub fn new(
         trajectories: impl IntoIterator<Item = &'a Trajectory>,
         windows: Vec<Window>,
         scaling: StateScaling,
-        images: bool,
+        images: Option<CameraInput>,
     ) -> Result<Self> {
         scaling.validate()?;
         let trajectories: Vec<&Trajectory> = trajectories.into_iter().collect();
@@ -234,7 +246,9 @@ impl<'a> DynamicsData<'a> {
                     ),
                 });
             }
-            if images && w.history.iter().any(|s| t.steps[*s].image.is_none()) {
+            if let Some(input) = images
+                && w.history.iter().any(|s| step_tensor(input, &t.steps[*s]).is_none())
+            {
                 return Err(Error::InvalidHistory(format!(
                     "trajectory {} lacks images the model reads",
                     t.id
@@ -277,27 +291,28 @@ impl<'a> DynamicsData<'a> {
                 let n = self.scaling.normalise(&steps[s].state);
                 poses.extend_from_slice(&n[..4]);
                 wrenches.extend_from_slice(&n[4..]);
-                if !self.images {
-                    continue;
-                }
+                let Some(input) = self.images else { continue };
                 let id = self.trajectories[w.trajectory].id;
                 if let Some(f) = self.image_features.and_then(|f| f.0.get(&id)) {
                     features.extend_from_slice(&f[s]);
-                } else if let Some(im) = &steps[s].image {
-                    size = (im.height, im.width);
-                    images.extend(im.to_chw());
+                } else if let Some(t) = step_tensor(input, &steps[s]) {
+                    size = steps[s].image.as_ref().map_or(size, |im| (im.height, im.width));
+                    images.extend(t);
                 }
             }
             actions.extend_from_slice(&w.actions);
         }
         let rows = poses.len() / 4;
         let (images, image_features) = match (self.images, self.image_features) {
-            (false, _) => (None, None),
-            (true, Some(_)) => {
+            (None, _) => (None, None),
+            (Some(_), Some(_)) => {
                 let width = features.len() / rows.max(1);
                 (None, Some(Tensor::from_vec(&[rows, width], features)?))
             }
-            (true, None) => (Some(Tensor::from_vec(&[rows, 3, size.0, size.1], images)?), None),
+            (Some(input), None) => {
+                let shape = [rows, input.channels(), size.0, size.1];
+                (Some(Tensor::from_vec(&shape, images)?), None)
+            }
         };
         Ok(DynamicsBatch {
             batch: indices.len(),
@@ -739,6 +754,7 @@ mod tests {
             jammed: false,
             state: state(0),
             image: None,
+            height_image: None,
         }];
         for (i, a) in actions.iter().enumerate() {
             steps.push(TrajectoryStep {
@@ -747,6 +763,7 @@ mod tests {
                 jammed: false,
                 state: state(i + 1),
                 image: None,
+                height_image: None,
             });
         }
         Trajectory { id, seed: 0, policy: "random".into(), steps, jammed: false, mass: 0.0 }
@@ -807,7 +824,7 @@ mod tests {
         assert_eq!(w.windows.len(), 3 + 2);
         let states = trajectories.iter().flat_map(|t| t.steps.iter().map(|s| &s.state));
         let scaling = StateScaling::fit(states).unwrap();
-        let data = DynamicsData::new(&trajectories, w.windows.clone(), scaling, false).unwrap();
+        let data = DynamicsData::new(&trajectories, w.windows.clone(), scaling, None).unwrap();
         let b = data.batch(&[0, 4]).unwrap();
         assert_eq!(b.input.batch, 2);
         assert_eq!(b.input.frames.poses.shape(), [4, 4]);
@@ -851,8 +868,10 @@ mod tests {
         // Windows naming steps that do not exist, or images the data lacks, are refused.
         let mut bad = w.windows.clone();
         bad[0].targets[0] = 99;
-        assert!(DynamicsData::new(&trajectories, bad, scaling, false).is_err());
-        assert!(DynamicsData::new(&trajectories, w.windows, scaling, true).is_err());
+        assert!(DynamicsData::new(&trajectories, bad, scaling, None).is_err());
+        assert!(
+            DynamicsData::new(&trajectories, w.windows, scaling, Some(CameraInput::Rgb)).is_err()
+        );
     }
 
     #[test]

@@ -7,7 +7,7 @@
 
 use excavo_nn::Tensor;
 use excavo_nn::models::{DynamicsBatch, Seq2SeqDynamics};
-use excavo_sim::rocks::Trajectory;
+use excavo_sim::rocks::{CameraInput, Trajectory};
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::{DynamicsData, ImageFeatures, PhysicalErrors, WindowShape, windows};
@@ -58,11 +58,12 @@ pub fn test_errors<M: DynamicsNet>(
     scaling: StateScaling,
     features: Option<&ImageFeatures>,
 ) -> Result<Option<TestErrors>> {
-    let images = model.frame_mut().image.is_some();
-    let features = if images {
-        Some(features.ok_or_else(|| Error::InvalidHistory("no image features".into()))?)
-    } else {
-        None
+    let features = match model_input(model)? {
+        Some(input) => Some((
+            input,
+            features.ok_or_else(|| Error::InvalidHistory("no image features".into()))?,
+        )),
+        None => None,
     };
     // Eval mode reads the given features only with the encoder marked frozen.
     let was = std::mem::replace(&mut model.frame_mut().image_frozen, true);
@@ -82,13 +83,19 @@ pub fn kinematic_errors(
     errors_of(test, shape, scaling, None, &mut |b| baseline.predict_batch(b, l, k, &scaling))
 }
 
+/// What `model` reads from the camera.
+fn model_input<M: DynamicsNet>(model: &mut M) -> Result<Option<CameraInput>> {
+    let channels = model.frame_mut().image.as_ref().map(|e| e.in_channels());
+    Ok(channels.map(CameraInput::from_channels).transpose()?)
+}
+
 /// The errors of the normalised predictions `predict` makes for the windows of `test` at
 /// `shape` (with `features` in place of the images, for a predictor that reads them).
 fn errors_of(
     test: &[&Trajectory],
     shape: WindowShape,
     scaling: StateScaling,
-    features: Option<&ImageFeatures>,
+    features: Option<(CameraInput, &ImageFeatures)>,
     predict: &mut dyn FnMut(&DynamicsBatch) -> Result<Tensor>,
 ) -> Result<Option<TestErrors>> {
     let w = windows(test, shape)?;
@@ -96,8 +103,9 @@ fn errors_of(
         return Ok(None);
     }
     let n = w.windows.len();
-    let mut data = DynamicsData::new(test.iter().copied(), w.windows, scaling, features.is_some())?;
-    if let Some(f) = features {
+    let images = features.map(|(input, _)| input);
+    let mut data = DynamicsData::new(test.iter().copied(), w.windows, scaling, images)?;
+    if let Some((_, f)) = features {
         data = data.with_image_features(f)?;
     }
     let (mut per_step, per_trajectory) = data.physical_errors_by_trajectory(BATCH, predict)?;
@@ -175,7 +183,7 @@ pub fn snapshots<M: DynamicsNet>(
     scaling: StateScaling,
     steps: &[usize],
 ) -> Result<Vec<Snapshot>> {
-    let images = model.frame_mut().image.is_some();
+    let images = model_input(model)?;
     snapshots_of(shape, trajectory, scaling, steps, images, &mut |b| model.predict(b))
 }
 
@@ -188,7 +196,7 @@ pub fn kinematic_snapshots(
     steps: &[usize],
 ) -> Result<Vec<Snapshot>> {
     let (l, k) = (shape.history, shape.horizon);
-    snapshots_of(shape, trajectory, scaling, steps, false, &mut |b| {
+    snapshots_of(shape, trajectory, scaling, steps, None, &mut |b| {
         baseline.predict_batch(b, l, k, &scaling)
     })
 }
@@ -198,7 +206,7 @@ fn snapshots_of(
     trajectory: &Trajectory,
     scaling: StateScaling,
     steps: &[usize],
-    images: bool,
+    images: Option<CameraInput>,
     predict: &mut dyn FnMut(&DynamicsBatch) -> Result<Tensor>,
 ) -> Result<Vec<Snapshot>> {
     let all = windows(&[trajectory], shape)?.windows;

@@ -12,7 +12,7 @@ use excavo_nn::Module;
 use excavo_nn::layers::{ImageEncoder, ImageEncoderConfig};
 use excavo_nn::models::{FeedForwardConfig, FeedForwardDynamics, Seq2SeqConfig, Seq2SeqDynamics};
 use excavo_nn::train::{FitConfig, FitReport};
-use excavo_sim::rocks::{PrimitiveParams, RocksConfig, Trajectory};
+use excavo_sim::rocks::{CameraInput, PrimitiveParams, RocksConfig, Trajectory};
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::{TrajectorySplit, WindowShape};
@@ -121,6 +121,10 @@ pub enum Variant {
     HeightMapTuned,
     /// The reconstruction encoder, frozen.
     ReconstructionFrozen,
+    /// Image with its height channel (an RGB-D camera), pose and wrench (ours).
+    AllRgbd,
+    /// Image with its height channel and pose (ours).
+    NoTactileRgbd,
     /// The FF baseline.
     FeedForward,
     /// All modalities on train + test, stopped at the best validation loss (for planning).
@@ -129,7 +133,7 @@ pub enum Variant {
 
 impl Variant {
     /// The Table I rows, in the paper's order with ours after.
-    pub const TABLE: [Variant; 7] = [
+    pub const TABLE: [Variant; 9] = [
         Self::All,
         Self::ReconstructionFrozen,
         Self::NoVision,
@@ -137,6 +141,8 @@ impl Variant {
         Self::Neither,
         Self::HeightMapFrozen,
         Self::HeightMapTuned,
+        Self::AllRgbd,
+        Self::NoTactileRgbd,
     ];
 
     /// Its name in files and reports.
@@ -149,6 +155,8 @@ impl Variant {
             Self::HeightMapFrozen => "height-map-frozen",
             Self::HeightMapTuned => "height-map-tuned",
             Self::ReconstructionFrozen => "reconstruction-frozen",
+            Self::AllRgbd => "all-rgbd",
+            Self::NoTactileRgbd => "no-tactile-rgbd",
             Self::FeedForward => "ff",
             Self::Final => "final",
         }
@@ -161,6 +169,15 @@ impl Variant {
             Self::HeightMapTuned => Some((PretrainTask::HeightMap, false)),
             Self::ReconstructionFrozen => Some((PretrainTask::Reconstruction, true)),
             _ => None,
+        }
+    }
+
+    /// What it reads from the camera (`None`: no vision).
+    pub fn camera_input(self) -> Option<CameraInput> {
+        match self {
+            Self::NoVision | Self::Neither => None,
+            Self::AllRgbd | Self::NoTactileRgbd => Some(CameraInput::RgbHeight),
+            _ => Some(CameraInput::Rgb),
         }
     }
 }
@@ -200,23 +217,24 @@ pub fn units(d: &StudyConfig, window: WindowShape) -> Vec<Unit> {
     out
 }
 
-/// The image encoder every model with vision uses.
+/// The image encoder every model with colour vision uses (the RGB-D rows: the same with a
+/// fourth input channel).
 pub fn image_encoder() -> ImageEncoderConfig {
     Seq2SeqConfig::zhu_rocks(1, true)
         .frame
         .image
-        .unwrap_or_else(|| ImageEncoderConfig::small(64, 64))
+        .unwrap_or_else(|| ImageEncoderConfig::small(48, 64).for_images(3, 48, 96))
 }
 
 /// Checks that `world`'s camera takes the images [`image_encoder`] reads (a world recorded at
 /// another resolution fails only at pretraining, after its collection).
 pub fn check_camera(world: &RocksConfig) -> Result<()> {
-    let size = image_encoder().image_size;
+    let [h, w] = image_encoder().image_shape();
     let resolution = world.camera.resolution;
-    if resolution != [size; 2] {
+    if resolution != [w, h] {
         return Err(Error::InvalidConfig {
             field: "world.camera.resolution".into(),
-            reason: format!("{resolution:?}: the image encoder takes {size} x {size} images"),
+            reason: format!("{resolution:?}: the image encoder takes {w} x {h} images"),
         });
     }
     Ok(())
@@ -234,10 +252,14 @@ pub fn rnn_config(
     c.history = shape.history;
     c.residual_pose = study.pose_output != PoseOutput::Absolute;
     c.pose_prior = prior;
-    if matches!(variant, Variant::NoVision | Variant::Neither) {
-        c.frame.image = None;
-    }
-    if matches!(variant, Variant::NoTactile | Variant::Neither) {
+    c.frame.image = match variant.camera_input() {
+        None => None,
+        Some(input) => c.frame.image.map(|e| {
+            let [h, w] = e.image_shape();
+            e.for_images(input.channels(), h, w)
+        }),
+    };
+    if matches!(variant, Variant::NoTactile | Variant::Neither | Variant::NoTactileRgbd) {
         c.frame.wrench_feature = None;
     }
     c
@@ -481,7 +503,7 @@ mod tests {
     fn the_units_are_every_row_per_seed_the_ff_models_and_the_final_one() {
         let window = WindowShape { history: 7, horizon: 7 };
         let all = units(&study(), window);
-        assert_eq!(all.len(), 3 * 7 + 3 + 1);
+        assert_eq!(all.len(), 3 * Variant::TABLE.len() + 3 + 1);
         let mut names: Vec<&str> = all.iter().map(|u| u.name.as_str()).collect();
         names.sort_unstable();
         names.dedup();
@@ -492,6 +514,15 @@ mod tests {
         assert_eq!(epochs_of(&study(), &all[0]), 300);
         assert!(study().validate(window).is_ok());
         assert!(StudyConfig { grid: 8, ..study() }.validate(window).is_err());
+        // The RGB-D rows read four channels of the same camera; the no-vision rows none.
+        let prior = None;
+        let rgbd = rnn_config(&study(), Variant::NoTactileRgbd, window, prior.clone());
+        let image = rgbd.frame.image.unwrap();
+        assert_eq!((image.in_channels, image.image_shape()), (4, image_encoder().image_shape()));
+        assert!(rgbd.frame.wrench_feature.is_none());
+        let rgb = rnn_config(&study(), Variant::All, window, prior.clone()).frame.image.unwrap();
+        assert_eq!(rgb, image_encoder());
+        assert!(rnn_config(&study(), Variant::NoVision, window, prior).frame.image.is_none());
     }
 
     /// Units run side by side come back in unit order, every one trained once, progress summed

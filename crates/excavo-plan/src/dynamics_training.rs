@@ -17,11 +17,13 @@ use excavo_nn::models::{
 };
 use excavo_nn::train::{Dataset, EpochRecord, FitConfig, FitReport, Trainable, fit};
 use excavo_nn::{ChaCha8Rng, Module, Tensor};
-use excavo_sim::rocks::Trajectory;
+use excavo_sim::rocks::{CameraInput, Trajectory};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::{DynamicsData, ImageFeatures, TrajectorySplit, WindowShape, select, windows};
+use crate::dataset::{
+    DynamicsData, ImageFeatures, TrajectorySplit, WindowShape, camera_input, select, windows,
+};
 use crate::learned::StateScaling;
 use crate::{Error, Result};
 
@@ -119,7 +121,7 @@ fn apply_image_init<M: DynamicsNet>(model: &mut M, image: ImageInit<'_>) -> Resu
 #[allow(clippy::too_many_arguments)]
 fn train_stage<M: DynamicsNet>(
     model: &mut M,
-    images: bool,
+    images: Option<CameraInput>,
     frozen: Option<&ImageEncoder>,
     train: &[&Trajectory],
     val: &[&Trajectory],
@@ -187,7 +189,7 @@ pub fn train_rnn(
     progress: &mut dyn FnMut(u8, &EpochRecord),
 ) -> Result<(Seq2SeqDynamics, RnnReport)> {
     let (l, k) = (config.model.history, config.model.horizon);
-    let images = config.model.frame.image.is_some();
+    let images = camera_input(config.model.frame.image.as_ref())?;
     let mut model = config.model.init(&mut excavo_nn::rng_from_seed(config.seed))?;
     apply_image_init(&mut model, image)?;
     let frozen = match image {
@@ -250,7 +252,7 @@ pub fn train_ff(
     let mut model = config.model.init(&mut excavo_nn::rng_from_seed(config.seed))?;
     let train = select(trajectories, &split.train);
     let val = select(trajectories, &split.validation);
-    let images = config.model.frame.image.is_some();
+    let images = camera_input(config.model.frame.image.as_ref())?;
     let report = train_stage(
         &mut model,
         images,

@@ -23,7 +23,8 @@
 //!   [`dynamics_evaluation`]: test errors, the (l, k) grid and predictions along a trajectory;
 //!   [`dynamics_study`]: Table I's and Fig. 5's models as units, trained and evaluated one by one;
 //!   [`pretraining`]: the image encoder pretrained on auxiliary tasks (height map,
-//!   reconstruction).
+//!   reconstruction); [`image_readout`]: how much of the pile's height a linear reader gets
+//!   from the camera's patches (R² per channel set).
 //!
 //! **Never depends on** excavo-rl or excavo-hw; it sees models only through [`DynamicsModel`] and
 //! the world only through a plant. Planners are seeded: the same seed gives the same decisions.
@@ -38,6 +39,7 @@ pub mod dynamics_evaluation;
 pub mod dynamics_study;
 pub mod dynamics_training;
 mod error;
+pub mod image_readout;
 pub mod kinematic;
 pub mod learned;
 mod mcts;

@@ -20,7 +20,7 @@ use excavo_nn::layers::{ImageEncoder, ImageEncoderConfig};
 use excavo_nn::models::ImageRegressorConfig;
 use excavo_nn::train::{Dataset, EpochRecord, FitConfig, FitReport, ImageRegressionBatch, fit};
 use excavo_nn::{Tensor, rng_from_seed};
-use excavo_sim::rocks::{RgbImage, RocksConfig, RocksWorld, Stream};
+use excavo_sim::rocks::{HeightImage, HeightMap, RgbImage, RocksConfig, RocksWorld, Stream};
 use excavo_sim::stage::Progress;
 use serde::{Deserialize, Serialize};
 
@@ -96,8 +96,10 @@ pub struct AuxiliarySample {
     pub pile: usize,
     /// The overhead camera's image (bucket included).
     pub image: RgbImage,
-    /// The pile's heights (m) on the grid, row-major.
-    pub heights: Vec<f64>,
+    /// Its height image (bucket included).
+    pub height_image: HeightImage,
+    /// The pile's heights on the grid (rocks and floor, not the bucket).
+    pub height_map: HeightMap,
 }
 
 /// Records pile `i`: settle, approach a dig path's start, then random primitives until
@@ -109,8 +111,9 @@ pub fn record_pile(config: &AuxiliaryDataConfig, i: usize) -> Result<Vec<Auxilia
     let depth = [Depth::Shallow, Depth::Medium, Depth::Deep][i % 3];
     let path = dig_path(&config.path, depth, 0.0, &surface)?;
     let sample = |world: &RocksWorld| -> Result<AuxiliarySample> {
-        let heights = world.height_map(config.spacing)?.heights;
-        Ok(AuxiliarySample { pile: i, image: world.image(), heights })
+        let height_map = world.height_map(config.spacing)?;
+        let (image, height_image) = world.images();
+        Ok(AuxiliarySample { pile: i, image, height_image, height_map })
     };
     let approach = world.move_to(path.at(0.0), 0.05, Stream::Discard)?;
     let mut out = vec![sample(&world)?];
@@ -201,19 +204,24 @@ pub struct PretrainConfig {
     pub seed: u64,
     /// Share of the piles held out for validation (the last ones).
     pub validation: f64,
-    /// Side of the reconstruction target (px; the image's side must be a multiple).
+    /// Rows of the reconstruction target (px; the image's height must be a multiple, and its
+    /// width a multiple of the pooling factor that gives).
     pub reconstruction_size: usize,
 }
 
 impl PretrainConfig {
-    /// Checks the training loop, the validation share and that the reconstruction side divides
-    /// the encoder's image side `image_size`.
-    pub fn validate(&self, image_size: usize) -> Result<()> {
+    /// Checks the training loop, the validation share and that the reconstruction rows divide
+    /// the encoder's image `[height, width]` into square pools.
+    pub fn validate(&self, image_shape: [usize; 2]) -> Result<()> {
         let bad = |reason: String| Err(Error::InvalidConfig { field: "pretrain".into(), reason });
         self.fit.validate()?;
         let r = self.reconstruction_size;
-        if r == 0 || !image_size.is_multiple_of(r) {
-            return bad(format!("reconstruction_size {r} must divide the image side {image_size}"));
+        let [h, w] = image_shape;
+        if r == 0 || !h.is_multiple_of(r) || !w.is_multiple_of(h / r) {
+            return bad(format!(
+                "reconstruction_size {r} must divide the image's {h} rows into square pools that \
+                 also divide its {w} columns"
+            ));
         }
         if !(self.validation > 0.0 && self.validation < 1.0) {
             return bad(format!("validation share {}: need (0, 1)", self.validation));
@@ -250,7 +258,7 @@ impl PretrainReport {
 struct ImageTargets {
     images: Vec<Vec<f32>>,
     targets: Vec<Vec<f32>>,
-    size: usize,
+    shape: [usize; 2],
 }
 
 impl Dataset<ImageRegressionBatch> for ImageTargets {
@@ -266,30 +274,39 @@ impl Dataset<ImageRegressionBatch> for ImageTargets {
         let target: Vec<f32> =
             indices.iter().flat_map(|&i| self.targets[i].iter().copied()).collect();
         Ok(ImageRegressionBatch {
-            images: Tensor::from_vec(&[n, 3, self.size, self.size], images)?,
+            images: Tensor::from_vec(&[n, 3, self.shape[0], self.shape[1]], images)?,
             target: Tensor::from_vec(&[n, d], target)?,
         })
     }
 }
 
-/// The image average-pooled to `size` x `size`, `[3, size, size]` in [0, 1].
-fn pooled(image: &RgbImage, size: usize) -> Vec<f32> {
-    let f = image.width / size;
-    let mut out = vec![0.0f32; 3 * size * size];
+/// The image average-pooled to `rows` rows (square pools), `[3, rows, cols]` in [0, 1].
+fn pooled(image: &RgbImage, rows: usize) -> Vec<f32> {
+    let f = image.height / rows;
+    let cols = image.width / f;
+    let mut out = vec![0.0f32; 3 * rows * cols];
     for c in 0..3 {
-        for v in 0..size {
-            for u in 0..size {
+        for v in 0..rows {
+            for u in 0..cols {
                 let mut sum = 0.0f32;
                 for dv in 0..f {
                     for du in 0..f {
                         sum += f32::from(image.pixel(u * f + du, v * f + dv)[c]);
                     }
                 }
-                out[(c * size + v) * size + u] = sum / (255.0 * (f * f) as f32);
+                out[(c * rows + v) * cols + u] = sum / (255.0 * (f * f) as f32);
             }
         }
     }
     out
+}
+
+/// The first validation pile when the last `share` of the piles of `samples` are held out
+/// (at least one pile on each side).
+pub(crate) fn first_validation_pile(samples: &[AuxiliarySample], share: f64) -> usize {
+    let piles = samples.iter().map(|s| s.pile).max().map_or(0, |p| p + 1);
+    let held = ((piles as f64 * share).round() as usize).clamp(1, piles.max(2) - 1);
+    piles - held
 }
 
 /// Pretrains an encoder of architecture `encoder` on `task` over `samples` (piles split by
@@ -303,22 +320,25 @@ pub fn pretrain_encoder(
     progress: &mut dyn FnMut(&EpochRecord),
 ) -> Result<(ImageEncoder, PretrainReport)> {
     let bad = |reason: String| Error::InvalidConfig { field: "pretrain".into(), reason };
-    let size = encoder.image_size;
-    if let Some(s) = samples.iter().find(|s| s.image.width != size || s.image.height != size) {
+    let shape = encoder.image_shape();
+    let [h, w] = shape;
+    if let Some(s) = samples.iter().find(|s| [s.image.height, s.image.width] != shape) {
         return Err(bad(format!(
-            "pile {}'s image is {}x{}, the encoder takes {size}x{size}",
+            "pile {}'s image is {}x{}, the encoder takes {w}x{h}",
             s.pile, s.image.width, s.image.height
         )));
     }
-    config.validate(size)?;
+    if encoder.in_channels != 3 {
+        return Err(bad(format!("{} input channels: pretraining reads RGB", encoder.in_channels)));
+    }
+    config.validate(shape)?;
     let r = config.reconstruction_size;
     let piles = samples.iter().map(|s| s.pile).max().map_or(0, |p| p + 1);
-    let held = ((piles as f64 * config.validation).round() as usize).clamp(1, piles.max(2) - 1);
-    let first_val = piles - held;
+    let first_val = first_validation_pile(samples, config.validation);
     let raw: Vec<Vec<f32>> = samples
         .iter()
         .map(|s| match task {
-            PretrainTask::HeightMap => s.heights.iter().map(|h| *h as f32).collect(),
+            PretrainTask::HeightMap => s.height_map.heights.iter().map(|h| *h as f32).collect(),
             PretrainTask::Reconstruction => pooled(&s.image, r),
         })
         .collect();
@@ -354,8 +374,8 @@ pub fn pretrain_encoder(
             .map(|((v, m), s)| ((f64::from(*v) - m) / s) as f32)
             .collect()
     };
-    let mut train = ImageTargets { images: Vec::new(), targets: Vec::new(), size };
-    let mut val = ImageTargets { images: Vec::new(), targets: Vec::new(), size };
+    let mut train = ImageTargets { images: Vec::new(), targets: Vec::new(), shape };
+    let mut val = ImageTargets { images: Vec::new(), targets: Vec::new(), shape };
     let mut baseline = 0.0f64;
     for ((s, row), t) in samples.iter().zip(&raw).zip(&is_train) {
         let target = normalise(row);

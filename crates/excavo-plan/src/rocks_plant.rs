@@ -1,10 +1,12 @@
 //! The simulated rock world as a [`Plant`]: primitives run on excavo-sim's [`RocksWorld`], the
-//! camera image (when the model asks for one) is the overhead render as `[3, H, W]` floats in
-//! [0, 1], `finish` is the world's open-loop lift and weighing, and, when recording, every state
+//! camera image (when the model asks for one) is the overhead render as `[C, H, W]` floats
+//! ([`CameraInput`]), `finish` is the world's open-loop lift and weighing, and, when recording, every state
 //! the plant reaches is kept as a [`TrajectoryStep`] (the data collection's recorder and the
 //! trials' logs are this one plant).
 
-use excavo_sim::rocks::{BucketState, Capture, Primitive, RocksWorld, Stream, TrajectoryStep};
+use excavo_sim::rocks::{
+    BucketState, CameraInput, Capture, Primitive, RocksWorld, Stream, TrajectoryStep,
+};
 
 use crate::Result;
 use crate::mpc::{Executed, Plant};
@@ -13,16 +15,16 @@ use crate::mpc::{Executed, Plant};
 pub struct RocksPlant {
     /// The world.
     pub world: RocksWorld,
-    /// Whether the model gets the camera image with every state (vision models need it; the
-    /// render costs a few milliseconds).
-    pub model_images: Capture,
+    /// What the model reads from the camera with every state (vision models need it; the
+    /// render costs a few milliseconds), or `None`.
+    pub model_images: Option<CameraInput>,
     recording: Option<Capture>,
     steps: Vec<TrajectoryStep>,
 }
 
 impl RocksPlant {
     /// A plant over `world`, handing the model images if `model_images` asks for them.
-    pub fn new(world: RocksWorld, model_images: Capture) -> Self {
+    pub fn new(world: RocksWorld, model_images: Option<CameraInput>) -> Self {
         Self { world, model_images, recording: None, steps: Vec::new() }
     }
 
@@ -42,20 +44,25 @@ impl RocksPlant {
     /// Records the current state (if recording) and returns the model's image (if it takes one),
     /// rendering the camera at most once for both.
     fn capture(&mut self, led_here: Option<&excavo_sim::rocks::Execution>) -> Option<Vec<f32>> {
-        let model = self.model_images == Capture::WithImage;
         match self.recording {
             Some(capture) => {
                 let step = self.world.record_step(led_here, capture);
-                let image = match (&step.image, model) {
-                    (Some(image), true) => Some(image.to_chw()),
-                    (None, true) => Some(self.world.image().to_chw()),
-                    (_, false) => None,
-                };
+                let image = self.model_images.and_then(|input| {
+                    input
+                        .tensor(step.image.as_ref(), step.height_image.as_ref())
+                        .or_else(|| self.render(input))
+                });
                 self.steps.push(step);
                 image
             }
-            None => model.then(|| self.world.image().to_chw()),
+            None => self.model_images.and_then(|input| self.render(input)),
         }
+    }
+
+    /// The camera's input for the model, rendered now.
+    fn render(&self, input: CameraInput) -> Option<Vec<f32>> {
+        let (rgb, height) = self.world.images();
+        input.tensor(Some(&rgb), Some(&height))
     }
 }
 
@@ -64,7 +71,7 @@ impl Plant for RocksPlant {
         let image = if self.recording.is_some() && self.steps.is_empty() {
             self.capture(None)
         } else {
-            (self.model_images == Capture::WithImage).then(|| self.world.image().to_chw())
+            self.model_images.and_then(|input| self.render(input))
         };
         Ok((self.world.state(), image))
     }
@@ -98,7 +105,7 @@ mod tests {
         let path = dig_path(&shape, Depth::Shallow, 0.0, &surface).unwrap();
         let start = path.at(0.0);
         world.move_to(start, 0.05, Stream::Discard).unwrap();
-        let mut plant = RocksPlant::new(world, Capture::StateOnly).recording(Capture::StateOnly);
+        let mut plant = RocksPlant::new(world, None).recording(Capture::StateOnly);
         let mut follow = Follow::new(PrimitiveParams::default(), CostConfig::default());
         let config = EpisodeConfig { max_actions: 12, ..EpisodeConfig::default() };
         let episode = run_episode(&mut plant, &mut follow, &path, &config).unwrap();
@@ -119,10 +126,20 @@ mod tests {
 
     #[test]
     fn model_images_and_recorded_images_are_the_same_render() {
-        let world = RocksWorld::new(RocksConfig::default(), 4).unwrap();
-        let mut plant = RocksPlant::new(world, Capture::WithImage).recording(Capture::WithImage);
-        let (_, image) = plant.observe().unwrap();
-        let steps = plant.take_recording();
-        assert_eq!(image.unwrap(), steps[0].image.as_ref().unwrap().to_chw());
+        for input in [CameraInput::Rgb, CameraInput::RgbHeight] {
+            let world = RocksWorld::new(RocksConfig::default(), 4).unwrap();
+            let mut plant = RocksPlant::new(world, Some(input)).recording(Capture::WithImage);
+            let (_, image) = plant.observe().unwrap();
+            let steps = plant.take_recording();
+            let s = &steps[0];
+            let mut expected = s.image.as_ref().unwrap().to_chw();
+            if input == CameraInput::RgbHeight {
+                expected.extend(s.height_image.as_ref().unwrap().to_channel());
+            }
+            assert_eq!(image.unwrap(), expected);
+            // Not recording: the same render for the model.
+            let (_, again) = plant.observe().unwrap();
+            assert_eq!(again.unwrap(), expected);
+        }
     }
 }

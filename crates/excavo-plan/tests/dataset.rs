@@ -7,6 +7,7 @@ use excavo_nn::train::{FitConfig, fit};
 use excavo_plan::collection::{CollectionConfig, collect, record_trajectory};
 use excavo_plan::dataset::{DatasetConfig, DynamicsData, WindowShape, prepare_dataset, windows};
 use excavo_plan::learned::StateScaling;
+use excavo_sim::rocks::CameraInput;
 
 fn config() -> CollectionConfig {
     let text = r#"
@@ -40,13 +41,16 @@ fn recorded_trajectories_become_windows_a_seq2seq_model_learns_from() {
     let scaling =
         StateScaling::fit(trajectories.iter().flat_map(|t| t.steps.iter().map(|s| &s.state)))
             .unwrap();
-    let data = DynamicsData::new(&trajectories, w.windows, scaling, true).unwrap();
-    let side = trajectories[0].steps[0].image.as_ref().unwrap().width;
+    // The RGB-D input: the colour image and its height image, four channels.
+    let data =
+        DynamicsData::new(&trajectories, w.windows, scaling, Some(CameraInput::RgbHeight)).unwrap();
+    let image = trajectories[0].steps[0].image.as_ref().unwrap();
+    let (h, w) = (image.height, image.width);
     let model_config = Seq2SeqConfig {
         history: 2,
         horizon: 2,
         frame: FrameEncoderConfig {
-            image: Some(excavo_nn::layers::ImageEncoderConfig::small(side, side)),
+            image: Some(excavo_nn::layers::ImageEncoderConfig::small(h, 16).for_images(4, h, w)),
             pose_feature: Some(8),
             wrench_feature: Some(8),
             latent: 16,
@@ -247,9 +251,12 @@ fn an_image_encoder_pretrains_on_height_maps_of_fresh_piles() {
     };
     let samples = collect_auxiliary(&data, &mut |_| {}).unwrap();
     assert!(samples.len() >= 8, "{} images", samples.len());
-    assert_eq!(samples[0].heights.len(), 10 * 5, "a 4 cm grid over the 36 x 16 cm bin");
-    assert!(samples.iter().any(|s| s.heights.iter().any(|h| *h > 0.02)), "rocks on the floor");
-    let encoder = ImageEncoderConfig::small(64, 16);
+    assert_eq!(samples[0].height_map.heights.len(), 10 * 5, "a 4 cm grid over the 36 x 16 cm bin");
+    assert!(
+        samples.iter().any(|s| s.height_map.heights.iter().any(|h| *h > 0.02)),
+        "rocks on the floor"
+    );
+    let encoder = ImageEncoderConfig::small(48, 16).for_images(3, 48, 96);
     let pre =
         PretrainConfig { fit: small_fit(25), seed: 0, validation: 0.25, reconstruction_size: 16 };
     let (enc, report) =
@@ -269,14 +276,16 @@ fn an_image_encoder_pretrains_on_height_maps_of_fresh_piles() {
     let (_, rec) =
         pretrain_encoder(&encoder, PretrainTask::Reconstruction, &samples, &pre, None, &mut |_| {})
             .unwrap();
-    assert_eq!(rec.outputs, 3 * 16 * 16);
+    assert_eq!(rec.outputs, 3 * 16 * 32, "16 rows of square 3 x 3 pools over 96 x 48");
     let dir = std::env::temp_dir().join(format!("excavo-pretrain-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("encoder.safetensors");
     save_encoder(&enc, &encoder, PretrainTask::HeightMap, &path).unwrap();
     let loaded = load_encoder(&path, &encoder).unwrap();
     assert!(excavo_nn::io::state_dict(&loaded) == excavo_nn::io::state_dict(&enc));
-    let err = load_encoder(&path, &ImageEncoderConfig::small(64, 32)).unwrap_err().to_string();
+    let err = load_encoder(&path, &ImageEncoderConfig::small(48, 32).for_images(3, 48, 96))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("architecture"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -303,7 +312,8 @@ fn frozen_and_fine_tuned_encoders_the_grid_and_the_ff_baseline() {
     let mut model = Seq2SeqConfig::zhu_rocks(2, true);
     model.history = 2;
     model.hidden = 16;
-    model.frame.image = Some(excavo_nn::layers::ImageEncoderConfig::small(64, 8));
+    model.frame.image =
+        Some(excavo_nn::layers::ImageEncoderConfig::small(48, 8).for_images(3, 48, 96));
     let config =
         RnnTraining { model: model.clone(), stage1: small_fit(2), stage2: small_fit(1), seed: 0 };
     let pretrained = model.init(&mut excavo_nn::rng_from_seed(7)).unwrap().frame.image.unwrap();
@@ -332,7 +342,7 @@ fn frozen_and_fine_tuned_encoders_the_grid_and_the_ff_baseline() {
         test.iter().copied(),
         windows(&test, shape).unwrap().windows,
         report.scaling,
-        true,
+        Some(CameraInput::Rgb),
     )
     .unwrap();
     let direct = data.physical_errors(16, &mut |b| Ok(frozen.forward(b)?)).unwrap();

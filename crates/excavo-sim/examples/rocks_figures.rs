@@ -1,6 +1,6 @@
-//! Renders the figures of docs/: the overhead camera image the dynamics model sees (64 x 64,
-//! shown 4x), a larger overhead view, and a cross-section from the side of a bucket jammed in
-//! the pile.
+//! Renders the figures of docs/: the overhead camera image the dynamics model sees (96 x 48,
+//! shown 4x) and its height image, a larger overhead view, and a cross-section from the side of
+//! a bucket jammed in the pile.
 //!
 //! `cargo run --release -p excavo-sim --example rocks_figures [-- OUT_DIR]` (default `docs`).
 
@@ -21,7 +21,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         0.05,
         Stream::Discard,
     )?;
-    world.image().upscaled(4).write_png(&out.join("rocks_camera.png"))?;
+    let (image, heights) = world.images();
+    image.upscaled(4).write_png(&out.join("rocks_camera.png"))?;
+    heights.to_gray(0.15).upscaled(4).write_png(&out.join("rocks_height.png"))?;
     let large = CameraConfig { resolution: [384, 256], fov_deg: 42.0, ..config.camera };
     world.render(&Camera::new(large)).write_png(&out.join("rocks_overhead.png"))?;
     // Straight down until the arm halts.
@@ -41,6 +43,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         fov_deg: 32.0,
         light: [-0.3, -1.0, 0.8],
         ambient: 0.35,
+        shadows: true,
     };
     let camera = Camera::look_at(side, [pose.x + 0.03, pose.y, pose.z + 0.01], [0.0, 0.0, 1.0]);
     world
@@ -54,7 +57,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 #[allow(clippy::print_stdout)]
 fn tracing_free_report(out: &std::path::Path, after: &excavo_sim::rocks::BucketState) {
     println!(
-        "wrote {}/rocks_camera.png, rocks_overhead.png, rocks_jam_side.png (jam at z = {:.3} m, |F| = {:.1} N)",
+        "wrote {}/rocks_camera.png, rocks_height.png, rocks_overhead.png, rocks_jam_side.png (jam at z = {:.3} m, |F| = {:.1} N)",
         out.display(),
         after.pose.z,
         after.force_norm()

@@ -14,7 +14,7 @@
 //! let mut world = RocksWorld::new(RocksConfig::default(), 7)?;
 //! let done = world.execute(Primitive::ZMinus, Stream::Discard)?;
 //! println!("{:?} -> {:?}, jammed: {}", done.before.pose, done.after.pose, done.jammed);
-//! let image = world.image(); // 64 x 64 RGB from above
+//! let image = world.image(); // 96 x 48 RGB from above
 //! # let _ = image;
 //! # Ok::<(), excavo_sim::Error>(())
 //! ```
@@ -27,7 +27,7 @@ mod record;
 pub mod scene;
 mod world;
 
-pub use camera::{Camera, HeightMap, RgbImage};
+pub use camera::{Camera, CameraInput, HEIGHT_CHANNEL_SCALE, HeightImage, HeightMap, RgbImage};
 pub use config::{
     BinConfig, BucketConfig, CameraConfig, CommandAnchor, LiftConfig, MAX_ROCKS, RockConfig,
     RocksConfig,
@@ -36,7 +36,7 @@ pub use primitive::{
     BucketPose, BucketState, N_ACTION_SLOTS, N_PRIMITIVES, NULL_ACTION, Primitive, PrimitiveParams,
 };
 pub use record::{
-    CONFIG_METADATA, FORCE_TOPIC, IMAGE_TOPIC, OUTCOME_TOPIC, POSE_TOPIC, RocksLog, RocksLogWriter,
-    STEP_TOPIC, Trajectory, TrajectoryStep, read_log, read_log_file,
+    CONFIG_METADATA, FORCE_TOPIC, HEIGHT_TOPIC, IMAGE_TOPIC, OUTCOME_TOPIC, POSE_TOPIC, RocksLog,
+    RocksLogWriter, STEP_TOPIC, Trajectory, TrajectoryStep, read_log, read_log_file,
 };
 pub use world::{Capture, Execution, Lift, MAX_HOLD_S, Rock, RocksWorld, Stream, StreamSample};

@@ -182,6 +182,25 @@ fn damaged_rocks_logs_salvage_whole_trajectories_only() {
     hammer("rocks", &bytes, &trajectories, &|b| salvaged(rocks::read_log(b), |l| l.trajectories));
 }
 
+#[test]
+fn a_height_image_that_does_not_decode_is_damage_that_keeps_the_trajectories_before_it() {
+    let (_, mut trajectories) = rocks_log();
+    assert!(trajectories[0].steps.iter().all(|s| s.height_image.is_some()));
+    // The second trajectory's last height image claims more pixels than it has.
+    let bad = trajectories[1].steps[2].height_image.as_mut().unwrap();
+    bad.data.truncate(bad.data.len() - 1);
+    let path = temp("rocks-height");
+    let mut writer = RocksLogWriter::create(&path, &RocksConfig::default()).unwrap();
+    for t in &trajectories {
+        writer.write_trajectory(t).unwrap();
+    }
+    writer.finish().unwrap();
+    let read = rocks::read_log(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(read.value.trajectories, trajectories[..1]);
+    let damage = read.damage.unwrap().to_string();
+    assert!(damage.contains(rocks::HEIGHT_TOPIC) && damage.contains("16UC1"), "{damage}");
+}
+
 /// Offsets of the records of a well-formed log: `(offset, opcode, length)`.
 fn records(bytes: &[u8]) -> Vec<(usize, u8, usize)> {
     let mut out = Vec::new();

@@ -56,8 +56,8 @@ impl Paper for ZhuRocks {
         config.dataset.window.validate()?;
         config.dataset.split.validate()?;
         config.pretrain.data.validate()?;
-        let image_size = excavo_plan::dynamics_study::image_encoder().image_size;
-        config.pretrain.training().validate(image_size)?;
+        let image_shape = excavo_plan::dynamics_study::image_encoder().image_shape();
+        config.pretrain.training().validate(image_shape)?;
         for (part, world) in
             [("collect", &config.collect.world), ("pretrain.data", &config.pretrain.data.world)]
         {

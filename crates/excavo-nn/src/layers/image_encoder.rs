@@ -19,8 +19,12 @@ use crate::{ChaCha8Rng, Error, Result, Tensor};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ImageEncoderConfig {
-    /// Image side (square images), e.g. 64.
+    /// Image height (rows), and its width unless `image_width` says otherwise, e.g. 48.
     pub image_size: usize,
+    /// Image width (columns) of a non-square image, e.g. 96 (`None`: square; files written
+    /// before non-square images have no key).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image_width: Option<usize>,
     /// Input channels (3 for RGB).
     pub in_channels: usize,
     /// Convolutions, each followed by LeakyReLU and 2x2 max pooling.
@@ -30,11 +34,13 @@ pub struct ImageEncoderConfig {
 }
 
 impl ImageEncoderConfig {
-    /// Our default for 64x64 RGB: conv 5x5/2 (16) -> pool -> conv 3x3 (32) -> pool -> conv 3x3
-    /// (32) -> pool -> 512 -> Dense -> `feature_dim`.
+    /// Our default for square RGB images of side `image_size` (e.g. 64; [`Self::for_images`]
+    /// for others): conv 5x5/2 (16) -> pool -> conv 3x3 (32) -> pool -> conv 3x3
+    /// (32) -> pool -> flat (512 at 64 x 64) -> Dense -> `feature_dim`.
     pub fn small(image_size: usize, feature_dim: usize) -> Self {
         Self {
             image_size,
+            image_width: None,
             in_channels: 3,
             convs: vec![
                 Conv2dConfig { in_channels: 3, out_channels: 16, kernel: 5, stride: 2, padding: 2 },
@@ -57,6 +63,22 @@ impl ImageEncoderConfig {
         }
     }
 
+    /// The same encoder for images of `channels` channels, `height` x `width` pixels.
+    pub fn for_images(mut self, channels: usize, height: usize, width: usize) -> Self {
+        self.in_channels = channels;
+        if let Some(first) = self.convs.first_mut() {
+            first.in_channels = channels;
+        }
+        self.image_size = height;
+        self.image_width = (width != height).then_some(width);
+        self
+    }
+
+    /// Image `[height, width]` (px).
+    pub fn image_shape(&self) -> [usize; 2] {
+        [self.image_size, self.image_width.unwrap_or(self.image_size)]
+    }
+
     /// Flattened size after the convolutions and pools (at least one convolution).
     pub fn flat_dim(&self) -> Result<usize> {
         if self.convs.is_empty() {
@@ -65,7 +87,7 @@ impl ImageEncoderConfig {
                 reason: "needs at least one convolution".into(),
             });
         }
-        let mut size = self.image_size;
+        let [mut h, mut w] = self.image_shape();
         let mut ch = self.in_channels;
         for (i, c) in self.convs.iter().enumerate() {
             if c.in_channels != ch || c.kernel == 0 || c.stride == 0 {
@@ -74,16 +96,16 @@ impl ImageEncoderConfig {
                     reason: "channels do not chain, or zero kernel/stride".into(),
                 });
             }
-            size = c.out_size(size) / 2;
+            (h, w) = (c.out_size(h) / 2, c.out_size(w) / 2);
             ch = c.out_channels;
-            if size == 0 {
+            if h == 0 || w == 0 {
                 return Err(Error::InvalidConfig {
                     field: format!("convs[{i}]"),
                     reason: "image shrinks to nothing".into(),
                 });
             }
         }
-        Ok(ch * size * size)
+        Ok(ch * h * w)
     }
 
     /// Initialises the encoder.
@@ -92,7 +114,7 @@ impl ImageEncoderConfig {
         Ok(ImageEncoder {
             convs: self.convs.iter().map(|c| c.init(rng)).collect(),
             fc: DenseConfig::bn_leaky(flat, self.feature_dim).init(rng),
-            image_size: self.image_size,
+            image_shape: self.image_shape(),
             pool: TracePool::default(),
         })
     }
@@ -105,7 +127,7 @@ pub struct ImageEncoder {
     pub convs: Vec<Conv2d>,
     /// The final Dense block.
     pub fc: Dense,
-    image_size: usize,
+    image_shape: [usize; 2],
     pool: TracePool,
 }
 
@@ -247,23 +269,24 @@ struct Scratch {
 }
 
 impl ImageEncoder {
+    /// Input channels.
+    pub fn in_channels(&self) -> usize {
+        self.convs.first().map_or(0, |c| c.config().in_channels)
+    }
+
     /// Output feature size.
     pub fn feature_dim(&self) -> usize {
         self.fc.d_out()
     }
 
-    /// Checks `x: [B, C, S, S]` and lays out the stages for it.
+    /// Checks `x: [B, C, H, W]` and lays out the stages for it.
     fn stages(&self, x: &[usize]) -> Result<Vec<Stage>> {
         let c0 = self.convs.first().map_or(0, |c| c.config().in_channels);
-        if x.len() != 4 || x[1] != c0 || x[2] != self.image_size || x[3] != self.image_size {
+        let [ih, iw] = self.image_shape;
+        if x.len() != 4 || x[1] != c0 || x[2] != ih || x[3] != iw {
             return Err(Error::Shape {
-                context: "ImageEncoder input [B, C, S, S]".into(),
-                expected: vec![
-                    x.first().copied().unwrap_or(0),
-                    c0,
-                    self.image_size,
-                    self.image_size,
-                ],
+                context: "ImageEncoder input [B, C, H, W]".into(),
+                expected: vec![x.first().copied().unwrap_or(0), c0, ih, iw],
                 got: x.to_vec(),
             });
         }

@@ -58,14 +58,16 @@ pub struct Seq2SeqConfig {
 
 impl Seq2SeqConfig {
     /// excavo's zhu-rocks configuration (history 7, hidden 128: the benchmark shapes;
-    /// docs/papers.md lists the sizes) with `horizon` decoder steps, with or without the 64x64
-    /// camera encoder.
+    /// docs/papers.md lists the sizes) with `horizon` decoder steps, with or without the encoder
+    /// of the zhu-rocks camera's 96 x 48 RGB images.
     pub fn zhu_rocks(horizon: usize, images: bool) -> Self {
         Self {
             history: 7,
             horizon,
             frame: super::FrameEncoderConfig {
-                image: images.then(|| crate::layers::ImageEncoderConfig::small(64, 64)),
+                image: images.then(|| {
+                    crate::layers::ImageEncoderConfig::small(48, 64).for_images(3, 48, 96)
+                }),
                 pose_feature: Some(32),
                 wrench_feature: Some(32),
                 latent: 128,

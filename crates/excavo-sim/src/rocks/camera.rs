@@ -1,5 +1,8 @@
-//! The overhead RGB camera: a pinhole looking straight down, rendered by ray casting against the
-//! scene's parts with Lambertian shading (albedo x (ambient + (1 - ambient) max(0, n . l))).
+//! The overhead RGB-D camera: a pinhole looking straight down, rendered by ray casting against
+//! the scene's parts with Lambertian shading (albedo x (ambient + (1 - ambient) max(0, n . l)),
+//! only the ambient share where a shadow ray towards the light meets a part), and beside each
+//! colour image a height image: the world height of the surface each pixel sees, which is what
+//! an RGB-D camera's depth channel gives once converted with the camera's known pose.
 //! Image columns run along world +x and rows along world -y, so the image is the scene seen from
 //! above with +x to the right.
 
@@ -73,6 +76,95 @@ impl RgbImage {
         }
         let file = writer.into_inner().map_err(|e| io(e.into_error()))?;
         file.commit().map_err(io)
+    }
+}
+
+/// Heights (m) one unit of [`HeightImage::to_channel`] spans: 0.1 m, about a pile's relief, so
+/// that the channel spans about what a colour channel does.
+pub const HEIGHT_CHANNEL_SCALE: f64 = 0.1;
+
+/// A height image: per pixel, the world height (mm, clamped to 0 below the floor) of the surface
+/// the pixel sees; 0 where the ray meets nothing. Recorded as a 16-bit single-channel image
+/// (`16UC1`, millimetres, as depth images are).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HeightImage {
+    /// Width (px).
+    pub width: usize,
+    /// Height (px).
+    pub height: usize,
+    /// `height * width` heights (mm), row-major.
+    pub data: Vec<u16>,
+}
+
+impl HeightImage {
+    /// The height (m) at column `u`, row `v`.
+    pub fn height_at(&self, u: usize, v: usize) -> f64 {
+        f64::from(self.data[v * self.width + u]) * 1e-3
+    }
+
+    /// The image as grey levels for viewing: 0 m black, `top` metres and above white.
+    pub fn to_gray(&self, top: f64) -> RgbImage {
+        let data = self
+            .data
+            .iter()
+            .flat_map(|&h| {
+                let g = (255.0 * f64::from(h) * 1e-3 / top.max(1e-6)).clamp(0.0, 255.0).round();
+                [g as u8; 3]
+            })
+            .collect();
+        RgbImage { width: self.width, height: self.height, data }
+    }
+
+    /// The image as one channel of floats: height over [`HEIGHT_CHANNEL_SCALE`].
+    pub fn to_channel(&self) -> Vec<f32> {
+        let scale = (1e-3 / HEIGHT_CHANNEL_SCALE) as f32;
+        self.data.iter().map(|&h| f32::from(h) * scale).collect()
+    }
+}
+
+/// What a model reads from the camera.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CameraInput {
+    /// The colour image: 3 channels.
+    Rgb,
+    /// The colour image and the height image after it: 4 channels (an RGB-D camera).
+    RgbHeight,
+}
+
+impl CameraInput {
+    /// The input of a network with `channels` input channels (3 or 4).
+    pub fn from_channels(channels: usize) -> Result<Self> {
+        match channels {
+            3 => Ok(Self::Rgb),
+            4 => Ok(Self::RgbHeight),
+            n => Err(Error::invalid_config(
+                "image input channels",
+                format!("{n}: the camera gives 3 (RGB) or 4 (RGB and height)"),
+            )),
+        }
+    }
+
+    /// Its channel count.
+    pub fn channels(self) -> usize {
+        match self {
+            Self::Rgb => 3,
+            Self::RgbHeight => 4,
+        }
+    }
+
+    /// The `[channels, height, width]` floats of a frame, or `None` where the frame lacks an
+    /// image this input reads.
+    pub fn tensor(self, rgb: Option<&RgbImage>, height: Option<&HeightImage>) -> Option<Vec<f32>> {
+        let mut out = rgb?.to_chw();
+        if self == Self::RgbHeight {
+            let h = height?;
+            if (h.width, h.height) != (rgb?.width, rgb?.height) {
+                return None;
+            }
+            out.extend(h.to_channel());
+        }
+        Some(out)
     }
 }
 
@@ -174,25 +266,66 @@ impl Camera {
 
     /// Renders `scene`; a ray that hits nothing is black.
     pub fn render(&self, scene: &RayScene<'_>) -> RgbImage {
+        self.render_with_heights(scene).0
+    }
+
+    /// Renders `scene` as colour and as the height of what each pixel sees (see the module
+    /// docs), from the same rays.
+    pub fn render_with_heights(&self, scene: &RayScene<'_>) -> (RgbImage, HeightImage) {
         let [w, h] = self.config.resolution;
         let l = self.config.light;
         let light = Vector::new(l[0] as f32, l[1] as f32, l[2] as f32).normalize();
         let ambient = self.config.ambient as f32;
         let mut data = Vec::with_capacity(w * h * 3);
+        let mut heights = Vec::with_capacity(w * h);
         for v in 0..h {
             for u in 0..w {
                 let ray = self.ray(u, v);
-                let rgb = match scene.cast(&ray, 10.0) {
-                    Some((_, n, albedo)) => {
-                        let shade = ambient + (1.0 - ambient) * n.dot(light).max(0.0);
-                        albedo.map(|c| (255.0 * (c * shade).clamp(0.0, 1.0)).round() as u8)
+                let (rgb, height) = match scene.cast(&ray, 10.0) {
+                    Some((toi, n, albedo)) => {
+                        let hit = ray.point_at(toi);
+                        let lit = n.dot(light).max(0.0);
+                        // Lifted off the surface along its normal so that the shadow ray does
+                        // not hit the part it starts on.
+                        let shadowed = self.config.shadows
+                            && lit > 0.0
+                            && scene.cast(&Ray::new(hit + 1e-4 * n, light), 10.0).is_some();
+                        let shade = ambient + if shadowed { 0.0 } else { (1.0 - ambient) * lit };
+                        let rgb =
+                            albedo.map(|c| (255.0 * (c * shade).clamp(0.0, 1.0)).round() as u8);
+                        (
+                            rgb,
+                            (1e3 * f64::from(hit.z)).round().clamp(0.0, f64::from(u16::MAX)) as u16,
+                        )
                     }
-                    None => [0, 0, 0],
+                    None => ([0, 0, 0], 0),
                 };
                 data.extend_from_slice(&rgb);
+                heights.push(height);
             }
         }
-        RgbImage { width: w, height: h, data }
+        (RgbImage { width: w, height: h, data }, HeightImage { width: w, height: h, data: heights })
+    }
+
+    /// The (continuous) pixel coordinates `[u, v]` at which the overhead camera sees the world
+    /// point `p`: pixel (u, v) spans `[u, u + 1) x [v, v + 1)`; `None` for a point not below
+    /// the camera, or for a camera made with [`Camera::look_at`] that does not look straight
+    /// down.
+    pub fn project(&self, p: [f64; 3]) -> Option<[f64; 2]> {
+        if self.forward != [0.0, 0.0, -1.0] {
+            return None;
+        }
+        let [w, h] = self.config.resolution;
+        let [cx, cy, cz] = self.config.position;
+        let depth = cz - p[2];
+        if depth <= 0.0 {
+            return None;
+        }
+        let tan_x = (0.5 * self.config.fov_deg.to_radians()).tan();
+        let tan_y = tan_x * h as f64 / w as f64;
+        let dx = (p[0] - cx) / depth;
+        let dy = (p[1] - cy) / depth;
+        Some([(dx / (2.0 * tan_x) + 0.5) * w as f64, (0.5 - dy / (2.0 * tan_y)) * h as f64])
     }
 }
 
@@ -278,8 +411,14 @@ mod tests {
 
     #[test]
     fn a_flat_top_face_under_the_camera_has_its_shaded_colour() {
-        let config =
-            CameraConfig { light: [0.0, 0.0, 1.0], ambient: 0.25, ..CameraConfig::default() };
+        let config = CameraConfig {
+            resolution: [64, 64],
+            fov_deg: 34.0,
+            light: [0.0, 0.0, 1.0],
+            ambient: 0.25,
+            shadows: false,
+            ..CameraConfig::default()
+        };
         let camera = Camera::new(config);
         let block = Part {
             local: Pose::from_translation(Vector::new(0.52, 0.0, 0.05)),
@@ -302,6 +441,84 @@ mod tests {
         let lit = (0..64).filter(|u| image.pixel(*u, 32) != [0, 0, 0]).count() as f64;
         let expected = 0.1 / (2.0 * 0.5 * 17f64.to_radians().tan()) * 64.0;
         assert!((lit - expected).abs() <= 1.5, "{lit} vs {expected}");
+    }
+
+    fn block(center: [f32; 3], half: [f32; 3]) -> Part {
+        Part {
+            local: Pose::from_translation(Vector::new(center[0], center[1], center[2])),
+            shape: PartShape::Cuboid(Cuboid::new(Vector::new(half[0], half[1], half[2]))),
+            color: [1.0; 3],
+        }
+    }
+
+    #[test]
+    fn the_height_image_equals_the_pile_height_under_the_camera() {
+        // A floor and two blocks of different heights: every pixel's height is the height map's
+        // at the point its ray meets, and projecting that point gives the pixel back.
+        let parts = [
+            block([0.55, 0.0, -0.025], [0.4, 0.3, 0.025]),
+            block([0.48, 0.02, 0.03], [0.03, 0.02, 0.03]),
+            block([0.62, -0.03, 0.045], [0.02, 0.03, 0.045]),
+        ];
+        let scene = RayScene::new(&[Object { pose: Pose::IDENTITY, parts: &parts }]);
+        let camera = Camera::new(CameraConfig::default());
+        let (rgb, heights) = camera.render_with_heights(&scene);
+        assert_eq!((heights.width, heights.height), (rgb.width, rgb.height));
+        let mut seen = [0; 3];
+        for v in 0..heights.height {
+            for u in 0..heights.width {
+                let ray = camera.ray(u, v);
+                let (toi, n, _) = scene.cast(&ray, 10.0).unwrap();
+                let p = ray.point_at(toi);
+                let h = heights.height_at(u, v);
+                // Where the pixel sees a top face, the height straight under it; where it sees
+                // a side, the height of the point on the side.
+                let under = if n.z > 0.5 {
+                    let at = [f64::from(p.x), f64::from(p.y)];
+                    HeightMap::sample(&scene, at, 1.0, 1, 1, 0.5).heights[0]
+                } else {
+                    f64::from(p.z)
+                };
+                assert!((h - under).abs() <= 1e-3, "pixel ({u}, {v}): {h} m, the pile {under} m");
+                let [pu, pv] = camera.project([p.x, p.y, p.z].map(f64::from)).unwrap();
+                assert_eq!((pu.floor() as usize, pv.floor() as usize), (u, v));
+                if let Some(i) = [0.0, 0.06, 0.09].iter().position(|t| (h - t).abs() < 1e-3) {
+                    seen[i] += 1;
+                }
+            }
+        }
+        // Both tops and the floor are in view.
+        assert!(seen.iter().all(|n| *n > 20), "{seen:?}");
+        // The channel is the height over 0.1 m.
+        let channel = heights.to_channel();
+        let i = channel.iter().position(|c| (c - 0.9).abs() < 1e-6).unwrap();
+        assert_eq!(heights.data[i], 90);
+    }
+
+    #[test]
+    fn a_block_shades_its_neighbour_towards_the_light() {
+        // A tall block at -x of a low one, the light low from -x: the low block's top is in
+        // shadow near the tall one and lit beyond the shadow's reach.
+        let parts = [
+            block([0.50, 0.0, 0.05], [0.02, 0.05, 0.05]),
+            block([0.58, 0.0, 0.01], [0.06, 0.05, 0.01]),
+        ];
+        let scene = RayScene::new(&[Object { pose: Pose::IDENTITY, parts: &parts }]);
+        let config = CameraConfig { light: [-1.0, 0.0, 1.0], ..CameraConfig::default() };
+        let image = |shadows| Camera::new(CameraConfig { shadows, ..config }).render(&scene);
+        let (with, without) = (image(true), image(false));
+        let camera = Camera::new(config);
+        let pixel = |x: f64| {
+            let [u, v] = camera.project([x, 0.0, 0.02]).unwrap();
+            (u as usize, v as usize)
+        };
+        // At 45 degrees the 8 cm step shades 8 cm of the low top: x in (0.52, 0.60).
+        let (u, v) = pixel(0.55);
+        let ambient = (255.0 * 0.35f64).round() as u8;
+        assert_eq!(with.pixel(u, v), [ambient; 3]);
+        assert!(without.pixel(u, v)[0] > ambient + 100);
+        let (u, v) = pixel(0.63);
+        assert_eq!(with.pixel(u, v), without.pixel(u, v));
     }
 
     #[test]

@@ -166,26 +166,34 @@ pub enum CommandAnchor {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraConfig {
-    /// Image width and height (px): 64 x 64.
+    /// Image width and height (px): 96 x 48, the bin's 2.25:1 inside cropped to 2:1, so that
+    /// 90 % of the pixels see the pile (a 64 x 64 square showed 44 % pile, the rest table and
+    /// walls) at about the same pixel count.
     pub resolution: [usize; 2],
     /// Position (m): 0.6 m above the bin centre.
     pub position: [f64; 3],
-    /// Full horizontal field of view (deg): 34, the bin's length with a margin.
+    /// Full horizontal field of view (deg): 33, the bin's length at its floor.
     pub fov_deg: f64,
-    /// Direction towards the light (normalised on use).
+    /// Direction towards the light (normalised on use): low, 30 degrees over the bin's long
+    /// axis, so that the rocks cast shadows across their neighbours (relief shows in the image).
     pub light: [f64; 3],
     /// Ambient share of the shading in [0, 1]: 0.35.
     pub ambient: f64,
+    /// Whether parts between a surface and the light shade it to the ambient share (a file
+    /// without the key: no shadows, as worlds rendered before shadows were).
+    #[serde(default)]
+    pub shadows: bool,
 }
 
 impl Default for CameraConfig {
     fn default() -> Self {
         Self {
-            resolution: [64, 64],
+            resolution: [96, 48],
             position: [0.55, 0.0, 0.6],
-            fov_deg: 34.0,
-            light: [0.3, 0.2, 1.0],
+            fov_deg: 33.0,
+            light: [0.85, 0.15, 0.5],
             ambient: 0.35,
+            shadows: true,
         }
     }
 }

@@ -1,5 +1,5 @@
 //! Rock-digging trajectories as MCAP: per step the bucket pose (`foxglove.PoseInFrame`), the
-//! overhead image (`foxglove.RawImage`, rgb8), the contact force, and the step record that the
+//! overhead image (`foxglove.RawImage`, rgb8) and its height image (`16UC1`, mm), the contact force, and the step record that the
 //! reader rebuilds trajectories from (action, jam flag, pose, force); per trajectory its outcome
 //! (jammed, excavated mass). The config is stored as metadata. Log times run on across
 //! trajectories (each starts one second after the previous one ended), so Foxglove plays a
@@ -12,7 +12,7 @@ use base64::Engine as _;
 use base64::engine::general_purpose::STANDARD as BASE64;
 use serde::{Deserialize, Serialize};
 
-use super::camera::RgbImage;
+use super::camera::{HeightImage, RgbImage};
 use super::config::RocksConfig;
 use super::primitive::{BucketState, Primitive};
 use crate::mcap_log::{self, JsonMcapWriter, LogReader, Salvaged, TopicId};
@@ -26,6 +26,8 @@ pub const POSE_TOPIC: &str = "/rocks/bucket_pose";
 pub const FORCE_TOPIC: &str = "/rocks/contact_force";
 /// Topic of the camera images (`foxglove.RawImage`).
 pub const IMAGE_TOPIC: &str = "/rocks/camera";
+/// Topic of the height images (`foxglove.RawImage`, `16UC1` millimetres).
+pub const HEIGHT_TOPIC: &str = "/rocks/height";
 /// Topic of the trajectory outcomes.
 pub const OUTCOME_TOPIC: &str = "/rocks/outcome";
 /// Metadata record holding the world config as JSON.
@@ -44,6 +46,8 @@ pub struct TrajectoryStep {
     pub state: BucketState,
     /// The overhead image, if recorded.
     pub image: Option<RgbImage>,
+    /// Its height image, if recorded.
+    pub height_image: Option<HeightImage>,
 }
 
 /// One trajectory: its states in order and its outcome.
@@ -74,6 +78,9 @@ struct StepMessage {
     pose: [f64; 4],
     force: [f64; 3],
     has_image: bool,
+    /// Logs written before height images have no key.
+    #[serde(default)]
+    has_height: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -164,7 +171,7 @@ fn force_schema() -> String {
     )
 }
 
-const STEP_SCHEMA: &str = r#"{"title": "excavo.rocks.Step", "description": "One state of a trajectory: the primitive that led to it (null first), whether it jammed, pose [x, y, z, pitch] and contact force [Fx, Fy, Fz]", "type": "object", "properties": {"trajectory": {"type": "integer"}, "index": {"type": "integer"}, "time": {"type": "number"}, "action": {"type": ["string", "null"]}, "jammed": {"type": "boolean"}, "pose": {"type": "array", "items": {"type": "number"}}, "force": {"type": "array", "items": {"type": "number"}}, "has_image": {"type": "boolean"}}, "required": ["trajectory", "index", "time", "action", "jammed", "pose", "force", "has_image"]}"#;
+const STEP_SCHEMA: &str = r#"{"title": "excavo.rocks.Step", "description": "One state of a trajectory: the primitive that led to it (null first), whether it jammed, pose [x, y, z, pitch] and contact force [Fx, Fy, Fz]", "type": "object", "properties": {"trajectory": {"type": "integer"}, "index": {"type": "integer"}, "time": {"type": "number"}, "action": {"type": ["string", "null"]}, "jammed": {"type": "boolean"}, "pose": {"type": "array", "items": {"type": "number"}}, "force": {"type": "array", "items": {"type": "number"}}, "has_image": {"type": "boolean"}, "has_height": {"type": "boolean"}}, "required": ["trajectory", "index", "time", "action", "jammed", "pose", "force", "has_image"]}"#;
 
 const OUTCOME_SCHEMA: &str = r#"{"title": "excavo.rocks.Outcome", "description": "How a trajectory ended: jammed, and the excavated mass after the lift (kg)", "type": "object", "properties": {"trajectory": {"type": "integer"}, "seed": {"type": "integer"}, "policy": {"type": "string"}, "steps": {"type": "integer"}, "jammed": {"type": "boolean"}, "mass_kg": {"type": "number"}}, "required": ["trajectory", "seed", "policy", "steps", "jammed", "mass_kg"]}"#;
 
@@ -175,7 +182,7 @@ fn ns(time_s: f64) -> u64 {
 /// Writes trajectories into one MCAP file, atomically (see [`JsonMcapWriter`]).
 pub struct RocksLogWriter {
     writer: JsonMcapWriter,
-    topics: [TopicId; 5],
+    topics: [TopicId; 6],
     clock: f64,
 }
 
@@ -188,6 +195,7 @@ impl RocksLogWriter {
             writer.add_topic(POSE_TOPIC, "foxglove.PoseInFrame", &pose_schema())?,
             writer.add_topic(FORCE_TOPIC, "excavo.rocks.ContactForce", &force_schema())?,
             writer.add_topic(IMAGE_TOPIC, "foxglove.RawImage", &image_schema())?,
+            writer.add_topic(HEIGHT_TOPIC, "foxglove.RawImage", &image_schema())?,
             writer.add_topic(OUTCOME_TOPIC, "excavo.rocks.Outcome", OUTCOME_SCHEMA)?,
         ];
         writer.write_json_metadata(CONFIG_METADATA, config)?;
@@ -196,7 +204,8 @@ impl RocksLogWriter {
 
     /// Appends one whole trajectory.
     pub fn write_trajectory(&mut self, t: &Trajectory) -> Result<()> {
-        let [step_topic, pose_topic, force_topic, image_topic, outcome_topic] = self.topics;
+        let [step_topic, pose_topic, force_topic, image_topic, height_topic, outcome_topic] =
+            self.topics;
         let start = t.steps.first().map_or(0.0, |s| s.time);
         let offset = self.clock - start;
         let mut last = self.clock;
@@ -213,6 +222,7 @@ impl RocksLogWriter {
                 pose: p.to_array(),
                 force: s.state.force,
                 has_image: s.image.is_some(),
+                has_height: s.height_image.is_some(),
             };
             self.writer.write(step_topic, time, &message)?;
             let half = 0.5 * p.pitch;
@@ -243,6 +253,19 @@ impl RocksLogWriter {
                     data: BASE64.encode(&image.data),
                 };
                 self.writer.write(image_topic, time, &raw)?;
+            }
+            if let Some(image) = &s.height_image {
+                let bytes: Vec<u8> = image.data.iter().flat_map(|h| h.to_le_bytes()).collect();
+                let raw = RawImage {
+                    timestamp: timestamp(time),
+                    frame_id: "camera".into(),
+                    width: image.width as u32,
+                    height: image.height as u32,
+                    encoding: "16UC1".into(),
+                    step: 2 * image.width as u32,
+                    data: BASE64.encode(&bytes),
+                };
+                self.writer.write(height_topic, time, &raw)?;
             }
         }
         let outcome = OutcomeMessage {
@@ -280,19 +303,40 @@ pub fn read_log(bytes: &[u8]) -> Result<Salvaged<RocksLog>> {
     let steps = reader.topic::<StepMessage>(STEP_TOPIC)?;
     let outcomes = reader.topic::<OutcomeMessage>(OUTCOME_TOPIC)?;
     let images = reader.topic::<RawImage>(IMAGE_TOPIC)?;
+    let heights = reader.topic::<RawImage>(HEIGHT_TOPIC)?;
     let config = reader.metadata::<RocksConfig>(CONFIG_METADATA);
-    // Images that do not decode as rgb8 are damage at their message, like any bad message.
+    // Images that do not decode are damage at their message, like any bad message.
     let mut bad_image: Option<(u64, u64, String)> = None;
-    let mut by_time: HashMap<u64, RgbImage> = HashMap::with_capacity(images.len());
+    let mut note_bad = |position: u64, reason: String| {
+        if bad_image.as_ref().is_none_or(|(p, _, _)| position < *p) {
+            bad_image = Some((position, reader.offset_of(position), reason));
+        }
+    };
+    let mut frames = Frames::default();
     for (index, (time, position, raw)) in images.into_iter().enumerate() {
-        match decode_image(&raw) {
-            Ok(image) => {
-                by_time.insert(time, image);
+        match decode_raw(&raw, "rgb8", 3) {
+            Ok(data) => {
+                let image =
+                    RgbImage { width: raw.width as usize, height: raw.height as usize, data };
+                frames.rgb.insert(time, image);
             }
             Err(reason) => {
-                let offset = reader.offset_of(position);
-                bad_image =
-                    Some((position, offset, format!("image {index} on `{IMAGE_TOPIC}`: {reason}")));
+                note_bad(position, format!("image {index} on `{IMAGE_TOPIC}`: {reason}"));
+                break;
+            }
+        }
+    }
+    for (index, (time, position, raw)) in heights.into_iter().enumerate() {
+        match decode_raw(&raw, "16UC1", 2) {
+            Ok(bytes) => {
+                let data =
+                    bytes.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+                let image =
+                    HeightImage { width: raw.width as usize, height: raw.height as usize, data };
+                frames.height.insert(time, image);
+            }
+            Err(reason) => {
+                note_bad(position, format!("image {index} on `{HEIGHT_TOPIC}`: {reason}"));
                 break;
             }
         }
@@ -300,7 +344,7 @@ pub fn read_log(bytes: &[u8]) -> Result<Salvaged<RocksLog>> {
     let mut salvaged = reader.finish(|keep| {
         let cut = bad_image.as_ref().map_or(u64::MAX, |(position, _, _)| *position);
         let keep = |position: u64| keep(position) && position < cut;
-        assemble(steps, outcomes, by_time, &keep, config)
+        assemble(steps, outcomes, frames, &keep, config)
     });
     if let Some((_, offset, reason)) = bad_image {
         let damage = Error::DamagedLog { offset, reason };
@@ -309,25 +353,37 @@ pub fn read_log(bytes: &[u8]) -> Result<Salvaged<RocksLog>> {
     Ok(salvaged)
 }
 
-fn decode_image(raw: &RawImage) -> std::result::Result<RgbImage, String> {
+/// The decoded images of a log by log time.
+#[derive(Default)]
+struct Frames {
+    rgb: HashMap<u64, RgbImage>,
+    height: HashMap<u64, HeightImage>,
+}
+
+/// The pixel bytes of `raw`, which must be `encoding` with `bytes_per_pixel` bytes a pixel.
+fn decode_raw(
+    raw: &RawImage,
+    encoding: &str,
+    bytes_per_pixel: usize,
+) -> std::result::Result<Vec<u8>, String> {
     let data = BASE64.decode(raw.data.as_bytes()).map_err(|e| format!("not base64: {e}"))?;
     let (w, h) = (raw.width as usize, raw.height as usize);
-    let expected = w.checked_mul(h).and_then(|n| n.checked_mul(3));
-    if raw.encoding != "rgb8" || expected != Some(data.len()) {
+    let expected = w.checked_mul(h).and_then(|n| n.checked_mul(bytes_per_pixel));
+    if raw.encoding != encoding || expected != Some(data.len()) {
         return Err(format!(
-            "expected rgb8 {w}x{h}, got {} with {} bytes",
+            "expected {encoding} {w}x{h}, got {} with {} bytes",
             raw.encoding,
             data.len()
         ));
     }
-    Ok(RgbImage { width: w, height: h, data })
+    Ok(data)
 }
 
 /// The complete trajectories among the messages `keep` lets through.
 fn assemble(
     steps: mcap_log::Messages<StepMessage>,
     outcomes: mcap_log::Messages<OutcomeMessage>,
-    mut by_time: HashMap<u64, RgbImage>,
+    mut frames: Frames,
     keep: &dyn Fn(u64) -> bool,
     config: Option<RocksConfig>,
 ) -> RocksLog {
@@ -337,8 +393,9 @@ fn assemble(
         if !keep(position) {
             continue;
         }
-        let image = if m.has_image { by_time.remove(&time) } else { None };
-        let missing = m.has_image && image.is_none();
+        let image = if m.has_image { frames.rgb.remove(&time) } else { None };
+        let height_image = if m.has_height { frames.height.remove(&time) } else { None };
+        let missing = (m.has_image && image.is_none()) || (m.has_height && height_image.is_none());
         let step = TrajectoryStep {
             time: m.time,
             action: m.action,
@@ -348,6 +405,7 @@ fn assemble(
                 force: m.force,
             },
             image,
+            height_image,
         };
         let entry = pending.entry(m.trajectory).or_default();
         entry.0.push(step);

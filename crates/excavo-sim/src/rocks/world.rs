@@ -17,7 +17,7 @@ use rand::RngExt;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::camera::{Camera, HeightMap, Object, RayScene, RgbImage};
+use super::camera::{Camera, HeightImage, HeightMap, Object, RayScene, RgbImage};
 use super::config::{CommandAnchor, RocksConfig};
 use super::franka::{Arm, PANDA_READY, bucket_isometry};
 use super::primitive::{BucketPose, BucketState, Primitive};
@@ -53,7 +53,7 @@ pub enum Stream {
 pub enum Capture {
     /// Pose and contact force only.
     StateOnly,
-    /// With the rendered 64 x 64 image (a few milliseconds).
+    /// With the rendered colour and height images (a few milliseconds).
     WithImage,
 }
 
@@ -456,6 +456,11 @@ impl RocksWorld {
         self.render(&self.camera)
     }
 
+    /// The overhead camera's image and its height image (one rendering).
+    pub fn images(&self) -> (RgbImage, HeightImage) {
+        self.camera.render_with_heights(&RayScene::new(&self.objects(true)))
+    }
+
     /// The scene, bucket included, through any camera (e.g. a side view for figures).
     pub fn render(&self, camera: &Camera) -> RgbImage {
         camera.render(&RayScene::new(&self.objects(true)))
@@ -507,12 +512,20 @@ impl RocksWorld {
     /// primitive and whether it jammed; `None` for a trajectory's first state), with the camera
     /// image if `capture` asks for it.
     pub fn record_step(&self, led_here: Option<&Execution>, capture: Capture) -> TrajectoryStep {
+        let (image, height_image) = match capture {
+            Capture::WithImage => {
+                let (rgb, height) = self.images();
+                (Some(rgb), Some(height))
+            }
+            Capture::StateOnly => (None, None),
+        };
         TrajectoryStep {
             time: self.time,
             action: led_here.and_then(|e| e.action),
             jammed: led_here.is_some_and(|e| e.jammed),
             state: self.state(),
-            image: (capture == Capture::WithImage).then(|| self.image()),
+            image,
+            height_image,
         }
     }
 

@@ -18,6 +18,7 @@ use excavo_plan::dynamics_study::{
     Encoders, Trained, Unit, Variant, epochs_of, evaluate_unit, image_encoder, train_unit,
     train_units, units,
 };
+use excavo_plan::image_readout::{PatchChannels, Readout, ReadoutConfig, patch_readout};
 use excavo_plan::kinematic::KinematicModel;
 use excavo_plan::pretraining::{
     AuxiliaryDataConfig, PretrainConfig, PretrainReport, PretrainTask, collect_auxiliary,
@@ -66,6 +67,10 @@ pub(crate) struct PretrainSummary {
     pub(crate) grid_points: usize,
     /// Each task's training.
     pub(crate) tasks: Vec<PretrainReport>,
+    /// A linear reader's R² of the pile's height from each channel set's patches (runs before
+    /// the readers have none).
+    #[serde(default)]
+    pub(crate) readouts: Vec<Readout>,
     /// Wall time of the recording (s).
     pub(crate) record_s: f64,
 }
@@ -80,6 +85,11 @@ pub(crate) fn pretrain(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Resul
     let start = Instant::now();
     let samples = collect_auxiliary(&p.data, env.sink())?;
     let record_s = start.elapsed().as_secs_f64();
+    let readout = ReadoutConfig { validation: p.validation, ..ReadoutConfig::default() };
+    let readouts = PatchChannels::ALL
+        .into_iter()
+        .map(|channels| patch_readout(&samples, &p.data.world.camera, channels, &readout))
+        .collect::<Result<Vec<_>, _>>()?;
     let encoder = image_encoder();
     let pre = p.training();
     let mut tasks = Vec::new();
@@ -98,8 +108,9 @@ pub(crate) fn pretrain(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Resul
     }
     let summary = PretrainSummary {
         images: samples.len(),
-        grid_points: samples.first().map_or(0, |s| s.heights.len()),
+        grid_points: samples.first().map_or(0, |s| s.height_map.heights.len()),
         tasks,
+        readouts,
         record_s,
     };
     let counts: Vec<(&str, f64)> = vec![("images", samples.len() as f64)];

@@ -7,6 +7,7 @@ use excavo_plan::dynamics_evaluation::TestErrors;
 
 use super::Config;
 use excavo_plan::dynamics_study::Variant;
+use excavo_plan::image_readout::PatchChannels;
 
 use super::dynamics::{EvalSummary, PretrainSummary, TrainSummary};
 use crate::figures::{self, Chart, HeatPanel, SnapshotPanel};
@@ -67,6 +68,36 @@ pub(crate) fn dynamics_section(
         ));
     }
     section.table("pretraining", "Table: the auxiliary tasks.", rows);
+    if !pre.readouts.is_empty() {
+        section.text(format!(
+            "What the images carry of the pile, without a network: a ridge regression from the \
+             7 x 7 pixel patch around where the camera sees each height-map point to that point's \
+             height (rocks and floor, the bucket not counted), fitted on the training piles' \
+             images and scored on the held-out piles'. The camera: {} x {} px over the bin, light \
+             from {:?}{}.",
+            c.pretrain.data.world.camera.resolution[0],
+            c.pretrain.data.world.camera.resolution[1],
+            c.pretrain.data.world.camera.light,
+            if c.pretrain.data.world.camera.shadows { ", with shadows" } else { ", no shadows" },
+        ));
+        let rows = pre
+            .readouts
+            .iter()
+            .map(|r| {
+                Row::new(
+                    format!(
+                        "{} patches: R² of the height ({} / {} points)",
+                        r.channels.name(),
+                        r.rows[0],
+                        r.rows[1]
+                    ),
+                    "",
+                    Ours::Value { value: r.r2 },
+                )
+            })
+            .collect();
+        section.table("image_readout", "Table: a linear reader's R², held-out piles.", rows);
+    }
     for t in &pre.tasks {
         let last = t.fit.epochs.last().map_or(f64::NAN, |e| e.train_loss);
         if t.explained() < 0.05 {
@@ -132,6 +163,8 @@ pub(crate) fn dynamics_section(
         Variant::Neither => "no vision nor tactile",
         Variant::HeightMapFrozen => "all w/ height-map pretrained CNN, frozen (ours)",
         Variant::HeightMapTuned => "all w/ height-map pretrained CNN, fine-tuned (ours)",
+        Variant::AllRgbd => "all modalities, RGB-D camera (ours)",
+        Variant::NoTactileRgbd => "no tactile, RGB-D camera (ours)",
         _ => "",
     };
     let kinematic = eval.kinematic.as_ref();
@@ -169,17 +202,22 @@ pub(crate) fn dynamics_section(
     table1_parts(section, &paper, &eval, &of)?;
 
     // Claims, decided by intervals over the test trajectories and the seeds.
-    let vision_why = pre
+    let r2 = |channels: PatchChannels| {
+        pre.readouts.iter().find(|r| r.channels == channels).map(|r| fmt_num(r.r2))
+    };
+    let height_encoder = pre
         .tasks
         .iter()
         .find(|t| t.task == excavo_plan::pretraining::PretrainTask::HeightMap)
-        .map_or(String::new(), |t| {
-            format!(
-                ". What an image tells of the pile: an encoder trained to read the height map \
-                 from it explains {} of new piles' heights (pretraining, above)",
-                fmt_num(t.explained())
-            )
-        });
+        .map(|t| fmt_num(t.explained()));
+    let vision_why = match (r2(PatchChannels::Rgb), r2(PatchChannels::Height), height_encoder) {
+        (Some(rgb), Some(height), Some(enc)) => format!(
+            ". What an image tells of the pile (pretraining, above): a linear reader of 7 x 7 \
+             colour patches explains {rgb} of new piles' heights, of height-image patches {height}; \
+             the encoder trained to read the height map from the colour image explains {enc}"
+        ),
+        _ => String::new(),
+    };
     let claim_less = |section: &mut Section, claim: &str, a: Variant, b: Variant, why_not: &str| {
         let (Some(x), Some(y)) = (loss(a), loss(b)) else {
             section.claim(claim, None, "not measured at this scale");
@@ -217,6 +255,20 @@ pub(crate) fn dynamics_section(
         Variant::NoTactile,
         Variant::Neither,
         &vision_why,
+    );
+    claim_less(
+        section,
+        "with an RGB-D camera, vision decreases the loss with touch: all (RGB-D) below no vision (ours)",
+        Variant::AllRgbd,
+        Variant::NoVision,
+        "",
+    );
+    claim_less(
+        section,
+        "with an RGB-D camera, vision decreases the loss without touch: no tactile (RGB-D) below neither (ours)",
+        Variant::NoTactileRgbd,
+        Variant::Neither,
+        "",
     );
     claim_less(section, "touch decreases the loss (Table I)", Variant::All, Variant::NoTactile, "");
     claim_less(
@@ -438,6 +490,8 @@ fn table1_parts(
         (Variant::Neither, "table1.neither"),
         (Variant::HeightMapFrozen, ""),
         (Variant::HeightMapTuned, ""),
+        (Variant::AllRgbd, ""),
+        (Variant::NoTactileRgbd, ""),
     ] {
         let Some(loss) = stats::mean_stat(&of(v, &|e| e.all.loss)) else { continue };
         let name = v.name();
