@@ -5,8 +5,8 @@
 //! linear reader, but an image whose patches explain nothing gives it little to start from.
 //!
 //! The patch is centred on the projection of the height map's surface point (x, y, h), so where
-//! the pixel sees the pile its height channel reads h itself; where the bucket hides the point,
-//! it does not.
+//! the pixel sees the pile its height channel reads h itself; where the bucket or a nearer rock
+//! hides the point, it does not. The grid's border rows and columns are left out.
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -98,8 +98,10 @@ fn rows(
         let set = usize::from(s.pile >= first_val);
         let (w, h) = (s.image.width as isize, s.image.height as isize);
         let m = &s.height_map;
-        for j in 0..m.ny {
-            for i in 0..m.nx {
+        // The grid's border can lie on the bin's walls, whose tops a vertical ray and a pixel
+        // decide differently; the reader sees the inside.
+        for j in 1..m.ny.saturating_sub(1) {
+            for i in 1..m.nx.saturating_sub(1) {
                 let z = m.heights[j * m.nx + i];
                 let (x, y) = (m.x0 + i as f64 * m.spacing, m.y0 + j as f64 * m.spacing);
                 let Some([u, v]) = camera.project([x, y, z]) else { continue };

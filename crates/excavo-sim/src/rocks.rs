@@ -39,4 +39,7 @@ pub use record::{
     CONFIG_METADATA, FORCE_TOPIC, HEIGHT_TOPIC, IMAGE_TOPIC, OUTCOME_TOPIC, POSE_TOPIC, RocksLog,
     RocksLogWriter, STEP_TOPIC, Trajectory, TrajectoryStep, read_log, read_log_file,
 };
-pub use world::{Capture, Execution, Lift, MAX_HOLD_S, Rock, RocksWorld, Stream, StreamSample};
+pub use world::{
+    Capture, Execution, Lift, MAX_HOLD_S, PlacedRock, Rock, RocksWorld, Stream, StreamSample,
+    random_pile,
+};

@@ -118,13 +118,23 @@ fn every_primitive_moves_by_its_nominal_displacement_in_free_space() {
 
 #[test]
 fn pushing_into_the_pile_meets_a_force_that_opposes_the_motion() {
-    let mut w = world(2);
-    assert!(!push_down(&mut w, 0.03));
-    let down = w.state();
-    assert!(down.force[2] > 3.0, "pushing down: {:?}", down.force);
-    let e = w.execute(Primitive::XMinus, Stream::Discard).unwrap();
-    assert!(!e.jammed);
-    assert!(e.after.force[0] > 0.5, "dragging in -x: {:?}", e.after.force);
+    for seed in 0..3 {
+        let mut w = world(seed);
+        assert!(!push_down(&mut w, 0.03));
+        let down = w.state();
+        assert!(down.force[2] > 3.0, "seed {seed}, pushing down: {:?}", down.force);
+        // Dragging in -x loads the bucket in +x (from wherever the push left the x force: the
+        // inclined floor pressed into the pile can feel a -x push).
+        let e = w.execute(Primitive::XMinus, Stream::Discard).unwrap();
+        assert!(!e.jammed);
+        let rise = e.after.force[0] - down.force[0];
+        assert!(
+            rise > 1.0,
+            "seed {seed}, dragging in -x: Fx {:?} -> {:?}",
+            down.force,
+            e.after.force
+        );
+    }
 }
 
 #[test]
@@ -140,14 +150,19 @@ fn a_deep_push_jams_and_a_shallow_one_does_not() {
 
 #[test]
 fn deeper_digs_jam_more_often() {
+    // Six piles: a shallow dig jams on about half of them (as the paper's Follow on its shallow
+    // path), a deep one on nearly all.
     let (mut shallow, mut deep) = (0, 0);
-    for seed in 0..3 {
+    for seed in 0..6 {
         let (jammed, peak) = scripted_dig(&mut world(seed), 0.03);
         assert!(peak > 3.0, "seed {seed}: the shallow dig felt only {peak} N");
         shallow += usize::from(jammed);
         deep += usize::from(scripted_dig(&mut world(seed), 0.09).0);
     }
-    assert!(shallow <= 1 && deep >= 2, "jams: {shallow} of 3 shallow digs, {deep} of 3 deep ones");
+    assert!(
+        shallow <= 4 && deep >= 5 && deep >= shallow + 2,
+        "jams: {shallow} of 6 shallow digs, {deep} of 6 deep ones"
+    );
 }
 
 #[test]
@@ -324,4 +339,36 @@ fn trajectories_round_trip_through_mcap_and_damage_keeps_complete_ones() {
     flipped[mid] ^= 0xff;
     let _ = read_log(&flipped);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Fig. 8's jam: the tooth in a concave block's notch catches the wall in front of it, and the
+/// block goes with the bucket; over a block without the notch's walls (its base alone) the
+/// same motion passes and the block stays.
+#[test]
+fn a_concave_block_catches_a_tooth() {
+    use excavo_sim::rocks::PlacedRock;
+    use excavo_sim::rocks::scene::{Part, concave_block};
+    use rapier3d::prelude::{Pose, Vector};
+    // 9 cm long, 4 deep, 5 high; the notch 3 cm wide (x 0.535 to 0.565) and 2.5 cm deep.
+    let u = concave_block(0.09, 0.04, 0.05, 2, [0.8, 0.2, 0.1]);
+    let base = vec![Part::cuboid([0.0, 0.0, -0.0125], [0.045, 0.02, 0.0125], [0.8, 0.2, 0.1])];
+    let drag = |parts: Vec<Part>| -> (f64, f64) {
+        let mut w = world(0);
+        let pose = Pose::from_translation(Vector::new(0.55, 0.0, 0.0252));
+        w.reset_with(vec![PlacedRock { parts, pose }]).unwrap();
+        let before = w.rock_pose(0).unwrap().translation;
+        // The middle tooth's tip (1.1 cm ahead of the lip, 0.5 cm below it at pitch 0) 5 mm
+        // into the notch, 5 mm behind its -x wall.
+        let over = BucketPose { x: 0.551, y: 0.0, z: 0.07, pitch: 0.0 };
+        assert!(!w.move_to(over, 0.05, Stream::Discard).unwrap().jammed);
+        let into = BucketPose { z: 0.0497, ..over };
+        assert!(!w.move_to(into, 0.02, Stream::Discard).unwrap().jammed);
+        let e = w.move_to(BucketPose { x: 0.531, ..into }, 0.02, Stream::Discard).unwrap();
+        let after = w.rock_pose(0).unwrap().translation;
+        (f64::from(before.x - after.x), e.peak_force)
+    };
+    let (caught, force) = drag(u);
+    let (passed, _) = drag(base);
+    assert!(caught > 0.01, "the U block moved {caught} m with the bucket (peak {force} N)");
+    assert!(passed.abs() < 0.002, "the base alone moved {passed} m");
 }

@@ -38,7 +38,8 @@ impl Default for BinConfig {
     }
 }
 
-/// The rocks: irregular convex hulls of points on jittered ellipsoids.
+/// The rocks: irregular convex hulls of points on jittered ellipsoids, and a share of concave
+/// blocks.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RockConfig {
@@ -50,6 +51,12 @@ pub struct RockConfig {
     pub aspect: [f64; 2],
     /// Points per hull: 18.
     pub vertices: usize,
+    /// Share of the rocks that are concave blocks (a U or an L of boxes, 0.8 of the extents
+    /// drawn as a hull's): 0.05, a few among the irregular blocks as the paper's red one
+    /// (Fig. 8; at 0.1 a scripted 3 cm dig jammed on 6 of 8 piles, against 4 of 8 with none
+    /// and with 0.05) (a file without the key: none, as piles were before).
+    #[serde(default)]
+    pub concave: f64,
     /// Radial jitter of the points (fraction): 0.15.
     pub jitter: f64,
     /// Density (kg/m^3): 600, wood.
@@ -74,6 +81,7 @@ impl Default for RockConfig {
             size: [0.04, 0.07],
             aspect: [0.5, 1.0],
             vertices: 18,
+            concave: 0.05,
             jitter: 0.15,
             density: 600.0,
             friction: 0.6,
@@ -296,6 +304,9 @@ impl RocksConfig {
         range("rocks.size", r.size, 1e-3, 0.5 * b.inner[0].min(b.inner[1]))?;
         range("rocks.aspect", r.aspect, 0.1, 1.0)?;
         positive("rocks", &[r.density, r.friction, r.settle_time, r.active_margin])?;
+        if !(r.concave.is_finite() && (0.0..=1.0).contains(&r.concave)) {
+            return Err(Error::invalid_config("rocks.concave", "must be in [0, 1]"));
+        }
         if !(r.jitter.is_finite() && (0.0..0.9).contains(&r.jitter)) {
             return Err(Error::invalid_config("rocks.jitter", "must be in [0, 0.9)"));
         }

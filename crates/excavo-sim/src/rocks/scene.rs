@@ -63,6 +63,21 @@ impl Part {
         Some((hit.time_of_impact, hit.normal))
     }
 
+    /// Volume (m^3).
+    pub fn volume(&self) -> f64 {
+        match &self.shape {
+            PartShape::Cuboid(c) => {
+                8.0 * f64::from(c.half_extents.x * c.half_extents.y * c.half_extents.z)
+            }
+            PartShape::Hull { mesh, .. } => mesh_volume(mesh),
+        }
+    }
+
+    /// A box of half extents `half` centred at `center` of the body frame.
+    pub fn cuboid(center: [f64; 3], half: [f64; 3], color: [f32; 3]) -> Self {
+        cuboid(center, half, color)
+    }
+
     /// World bounding box on a body at `body`.
     pub fn aabb(&self, body: &Pose) -> rapier3d::parry::bounding_volume::Aabb {
         let pose = *body * self.local;
@@ -91,10 +106,60 @@ const PALETTE: [[f32; 3]; 6] = [
     [0.75, 0.58, 0.38],
 ];
 
-/// One random rock: a hull of `vertices` points on an ellipsoid whose longest extent is drawn
-/// from `size` and whose other two are `aspect` times it, each point pushed in radially by up to
-/// `jitter`. Also returns the hull volume (m^3).
-pub fn random_rock(config: &RockConfig, rng: &mut ChaCha8Rng) -> (Part, f64) {
+/// One random rock: with probability `concave` a concave block ([`concave_block`]), otherwise a
+/// convex one ([`random_hull`]). Also returns its volume (m^3).
+pub fn random_rock(config: &RockConfig, rng: &mut ChaCha8Rng) -> (Vec<Part>, f64) {
+    let parts = if config.concave > 0.0 && rng.random::<f64>() < config.concave {
+        // A box of the hull's drawn extents holds about twice the hull's volume: 0.8 of them
+        // keeps the pile's volume and height about what it is with hulls alone.
+        let length = 0.8 * rng.random_range(config.size[0]..=config.size[1]);
+        let depth = length * rng.random_range(config.aspect[0]..=config.aspect[1]);
+        let height = length * rng.random_range(config.aspect[0]..=config.aspect[1]);
+        let prongs = if rng.random::<f64>() < 0.5 { 2 } else { 1 };
+        concave_block(length, depth, height, prongs, PALETTE[rng.random_range(0..PALETTE.len())])
+    } else {
+        vec![random_hull(config, rng)]
+    };
+    let volume = parts.iter().map(Part::volume).sum();
+    (parts, volume)
+}
+
+/// A concave block of `length` (x) x `depth` (y) x `height` (z), centred on its bounding box:
+/// a base with `prongs` standing on it along x — two make a U whose notch (a third of the
+/// length, at least 1.2 cm, half the height deep) runs along y and takes a tooth; one, over
+/// half the length, makes an L. As the arches and steps of a wooden block set, it is what hooks a tooth (the paper's
+/// Fig. 8).
+pub fn concave_block(
+    length: f64,
+    depth: f64,
+    height: f64,
+    prongs: usize,
+    color: [f32; 3],
+) -> Vec<Part> {
+    let notch_w = (length / 3.0).max(0.012).min(0.6 * length);
+    let notch_d = 0.5 * height;
+    let (hx, hy, hz) = (0.5 * length, 0.5 * depth, 0.5 * height);
+    let base_top = hz - notch_d;
+    let mut parts =
+        vec![cuboid([0.0, 0.0, 0.5 * (base_top - hz)], [hx, hy, 0.5 * (base_top + hz)], color)];
+    let prong_z = 0.5 * (base_top + hz);
+    if prongs >= 2 {
+        let half = [0.25 * (length - notch_w), hy, 0.5 * notch_d];
+        for side in [-1.0, 1.0] {
+            parts.push(cuboid([side * (hx - half[0]), 0.0, prong_z], half, color));
+        }
+    } else {
+        // An L: one prong over the -x half.
+        let half = [0.25 * length, hy, 0.5 * notch_d];
+        parts.push(cuboid([-(hx - half[0]), 0.0, prong_z], half, color));
+    }
+    parts
+}
+
+/// One random convex rock: a hull of `vertices` points on an ellipsoid whose longest extent is
+/// drawn from `size` and whose other two are `aspect` times it, each point pushed in radially
+/// by up to `jitter`.
+pub fn random_hull(config: &RockConfig, rng: &mut ChaCha8Rng) -> Part {
     loop {
         let extent = rng.random_range(config.size[0]..=config.size[1]);
         let semi = [
@@ -121,13 +186,9 @@ pub fn random_rock(config: &RockConfig, rng: &mut ChaCha8Rng) -> (Part, f64) {
             .collect();
         let color = PALETTE[rng.random_range(0..PALETTE.len())];
         if let Some(part) = hull_part(points, Pose::IDENTITY, color) {
-            let volume = match &part.shape {
-                PartShape::Hull { mesh, .. } => mesh_volume(mesh),
-                PartShape::Cuboid(_) => 0.0,
-            };
             // A degenerate (flat) draw has next to no volume; draw again.
-            if volume > 0.05 * semi[0] * semi[1] * semi[2] {
-                return (part, volume);
+            if part.volume() > 0.05 * semi[0] * semi[1] * semi[2] {
+                return part;
             }
         }
     }
@@ -262,7 +323,8 @@ mod tests {
         let config = RockConfig::default();
         let mut rng = rng_from_seed(3);
         for _ in 0..50 {
-            let (part, volume) = random_rock(&config, &mut rng);
+            let part = random_hull(&config, &mut rng);
+            let volume = part.volume();
             let aabb = part.aabb(&Pose::IDENTITY);
             let ext = aabb.maxs - aabb.mins;
             assert!(ext.max_element() <= config.size[1] as f32 + 1e-4);
@@ -272,6 +334,38 @@ mod tests {
             let (toi, n) = part.cast(&Pose::IDENTITY, &ray, 2.0).unwrap();
             assert!(toi > 0.9 && toi < 1.0 && n.z > 0.0);
         }
+    }
+
+    #[test]
+    fn concave_blocks_have_a_notch_and_their_parts_fill_their_box() {
+        let (l, d, h) = (0.06, 0.04, 0.05);
+        let u = concave_block(l, d, h, 2, [1.0; 3]);
+        let l_block = concave_block(l, d, h, 1, [1.0; 3]);
+        let volume = |parts: &[Part]| parts.iter().map(Part::volume).sum::<f64>();
+        let notch = (l / 3.0) * d * (0.5 * h);
+        assert!((volume(&u) - (l * d * h - notch)).abs() < 1e-9);
+        // The L fills its box but for a step over half its length.
+        assert!((volume(&l_block) - 0.75 * l * d * h).abs() < 1e-9);
+        let mut bounds = u[0].aabb(&Pose::IDENTITY);
+        for p in &u[1..] {
+            bounds.merge(&p.aabb(&Pose::IDENTITY));
+        }
+        assert!((bounds.mins.x + 0.03).abs() < 1e-6 && (bounds.maxs.z - 0.025).abs() < 1e-6);
+        // A ray down the notch meets the base half-way down; one beside it, the prong's top.
+        let down = |x: f32| {
+            let ray = Ray::new(Vector::new(x, 0.0, 1.0), Vector::new(0.0, 0.0, -1.0));
+            u.iter()
+                .filter_map(|p| p.cast(&Pose::IDENTITY, &ray, 2.0))
+                .map(|h| h.0)
+                .fold(f32::INFINITY, f32::min)
+        };
+        assert!((down(0.0) - 1.0).abs() < 1e-5, "the notch floor at z = 0");
+        assert!((down(0.025) - 0.975).abs() < 1e-5, "a prong's top at z = 2.5 cm");
+        // A config that asks for concave rocks gets some.
+        let config = RockConfig { concave: 0.5, ..RockConfig::default() };
+        let mut rng = rng_from_seed(1);
+        let shapes: Vec<usize> = (0..40).map(|_| random_rock(&config, &mut rng).0.len()).collect();
+        assert!(shapes.contains(&1) && shapes.contains(&2) && shapes.contains(&3), "{shapes:?}");
     }
 
     #[test]

@@ -30,10 +30,19 @@ use crate::{Error, Result, rng_from_seed};
 pub struct Rock {
     /// Its body.
     pub body: RigidBodyHandle,
-    /// Its shape (one hull) and colour.
-    pub part: Part,
+    /// Its shape (one hull, or the boxes of a concave block) and colour.
+    pub parts: Vec<Part>,
     /// Mass (kg).
     pub mass: f64,
+}
+
+/// A rock to drop into the bin: its parts (body frame) and its starting pose.
+#[derive(Clone, Debug)]
+pub struct PlacedRock {
+    /// Its parts.
+    pub parts: Vec<Part>,
+    /// Where it starts.
+    pub pose: Pose,
 }
 
 /// Longest [`RocksWorld::hold`] (s).
@@ -179,6 +188,37 @@ impl RocksConfig {
     }
 }
 
+/// The random pile of `seed`: `config.rocks.count` rocks dropped in layers over the bin, in
+/// random orientations.
+pub fn random_pile(config: &RocksConfig, seed: u64) -> Vec<PlacedRock> {
+    let c = config;
+    let mut rng = rng_from_seed(seed);
+    let [cx, cy] = c.bin.center;
+    let [lx, ly] = c.bin.inner;
+    let cell = 1.05 * c.rocks.size[1];
+    let nx = ((lx / cell).floor() as usize).max(1);
+    let ny = ((ly / cell).floor() as usize).max(1);
+    let mut pile = Vec::with_capacity(c.rocks.count);
+    for i in 0..c.rocks.count {
+        let (parts, _) = random_rock(&c.rocks, &mut rng);
+        let (layer, k) = (i / (nx * ny), i % (nx * ny));
+        let (a, b) = (k % nx, k / nx);
+        let jitter = 0.1 * cell;
+        let x =
+            cx - 0.5 * lx + (a as f64 + 0.5) * lx / nx as f64 + rng.random_range(-jitter..=jitter);
+        let y =
+            cy - 0.5 * ly + (b as f64 + 0.5) * ly / ny as f64 + rng.random_range(-jitter..=jitter);
+        let z = 0.5 * cell + 0.005 + layer as f64 * cell;
+        let axis: [f64; 3] =
+            std::array::from_fn(|_| rng.random_range(-std::f64::consts::PI..std::f64::consts::PI));
+        pile.push(PlacedRock {
+            parts,
+            pose: Pose::new(v3(x, y, z), v3(axis[0], axis[1], axis[2])),
+        });
+    }
+    pile
+}
+
 impl RocksWorld {
     /// A world with the Panda of `assets/franka/panda_bucket.urdf` and a pile settled from `seed`.
     pub fn new(config: RocksConfig, seed: u64) -> Result<Self> {
@@ -214,10 +254,23 @@ impl RocksWorld {
     /// Drops and settles a new pile from `seed` and puts the bucket back at its home pose, as
     /// the paper's operators re-randomised the pile between trials.
     pub fn reset(&mut self, seed: u64) -> Result<()> {
+        let pile = random_pile(&self.config, seed);
+        self.seed = seed;
+        self.reset_with(pile)
+    }
+
+    /// Drops and settles `pile` (a constructed scene: rocks at chosen poses) and puts the bucket
+    /// back at its home pose; [`RocksWorld::seed`] stays what it was.
+    pub fn reset_with(&mut self, pile: Vec<PlacedRock>) -> Result<()> {
         let c = self.config;
+        if pile.len() > super::MAX_ROCKS {
+            return Err(Error::invalid_config(
+                "pile",
+                format!("{} rocks: at most {}", pile.len(), super::MAX_ROCKS),
+            ));
+        }
         let (q, _) = self.arm.ik(&bucket_isometry(&c.home), &PANDA_READY)?;
         self.q = q;
-        self.seed = seed;
         self.time = 0.0;
         self.halted = false;
         self.command = c.home;
@@ -237,41 +290,21 @@ impl RocksWorld {
                 None,
             );
         }
-        // Rocks dropped in layers over the bin, in random orientations.
-        let mut rng = rng_from_seed(seed);
-        let [cx, cy] = c.bin.center;
-        let [lx, ly] = c.bin.inner;
-        let cell = 1.05 * c.rocks.size[1];
-        let nx = ((lx / cell).floor() as usize).max(1);
-        let ny = ((ly / cell).floor() as usize).max(1);
-        let mut rocks = Vec::with_capacity(c.rocks.count);
-        for i in 0..c.rocks.count {
-            let (part, volume) = random_rock(&c.rocks, &mut rng);
-            let (layer, k) = (i / (nx * ny), i % (nx * ny));
-            let (a, b) = (k % nx, k / nx);
-            let jitter = 0.1 * cell;
-            let x = cx - 0.5 * lx
-                + (a as f64 + 0.5) * lx / nx as f64
-                + rng.random_range(-jitter..=jitter);
-            let y = cy - 0.5 * ly
-                + (b as f64 + 0.5) * ly / ny as f64
-                + rng.random_range(-jitter..=jitter);
-            let z = 0.5 * cell + 0.005 + layer as f64 * cell;
-            let axis: [f64; 3] = std::array::from_fn(|_| {
-                rng.random_range(-std::f64::consts::PI..std::f64::consts::PI)
-            });
-            let body = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .pose(Pose::new(v3(x, y, z), v3(axis[0], axis[1], axis[2]))),
-            );
-            world.insert_collider(
-                ColliderBuilder::new(part.collider_shape())
-                    .density(c.rocks.density as f32)
-                    .friction(c.rocks.friction as f32)
-                    .restitution(c.rocks.restitution as f32),
-                Some(body),
-            );
-            rocks.push(Rock { body, part, mass: volume * c.rocks.density });
+        let mut rocks = Vec::with_capacity(pile.len());
+        for placed in pile {
+            let body = world.insert_body(RigidBodyBuilder::dynamic().pose(placed.pose));
+            for part in &placed.parts {
+                world.insert_collider(
+                    ColliderBuilder::new(part.collider_shape())
+                        .position(part.local)
+                        .density(c.rocks.density as f32)
+                        .friction(c.rocks.friction as f32)
+                        .restitution(c.rocks.restitution as f32),
+                    Some(body),
+                );
+            }
+            let mass = placed.parts.iter().map(Part::volume).sum::<f64>() * c.rocks.density;
+            rocks.push(Rock { body, parts: placed.parts, mass });
         }
         // Falling rocks are fast: settle at a quarter of the step so that none tunnels.
         world.integration_parameters.dt = (c.dt / SETTLE_SUBSTEPS) as f32;
@@ -284,6 +317,7 @@ impl RocksWorld {
         }
         world.integration_parameters.dt = c.dt as f32;
         // A rock that bounced out of the bin is taken away.
+        let ([cx, cy], [lx, ly]) = (c.bin.center, c.bin.inner);
         let inside = |p: Vector| {
             (f(p.x) - cx).abs() < 0.5 * lx
                 && (f(p.y) - cy).abs() < 0.5 * ly
@@ -401,6 +435,11 @@ impl RocksWorld {
         &self.rocks
     }
 
+    /// The pose of rock `i` of [`RocksWorld::rocks`] now.
+    pub fn rock_pose(&self, i: usize) -> Option<Pose> {
+        self.rocks.get(i).map(|r| *self.world.bodies[r.body].position())
+    }
+
     /// The x, y, z, pitch stiffness the impedance presents now (N/m, N, N m / rad).
     pub fn stiffness(&self) -> Matrix4<f64> {
         self.stiffness
@@ -443,10 +482,7 @@ impl RocksWorld {
             if f(self.world.bodies[r.body].translation().y) < cut {
                 continue;
             }
-            objects.push(Object {
-                pose: *self.world.bodies[r.body].position(),
-                parts: std::slice::from_ref(&r.part),
-            });
+            objects.push(Object { pose: *self.world.bodies[r.body].position(), parts: &r.parts });
         }
         objects
     }
@@ -589,7 +625,7 @@ impl RocksWorld {
         let region = region.loosened(margin);
         for r in &self.rocks {
             let body = &self.world.bodies[r.body];
-            let near = region.intersects(&r.part.aabb(body.position()));
+            let near = r.parts.iter().any(|p| region.intersects(&p.aabb(body.position())));
             let fixed = body.body_type() == RigidBodyType::Fixed;
             if near && fixed {
                 self.world.bodies[r.body].set_body_type(RigidBodyType::Dynamic, true);
