@@ -160,6 +160,7 @@ const ACCEPTED: &[(&str, &[&str], &str)] = &[
     ("*noise.*", &["0"], "no noise"),
     ("*jitter*", &["0"], "no jitter"),
     ("*restitution", &["0"], "no bounce"),
+    ("*rocks.concave", &["0"], "convex rocks only"),
     ("*camera.ambient", &["0"], "no ambient light"),
     ("*actuators.*", &["0"], "an ideal actuator: no delay, dead zone or friction"),
     ("*sensors.*_resolution*", &["0"], "an exact sensor"),
@@ -272,4 +273,31 @@ fn the_glob_matches_runs_of_characters() {
     assert!(glob("*oil.*_exponent", "collect.machine.oil.flow_exponent"));
     assert!(!glob("*oil.*_exponent", "collect.machine.oil.reference_temp_c"));
     assert_eq!(without_indices("a.b[12].c[3]"), "a.b[].c[]");
+}
+
+/// The config files shipped beside the profiles (`xtask/configs/<paper>-*.toml`) resolve and
+/// validate for their paper.
+#[test]
+fn the_shipped_config_files_are_valid() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        fn check<P: Paper>(path: &std::path::Path) {
+            let config: P::Config = profile::resolve(Source::File(path), &[], None).unwrap();
+            P::validate(&config).unwrap();
+        }
+        if name.starts_with(ZhuRocks::NAME) {
+            check::<ZhuRocks>(&path);
+        } else if name.starts_with(EgliM545::NAME) {
+            check::<EgliM545>(&path);
+        } else if name.starts_with(CloudRassor::NAME) {
+            check::<CloudRassor>(&path);
+        } else {
+            panic!("{name}: a config file is named after its paper");
+        }
+        checked += 1;
+    }
+    assert!(checked >= 1, "no config files in {}", dir.display());
 }

@@ -161,6 +161,9 @@ pub(crate) struct RunHeader {
     pub(crate) paper: String,
     /// The profile the config started from.
     pub(crate) profile: Profile,
+    /// The config file that replaced the profile (`--config`), if one did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(crate) config_file: Option<String>,
     /// `git rev-parse HEAD` when the run was made (or last resumed).
     pub(crate) commit: String,
     /// Whether the tree had uncommitted changes.
@@ -407,6 +410,7 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
                 format: RUN_FORMAT,
                 paper: P::NAME.to_string(),
                 profile,
+                config_file: opts.config_file.as_ref().map(|p| p.display().to_string()),
                 commit: String::new(),
                 dirty: false,
                 versions: BTreeMap::new(),
@@ -464,7 +468,13 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
                 Some(s) => format!("{}-{}", P::NAME, shard_suffix(s)),
                 None => P::NAME.to_string(),
             };
-            RunDir::create(runs, &name, header.profile.name())?
+            // A run from a config file is named after the file, not the profile it replaced.
+            let label = opts.config_file.as_ref().and_then(|p| p.file_stem()).map(|stem| {
+                let stem = stem.to_string_lossy();
+                let prefix = format!("{}-", P::NAME);
+                stem.strip_prefix(&prefix).unwrap_or(&stem).to_string()
+            });
+            RunDir::create(runs, &name, label.as_deref().unwrap_or(header.profile.name()))?
         }
         (Target::At(root), None) => {
             std::fs::create_dir(root).with_context(|| format!("creating {}", root.display()))?;

@@ -324,10 +324,13 @@ pub(crate) fn write_paper<C>(
     let mut md = format!("# {title}\n\n");
     let _ = writeln!(
         md,
-        "excavo reproduction, profile `{}`, commit `{}`{}. Every number of ours is read from this run's \
+        "excavo reproduction, {}, commit `{}`{}. Every number of ours is read from this run's \
          stage outputs (`stages/*/summary.json`); the paper's come from `assets/papers/{paper}.toml`. \
          The resolved config is `config.toml`; the same numbers are in `results.json`.\n",
-        header.profile.name(),
+        match &header.config_file {
+            Some(file) => format!("config `{file}` (in place of a profile)"),
+            None => format!("profile `{}`", header.profile.name()),
+        },
         header.commit,
         if header.dirty { " (with uncommitted changes)" } else { "" },
     );

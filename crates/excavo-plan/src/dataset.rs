@@ -179,6 +179,11 @@ fn step_tensor(input: CameraInput, step: &TrajectoryStep) -> Option<Vec<f32>> {
     input.tensor(step.image.as_ref(), step.height_image.as_ref())
 }
 
+/// Whether `step` has the images `input` reads.
+fn step_has(input: CameraInput, step: &TrajectoryStep) -> bool {
+    input.available(step.image.as_ref(), step.height_image.as_ref())
+}
+
 impl ImageFeatures {
     /// `encoder`'s features of the images of `trajectories`.
     pub fn compute<T: std::borrow::Borrow<Trajectory>>(
@@ -192,7 +197,7 @@ impl ImageFeatures {
             let t = t.borrow();
             let mut per_step = vec![Vec::new(); t.steps.len()];
             let with: Vec<usize> =
-                (0..t.steps.len()).filter(|s| step_tensor(input, &t.steps[*s]).is_some()).collect();
+                (0..t.steps.len()).filter(|s| step_has(input, &t.steps[*s])).collect();
             for chunk in with.chunks(CHUNK) {
                 let mut size = (0, 0);
                 let mut data = Vec::new();
@@ -247,7 +252,7 @@ impl<'a> DynamicsData<'a> {
                 });
             }
             if let Some(input) = images
-                && w.history.iter().any(|s| step_tensor(input, &t.steps[*s]).is_none())
+                && w.history.iter().any(|s| !step_has(input, &t.steps[*s]))
             {
                 return Err(Error::InvalidHistory(format!(
                     "trajectory {} lacks images the model reads",

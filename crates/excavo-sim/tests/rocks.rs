@@ -367,6 +367,13 @@ fn a_concave_block_catches_a_tooth() {
         let after = w.rock_pose(0).unwrap().translation;
         (f64::from(before.x - after.x), e.peak_force)
     };
+    // A constructed rock without parts, or at a pose that is not one, is refused.
+    let mut w = world(0);
+    let nowhere = Pose::from_translation(Vector::new(f32::NAN, 0.0, 0.1));
+    for (parts, pose) in [(vec![], Pose::IDENTITY), (u.clone(), nowhere)] {
+        let err = w.reset_with(vec![PlacedRock { parts, pose }]).unwrap_err().to_string();
+        assert!(err.contains("pile[0]"), "{err}");
+    }
     let (caught, force) = drag(u);
     let (passed, _) = drag(base);
     assert!(caught > 0.01, "the U block moved {caught} m with the bucket (peak {force} N)");

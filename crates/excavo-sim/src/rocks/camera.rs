@@ -153,16 +153,26 @@ impl CameraInput {
         }
     }
 
+    /// Whether a frame with these images has what this input reads (the tensor of
+    /// [`CameraInput::tensor`] without building it).
+    pub fn available(self, rgb: Option<&RgbImage>, height: Option<&HeightImage>) -> bool {
+        match (self, rgb, height) {
+            (_, None, _) => false,
+            (Self::Rgb, Some(_), _) => true,
+            (Self::RgbHeight, Some(c), Some(h)) => (h.width, h.height) == (c.width, c.height),
+            (Self::RgbHeight, Some(_), None) => false,
+        }
+    }
+
     /// The `[channels, height, width]` floats of a frame, or `None` where the frame lacks an
     /// image this input reads.
     pub fn tensor(self, rgb: Option<&RgbImage>, height: Option<&HeightImage>) -> Option<Vec<f32>> {
+        if !self.available(rgb, height) {
+            return None;
+        }
         let mut out = rgb?.to_chw();
         if self == Self::RgbHeight {
-            let h = height?;
-            if (h.width, h.height) != (rgb?.width, rgb?.height) {
-                return None;
-            }
-            out.extend(h.to_channel());
+            out.extend(height?.to_channel());
         }
         Some(out)
     }

@@ -269,6 +269,15 @@ impl RocksWorld {
                 format!("{} rocks: at most {}", pile.len(), super::MAX_ROCKS),
             ));
         }
+        let finite = |p: &Pose| {
+            p.translation.is_finite() && p.rotation.is_finite() && p.rotation.is_normalized()
+        };
+        if let Some(i) = pile.iter().position(|r| r.parts.is_empty() || !finite(&r.pose)) {
+            return Err(Error::invalid_config(
+                format!("pile[{i}]"),
+                "a rock needs at least one part and a finite pose",
+            ));
+        }
         let (q, _) = self.arm.ik(&bucket_isometry(&c.home), &PANDA_READY)?;
         self.q = q;
         self.time = 0.0;

@@ -901,18 +901,7 @@ fn timing(
     let scale = (full.collect.trajectories * full.collect.max_actions) as f64
         / (c.collect.trajectories * c.collect.max_actions).max(1) as f64;
     let mut measured = 0.0;
-    let kinds = [
-        Variant::All,
-        Variant::NoVision,
-        Variant::NoTactile,
-        Variant::Neither,
-        Variant::HeightMapFrozen,
-        Variant::HeightMapTuned,
-        Variant::ReconstructionFrozen,
-        Variant::FeedForward,
-        Variant::Final,
-    ];
-    for v in kinds {
+    for v in Variant::TABLE.into_iter().chain([Variant::FeedForward, Variant::Final]) {
         let ms: Vec<_> = trained.models.iter().filter(|m| m.unit.variant == v).collect();
         if ms.is_empty() {
             continue;
