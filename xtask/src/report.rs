@@ -69,6 +69,16 @@ pub(crate) enum Ours {
     Mean(MeanStat),
     /// A proportion of trials.
     Proportion(Proportion),
+    /// An estimate over `n` trials that is not a mean of per-trial values (a ratio of sums),
+    /// with its bootstrap 95 % interval.
+    Estimate {
+        /// The estimate.
+        value: f64,
+        /// Trials.
+        n: u64,
+        /// Bootstrap 95 % interval.
+        ci95: [f64; 2],
+    },
     /// Not a number.
     Text {
         /// The text.
@@ -262,6 +272,11 @@ fn render_row(row: &Row) -> String {
             format!("{:.1} % ({}/{})", 100.0 * p.p, p.k, p.n),
             p.n.to_string(),
             format!("[{:.1}, {:.1}] %", 100.0 * p.ci95[0], 100.0 * p.ci95[1]),
+        ),
+        Ours::Estimate { value, n, ci95 } => (
+            format!("{}{unit}", fmt_num(*value)),
+            n.to_string(),
+            format!("[{}, {}]", fmt_num(ci95[0]), fmt_num(ci95[1])),
         ),
         Ours::Text { text } => (text.clone(), "".into(), "".into()),
     };

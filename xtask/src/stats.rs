@@ -64,6 +64,35 @@ pub(crate) fn bootstrap_mean(values: &[f64], seed: u64) -> Option<MeanStat> {
     Some(stat)
 }
 
+/// The ratio of sums `sum(num) / sum(den)` over trials (e.g. grams per action: every trial's
+/// mass over every trial's actions) with a seeded percentile-bootstrap 95 % interval (2,000
+/// resamples of the trials), as `(ratio, n, interval)`. `None` when empty, the lengths differ or
+/// the denominators sum to 0.
+pub(crate) fn bootstrap_ratio(num: &[f64], den: &[f64], seed: u64) -> Option<(f64, u64, [f64; 2])> {
+    use rand::RngExt;
+    let n = num.len();
+    let total: f64 = den.iter().sum();
+    if n == 0 || den.len() != n || total <= 0.0 {
+        return None;
+    }
+    let ratio = num.iter().sum::<f64>() / total;
+    let mut rng = excavo_sim::rng_from_seed(seed);
+    let mut ratios: Vec<f64> = (0..2000)
+        .map(|_| {
+            let (mut a, mut b) = (0.0, 0.0);
+            for _ in 0..n {
+                let i = rng.random_range(0..n);
+                a += num[i];
+                b += den[i];
+            }
+            if b > 0.0 { a / b } else { ratio }
+        })
+        .collect();
+    ratios.sort_by(f64::total_cmp);
+    let ci95 = if n < 2 { [ratio, ratio] } else { [ratios[49], ratios[1949]] };
+    Some((ratio, n as u64, ci95))
+}
+
 /// The difference `A - B` of two model rows' mean losses over the same test units, with a seeded
 /// two-level percentile bootstrap (2,000 resamples): the test units (trajectories) resampled
 /// together for both rows, since both are measured on them, and each row's training seeds
@@ -211,5 +240,18 @@ mod tests {
         assert_eq!(p.ci95[0], 0.0);
         assert!((p.ci95[1] - 0.1611).abs() < 1e-4);
         assert_eq!(proportion(0, 0).ci95, [0.0, 1.0]);
+    }
+
+    #[test]
+    fn a_ratio_of_sums_and_its_interval() {
+        // 10 g over 5 actions and 0 g over 5 (a jam): 1 g per action.
+        let (r, n, ci) = bootstrap_ratio(&[10.0, 0.0], &[5.0, 5.0], 1).unwrap();
+        assert_eq!((r, n), (1.0, 2));
+        assert!(ci[0] <= 1.0 && ci[1] >= 1.0 && ci[1] <= 2.0, "{ci:?}");
+        // Equal ratios in every trial: a point interval.
+        let (_, _, ci) = bootstrap_ratio(&[2.0, 4.0, 6.0], &[1.0, 2.0, 3.0], 1).unwrap();
+        assert_eq!(ci, [2.0, 2.0]);
+        assert!(bootstrap_ratio(&[1.0], &[0.0], 1).is_none());
+        assert!(bootstrap_ratio(&[1.0, 2.0], &[1.0], 1).is_none());
     }
 }

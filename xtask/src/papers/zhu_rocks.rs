@@ -234,19 +234,48 @@ impl Paper for ZhuRocks {
                 Ours::Proportion(stats::proportion(jammed, ts.len() as u64)),
             ));
         }
-        // Follow alone per depth: the paper's Follow jams more the deeper the path (Table II).
-        for depth in [Depth::Shallow, Depth::Medium, Depth::Deep] {
-            let ts: Vec<_> = s
-                .trajectories
-                .iter()
-                .filter(|t| t.depth == depth && t.policy == CollectionPolicy::Follow)
-                .collect();
-            let jammed = ts.iter().filter(|t| t.jammed).count() as u64;
-            rows.push(Row::new(
-                format!("follow on {} paths: jammed", depth_name(depth)),
-                "",
-                Ours::Proportion(stats::proportion(jammed, ts.len() as u64)),
-            ));
+        // The baselines per depth beside Table II: the collection runs them on the evaluation's
+        // path shapes (on other piles), so their jams and grams per action are on the paper's
+        // footing; the paper's Follow jams more the deeper the path.
+        let paper = numbers(PaperName::ZhuRocks)?;
+        let baselines = [
+            (CollectionPolicy::Follow, "follow"),
+            (CollectionPolicy::ClosedLoop, "closed_loop"),
+            (CollectionPolicy::OpenLoop, "open_loop"),
+        ];
+        for (policy, key) in baselines {
+            for depth in [Depth::Shallow, Depth::Medium, Depth::Deep] {
+                let ts: Vec<_> = s
+                    .trajectories
+                    .iter()
+                    .filter(|t| t.depth == depth && t.policy == policy)
+                    .collect();
+                let d = depth_name(depth);
+                let jammed = ts.iter().filter(|t| t.jammed).count() as u64;
+                rows.push(
+                    Row::new(
+                        format!("{} on {d} paths: jammed", policy.name()),
+                        "",
+                        Ours::Proportion(stats::proportion(jammed, ts.len() as u64)),
+                    )
+                    .paper(paper.get(&format!("table2.{key}.jam.{d}"))?),
+                );
+                let grams: Vec<f64> = ts.iter().map(|t| 1000.0 * t.mass_kg).collect();
+                let actions: Vec<f64> = ts.iter().map(|t| (t.states - 1) as f64).collect();
+                if let Some((value, n, ci95)) = stats::bootstrap_ratio(&grams, &actions, c.seed) {
+                    rows.push(
+                        Row::new(
+                            format!(
+                                "{} on {d} paths: weight per action (jammed = 0; all mass over all actions)",
+                                policy.name()
+                            ),
+                            "g",
+                            Ours::Estimate { value, n, ci95 },
+                        )
+                        .paper(paper.get(&format!("table2.{key}.grams_per_action.{d}"))?),
+                    );
+                }
+            }
         }
         section.table("policies", "Table: per collection policy and per path depth.", rows);
         let dir = view.figures_dir()?;
