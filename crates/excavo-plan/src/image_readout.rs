@@ -6,7 +6,9 @@
 //!
 //! The patch is centred on the projection of the height map's surface point (x, y, h), so where
 //! the pixel sees the pile its height channel reads h itself; where the bucket or a nearer rock
-//! hides the point, it does not. The grid's border rows and columns are left out.
+//! hides the point, it does not. The grid's border rows and columns are left out; a reader may
+//! also leave out the points the bucket hides (known from a rendering without it), which asks
+//! what the images carry of the pile the camera can see.
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -73,6 +75,9 @@ impl Default for ReadoutConfig {
 pub struct Readout {
     /// What it read.
     pub channels: PatchChannels,
+    /// Whether the points the bucket hides were left out.
+    #[serde(default)]
+    pub visible_only: bool,
     /// Validation R² (1 - SSE / SST about the validation mean).
     pub r2: f64,
     /// Rows: training, validation (grid points whose patch lies inside the image).
@@ -89,6 +94,7 @@ fn rows(
     samples: &[AuxiliarySample],
     camera: &Camera,
     channels: PatchChannels,
+    visible_only: bool,
     patch: usize,
     first_val: usize,
 ) -> Rows {
@@ -107,6 +113,12 @@ fn rows(
                 let Some([u, v]) = camera.project([x, y, z]) else { continue };
                 let (u, v) = (u.floor() as isize, v.floor() as isize);
                 if u - half < 0 || v - half < 0 || u + half >= w || v + half >= h {
+                    continue;
+                }
+                let (cu, cv) = (u as usize, v as usize);
+                if visible_only
+                    && s.height_image.height_at(cu, cv) != s.pile_height_image.height_at(cu, cv)
+                {
                     continue;
                 }
                 for dv in -half..=half {
@@ -128,11 +140,13 @@ fn rows(
     out
 }
 
-/// The validation R² of a ridge reader of `channels` patches over `samples` seen by `camera`.
+/// The validation R² of a ridge reader of `channels` patches over `samples` seen by `camera`
+/// (with `visible_only`, over the points the bucket does not hide).
 pub fn patch_readout(
     samples: &[AuxiliarySample],
     camera: &CameraConfig,
     channels: PatchChannels,
+    visible_only: bool,
     config: &ReadoutConfig,
 ) -> Result<Readout> {
     let bad = |reason: String| Error::InvalidConfig { field: "readout".into(), reason };
@@ -147,7 +161,7 @@ pub fn patch_readout(
     }
     let first_val = first_validation_pile(samples, config.validation);
     let d = config.patch * config.patch * channels.count();
-    let r = rows(samples, &Camera::new(*camera), channels, config.patch, first_val);
+    let r = rows(samples, &Camera::new(*camera), channels, visible_only, config.patch, first_val);
     let n = [r.y[0].len(), r.y[1].len()];
     if n[0] <= d || n[1] < 2 {
         return Err(bad(format!(
@@ -191,7 +205,7 @@ pub fn patch_readout(
         sse += (p + y_mean - y).powi(2);
         sst += (y - val_mean).powi(2);
     }
-    Ok(Readout { channels, r2: 1.0 - sse / sst.max(f64::MIN_POSITIVE), rows: n })
+    Ok(Readout { channels, visible_only, r2: 1.0 - sse / sst.max(f64::MIN_POSITIVE), rows: n })
 }
 
 #[cfg(test)]
@@ -246,7 +260,8 @@ mod tests {
                 let (image, height_image): (RgbImage, _) =
                     Camera::new(camera).render_with_heights(&scene);
                 let height_map = HeightMap::sample(&scene, [0.41, -0.07], 0.01, 28, 15, 0.5);
-                AuxiliarySample { pile, image, height_image, height_map }
+                let pile_height_image = height_image.clone();
+                AuxiliarySample { pile, image, height_image, pile_height_image, height_map }
             })
             .collect()
     }
@@ -255,7 +270,11 @@ mod tests {
         let camera =
             CameraConfig { shadows: false, light: [0.0, 0.0, 1.0], ..CameraConfig::default() };
         let config = ReadoutConfig { patch: 3, ..ReadoutConfig::default() };
-        patch_readout(samples, &camera, channels, &config).unwrap().r2
+        let all = patch_readout(samples, &camera, channels, false, &config).unwrap();
+        // No bucket in these scenes: leaving out what it hides leaves everything.
+        let visible = patch_readout(samples, &camera, channels, true, &config).unwrap();
+        assert_eq!((visible.r2, visible.rows), (all.r2, all.rows));
+        all.r2
     }
 
     #[test]
@@ -280,7 +299,7 @@ mod tests {
             ReadoutConfig { lambda: 0.0, ..ReadoutConfig::default() },
             ReadoutConfig { validation: 1.0, ..ReadoutConfig::default() },
         ] {
-            assert!(patch_readout(&s, &camera, PatchChannels::Rgb, &config).is_err());
+            assert!(patch_readout(&s, &camera, PatchChannels::Rgb, false, &config).is_err());
         }
     }
 }

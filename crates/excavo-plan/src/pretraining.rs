@@ -98,6 +98,8 @@ pub struct AuxiliarySample {
     pub image: RgbImage,
     /// Its height image (bucket included).
     pub height_image: HeightImage,
+    /// The height image without the bucket (where the two differ, the bucket hides the pile).
+    pub pile_height_image: HeightImage,
     /// The pile's heights on the grid (rocks and floor, not the bucket).
     pub height_map: HeightMap,
 }
@@ -113,7 +115,8 @@ pub fn record_pile(config: &AuxiliaryDataConfig, i: usize) -> Result<Vec<Auxilia
     let sample = |world: &RocksWorld| -> Result<AuxiliarySample> {
         let height_map = world.height_map(config.spacing)?;
         let (image, height_image) = world.images();
-        Ok(AuxiliarySample { pile: i, image, height_image, height_map })
+        let pile_height_image = world.pile_height_image();
+        Ok(AuxiliarySample { pile: i, image, height_image, pile_height_image, height_map })
     };
     let approach = world.move_to(path.at(0.0), 0.05, Stream::Discard)?;
     let mut out = vec![sample(&world)?];

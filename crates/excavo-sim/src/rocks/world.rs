@@ -506,6 +506,12 @@ impl RocksWorld {
         self.camera.render_with_heights(&RayScene::new(&self.objects(true)))
     }
 
+    /// The height image the overhead camera would take without the bucket: where it differs
+    /// from [`RocksWorld::images`]' the bucket hides the pile (for measurements, not a sensor).
+    pub fn pile_height_image(&self) -> HeightImage {
+        self.camera.render_with_heights(&RayScene::new(&self.objects(false))).1
+    }
+
     /// The scene, bucket included, through any camera (e.g. a side view for figures).
     pub fn render(&self, camera: &Camera) -> RgbImage {
         camera.render(&RayScene::new(&self.objects(true)))

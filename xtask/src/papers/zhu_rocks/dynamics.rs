@@ -86,9 +86,12 @@ pub(crate) fn pretrain(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Resul
     let samples = collect_auxiliary(&p.data, env.sink())?;
     let record_s = start.elapsed().as_secs_f64();
     let readout = ReadoutConfig { validation: p.validation, ..ReadoutConfig::default() };
-    let readouts = PatchChannels::ALL
+    let readouts = [false, true]
         .into_iter()
-        .map(|channels| patch_readout(&samples, &p.data.world.camera, channels, &readout))
+        .flat_map(|visible| PatchChannels::ALL.map(|channels| (channels, visible)))
+        .map(|(channels, visible)| {
+            patch_readout(&samples, &p.data.world.camera, channels, visible, &readout)
+        })
         .collect::<Result<Vec<_>, _>>()?;
     let encoder = image_encoder();
     let pre = p.training();

@@ -86,8 +86,13 @@ pub(crate) fn dynamics_section(
             .map(|r| {
                 Row::new(
                     format!(
-                        "{} patches: R² of the height ({} / {} points)",
+                        "{} patches: R² of the height, {} ({} / {} points)",
                         r.channels.name(),
+                        if r.visible_only {
+                            "where the bucket does not hide it"
+                        } else {
+                            "all points"
+                        },
                         r.rows[0],
                         r.rows[1]
                     ),
@@ -203,7 +208,10 @@ pub(crate) fn dynamics_section(
 
     // Claims, decided by intervals over the test trajectories and the seeds.
     let r2 = |channels: PatchChannels| {
-        pre.readouts.iter().find(|r| r.channels == channels).map(|r| fmt_num(r.r2))
+        pre.readouts
+            .iter()
+            .find(|r| r.channels == channels && !r.visible_only)
+            .map(|r| fmt_num(r.r2))
     };
     let height_encoder = pre
         .tasks
