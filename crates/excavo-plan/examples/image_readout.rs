@@ -29,7 +29,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut lines = Vec::new();
     for visible in [false, true] {
         for channels in PatchChannels::ALL {
-            let r = patch_readout(&samples, &data.world.camera, channels, visible, &config)?;
+            let Some(r) = patch_readout(&samples, &data.world.camera, channels, visible, &config)?
+            else {
+                lines.push(format!("{:>13} patches: too few piles to measure", channels.name()));
+                continue;
+            };
             lines.push(format!(
                 "{:>13} patches, {}: R² {:.3} ({} / {} points)",
                 channels.name(),

@@ -141,14 +141,16 @@ fn rows(
 }
 
 /// The validation R² of a ridge reader of `channels` patches over `samples` seen by `camera`
-/// (with `visible_only`, over the points the bucket does not hide).
+/// (with `visible_only`, over the points the bucket does not hide); `None` when the samples give
+/// no more training rows than features, or fewer than two validation rows (too few piles to
+/// measure).
 pub fn patch_readout(
     samples: &[AuxiliarySample],
     camera: &CameraConfig,
     channels: PatchChannels,
     visible_only: bool,
     config: &ReadoutConfig,
-) -> Result<Readout> {
+) -> Result<Option<Readout>> {
     let bad = |reason: String| Error::InvalidConfig { field: "readout".into(), reason };
     if config.patch.is_multiple_of(2) || config.patch > 31 {
         return Err(bad(format!("patch {}: need an odd side up to 31", config.patch)));
@@ -164,10 +166,7 @@ pub fn patch_readout(
     let r = rows(samples, &Camera::new(*camera), channels, visible_only, config.patch, first_val);
     let n = [r.y[0].len(), r.y[1].len()];
     if n[0] <= d || n[1] < 2 {
-        return Err(bad(format!(
-            "{} training and {} validation rows for {d} features",
-            n[0], n[1]
-        )));
+        return Ok(None);
     }
     // Standardise with the training rows, then solve the ridge normal equations.
     let train = DMatrix::from_row_slice(n[0], d, &r.x[0]);
@@ -205,7 +204,8 @@ pub fn patch_readout(
         sse += (p + y_mean - y).powi(2);
         sst += (y - val_mean).powi(2);
     }
-    Ok(Readout { channels, visible_only, r2: 1.0 - sse / sst.max(f64::MIN_POSITIVE), rows: n })
+    let r2 = 1.0 - sse / sst.max(f64::MIN_POSITIVE);
+    Ok(Some(Readout { channels, visible_only, r2, rows: n }))
 }
 
 #[cfg(test)]
@@ -270,9 +270,9 @@ mod tests {
         let camera =
             CameraConfig { shadows: false, light: [0.0, 0.0, 1.0], ..CameraConfig::default() };
         let config = ReadoutConfig { patch: 3, ..ReadoutConfig::default() };
-        let all = patch_readout(samples, &camera, channels, false, &config).unwrap();
+        let all = patch_readout(samples, &camera, channels, false, &config).unwrap().unwrap();
         // No bucket in these scenes: leaving out what it hides leaves everything.
-        let visible = patch_readout(samples, &camera, channels, true, &config).unwrap();
+        let visible = patch_readout(samples, &camera, channels, true, &config).unwrap().unwrap();
         assert_eq!((visible.r2, visible.rows), (all.r2, all.rows));
         all.r2
     }
@@ -301,5 +301,9 @@ mod tests {
         ] {
             assert!(patch_readout(&s, &camera, PatchChannels::Rgb, false, &config).is_err());
         }
+        // One pile leaves no training pile: not measured, not an error.
+        let config = ReadoutConfig::default();
+        let few = patch_readout(&s[..1], &camera, PatchChannels::RgbHeight, false, &config);
+        assert!(few.unwrap().is_none());
     }
 }

@@ -92,6 +92,7 @@ pub(crate) fn pretrain(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Resul
         .map(|(channels, visible)| {
             patch_readout(&samples, &p.data.world.camera, channels, visible, &readout)
         })
+        .filter_map(Result::transpose)
         .collect::<Result<Vec<_>, _>>()?;
     let encoder = image_encoder();
     let pre = p.training();
