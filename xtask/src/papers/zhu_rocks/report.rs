@@ -207,10 +207,10 @@ pub(crate) fn dynamics_section(
     table1_parts(section, &paper, &eval, &of)?;
 
     // Claims, decided by intervals over the test trajectories and the seeds.
-    let r2 = |channels: PatchChannels| {
+    let r2 = |channels: PatchChannels, visible: bool| {
         pre.readouts
             .iter()
-            .find(|r| r.channels == channels && !r.visible_only)
+            .find(|r| r.channels == channels && r.visible_only == visible)
             .map(|r| fmt_num(r.r2))
     };
     let height_encoder = pre
@@ -218,11 +218,50 @@ pub(crate) fn dynamics_section(
         .iter()
         .find(|t| t.task == excavo_plan::pretraining::PretrainTask::HeightMap)
         .map(|t| fmt_num(t.explained()));
-    let vision_why = match (r2(PatchChannels::Rgb), r2(PatchChannels::Height), height_encoder) {
-        (Some(rgb), Some(height), Some(enc)) => format!(
-            ". What an image tells of the pile (pretraining, above): a linear reader of 7 x 7 \
-             colour patches explains {rgb} of new piles' heights, of height-image patches {height}; \
-             the encoder trained to read the height map from the colour image explains {enc}"
+    let visible = |channels: PatchChannels| {
+        r2(channels, true)
+            .map_or(String::new(), |v| format!(" ({v} where the bucket does not hide them)"))
+    };
+    let vision_why =
+        match (r2(PatchChannels::Rgb, false), r2(PatchChannels::Height, false), height_encoder) {
+            (Some(rgb), Some(height), Some(enc)) => format!(
+                ". What an image tells of the pile (pretraining, above): a linear reader of 7 x 7 \
+             colour patches explains {rgb} of new piles' heights{}, of height-image patches \
+             {height}{}; the encoder trained to read the height map from the colour image \
+             explains {enc}",
+                visible(PatchChannels::Rgb),
+                visible(PatchChannels::Height),
+            ),
+            _ => String::new(),
+        };
+    // How well a row fits its training windows against what carries to the validation ones
+    // (standardised loss: the last stage's last epoch, and its best validation epoch; mean over
+    // seeds), the measured side of "why" for rows that add a modality.
+    let fit_of = |v: Variant| -> Option<(f64, f64)> {
+        let pairs: Vec<(f64, f64)> = trained
+            .models
+            .iter()
+            .filter(|m| m.unit.variant == v)
+            .filter_map(|m| Some((m.curves.last()?.last()?.0, m.best.1?)))
+            .collect();
+        let n = pairs.len() as f64;
+        (n > 0.0).then(|| {
+            (pairs.iter().map(|p| p.0).sum::<f64>() / n, pairs.iter().map(|p| p.1).sum::<f64>() / n)
+        })
+    };
+    let fit_why = |a: Variant, b: Variant| match (fit_of(a), fit_of(b)) {
+        (Some((ta, va)), Some((tb, vb))) => format!(
+            ". Fit (standardised loss, last training epoch / best validation epoch, mean over \
+             seeds): {} {} / {}, {} {} / {}; the images change the training loss by {:+.0} % and \
+             the validation loss by {:+.0} %",
+            label(a),
+            fmt_num(ta),
+            fmt_num(va),
+            label(b),
+            fmt_num(tb),
+            fmt_num(vb),
+            100.0 * (ta / tb - 1.0),
+            100.0 * (va / vb - 1.0),
         ),
         _ => String::new(),
     };
@@ -250,34 +289,31 @@ pub(crate) fn dynamics_section(
             ),
         );
     };
-    claim_less(
-        section,
-        "vision decreases the loss with touch: all modalities below no vision (Table I)",
-        Variant::All,
-        Variant::NoVision,
-        &vision_why,
-    );
-    claim_less(
-        section,
-        "vision decreases the loss without touch: no tactile below neither (Table I)",
-        Variant::NoTactile,
-        Variant::Neither,
-        &vision_why,
-    );
-    claim_less(
-        section,
-        "with an RGB-D camera, vision decreases the loss with touch: all (RGB-D) below no vision (ours)",
-        Variant::AllRgbd,
-        Variant::NoVision,
-        "",
-    );
-    claim_less(
-        section,
-        "with an RGB-D camera, vision decreases the loss without touch: no tactile (RGB-D) below neither (ours)",
-        Variant::NoTactileRgbd,
-        Variant::Neither,
-        "",
-    );
+    let vision_claims = [
+        (
+            "vision decreases the loss with touch: all modalities below no vision (Table I)",
+            Variant::All,
+            Variant::NoVision,
+        ),
+        (
+            "vision decreases the loss without touch: no tactile below neither (Table I)",
+            Variant::NoTactile,
+            Variant::Neither,
+        ),
+        (
+            "with an RGB-D camera, vision decreases the loss with touch: all (RGB-D) below no vision (ours)",
+            Variant::AllRgbd,
+            Variant::NoVision,
+        ),
+        (
+            "with an RGB-D camera, vision decreases the loss without touch: no tactile (RGB-D) below neither (ours)",
+            Variant::NoTactileRgbd,
+            Variant::Neither,
+        ),
+    ];
+    for (claim, a, b) in vision_claims {
+        claim_less(section, claim, a, b, &format!("{vision_why}{}", fit_why(a, b)));
+    }
     claim_less(section, "touch decreases the loss (Table I)", Variant::All, Variant::NoTactile, "");
     claim_less(
         section,
