@@ -287,7 +287,11 @@ fn training_shards_in_place_and_the_run_finishes_from_their_models() {
     assert!(!root.join("report.md").exists());
     let units: Vec<PathBuf> =
         std::fs::read_dir(stage.join("units")).unwrap().map(|e| e.unwrap().path()).collect();
-    assert_eq!(units.len(), 9, "7 Table I rows, 1 FF, the final model");
+    assert_eq!(
+        units.len(),
+        11,
+        "9 Table I rows (2 of them the RGB-D camera), 1 FF, the final model"
+    );
     assert!(units.iter().all(|u| u.join("trained.json").exists()));
     let stamp = |u: &Path| std::fs::metadata(u.join("trained.json")).unwrap().modified().unwrap();
     let before: Vec<_> = units.iter().map(|u| stamp(u)).collect();
