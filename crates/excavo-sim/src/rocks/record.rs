@@ -150,6 +150,22 @@ struct RawImage {
     data: String,
 }
 
+impl RawImage {
+    /// A camera frame at log time `time` (ns): `bytes` row-major, `encoding` one of ours
+    /// (`rgb8`, `16UC1`), the row stride from the bytes per row.
+    fn camera(time: u64, width: usize, height: usize, encoding: &str, bytes: &[u8]) -> Self {
+        Self {
+            timestamp: timestamp(time),
+            frame_id: "camera".into(),
+            width: width as u32,
+            height: height as u32,
+            encoding: encoding.into(),
+            step: (bytes.len() / height.max(1)) as u32,
+            data: BASE64.encode(bytes),
+        }
+    }
+}
+
 const TIME_SCHEMA: &str = r#"{"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}}}"#;
 const XYZ_SCHEMA: &str = r#"{"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}}"#;
 
@@ -243,28 +259,12 @@ impl RocksLogWriter {
             };
             self.writer.write(force_topic, time, &force)?;
             if let Some(image) = &s.image {
-                let raw = RawImage {
-                    timestamp: timestamp(time),
-                    frame_id: "camera".into(),
-                    width: image.width as u32,
-                    height: image.height as u32,
-                    encoding: "rgb8".into(),
-                    step: 3 * image.width as u32,
-                    data: BASE64.encode(&image.data),
-                };
+                let raw = RawImage::camera(time, image.width, image.height, "rgb8", &image.data);
                 self.writer.write(image_topic, time, &raw)?;
             }
             if let Some(image) = &s.height_image {
                 let bytes: Vec<u8> = image.data.iter().flat_map(|h| h.to_le_bytes()).collect();
-                let raw = RawImage {
-                    timestamp: timestamp(time),
-                    frame_id: "camera".into(),
-                    width: image.width as u32,
-                    height: image.height as u32,
-                    encoding: "16UC1".into(),
-                    step: 2 * image.width as u32,
-                    data: BASE64.encode(&bytes),
-                };
+                let raw = RawImage::camera(time, image.width, image.height, "16UC1", &bytes);
                 self.writer.write(height_topic, time, &raw)?;
             }
         }
