@@ -70,6 +70,7 @@ fn main() {
             max: [0.64, 0.03, 0.16, 0.8],
         },
         path: Default::default(),
+        family: None,
         world: Default::default(),
     };
     let path = tmp.join("rocks.mcap");

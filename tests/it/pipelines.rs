@@ -56,6 +56,7 @@ fn zhu_rocks_collection_through_the_library() {
         p_follow: 0.7,
         bounds: PoseBounds { min: [0.40, -0.03, 0.03, -0.3], max: [0.64, 0.03, 0.16, 0.8] },
         path: Default::default(),
+        family: None,
         world: Default::default(),
     };
     let summary =

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use crate::baselines::{BoundedRandom, ClosedLoop, Follow, OpenLoop, PoseBounds, StochasticFollow};
 use crate::cost::CostConfig;
 use crate::mpc::{Controller, EpisodeConfig, Plant, run_episode};
-use crate::path::{Depth, PathShape, dig_path};
+use crate::path::{Depth, DrawnPath, PathFamily, PathShape};
 use crate::rocks_plant::RocksPlant;
 use crate::{Error, Result};
 
@@ -83,6 +83,9 @@ impl PolicyMix {
     }
 }
 
+/// Mixed into a trajectory's seed for its path draw.
+const PATH_STREAM: u64 = 0x7061_7468_7061_7468;
+
 /// Most primitives a trajectory may take.
 pub const MAX_ACTIONS: usize = 1000;
 
@@ -109,9 +112,13 @@ pub struct CollectionConfig {
     pub p_follow: f64,
     /// Safety bounds of the random policy on the bucket pose.
     pub bounds: PoseBounds,
-    /// The reference paths' shape.
+    /// The reference paths' shape (every field the family does not draw).
     #[serde(default)]
     pub path: PathShape,
+    /// Where the paths are drawn from, so that none is one of the evaluation's three on
+    /// `path` (absent: the three evaluation paths in turn, as before).
+    #[serde(default)]
+    pub family: Option<PathFamily>,
     /// The world (the default rock world unless given).
     #[serde(default)]
     pub world: RocksConfig,
@@ -142,6 +149,9 @@ impl CollectionConfig {
         }
         self.world.validate()?;
         self.path.validate(&self.world.bin)?;
+        if let Some(family) = &self.family {
+            family.validate(&self.path, &self.world.bin)?;
+        }
         // The world checks its home pose by inverse kinematics when it is built, inside the
         // stage; checked here too, so that an unreachable home is refused before a run starts.
         self.world.check_reachable(&excavo_sim::rocks::franka::Arm::panda_bucket())?;
@@ -163,9 +173,25 @@ impl CollectionConfig {
         CollectionPolicy::StochasticFollow
     }
 
-    /// The path depth of trajectory `i` (shallow, medium and deep in turn).
+    /// The path depth class of trajectory `i`: shallow, medium and deep in turn, or the
+    /// nearest to its drawn depth when paths come from a family.
     pub fn depth(&self, i: usize) -> Depth {
-        [Depth::Shallow, Depth::Medium, Depth::Deep][i % 3]
+        self.drawn_path(i).depth_class()
+    }
+
+    /// The path shape and depth trajectory `i` tracks: the evaluation's three in turn, or a
+    /// draw from the family (from the trajectory's seed) that is none of them.
+    pub fn drawn_path(&self, i: usize) -> DrawnPath {
+        let depth = [Depth::Shallow, Depth::Medium, Depth::Deep][i % 3];
+        match &self.family {
+            None => DrawnPath::evaluation(self.path, depth),
+            Some(family) => {
+                let evaluation = Depth::ALL.map(|d| DrawnPath::evaluation(self.path, d));
+                // A stream of its own: the pile's draws stay those of the seed.
+                let mut rng = excavo_sim::rng_from_seed(self.trajectory_seed(i) ^ PATH_STREAM);
+                family.draw(&self.path, &evaluation, &mut rng)
+            }
+        }
     }
 
     /// The pile and policy seed of trajectory `i`.
@@ -184,8 +210,12 @@ pub struct TrajectoryRecord {
     pub seed: u64,
     /// The policy that chose its actions.
     pub policy: CollectionPolicy,
-    /// Its reference path's depth.
+    /// Its reference path's depth class.
     pub depth: Depth,
+    /// Its reference path's drag depth (m; absent in summaries written before paths were
+    /// drawn from a family).
+    #[serde(default)]
+    pub depth_m: Option<f64>,
     /// Recorded states (the first and one per primitive).
     pub states: usize,
     /// Whether it ended in a jam.
@@ -223,7 +253,7 @@ pub fn record_trajectory(config: &CollectionConfig, i: usize) -> Result<(Traject
     let seed = config.trajectory_seed(i);
     let mut world = RocksWorld::new(config.world, seed)?;
     let surface = world.path_surface(0.0);
-    let path = dig_path(&config.path, config.depth(i), 0.0, &surface)?;
+    let path = config.drawn_path(i).path(0.0, &surface)?;
     let approach = world.move_to(path.at(0.0), 0.05, Stream::Discard)?;
     let params = config.world.primitives;
     let cost = CostConfig::default();
@@ -327,6 +357,7 @@ fn summarise(
                 seed: t.seed,
                 policy: config.policy(i),
                 depth: config.depth(i),
+                depth_m: Some(config.drawn_path(i).depth),
                 states: t.steps.len(),
                 jammed: t.jammed,
                 mass_kg: t.mass,
@@ -422,8 +453,59 @@ mod tests {
             p_follow: 0.7,
             bounds: PoseBounds { min: [0.40, -0.03, 0.03, -0.3], max: [0.64, 0.03, 0.16, 0.8] },
             path: PathShape::default(),
+            family: None,
             world: RocksConfig::default(),
         }
+    }
+
+    /// The family of the quick and full profiles.
+    fn family() -> PathFamily {
+        PathFamily {
+            depth: [0.02, 0.11],
+            start_x: [0.57, 0.63],
+            dig_length: [0.04, 0.08],
+            drag_length: [0.06, 0.12],
+            dig_pitch: [-0.1, 0.1],
+        }
+    }
+
+    #[test]
+    fn no_collected_path_is_an_evaluation_path() {
+        let c = CollectionConfig { family: Some(family()), ..config(3000) };
+        c.validate().unwrap();
+        let evaluation = Depth::ALL.map(|d| DrawnPath::evaluation(c.path, d));
+        let mut classes = [0; 3];
+        for i in 0..c.trajectories {
+            let drawn = c.drawn_path(i);
+            assert!(
+                !evaluation.iter().any(|e| drawn.same_as(e, PathFamily::SAME)),
+                "trajectory {i} tracks an evaluation path: {drawn:?}"
+            );
+            assert_eq!(drawn, c.drawn_path(i), "drawn from the trajectory's seed");
+            classes[Depth::ALL.iter().position(|d| *d == c.depth(i)).unwrap()] += 1;
+            assert!((0.02..=0.11).contains(&drawn.depth));
+        }
+        assert!(classes.iter().all(|n| *n > 500), "every depth class occurs: {classes:?}");
+        // A family that spans an evaluation path in every field draws beside it, never on it.
+        let narrow = PathFamily {
+            depth: [0.055, 0.07],
+            start_x: [c.path.start_x; 2],
+            dig_length: [c.path.dig_length; 2],
+            drag_length: [c.path.drag_length; 2],
+            dig_pitch: [c.path.dig_pitch; 2],
+        };
+        let mut rng = excavo_sim::rng_from_seed(3);
+        for _ in 0..100 {
+            let d = narrow.draw(&c.path, &evaluation, &mut rng);
+            assert!((d.depth - 0.06).abs() > PathFamily::SAME[0], "{d:?}");
+        }
+        // Without a family: the three evaluation paths in turn.
+        let plain = config(3);
+        assert_eq!(plain.drawn_path(4), DrawnPath::evaluation(plain.path, Depth::Medium));
+        let bad = PathFamily { depth: [0.05, 0.01], ..family() };
+        assert!(CollectionConfig { family: Some(bad), ..config(3) }.validate().is_err());
+        let far = PathFamily { start_x: [0.57, 0.95], ..family() };
+        assert!(CollectionConfig { family: Some(far), ..config(3) }.validate().is_err());
     }
 
     #[test]

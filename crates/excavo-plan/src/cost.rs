@@ -148,6 +148,31 @@ mod tests {
         assert!((split - j).abs() < 1e-12);
     }
 
+    /// The angle and lateral terms are differences: a path that pitches and lies off y = 0 (the
+    /// close phase's curl), where adding the two pitches or the two y's would give other numbers.
+    #[test]
+    fn the_angle_and_lateral_terms_are_differences_to_the_path() {
+        let c = CostConfig::default();
+        let w = |x, pitch, phase| Waypoint { x, z: 0.0, pitch, phase };
+        let path =
+            ReferencePath::new(0.05, vec![w(0.0, 0.2, Phase::Close), w(-1.0, 0.2, Phase::Close)])
+                .unwrap();
+        let s = BucketState {
+            pose: BucketPose { x: -0.5, y: 0.02, z: 0.0, pitch: 0.3 },
+            force: [0.0; 3],
+        };
+        let closest = path.closest(&s.pose);
+        assert_eq!((closest.pose.y, closest.pose.pitch), (0.05, 0.2));
+        let d = c.distance(&s.pose, &closest.pose);
+        let expected = (0.03f64.powi(2) + (0.15f64 * 0.1).powi(2)).sqrt();
+        assert!((d - expected).abs() < 1e-12, "{d} against {expected}");
+        let (_, tracking, _) = c.state_terms(&path, &s);
+        assert!((tracking - (0.2 * 0.015 + (expected - 0.015))).abs() < 1e-12);
+        // On the path's plane at its pitch the distance is zero.
+        let on = BucketState { pose: BucketPose { y: 0.05, pitch: 0.2, ..s.pose }, ..s };
+        assert_eq!(c.distance(&on.pose, &path.closest(&on.pose).pose), 0.0);
+    }
+
     #[test]
     fn thresholds_are_exact() {
         let c = CostConfig::default();

@@ -738,6 +738,7 @@ mod tests {
                     seed: u64::from(id),
                     policy,
                     depth: [Depth::Shallow, Depth::Medium, Depth::Deep][id as usize % 3],
+                    depth_m: None,
                     states: 10,
                     jammed: false,
                     mass_kg: 0.0,

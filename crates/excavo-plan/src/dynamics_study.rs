@@ -480,6 +480,21 @@ pub fn evaluate_unit(
     Ok((Some(m), e))
 }
 
+/// `unit`'s RNN from `model_path` as the planners' model, and what it reads from the camera;
+/// `scaling` (the dataset's statistics) must be the file's.
+pub fn planning_model(
+    study: &StudyConfig,
+    primitives: &PrimitiveParams,
+    unit: &Unit,
+    model_path: &Path,
+    scaling: StateScaling,
+) -> Result<(crate::learned::Seq2SeqModel, Option<CameraInput>)> {
+    let prior = study.pose_prior(primitives, &scaling);
+    let config = rnn_config(study, unit.variant, unit.shape, prior);
+    let (m, stored) = load_dynamics::<Seq2SeqDynamics>(model_path, &config, Some(&scaling))?;
+    Ok((crate::learned::Seq2SeqModel::new(m, stored)?, unit.variant.camera_input()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -83,8 +83,9 @@ impl StateScaling {
         }
     }
 
-    /// The frames of `history`, normalised, with its images when `images` (the model uses them).
-    fn frames(&self, history: &History, images: bool) -> Result<Frames> {
+    /// The frames of `history`, normalised, with its images when the model reads images of
+    /// `image` = `[channels, height, width]`.
+    fn frames(&self, history: &History, image: Option<[usize; 3]>) -> Result<Frames> {
         let l = history.states.len();
         let mut poses = Vec::with_capacity(l * 4);
         let mut wrenches = Vec::with_capacity(l * 3);
@@ -93,19 +94,18 @@ impl StateScaling {
             poses.extend_from_slice(&n[..4]);
             wrenches.extend_from_slice(&n[4..]);
         }
-        let images = if images {
+        let images = if let Some([c, h, w]) = image {
             let ims = history
                 .images
                 .as_ref()
                 .ok_or_else(|| Error::InvalidHistory("the model needs camera images".into()))?;
-            let len = ims.first().map_or(0, Vec::len);
-            let side = ((len / 3) as f64).sqrt() as usize;
-            if side * side * 3 != len || ims.iter().any(|im| im.len() != len) {
+            if let Some(im) = ims.iter().find(|im| im.len() != c * h * w) {
                 return Err(Error::InvalidHistory(format!(
-                    "images must be [3, S, S], got {len} values"
+                    "the model reads [{c}, {h}, {w}] images, got {} values",
+                    im.len()
                 )));
             }
-            Some(Tensor::from_vec(&[l, 3, side, side], ims.concat())?)
+            Some(Tensor::from_vec(&[l, c, h, w], ims.concat())?)
         } else {
             None
         };
@@ -116,6 +116,14 @@ impl StateScaling {
             wrenches: Tensor::from_vec(&[l, 3], wrenches)?,
         })
     }
+}
+
+/// What a frame encoder reads from the camera: `[channels, height, width]`, or `None`.
+fn image_input(frame: &excavo_nn::models::FrameEncoder) -> Option<[usize; 3]> {
+    frame.image.as_ref().map(|e| {
+        let [h, w] = e.image_shape();
+        [e.in_channels(), h, w]
+    })
 }
 
 pub(crate) fn state_array(s: &BucketState) -> [f64; 7] {
@@ -147,7 +155,7 @@ impl Seq2SeqModel {
         {
             return Ok(ctx.clone());
         }
-        let frames = self.scaling.frames(history, self.model.frame.image.is_some())?;
+        let frames = self.scaling.frames(history, image_input(&self.model.frame))?;
         let ctx = self.inference.context(&self.model, &frames)?;
         self.encoded = Some((history.clone(), ctx.clone()));
         Ok(ctx)
@@ -234,7 +242,7 @@ impl DynamicsModel for FeedForwardModel {
                 ),
             });
         }
-        let one = self.scaling.frames(history, self.model.frame.image.is_some())?;
+        let one = self.scaling.frames(history, image_input(&self.model.frame))?;
         let mut out = Vec::with_capacity(sequences.len());
         for chunk in sequences.chunks(self.chunk.max(1) * k) {
             let b = chunk.len() / k;

@@ -14,7 +14,8 @@
 //!   (UCT with batched random rollouts); each reports what it used ([`PlanStats`]).
 //! - [`baselines`]: Follow, Closed-loop, Open-loop and the stochastic Follow of data collection.
 //! - [`mpc`]: the MPC loop over any [`mpc::Plant`] (the rocks world, [`rocks_plant::RocksPlant`],
-//!   later the real arm).
+//!   later the real arm); [`mpc_evaluation`]: Table II's trials — every method on the three
+//!   evaluation paths, on piles no model saw, one MCAP log per trial, shardable by trial.
 //! - [`collection`]: the dataset-collection stage (the paper's policies in the rock world,
 //!   recorded to MCAP, shardable by trajectory).
 //! - [`dataset`]: training windows with the paper's padding, the stratified 8:1:1 split by
@@ -45,6 +46,7 @@ pub mod learned;
 mod mcts;
 pub mod model;
 pub mod mpc;
+pub mod mpc_evaluation;
 pub mod path;
 mod planner;
 pub mod pretraining;
@@ -53,7 +55,7 @@ pub mod rocks_plant;
 
 pub use brute_force::BruteForce;
 pub use error::{Error, Result};
-pub use mcts::Mcts;
+pub use mcts::{Mcts, Selection};
 pub use model::{DynamicsModel, History, TreeStates};
 pub use planner::{Plan, PlanContext, PlanStats, Planner, PlannerConfig};
 pub use random_shooting::RandomShooting;

@@ -3,6 +3,11 @@
 //! mean objective is backed up the path. The budget is `rollouts x expansions` sequences (the
 //! paper: 20,000). UCT values are normalised by the range of objectives seen so far, so that the
 //! exploration constant is independent of the objective's scale.
+//!
+//! The answer ([`Selection`]): by default the paper's reading — descend from the root through
+//! the child of the highest *average* objective and return the best rollout through the node
+//! reached ("the node with the lowest average cost might not be along the best trajectory",
+//! Sec. VI-C) — or the best single rollout anywhere in the tree.
 
 use excavo_sim::rocks::{BucketState, N_PRIMITIVES, Primitive};
 use excavo_sim::{ChaCha8Rng, rng_from_seed};
@@ -11,6 +16,28 @@ use rand::RngExt;
 use crate::model::DynamicsModel;
 use crate::planner::{Plan, PlanContext, PlanStats, Planner, check_horizon, score};
 use crate::{Error, Result};
+
+/// How MCTS picks its answer from the searched tree.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// Descend by the children's average objective; the best rollout through the node reached
+    /// (the paper's, Sec. VI-C).
+    #[default]
+    AverageValue,
+    /// The best single rollout evaluated (ours, a variant).
+    BestRollout,
+}
+
+impl Selection {
+    /// The name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::AverageValue => "average",
+            Self::BestRollout => "best-rollout",
+        }
+    }
+}
 
 /// MCTS at horizon `k`.
 #[derive(Debug)]
@@ -23,6 +50,8 @@ pub struct Mcts {
     pub rollouts: usize,
     /// UCT exploration constant (on objectives normalised to [0, 1]).
     pub exploration: f64,
+    /// How the answer is picked from the tree.
+    pub selection: Selection,
     rng: ChaCha8Rng,
 }
 
@@ -34,19 +63,35 @@ struct Node {
     untried: Vec<Primitive>,
     visits: f64,
     value_sum: f64,
+    /// The best rollout through this node: index into the planner's rollout store.
+    best: Option<usize>,
+}
+
+/// A rollout kept as some node's best: its objective, actions and predicted states.
+struct Rollout {
+    value: f64,
+    actions: Vec<Primitive>,
+    states: Vec<BucketState>,
 }
 
 impl Mcts {
     /// A planner with a budget of `rollouts * expansions` sequences, drawing from `seed`;
-    /// exploration sqrt(2).
+    /// exploration sqrt(2), the paper's average-value selection.
     pub fn new(k: usize, expansions: usize, rollouts: usize, seed: u64) -> Self {
         Self {
             k,
             expansions,
             rollouts,
             exploration: std::f64::consts::SQRT_2,
+            selection: Selection::AverageValue,
             rng: rng_from_seed(seed),
         }
+    }
+
+    /// The same planner answering by `selection`.
+    pub fn with_selection(mut self, selection: Selection) -> Self {
+        self.selection = selection;
+        self
     }
 
     fn new_node(&mut self, depth: usize, action: Option<Primitive>, parent: Option<usize>) -> Node {
@@ -63,6 +108,27 @@ impl Mcts {
             untried,
             visits: 0.0,
             value_sum: 0.0,
+            best: None,
+        }
+    }
+}
+
+/// The node reached from the root through the children of the highest average objective (the
+/// more visited of equals).
+fn by_average(nodes: &[Node]) -> usize {
+    let mut id = 0;
+    loop {
+        let mut choice: Option<(f64, f64, usize)> = None;
+        for &c in nodes[id].children.iter().flatten() {
+            let n = &nodes[c];
+            let key = (n.value_sum / n.visits.max(1.0), n.visits);
+            if choice.is_none_or(|(m, v, _)| key.0 > m || (key.0 == m && key.1 > v)) {
+                choice = Some((key.0, key.1, c));
+            }
+        }
+        match choice {
+            Some((_, _, c)) => id = c,
+            None => return id,
         }
     }
 }
@@ -79,7 +145,14 @@ fn prefix_of(nodes: &[Node], mut id: usize) -> Vec<Primitive> {
 
 impl Planner for Mcts {
     fn name(&self) -> String {
-        format!("mcts k={} {}x{}", self.k, self.expansions, self.rollouts)
+        match self.selection {
+            Selection::AverageValue => {
+                format!("mcts k={} {}x{}", self.k, self.expansions, self.rollouts)
+            }
+            Selection::BestRollout => {
+                format!("mcts k={} {}x{} best-rollout", self.k, self.expansions, self.rollouts)
+            }
+        }
     }
 
     fn horizon(&self) -> usize {
@@ -98,7 +171,7 @@ impl Planner for Mcts {
         let root = self.new_node(0, None, None);
         let mut nodes = vec![root];
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        let mut best: Option<(f64, Vec<Primitive>, Vec<BucketState>)> = None;
+        let mut store: Vec<Rollout> = Vec::new();
         let mut stats = PlanStats::default();
         for _ in 0..self.expansions {
             // Selection: descend through fully expanded nodes by UCT.
@@ -149,30 +222,38 @@ impl Planner for Mcts {
             stats.sequences += r;
             stats.model_steps += r * k;
             stats.model_calls += 1;
-            for (i, v) in values.iter().enumerate() {
+            for v in &values {
                 lo = lo.min(*v);
                 hi = hi.max(*v);
-                if best.as_ref().is_none_or(|b| *v > b.0) {
-                    best = Some((
-                        *v,
-                        sequences[i * k..(i + 1) * k].to_vec(),
-                        states[i * k..(i + 1) * k].to_vec(),
-                    ));
-                }
             }
+            let i = crate::planner::argmax(&values);
+            store.push(Rollout {
+                value: values[i],
+                actions: sequences[i * k..(i + 1) * k].to_vec(),
+                states: states[i * k..(i + 1) * k].to_vec(),
+            });
+            let kept = store.len() - 1;
             let mean = values.iter().sum::<f64>() / values.len() as f64;
-            // Backup.
+            // Backup: the mean for UCT, the best rollout for the answer.
             let mut cur = Some(id);
             while let Some(n) = cur {
                 nodes[n].visits += 1.0;
                 nodes[n].value_sum += mean;
+                if nodes[n].best.is_none_or(|b| store[kept].value > store[b].value) {
+                    nodes[n].best = Some(kept);
+                }
                 cur = nodes[n].parent;
             }
         }
-        let (objective, actions, predicted) = best.ok_or_else(|| Error::InvalidConfig {
-            field: "mcts".into(),
-            reason: "nothing evaluated".into(),
-        })?;
-        Ok(Plan { actions, objective, predicted, stats })
+        let answer = match self.selection {
+            Selection::AverageValue => nodes[by_average(&nodes)].best,
+            Selection::BestRollout => nodes[0].best,
+        };
+        let Rollout { value, actions, states } =
+            answer.map(|b| store.swap_remove(b)).ok_or_else(|| Error::InvalidConfig {
+                field: "mcts".into(),
+                reason: "nothing evaluated".into(),
+            })?;
+        Ok(Plan { actions, objective: value, predicted: states, stats })
     }
 }

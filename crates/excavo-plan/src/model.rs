@@ -123,6 +123,29 @@ pub trait DynamicsModel {
     }
 }
 
+impl<T: DynamicsModel + ?Sized> DynamicsModel for Box<T> {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+
+    fn history_len(&self) -> usize {
+        (**self).history_len()
+    }
+
+    fn predict(
+        &mut self,
+        history: &History,
+        sequences: &[Primitive],
+        k: usize,
+    ) -> Result<Vec<BucketState>> {
+        (**self).predict(history, sequences, k)
+    }
+
+    fn predict_tree(&mut self, history: &History, depth: usize) -> Result<TreeStates> {
+        (**self).predict_tree(history, depth)
+    }
+}
+
 /// Checks `sequences` is a whole number of sequences of `k >= 1` primitives (what
 /// [`DynamicsModel::predict`] takes).
 pub(crate) fn check_sequences(sequences: &[Primitive], k: usize) -> Result<()> {

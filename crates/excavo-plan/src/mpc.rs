@@ -41,6 +41,10 @@ pub trait Controller {
     fn history_len(&self) -> usize;
     /// The next primitive.
     fn decide(&mut self, history: &History, path: &ReferencePath) -> Result<Option<Primitive>>;
+    /// The plan behind the last decision, for a planner (logs show what it expected).
+    fn last_plan(&self) -> Option<&Plan> {
+        None
+    }
 }
 
 /// A planner over a model, replanning at every step.
@@ -83,6 +87,10 @@ impl<P: Planner, M: DynamicsModel> Controller for MpcController<P, M> {
         let first = plan.actions.first().copied();
         self.last_plan = Some(plan);
         Ok(first)
+    }
+
+    fn last_plan(&self) -> Option<&Plan> {
+        self.last_plan.as_ref()
     }
 }
 

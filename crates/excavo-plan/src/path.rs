@@ -156,6 +156,9 @@ pub enum Depth {
 }
 
 impl Depth {
+    /// The three, shallow first.
+    pub const ALL: [Depth; 3] = [Self::Shallow, Self::Medium, Self::Deep];
+
     /// The drag depth below the surface (m).
     pub fn meters(self) -> f64 {
         match self {
@@ -253,10 +256,153 @@ impl PathShape {
     }
 }
 
+/// The range a collected path's shape is drawn from, so that the paths the model learns from
+/// are not the three it is evaluated on (Table II's paths are "previously unseen"). Each
+/// draw is uniform per field; a draw within [`PathFamily::SAME`] of an evaluation path in every
+/// field is drawn again.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PathFamily {
+    /// Drag depth below the surface (m), `[low, high]`.
+    pub depth: [f64; 2],
+    /// Where the teeth enter (m).
+    pub start_x: [f64; 2],
+    /// The dig phase's horizontal length (m).
+    pub dig_length: [f64; 2],
+    /// The drag phase's horizontal length (m).
+    pub drag_length: [f64; 2],
+    /// The pitch while digging and dragging (rad).
+    pub dig_pitch: [f64; 2],
+}
+
+/// A path's shape and its drag depth (m): what a collected trajectory tracked.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DrawnPath {
+    /// The shape.
+    pub shape: PathShape,
+    /// Drag depth below the surface (m).
+    pub depth: f64,
+}
+
+impl DrawnPath {
+    /// The evaluation path of `depth` on `shape`.
+    pub fn evaluation(shape: PathShape, depth: Depth) -> Self {
+        Self { shape, depth: depth.meters() }
+    }
+
+    /// The nearest of the three evaluation depths (for per-depth strata).
+    pub fn depth_class(&self) -> Depth {
+        let mut best = Depth::Shallow;
+        for d in [Depth::Medium, Depth::Deep] {
+            if (self.depth - d.meters()).abs() < (self.depth - best.meters()).abs() {
+                best = d;
+            }
+        }
+        best
+    }
+
+    /// The fields a family draws, in [`PathFamily`]'s order.
+    fn drawn(&self) -> [f64; 5] {
+        let s = &self.shape;
+        [self.depth, s.start_x, s.dig_length, s.drag_length, s.dig_pitch]
+    }
+
+    /// Whether every drawn field is within `tolerance` (per field) of `other`'s.
+    pub fn same_as(&self, other: &DrawnPath, tolerance: [f64; 5]) -> bool {
+        self.drawn().iter().zip(other.drawn()).zip(tolerance).all(|((a, b), t)| (a - b).abs() <= t)
+    }
+
+    /// The path below `surface_z(x)` at `y`.
+    pub fn path(&self, y: f64, surface_z: &dyn Fn(f64) -> f64) -> Result<ReferencePath> {
+        dig_path_at(&self.shape, self.depth, y, surface_z)
+    }
+}
+
+impl PathFamily {
+    /// Two paths are the same path when every drawn field is this close: 5 mm in depth and
+    /// lengths, 0.05 rad in pitch.
+    pub const SAME: [f64; 5] = [0.005, 0.005, 0.005, 0.005, 0.05];
+
+    /// Checks each range is finite and ordered, the depth positive, and the lengths >= 0; the
+    /// widest path must lie over `bin`'s floor (checked through `base`).
+    pub fn validate(&self, base: &PathShape, bin: &BinConfig) -> Result<()> {
+        let ranges = [
+            ("depth", self.depth),
+            ("start_x", self.start_x),
+            ("dig_length", self.dig_length),
+            ("drag_length", self.drag_length),
+            ("dig_pitch", self.dig_pitch),
+        ];
+        for (field, [lo, hi]) in ranges {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(Error::InvalidConfig {
+                    field: format!("family.{field}"),
+                    reason: format!(
+                        "must be a finite [low, high] with low <= high, got [{lo}, {hi}]"
+                    ),
+                });
+            }
+        }
+        if self.depth[0] <= 0.0 || self.dig_length[0] < 0.0 || self.drag_length[0] < 0.0 {
+            return Err(Error::InvalidConfig {
+                field: "family".into(),
+                reason: "depths must be > 0 and lengths >= 0".into(),
+            });
+        }
+        // The extremes: the furthest start with the longest phases, and the nearest.
+        for (start_x, dig, drag) in [
+            (self.start_x[1], self.dig_length[1], self.drag_length[1]),
+            (self.start_x[0], self.dig_length[1], self.drag_length[1]),
+        ] {
+            let shape = PathShape { start_x, dig_length: dig, drag_length: drag, ..*base };
+            shape.validate(bin).map_err(|e| Error::InvalidConfig {
+                field: "family".into(),
+                reason: format!("its longest path leaves the bin: {e}"),
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Draws a path from `rng`, never one the same as any of `evaluation`'s.
+    pub fn draw(
+        &self,
+        base: &PathShape,
+        evaluation: &[DrawnPath],
+        rng: &mut excavo_sim::ChaCha8Rng,
+    ) -> DrawnPath {
+        use rand::RngExt as _;
+        let mut uniform = |[lo, hi]: [f64; 2]| lo + (hi - lo) * rng.random::<f64>();
+        loop {
+            let depth = uniform(self.depth);
+            let shape = PathShape {
+                start_x: uniform(self.start_x),
+                dig_length: uniform(self.dig_length),
+                drag_length: uniform(self.drag_length),
+                dig_pitch: uniform(self.dig_pitch),
+                ..*base
+            };
+            let drawn = DrawnPath { shape, depth };
+            if !evaluation.iter().any(|e| drawn.same_as(e, Self::SAME)) {
+                return drawn;
+            }
+        }
+    }
+}
+
 /// A dig path whose drag runs `depth` below the surface height `surface_z(x)`.
 pub fn dig_path(
     shape: &PathShape,
     depth: Depth,
+    y: f64,
+    surface_z: &dyn Fn(f64) -> f64,
+) -> Result<ReferencePath> {
+    dig_path_at(shape, depth.meters(), y, surface_z)
+}
+
+/// A dig path whose drag runs `depth` (m) below the surface height `surface_z(x)`.
+pub fn dig_path_at(
+    shape: &PathShape,
+    depth: f64,
     y: f64,
     surface_z: &dyn Fn(f64) -> f64,
 ) -> Result<ReferencePath> {
@@ -265,7 +411,7 @@ pub fn dig_path(
     let x1 = x0 - s.dig_length;
     let x2 = x1 - s.drag_length;
     let x3 = x2 - s.close_length;
-    let d = depth.meters();
+    let d = depth;
     let waypoints = vec![
         Waypoint {
             x: x0,

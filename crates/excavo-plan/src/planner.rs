@@ -55,6 +55,20 @@ pub trait Planner {
     fn plan(&mut self, model: &mut dyn DynamicsModel, ctx: &PlanContext<'_>) -> Result<Plan>;
 }
 
+impl<T: Planner + ?Sized> Planner for Box<T> {
+    fn name(&self) -> String {
+        (**self).name()
+    }
+
+    fn horizon(&self) -> usize {
+        (**self).horizon()
+    }
+
+    fn plan(&mut self, model: &mut dyn DynamicsModel, ctx: &PlanContext<'_>) -> Result<Plan> {
+        (**self).plan(model, ctx)
+    }
+}
+
 /// Objectives of `n` predicted trajectories of length `k` (`states[s * k + j]`).
 pub(crate) fn score(states: &[BucketState], k: usize, ctx: &PlanContext<'_>) -> Vec<f64> {
     states
@@ -108,6 +122,9 @@ pub enum PlannerConfig {
         expansions: usize,
         /// Random completions per expansion.
         rollouts: usize,
+        /// How the answer is picked (absent: the paper's average value).
+        #[serde(default)]
+        selection: crate::mcts::Selection,
     },
 }
 
@@ -166,9 +183,9 @@ impl PlannerConfig {
             Self::RandomShooting { horizon, budget } => {
                 Box::new(crate::RandomShooting::new(horizon, budget, seed))
             }
-            Self::Mcts { horizon, expansions, rollouts } => {
-                Box::new(crate::Mcts::new(horizon, expansions, rollouts, seed))
-            }
+            Self::Mcts { horizon, expansions, rollouts, selection } => Box::new(
+                crate::Mcts::new(horizon, expansions, rollouts, seed).with_selection(selection),
+            ),
         })
     }
 }
@@ -182,7 +199,11 @@ mod tests {
         let c: PlannerConfig =
             toml::from_str("kind = \"mcts\"\nhorizon = 5\nexpansions = 1000\nrollouts = 20\n")
                 .unwrap();
-        assert_eq!(c, PlannerConfig::Mcts { horizon: 5, expansions: 1000, rollouts: 20 });
+        let selection = crate::Selection::AverageValue;
+        assert_eq!(
+            c,
+            PlannerConfig::Mcts { horizon: 5, expansions: 1000, rollouts: 20, selection }
+        );
         assert_eq!(c.build(1).unwrap().name(), crate::Mcts::new(5, 1000, 20, 1).name());
         let c: PlannerConfig = toml::from_str("kind = \"brute_force\"\nhorizon = 3\n").unwrap();
         assert_eq!(c.build(0).unwrap().horizon(), 3);
@@ -198,7 +219,7 @@ mod tests {
             PlannerConfig::BruteForce { horizon: 9 },
             PlannerConfig::RandomShooting { horizon: 5, budget: 0 },
             PlannerConfig::RandomShooting { horizon: 5, budget: usize::MAX },
-            PlannerConfig::Mcts { horizon: 5, expansions: usize::MAX, rollouts: 2 },
+            PlannerConfig::Mcts { horizon: 5, expansions: usize::MAX, rollouts: 2, selection },
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
         }

@@ -10,7 +10,9 @@ use excavo_plan::learned::{Seq2SeqModel, StateScaling};
 use excavo_plan::model::leaf_sequence;
 use excavo_plan::mpc::{EpisodeConfig, MpcController, run_episode};
 use excavo_plan::path::{Depth, PathShape, Phase, ReferencePath, Waypoint, dig_path};
-use excavo_plan::{BruteForce, DynamicsModel, History, Mcts, PlanContext, Planner, RandomShooting};
+use excavo_plan::{
+    BruteForce, DynamicsModel, History, Mcts, PlanContext, Planner, RandomShooting, Selection,
+};
 use excavo_sim::rocks::{BucketPose, BucketState, Primitive, PrimitiveParams};
 
 fn start() -> BucketState {
@@ -146,8 +148,10 @@ fn random_shooting_and_mcts_converge_to_brute_force() {
     let rs = |budget: usize, seed: u64| -> Box<dyn Planner> {
         Box::new(RandomShooting::new(4, budget, seed))
     };
+    // The best rollout converges to the optimum; the paper's average-value answer need not
+    // (see `mcts_by_average_value_avoids_a_branch_whose_best_leaf_is_its_only_good_one`).
     let mcts = |budget: usize, seed: u64| -> Box<dyn Planner> {
-        Box::new(Mcts::new(4, budget / 10, 10, seed))
+        Box::new(Mcts::new(4, budget / 10, 10, seed).with_selection(Selection::BestRollout))
     };
     for (name, make) in
         [("random shooting", &rs as &dyn Fn(usize, u64) -> Box<dyn Planner>), ("mcts", &mcts)]
@@ -157,6 +161,61 @@ fn random_shooting_and_mcts_converge_to_brute_force() {
         assert!(gaps[0] > 0.0, "{name}: the smallest budget should miss: {gaps:?}");
         assert!(gaps[3] < 1e-9, "{name}: 20,000 sequences find the optimum of 6,561: {gaps:?}");
     }
+}
+
+/// A two-step world on `straight()` where J is 0.4 times the mean progress: going `XMinus`
+/// twice reaches the path's end (J = 0.4), `XMinus` then anything else goes nowhere (J = 0),
+/// any other first action reaches a quarter whatever follows (J = 0.2).
+struct Trap;
+
+impl DynamicsModel for Trap {
+    fn name(&self) -> &'static str {
+        "trap"
+    }
+    fn history_len(&self) -> usize {
+        1
+    }
+    fn predict(
+        &mut self,
+        _: &History,
+        sequences: &[Primitive],
+        k: usize,
+    ) -> excavo_plan::Result<Vec<BucketState>> {
+        let at = |progress: f64| {
+            let pose = straight().at(progress);
+            BucketState { pose, force: [0.0; 3] }
+        };
+        Ok(sequences
+            .chunks(k)
+            .flat_map(|s| {
+                let second = match (s[0], s[1]) {
+                    (Primitive::XMinus, Primitive::XMinus) => 1.0,
+                    (Primitive::XMinus, _) => 0.0,
+                    _ => 0.25,
+                };
+                let first = if s[0] == Primitive::XMinus { 0.0 } else { 0.25 };
+                [at(first), at(second)]
+            })
+            .collect())
+    }
+}
+
+#[test]
+fn mcts_by_average_value_avoids_a_branch_whose_best_leaf_is_its_only_good_one() {
+    let (path, cost) = (straight(), CostConfig::default());
+    let h = history(start());
+    let ctx = PlanContext { history: &h, path: &path, cost: &cost };
+    let by_average = Mcts::new(2, 200, 9, 1).plan(&mut Trap, &ctx).unwrap();
+    assert_ne!(by_average.actions[0], Primitive::XMinus, "{:?}", by_average.actions);
+    assert!((by_average.objective - 0.8 * 0.25).abs() < 1e-12, "{}", by_average.objective);
+    let best = Mcts::new(2, 200, 9, 1)
+        .with_selection(Selection::BestRollout)
+        .plan(&mut Trap, &ctx)
+        .unwrap();
+    assert_eq!(best.actions, [Primitive::XMinus; 2]);
+    assert!((best.objective - 0.8 * 0.5 * (0.0 + 1.0)).abs() < 1e-12, "{}", best.objective);
+    // The answer's states are the model's for its actions.
+    assert_eq!(Trap.predict(&h, &by_average.actions, 2).unwrap(), by_average.predicted);
 }
 
 #[test]

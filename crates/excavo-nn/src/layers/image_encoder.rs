@@ -274,6 +274,11 @@ impl ImageEncoder {
         self.convs.first().map_or(0, |c| c.config().in_channels)
     }
 
+    /// The image `[height, width]` it reads (px).
+    pub fn image_shape(&self) -> [usize; 2] {
+        self.image_shape
+    }
+
     /// Output feature size.
     pub fn feature_dim(&self) -> usize {
         self.fc.d_out()

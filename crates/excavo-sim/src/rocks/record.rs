@@ -220,6 +220,27 @@ impl RocksLogWriter {
 
     /// Appends one whole trajectory.
     pub fn write_trajectory(&mut self, t: &Trajectory) -> Result<()> {
+        self.write_trajectory_with(t, &[])
+    }
+
+    /// Adds a topic of the caller's (e.g. a planner's decisions) for
+    /// [`RocksLogWriter::write_trajectory_with`]; its messages follow `json_schema`.
+    pub fn add_topic(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        json_schema: &str,
+    ) -> Result<TopicId> {
+        self.writer.add_topic(topic, schema_name, json_schema)
+    }
+
+    /// Appends one whole trajectory and, for each `(topic, step, message)` of `extra`, the
+    /// message at the log time of step `step` (an index into `t.steps`; past the end: the last).
+    pub fn write_trajectory_with(
+        &mut self,
+        t: &Trajectory,
+        extra: &[(TopicId, usize, serde_json::Value)],
+    ) -> Result<()> {
         let [step_topic, pose_topic, force_topic, image_topic, height_topic, outcome_topic] =
             self.topics;
         let start = t.steps.first().map_or(0.0, |s| s.time);
@@ -266,6 +287,10 @@ impl RocksLogWriter {
                 let bytes: Vec<u8> = image.data.iter().flat_map(|h| h.to_le_bytes()).collect();
                 let raw = RawImage::camera(time, image.width, image.height, "16UC1", &bytes);
                 self.writer.write(height_topic, time, &raw)?;
+            }
+            for (topic, _, message) in extra.iter().filter(|e| e.1.min(t.steps.len() - 1) == index)
+            {
+                self.writer.write(*topic, time, message)?;
             }
         }
         let outcome = OutcomeMessage {
