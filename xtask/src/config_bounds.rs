@@ -143,6 +143,8 @@ const ACCEPTED: &[(&str, &[&str], &str)] = &[
     ("*path.close_rise", &["-1", "0"], "a rise, any sign"),
     ("*path.start_clearance", &["-1", "0"], "a height above the surface, any sign"),
     ("*path.*_length", &["0"], "a phase may be left out (lengths >= 0)"),
+    ("*family.dig_pitch[]", &["-1", "0"], "a pitch range in [-pi, pi]"),
+    ("*family.*_length[]", &["0"], "a phase may be left out (lengths >= 0)"),
     ("*height_bins_cm[]", &["-1", "0"], "a bin edge, any sign"),
     // Temperatures in degrees Celsius and temperature laws.
     ("*temp_c", &["-1", "0"], "a temperature in degrees Celsius"),

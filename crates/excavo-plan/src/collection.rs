@@ -116,8 +116,9 @@ pub struct CollectionConfig {
     #[serde(default)]
     pub path: PathShape,
     /// Where the paths are drawn from, so that none is one of the evaluation's three on
-    /// `path` (absent: the three evaluation paths in turn, as before).
-    #[serde(default)]
+    /// `path` (absent: the three evaluation paths in turn, as before; left out when absent,
+    /// so that older runs' stage hashes stay theirs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub family: Option<PathFamily>,
     /// The world (the default rock world unless given).
     #[serde(default)]
@@ -462,9 +463,9 @@ mod tests {
     fn family() -> PathFamily {
         PathFamily {
             depth: [0.02, 0.11],
-            start_x: [0.57, 0.63],
-            dig_length: [0.04, 0.08],
-            drag_length: [0.06, 0.12],
+            start_x: [0.59, 0.65],
+            dig_length: [0.04, 0.07],
+            drag_length: [0.06, 0.10],
             dig_pitch: [-0.1, 0.1],
         }
     }
@@ -504,7 +505,7 @@ mod tests {
         assert_eq!(plain.drawn_path(4), DrawnPath::evaluation(plain.path, Depth::Medium));
         let bad = PathFamily { depth: [0.05, 0.01], ..family() };
         assert!(CollectionConfig { family: Some(bad), ..config(3) }.validate().is_err());
-        let far = PathFamily { start_x: [0.57, 0.95], ..family() };
+        let far = PathFamily { start_x: [0.59, 0.95], ..family() };
         assert!(CollectionConfig { family: Some(far), ..config(3) }.validate().is_err());
     }
 

@@ -119,6 +119,72 @@ pub struct EvaluationConfig {
     pub methods: Vec<MethodConfig>,
 }
 
+impl MethodConfig {
+    /// Table II's nine rows, in the paper's order: the three baselines, brute force at k = 3
+    /// and 5, random shooting and MCTS at k = 5 and 7 with the budget of 20,000 sequences.
+    pub fn table2() -> Vec<MethodConfig> {
+        let mpc = |planner| Self::Mpc { planner, model: PlanningModel::Learned };
+        let mcts = |horizon| PlannerConfig::Mcts {
+            horizon,
+            expansions: 1000,
+            rollouts: 20,
+            selection: crate::Selection::AverageValue,
+        };
+        vec![
+            Self::Follow,
+            Self::ClosedLoop,
+            Self::OpenLoop,
+            mpc(PlannerConfig::BruteForce { horizon: 3 }),
+            mpc(PlannerConfig::BruteForce { horizon: 5 }),
+            mpc(PlannerConfig::RandomShooting { horizon: 5, budget: 20_000 }),
+            mpc(PlannerConfig::RandomShooting { horizon: 7, budget: 20_000 }),
+            mpc(mcts(5)),
+            mpc(mcts(7)),
+        ]
+    }
+
+    /// The key of its Table II row in the paper's numbers (`follow`, `brute_force_k5`, `rs_k7`,
+    /// `mcts_k5`, ...), for the paper's settings only: `None` for ours (another budget, MCTS by
+    /// best rollout, the kinematic model).
+    pub fn paper_key(&self) -> Option<String> {
+        match self {
+            Self::Follow => Some("follow".into()),
+            Self::ClosedLoop => Some("closed_loop".into()),
+            Self::OpenLoop => Some("open_loop".into()),
+            Self::Mpc { model: PlanningModel::Kinematics, .. } => None,
+            Self::Mpc { planner, .. } => match *planner {
+                PlannerConfig::BruteForce { horizon } => Some(format!("brute_force_k{horizon}")),
+                PlannerConfig::RandomShooting { horizon, budget: 20_000 } => {
+                    Some(format!("rs_k{horizon}"))
+                }
+                PlannerConfig::Mcts {
+                    horizon,
+                    expansions,
+                    rollouts,
+                    selection: crate::Selection::AverageValue,
+                } if expansions * rollouts == 20_000 => Some(format!("mcts_k{horizon}")),
+                _ => None,
+            },
+        }
+    }
+}
+
+impl Default for EvaluationConfig {
+    /// Table II as the paper ran it: the nine methods, 10 trials per path, 60 primitives at
+    /// most, on piles of seed 202 (none of the profiles' collection or pretraining piles).
+    fn default() -> Self {
+        Self {
+            seed: 202,
+            trials: 10,
+            threads: 2,
+            episode: EpisodeConfig::default(),
+            images: true,
+            path: PathShape::default(),
+            methods: MethodConfig::table2(),
+        }
+    }
+}
+
 /// Most trials per method and path: ten times the full profile's.
 pub const MAX_TRIALS: usize = 1000;
 
@@ -471,9 +537,49 @@ pub fn run_trial(
     Ok(record)
 }
 
-/// Runs `shard`'s trials of `config` on `config.threads` worlds at once, logging under `dir`.
-/// The learned model is built once first, so that a model that cannot load is an error before
-/// any trial. `progress` counts trials.
+/// The record of trial `index` kept in `dir` by an earlier run, if it is there and is that trial.
+fn finished_trial(config: &EvaluationConfig, index: usize, dir: &Path) -> Option<TrialRecord> {
+    let unit = *config.units().get(index)?;
+    let bytes = std::fs::read(dir.join(record_name(config, &unit))).ok()?;
+    let record: TrialRecord = serde_json::from_slice(&bytes).ok()?;
+    let same = record.unit == index
+        && record.method == config.methods[unit.method].name()
+        && record.seed == config.pile_seed(unit.depth, unit.trial);
+    same.then_some(record)
+}
+
+/// Runs trial `index` and keeps its record beside its log (written after the log, atomically:
+/// a record means the trial is complete).
+fn run_and_keep(
+    config: &EvaluationConfig,
+    world: &RocksConfig,
+    learned: Option<LearnedModel<'_>>,
+    index: usize,
+    dir: &Path,
+) -> Result<TrialRecord> {
+    let record = run_trial(config, world, learned, index, dir)?;
+    let unit = config.units()[index];
+    let file = dir.join(record_name(config, &unit));
+    if let Some(parent) = file.parent() {
+        std::fs::create_dir_all(parent)
+            .map_err(|e| Error::Plant(format!("creating {}: {e}", parent.display())))?;
+    }
+    let json = serde_json::to_vec_pretty(&record)
+        .map_err(|e| Error::Plant(format!("trial {index}'s record: {e}")))?;
+    excavo_sim::stage::write_atomic(&file, &json)?;
+    Ok(record)
+}
+
+/// The record file of trial `unit`, beside its log.
+fn record_name(config: &EvaluationConfig, unit: &TrialUnit) -> String {
+    let log = log_name(config, unit);
+    format!("{}.json", log.trim_end_matches(".mcap"))
+}
+
+/// Runs `shard`'s trials of `config` on `config.threads` worlds at once, logging under `dir`;
+/// a trial whose record an earlier run left in `dir` is read back, not rerun (an interrupted
+/// evaluation resumes). The learned model is built and checked against the world first, so
+/// that a model that cannot read it is an error before any trial. `progress` counts trials.
 pub fn evaluate(
     config: &EvaluationConfig,
     world: &RocksConfig,
@@ -500,7 +606,8 @@ pub fn evaluate(
                 loop {
                     let k = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&i) = ids.get(k) else { break };
-                    let r = run_trial(config, world, learned, i, dir);
+                    let r = finished_trial(config, i, dir)
+                        .map_or_else(|| run_and_keep(config, world, learned, i, dir), Ok);
                     let failed = r.is_err();
                     results.lock().unwrap_or_else(|p| p.into_inner())[k] = Some(r);
                     finished.fetch_add(1, Ordering::Relaxed);

@@ -64,10 +64,18 @@ fn each_trial_is_logged_as_summarised_and_shards_merge_into_the_unsharded_run() 
         let g = if t.actions == 0 { 0.0 } else { 1000.0 * t.mass_kg / t.actions as f64 };
         assert_eq!(t.grams_per_action, g);
     }
+    // Run again over the same folder: every trial is read back (its wall-clock decision time
+    // too), none rerun; a removed record reruns that trial to the same outcome.
+    let again = evaluate(&c, &world, None, Shard::WHOLE, &dir, &mut |_| {}).unwrap();
+    assert_eq!(again, whole);
+    let record = dir.join(whole.trials[4].log.replace(".mcap", ".json"));
+    std::fs::remove_file(&record).unwrap();
+    let rerun = evaluate(&c, &world, None, Shard::WHOLE, &dir, &mut |_| {}).unwrap();
+    assert!(record.exists());
+    assert_eq!(without_timing(rerun), without_timing(whole.clone()));
     // The same pile for every method on a path and trial: a paired comparison.
     assert_eq!(whole.trials[0].seed, whole.trials[3].seed);
     assert_ne!(whole.trials[0].seed, whole.trials[1].seed);
-    // The planner over kinematics follows the path like Follow on its first step.
     let sharded: Vec<EvaluationSummary> = (0..2)
         .map(|i| {
             let d = temp(&format!("shard{i}"));

@@ -1,9 +1,10 @@
 //! zhu-rocks' pipeline: the dataset of Sec. VI-A recorded in the rock world (shardable by
 //! trajectory), split for dynamics learning; image encoders pretrained on auxiliary tasks;
 //! every model of Table I and Fig. 5 trained, then evaluated on the test split (Table I,
-//! Figs. 5-6). The MPC evaluation (Table II) builds on the final model.
+//! Figs. 5-6); then the MPC evaluation over the final model (Table II, Fig. 7).
 
 mod dynamics;
+mod mpc;
 mod report;
 
 use std::path::PathBuf;
@@ -36,6 +37,9 @@ pub(crate) struct Config {
     pub(crate) pretrain: dynamics::PretrainStage,
     /// The dynamics models' training.
     pub(crate) dynamics: excavo_plan::dynamics_study::StudyConfig,
+    /// The MPC evaluation (Table II; absent in runs made before it: the paper's settings).
+    #[serde(default)]
+    pub(crate) mpc: excavo_plan::mpc_evaluation::EvaluationConfig,
 }
 
 /// The collection's log in its stage folder.
@@ -63,7 +67,24 @@ impl Paper for ZhuRocks {
         {
             excavo_plan::dynamics_study::check_camera(world).with_context(|| part.to_string())?;
         }
-        Ok(config.dynamics.validate(config.dataset.window)?)
+        config.dynamics.validate(config.dataset.window)?;
+        config.mpc.validate(&config.collect.world).context("mpc")?;
+        if config.mpc.path != config.collect.path {
+            anyhow::bail!(
+                "mpc.path must be collect.path: the evaluation tracks the collection's path shape \
+                 (the family draws around it)"
+            );
+        }
+        let collection: std::collections::BTreeSet<u64> =
+            (0..config.collect.trajectories).map(|i| config.collect.trajectory_seed(i)).collect();
+        let pretraining: std::collections::BTreeSet<u64> =
+            (0..config.pretrain.data.piles).map(|i| config.pretrain.data.pile_seed(i)).collect();
+        excavo_plan::mpc_evaluation::check_disjoint_seeds(
+            &config.mpc,
+            &[("collection", collection), ("pretraining", pretraining)],
+        )
+        .context("mpc")?;
+        Ok(())
     }
 
     fn stages() -> Vec<Stage<Config>> {
@@ -128,6 +149,22 @@ impl Paper for ZhuRocks {
                 sharding: Sharding::None,
                 config: |c| Ok(serde_json::json!({ "grid": c.dynamics.grid })),
                 run: dynamics::evaluate,
+                merge: None,
+            },
+            Stage {
+                name: "evaluate-mpc",
+                inputs: &["dataset", "train-dynamics"],
+                // One trial per unit, each resumable: a cluster runs them side by side.
+                sharding: Sharding::InPlace,
+                // The thread count changes how fast, not what.
+                config: |c| {
+                    let mut v = serde_json::to_value(&c.mpc)?;
+                    if let Some(o) = v.as_object_mut() {
+                        o.remove("threads");
+                    }
+                    Ok(v)
+                },
+                run: mpc::evaluate,
                 merge: None,
             },
         ]
@@ -315,6 +352,7 @@ impl Paper for ZhuRocks {
         );
         dataset_section(view, &s, &mut section)?;
         report::dynamics_section(view, &mut section)?;
+        mpc::section(view, &mut section)?;
         Ok(section)
     }
 }

@@ -128,7 +128,7 @@ pub(crate) struct TrainSummary {
     pub(crate) models: Vec<Trained>,
 }
 
-fn model_file(dir: &Path, unit: &Unit) -> PathBuf {
+pub(super) fn model_file(dir: &Path, unit: &Unit) -> PathBuf {
     dir.join("models").join(format!("{}.safetensors", unit.name))
 }
 

@@ -1,0 +1,377 @@
+//! zhu-rocks' MPC evaluation stage (Sec. VI-C): excavo-plan's `mpc_evaluation` with the final
+//! dynamics model (sharded in place, resumable per trial), and its report — Table II beside the
+//! paper's, the paper's claims decided on intervals, and Fig. 7's executed paths.
+
+use std::collections::BTreeMap;
+
+use anyhow::Context;
+use excavo_plan::DynamicsModel;
+use excavo_plan::dataset::DatasetReport;
+use excavo_plan::dynamics_study::{Variant, planning_model, units};
+use excavo_plan::mpc_evaluation::{
+    EvaluationSummary, LearnedModel, MethodConfig, TrialRecord, evaluate as run_trials,
+};
+use excavo_plan::path::Depth;
+
+use super::{Config, depth_name};
+use crate::figures::{self, Chart, Series};
+use crate::papers::{PaperName, numbers};
+use crate::pipeline::{RunView, StageEnv, StageOutput};
+use crate::report::{Ours, Row, Section};
+use crate::stats::{self, MeanStat};
+
+/// Stage `evaluate-mpc`: every method of `config.mpc` on the three evaluation paths, the
+/// planners over the final model of `train-dynamics` (its camera input included).
+pub(crate) fn evaluate(config: &Config, env: &mut StageEnv<'_>) -> anyhow::Result<StageOutput> {
+    let dataset_dir = env.inputs.get("dataset").context("no dataset input")?;
+    let report: DatasetReport =
+        serde_json::from_slice(&std::fs::read(dataset_dir.join("summary.json"))?)?;
+    let train_dir = env.inputs.get("train-dynamics").context("no train-dynamics input")?.clone();
+    let unit = units(&config.dynamics, config.dataset.window)
+        .into_iter()
+        .find(|u| u.variant == Variant::Final)
+        .context("the study has no final model")?;
+    let file = super::dynamics::model_file(&train_dir, &unit);
+    let (study, primitives) = (&config.dynamics, &config.collect.world.primitives);
+    let build = || -> excavo_plan::Result<Box<dyn DynamicsModel + Send>> {
+        let (model, _) = planning_model(study, primitives, &unit, &file, report.scaling)?;
+        Ok(Box::new(model))
+    };
+    let learned = config
+        .mpc
+        .methods
+        .iter()
+        .any(MethodConfig::uses_learned_model)
+        .then_some(LearnedModel { build: &build, camera: unit.variant.camera_input() });
+    let (shard, dir) = (env.shard, env.dir.clone());
+    let summary = run_trials(&config.mpc, &config.collect.world, learned, shard, &dir, env.sink())?;
+    let n = summary.trials.len() as f64;
+    StageOutput::new(&summary, &[("trials", n)])
+}
+
+/// One method's trials on one path.
+fn cell<'a>(s: &'a EvaluationSummary, method: &str, depth: Depth) -> Vec<&'a TrialRecord> {
+    s.trials.iter().filter(|t| t.method == method && t.depth == depth).collect()
+}
+
+/// Paired per-pile differences `a - b` of `metric` over every path, trials that ran in both.
+fn paired(
+    s: &EvaluationSummary,
+    a: &str,
+    b: &str,
+    metric: impl Fn(&TrialRecord) -> f64,
+) -> Option<MeanStat> {
+    let of = |m: &str| -> BTreeMap<(Depth, usize), f64> {
+        s.trials
+            .iter()
+            .filter(|t| t.method == m && t.failure.is_none())
+            .map(|t| ((t.depth, t.trial), metric(t)))
+            .collect()
+    };
+    let (a, b) = (of(a), of(b));
+    let diffs: Vec<f64> = a.iter().filter_map(|(k, v)| b.get(k).map(|w| v - w)).collect();
+    stats::mean_stat(&diffs)
+}
+
+/// Whether an interval lies above zero (`Some(true)`), below (`Some(false)`), or spans it.
+fn sign(d: &MeanStat) -> Option<bool> {
+    if d.n < 2 {
+        None
+    } else if d.ci95[0] > 0.0 {
+        Some(true)
+    } else if d.ci95[1] < 0.0 {
+        Some(false)
+    } else {
+        None
+    }
+}
+
+fn fmt_diff(d: &MeanStat) -> String {
+    format!("{:+.3} [{:+.3}, {:+.3}] (n = {})", d.mean, d.ci95[0], d.ci95[1], d.n)
+}
+
+/// The Table II section.
+pub(crate) fn section(view: &RunView<'_, Config>, section: &mut Section) -> anyhow::Result<()> {
+    let paper = numbers(PaperName::ZhuRocks)?;
+    let s: EvaluationSummary = view.summary("evaluate-mpc")?;
+    let c = &view.config.mpc;
+    section.heading("MPC excavation (Sec. VI-C, Table II)");
+    section.text(format!(
+        "Each method tracks the shallow, medium and deep evaluation paths on {} fresh piles per \
+         path (pile seeds disjoint from the collection's and the pretraining's; trial t digs the \
+         same pile for every method), at most {} primitives, then the open-loop lift and the \
+         weighing; a jammed trial weighs 0 and its weight per action counts the actions before \
+         the jam, as the paper's. The planners search over the final dynamics model (all \
+         modalities). Errors are over the non-jammed trials; intervals are Wilson (jams) and t \
+         (means); paired comparisons difference the same piles. Collection paths are drawn from \
+         a family that excludes these three{}.",
+        c.trials,
+        c.episode.max_actions,
+        if view.config.collect.family.is_some() {
+            ""
+        } else {
+            " (this run: no family: the collection tracked these three paths on other piles)"
+        }
+    ));
+    let mut rows = Vec::new();
+    for method in &c.methods {
+        let name = method.name();
+        let key = method.paper_key();
+        let with = |row: Row, metric: &str, d: &str| -> Row {
+            match key.as_ref().and_then(|k| paper.get(&format!("table2.{k}.{metric}.{d}")).ok()) {
+                Some(v) => row.paper(v),
+                None => row,
+            }
+        };
+        for depth in Depth::ALL {
+            let d = depth_name(depth);
+            let all = cell(&s, &name, depth);
+            let ran: Vec<&&TrialRecord> = all.iter().filter(|t| t.failure.is_none()).collect();
+            let jammed = ran.iter().filter(|t| t.jammed).count() as u64;
+            rows.push(with(
+                Row::new(
+                    format!("{name}, {d}: jammed"),
+                    "",
+                    Ours::Proportion(stats::proportion(jammed, ran.len() as u64)),
+                ),
+                "jam",
+                d,
+            ));
+            let clear: Vec<&&&TrialRecord> = ran.iter().filter(|t| !t.jammed).collect();
+            let pos: Vec<f64> = clear.iter().filter_map(|t| t.position_error_cm).collect();
+            let ang: Vec<f64> = clear.iter().filter_map(|t| t.angle_error_deg).collect();
+            let grams: Vec<f64> = ran.iter().map(|t| t.grams_per_action).collect();
+            if let Some(m) = stats::mean_stat(&pos) {
+                rows.push(with(
+                    Row::new(format!("{name}, {d}: position error"), "cm", Ours::Mean(m)),
+                    "pos_err_cm",
+                    d,
+                ));
+            }
+            if let Some(m) = stats::mean_stat(&ang) {
+                rows.push(with(
+                    Row::new(format!("{name}, {d}: angle error"), "deg", Ours::Mean(m)),
+                    "ang_err_deg",
+                    d,
+                ));
+            }
+            if let Some(m) = stats::bootstrap_mean(&grams, c.seed) {
+                rows.push(with(
+                    Row::new(format!("{name}, {d}: weight per action"), "g", Ours::Mean(m)),
+                    "grams_per_action",
+                    d,
+                ));
+            }
+            if matches!(method, MethodConfig::Mpc { .. }) {
+                let ms: Vec<f64> = ran.iter().map(|t| 1000.0 * t.decision_s).collect();
+                if let Some(m) = stats::mean_stat(&ms) {
+                    rows.push(Row::new(format!("{name}, {d}: decision time"), "ms", Ours::Mean(m)));
+                }
+            }
+            let failed: Vec<&str> = all.iter().filter_map(|t| t.failure.as_deref()).collect();
+            if !failed.is_empty() {
+                rows.push(Row::new(
+                    format!("{name}, {d}: failed trials"),
+                    "",
+                    Ours::Text { text: format!("{}: {}", failed.len(), failed.join("; ")) },
+                ));
+            }
+        }
+    }
+    section.table("table2", "Table: Table II, per method and path.", rows);
+    claims(&s, c, section);
+    fig7(view, &s, section)
+}
+
+/// The paper's Table II claims, each decided on its intervals.
+fn claims(
+    s: &EvaluationSummary,
+    c: &excavo_plan::mpc_evaluation::EvaluationConfig,
+    section: &mut Section,
+) {
+    let name_of = |key: &str| {
+        c.methods.iter().find(|m| m.paper_key().as_deref() == Some(key)).map(MethodConfig::name)
+    };
+    let jam = |m: &str, d: Depth| {
+        let ran: Vec<_> = cell(s, m, d).into_iter().filter(|t| t.failure.is_none()).collect();
+        stats::proportion(ran.iter().filter(|t| t.jammed).count() as u64, ran.len() as u64)
+    };
+    // Wiggling helps: Closed- and Open-loop jam less than Follow on the deep path, where
+    // Follow always jams.
+    if let (Some(f), Some(cl), Some(op)) =
+        (name_of("follow"), name_of("closed_loop"), name_of("open_loop"))
+    {
+        let (jf, jc, jo) = (jam(&f, Depth::Deep), jam(&cl, Depth::Deep), jam(&op, Depth::Deep));
+        let below = |x: &stats::Proportion| {
+            if x.ci95[1] < jf.ci95[0] {
+                Some(true)
+            } else if x.ci95[0] > jf.ci95[1] {
+                Some(false)
+            } else {
+                None
+            }
+        };
+        let holds = match (below(&jc), below(&jo)) {
+            (Some(true), Some(true)) => Some(true),
+            (Some(false), _) | (_, Some(false)) => Some(false),
+            _ => None,
+        };
+        let p = |x: &stats::Proportion| {
+            format!("{}/{} [{:.0}, {:.0}] %", x.k, x.n, 100.0 * x.ci95[0], 100.0 * x.ci95[1])
+        };
+        section.claim(
+            "wiggling helps: Closed- and Open-loop jam less often than Follow on the deep path (Sec. VI-C)",
+            holds,
+            format!("deep path jams: Follow {}, Closed-loop {}, Open-loop {}", p(&jf), p(&jc), p(&jo)),
+        );
+        section.claim(
+            "without wiggling, excavation always fails on the deep path (Follow jams in every deep trial)",
+            (jf.n > 0).then_some(jf.k == jf.n),
+            format!("Follow jammed in {} of {} deep trials", jf.k, jf.n),
+        );
+    }
+    let grams = |t: &TrialRecord| t.grams_per_action;
+    // Every planner outperforms every baseline, on weight per action over the same piles.
+    let baselines: Vec<String> =
+        ["follow", "closed_loop", "open_loop"].iter().filter_map(|k| name_of(k)).collect();
+    let planners: Vec<String> = c
+        .methods
+        .iter()
+        .filter(|m| matches!(m, MethodConfig::Mpc { .. }) && m.paper_key().is_some())
+        .map(MethodConfig::name)
+        .collect();
+    if !baselines.is_empty() && !planners.is_empty() {
+        let mut outcomes = Vec::new();
+        let mut worst: Option<(String, MeanStat)> = None;
+        for p in &planners {
+            for b in &baselines {
+                if let Some(d) = paired(s, p, b, grams) {
+                    outcomes.push(sign(&d));
+                    if worst.as_ref().is_none_or(|w| d.ci95[0] < w.1.ci95[0]) {
+                        worst = Some((format!("{p} - {b}"), d));
+                    }
+                }
+            }
+        }
+        let holds = if outcomes.contains(&Some(false)) {
+            Some(false)
+        } else if !outcomes.is_empty() && outcomes.iter().all(|o| *o == Some(true)) {
+            Some(true)
+        } else {
+            None
+        };
+        let evidence = match &worst {
+            Some((pair, d)) => format!(
+                "paired differences in weight per action (g) over every path, {} planner-baseline pairs; the least separated: {pair} {}",
+                outcomes.len(),
+                fmt_diff(d)
+            ),
+            None => "no pair ran on the same piles".into(),
+        };
+        section.claim(
+            "every planner outperforms every baseline (Sec. VI-C), in weight per action",
+            holds,
+            evidence,
+        );
+    }
+    let pair_claim = |section: &mut Section, claim: &str, a: &str, b: &str, want: bool| {
+        if let (Some(na), Some(nb)) = (name_of(a), name_of(b))
+            && let Some(d) = paired(s, &na, &nb, grams)
+        {
+            let holds = sign(&d).map(|up| up == want);
+            section.claim(
+                claim,
+                holds,
+                format!("{na} - {nb}, weight per action (g): {}", fmt_diff(&d)),
+            );
+        }
+    };
+    pair_claim(
+        section,
+        "brute force with k = 5 improves on k = 3 (Sec. VI-C)",
+        "brute_force_k5",
+        "brute_force_k3",
+        true,
+    );
+    pair_claim(
+        section,
+        "random shooting improves from k = 5 to k = 7 (Sec. VI-C)",
+        "rs_k7",
+        "rs_k5",
+        true,
+    );
+    pair_claim(
+        section,
+        "MCTS gets slightly worse from k = 5 to k = 7 (Sec. VI-C)",
+        "mcts_k7",
+        "mcts_k5",
+        false,
+    );
+    // Brute force k = 5, RS k = 7 and MCTS k = 5 do not differ significantly.
+    let best: Vec<String> =
+        ["brute_force_k5", "rs_k7", "mcts_k5"].iter().filter_map(|k| name_of(k)).collect();
+    if best.len() == 3 {
+        let mut diffs = Vec::new();
+        for i in 0..3 {
+            for j in i + 1..3 {
+                if let Some(d) = paired(s, &best[i], &best[j], grams) {
+                    diffs.push((format!("{} - {}", best[i], best[j]), d));
+                }
+            }
+        }
+        let separated: Vec<&(String, MeanStat)> =
+            diffs.iter().filter(|(_, d)| sign(d).is_some()).collect();
+        let holds = if diffs.len() < 3 || diffs.iter().any(|(_, d)| d.n < 2) {
+            None
+        } else {
+            Some(separated.is_empty())
+        };
+        section.claim(
+            "brute force (k = 5), random shooting (k = 7) and MCTS (k = 5) do not differ significantly (Sec. VII)",
+            holds,
+            diffs.iter().map(|(p, d)| format!("{p}: {}", fmt_diff(d))).collect::<Vec<_>>().join("; "),
+        );
+    }
+}
+
+/// Fig. 7's analogue: each method's executed x-z path on the first deep trial, jams marked in
+/// the legend.
+fn fig7(
+    view: &RunView<'_, Config>,
+    s: &EvaluationSummary,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let dir = view.stage_dir("evaluate-mpc")?;
+    let mut series = Vec::new();
+    for (colour, method) in view.config.mpc.methods.iter().enumerate() {
+        let name = method.name();
+        let Some(t) =
+            cell(s, &name, Depth::Deep).into_iter().find(|t| t.trial == 0 && t.failure.is_none())
+        else {
+            continue;
+        };
+        let log = excavo_sim::rocks::read_log_file(&dir.join(&t.log))?.whole()?;
+        let Some(traj) = log.trajectories.first() else { continue };
+        let points = traj.steps.iter().map(|st| (st.state.pose.x, st.state.pose.z)).collect();
+        let label = if t.jammed { format!("{name} (jammed)") } else { name };
+        series.push(Series { name: label, colour, points, band: None });
+    }
+    if series.is_empty() {
+        return Ok(());
+    }
+    let file = figures::render(
+        &view.figures_dir()?,
+        "mpc_deep_paths",
+        &Chart::Lines {
+            title: "Executed bucket paths on the first deep trial (Fig. 7)".into(),
+            x_label: "x (m)".into(),
+            y_label: "z (m)".into(),
+            series,
+        },
+    )?;
+    section.figure(
+        format!("figures/{file}"),
+        "Each method's executed x-z path on the first deep trial's pile.",
+    );
+    Ok(())
+}
