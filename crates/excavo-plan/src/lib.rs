@@ -15,7 +15,8 @@
 //! - [`baselines`]: Follow, Closed-loop, Open-loop and the stochastic Follow of data collection.
 //! - [`mpc`]: the MPC loop over any [`mpc::Plant`] (the rocks world, [`rocks_plant::RocksPlant`],
 //!   later the real arm); [`mpc_evaluation`]: Table II's trials — every method on the three
-//!   evaluation paths, on piles no model saw, one MCAP log per trial, shardable by trial.
+//!   evaluation paths, on piles no model saw, one MCAP log per trial, shardable by trial;
+//!   [`oracle`]: the true world as a planner's model (snapshot and restore), an upper bound.
 //! - [`collection`]: the dataset-collection stage (the paper's policies in the rock world,
 //!   recorded to MCAP, shardable by trajectory).
 //! - [`dataset`]: training windows with the paper's padding, the stratified 8:1:1 split by
@@ -47,6 +48,7 @@ mod mcts;
 pub mod model;
 pub mod mpc;
 pub mod mpc_evaluation;
+pub mod oracle;
 pub mod path;
 mod planner;
 pub mod pretraining;

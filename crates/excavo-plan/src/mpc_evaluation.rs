@@ -25,6 +25,7 @@ use crate::cost::CostConfig;
 use crate::kinematic::KinematicModel;
 use crate::model::{DynamicsModel, History};
 use crate::mpc::{Controller, Episode, EpisodeConfig, MpcController, run_episode};
+use crate::oracle::{OracleModel, OraclePlant, SnapshotSlot};
 use crate::path::{Depth, PathShape, ReferencePath, dig_path};
 use crate::planner::{Plan, PlannerConfig};
 use crate::rocks_plant::RocksPlant;
@@ -40,6 +41,9 @@ pub enum PlanningModel {
     /// Dead reckoning: nominal displacements, the last force held (ours: what the learned
     /// dynamics add).
     Kinematics,
+    /// The true world, restored to the plant's state for every sequence (ours: an upper bound
+    /// that separates model error from planner error; slow, for small budgets).
+    Oracle,
 }
 
 /// One row of Table II: a baseline, or a planner over a model.
@@ -87,6 +91,7 @@ impl MethodConfig {
                 match model {
                     PlanningModel::Learned => base,
                     PlanningModel::Kinematics => format!("{base} / kinematics"),
+                    PlanningModel::Oracle => format!("{base} / oracle"),
                 }
             }
         }
@@ -151,7 +156,7 @@ impl MethodConfig {
             Self::Follow => Some("follow".into()),
             Self::ClosedLoop => Some("closed_loop".into()),
             Self::OpenLoop => Some("open_loop".into()),
-            Self::Mpc { model: PlanningModel::Kinematics, .. } => None,
+            Self::Mpc { model: PlanningModel::Kinematics | PlanningModel::Oracle, .. } => None,
             Self::Mpc { planner, .. } => match *planner {
                 PlannerConfig::BruteForce { horizon } => Some(format!("brute_force_k{horizon}")),
                 PlannerConfig::RandomShooting { horizon, budget: 20_000 } => {
@@ -329,6 +334,10 @@ pub struct TrialRecord {
     pub position_error_cm: Option<f64>,
     /// Mean |pitch - path pitch| there (deg).
     pub angle_error_deg: Option<f64>,
+    /// Mean height of the bucket above its closest path point (cm; negative: below): how far
+    /// a controller rides over the path rather than in it.
+    #[serde(default)]
+    pub height_above_path_cm: Option<f64>,
     /// The paper's weight per action (g): the mass over the actions executed.
     pub grams_per_action: f64,
     /// Mean wall time of a decision (s).
@@ -424,12 +433,14 @@ pub fn run_trial(
         mass_kg: 0.0,
         position_error_cm: None,
         angle_error_deg: None,
+        height_above_path_cm: None,
         grams_per_action: 0.0,
         decision_s: 0.0,
         log: log.clone(),
     };
     let cost = CostConfig::default();
     let params = world.primitives;
+    let slot = SnapshotSlot::default();
     // What the controller is; the model is built before the world, so a model error is an error.
     let mut model: Option<Box<dyn DynamicsModel + Send>> = match method {
         MethodConfig::Mpc { model: PlanningModel::Learned, .. } => {
@@ -445,10 +456,14 @@ pub fn run_trial(
         MethodConfig::Mpc { model: PlanningModel::Kinematics, .. } => {
             Some(Box::new(KinematicModel::new(params)?))
         }
+        MethodConfig::Mpc { model: PlanningModel::Oracle, .. } => {
+            Some(Box::new(OracleModel::new(RocksWorld::new(*world, seed)?, slot.clone())))
+        }
         _ => None,
     };
+    let oracle = matches!(method, MethodConfig::Mpc { model: PlanningModel::Oracle, .. });
     let camera = if method.uses_learned_model() { learned.and_then(|l| l.camera) } else { None };
-    let outcome = (|| -> Result<(Trajectory, Episode, Decisions)> {
+    let outcome = (|| -> Result<(Trajectory, Episode, Decisions, ReferencePath)> {
         let mut world_state = RocksWorld::new(*world, seed)?;
         let surface = world_state.path_surface(0.0);
         let path = dig_path(&config.path, unit.depth, 0.0, &surface)?;
@@ -471,7 +486,12 @@ pub fn run_trial(
         let capture = if config.images { Capture::WithImage } else { Capture::StateOnly };
         let mut plant = RocksPlant::new(world_state, camera).recording(capture);
         let mut recorded = Recorded { inner: controller.as_mut(), decisions: Vec::new() };
-        let episode = run_episode(&mut plant, &mut recorded, &path, &config.episode)?;
+        let episode = if oracle {
+            let mut shared = OraclePlant { plant: &mut plant, slot: slot.clone() };
+            run_episode(&mut shared, &mut recorded, &path, &config.episode)?
+        } else {
+            run_episode(&mut plant, &mut recorded, &path, &config.episode)?
+        };
         let decisions = recorded.decisions;
         let trajectory = Trajectory {
             id: index as u32,
@@ -481,9 +501,9 @@ pub fn run_trial(
             jammed: episode.jammed,
             mass: episode.mass,
         };
-        Ok((trajectory, episode, decisions))
+        Ok((trajectory, episode, decisions, path))
     })();
-    let (trajectory, episode, decisions) = match outcome {
+    let (trajectory, episode, decisions, path) = match outcome {
         Ok(done) => done,
         Err(e @ (Error::Plant(_) | Error::Sim(_) | Error::InvalidPath(_))) => {
             record.failure = Some(e.to_string());
@@ -499,6 +519,11 @@ pub fn run_trial(
     record.mass_kg = episode.mass;
     record.position_error_cm = measured.then(|| episode.mean_position_error_cm());
     record.angle_error_deg = measured.then(|| episode.mean_angle_error_deg());
+    let above: Vec<f64> = episode.states[1..]
+        .iter()
+        .map(|s| 100.0 * (s.pose.z - path.closest(&s.pose).pose.z))
+        .collect();
+    record.height_above_path_cm = measured.then(|| above.iter().sum::<f64>() / above.len() as f64);
     record.grams_per_action = episode.grams_per_action();
     record.decision_s = if decisions.is_empty() {
         0.0

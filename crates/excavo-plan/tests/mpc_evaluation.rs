@@ -139,6 +139,51 @@ fn the_evaluation_refuses_piles_a_collection_used_and_bad_configs() {
     assert!(toml::from_str::<EvaluationConfig>(&format!("{text}\nwobble = 1\n")).is_err());
 }
 
+/// The oracle's prediction is what the world then does, bit for bit, and a trial plans over it.
+#[test]
+fn the_oracle_predicts_exactly_what_the_world_then_does() {
+    use excavo_plan::mpc::Plant;
+    use excavo_plan::oracle::{OracleModel, OraclePlant, SnapshotSlot};
+    use excavo_plan::rocks_plant::RocksPlant;
+    use excavo_sim::rocks::{Primitive, RocksWorld, Stream};
+    let world = RocksConfig::default();
+    let mut w = RocksWorld::new(world, 5).unwrap();
+    let path = excavo_plan::path::dig_path(
+        &Default::default(),
+        excavo_plan::path::Depth::Medium,
+        0.0,
+        &w.path_surface(0.0),
+    )
+    .unwrap();
+    w.move_to(path.at(0.0), 0.05, Stream::Discard).unwrap();
+    let slot = SnapshotSlot::default();
+    let mut oracle = OracleModel::new(RocksWorld::new(world, 5).unwrap(), slot.clone());
+    let mut plant = RocksPlant::new(w, None);
+    let mut shared = OraclePlant { plant: &mut plant, slot };
+    let (start, _) = shared.observe().unwrap();
+    let h = excavo_plan::History::padded(&[start], None, 1).unwrap();
+    let sequence = [Primitive::ZMinus, Primitive::XMinus, Primitive::Wiggle];
+    let predicted = oracle.predict(&h, &sequence, 3).unwrap();
+    // Predicting twice (the planner asks many times from one state) changes nothing.
+    assert_eq!(oracle.predict(&h, &sequence, 3).unwrap(), predicted);
+    for (action, expected) in sequence.iter().zip(&predicted) {
+        let done = shared.execute(*action).unwrap();
+        assert_eq!(done.state, *expected);
+    }
+    let c = EvaluationConfig {
+        methods: vec![MethodConfig::Mpc {
+            planner: PlannerConfig::RandomShooting { horizon: 1, budget: 9 },
+            model: PlanningModel::Oracle,
+        }],
+        ..config()
+    };
+    let dir = temp("oracle");
+    let s = evaluate(&c, &world, None, Shard::new(0, 3).unwrap(), &dir, &mut |_| {}).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(s.trials[0].failure.is_none() && s.trials[0].actions == 3, "{:?}", s.trials[0]);
+    assert_eq!(s.trials[0].method, "rs k=1 n=9 / oracle");
+}
+
 /// A small vision model with random weights over `channels` channels of `h x w` images.
 fn vision_model(channels: usize, h: usize, w: usize) -> Seq2SeqModel {
     let config = Seq2SeqConfig {

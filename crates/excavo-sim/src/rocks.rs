@@ -40,6 +40,6 @@ pub use record::{
     RocksLogWriter, STEP_TOPIC, Trajectory, TrajectoryStep, read_log, read_log_file,
 };
 pub use world::{
-    Capture, Execution, Lift, MAX_HOLD_S, PlacedRock, Rock, RocksWorld, Stream, StreamSample,
-    random_pile,
+    Capture, Execution, Lift, MAX_HOLD_S, PlacedRock, Rock, RocksSnapshot, RocksWorld, Stream,
+    StreamSample, random_pile,
 };

@@ -228,6 +228,37 @@ fn same_seed_and_actions_give_a_bitwise_identical_world() {
     assert_ne!(a[0], c[0]);
 }
 
+/// A restored snapshot replays what followed it bit for bit, in contact and through a jam, and
+/// another pile's snapshot is refused.
+#[test]
+fn a_restored_snapshot_reproduces_what_followed_it_bit_for_bit() {
+    let mut w = world(7);
+    push_down(&mut w, 0.02);
+    let snap = w.snapshot();
+    let follow = |w: &mut RocksWorld| {
+        let mut out = Vec::new();
+        for p in [Primitive::XMinus, Primitive::Wiggle, Primitive::ZMinus, Primitive::ZMinus] {
+            match w.execute(p, Stream::Keep) {
+                Ok(e) => out.push((e.after, e.jammed, w.digest(), e.stream.len())),
+                Err(Error::Halted) => break,
+                Err(e) => panic!("{e}"),
+            }
+        }
+        (out, w.image())
+    };
+    let original = follow(&mut w);
+    for _ in 0..2 {
+        w.restore(&snap).unwrap();
+        assert_eq!(follow(&mut w), original);
+    }
+    // A fresh world of the same pile, restored to the snapshot, follows the same way too.
+    let mut other = world(7);
+    other.restore(&snap).unwrap();
+    assert_eq!(follow(&mut other), original);
+    let mut elsewhere = world(8);
+    assert!(elsewhere.restore(&snap).is_err());
+}
+
 #[test]
 fn unreachable_poses_are_errors_and_nothing_moves() {
     let mut w = world(3);

@@ -161,6 +161,30 @@ pub struct RocksWorld {
     halted: bool,
 }
 
+/// Everything of a [`RocksWorld`] that evolves: the physics sets, the arm's configuration and
+/// command, the impedance, the force filter, the clock and the halt. [`RocksWorld::restore`]
+/// puts a world back exactly where [`RocksWorld::snapshot`] took it (a model-free planner's
+/// "what if").
+#[derive(Clone)]
+pub struct RocksSnapshot {
+    seed: u64,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    q: Vec<f64>,
+    command: BucketPose,
+    stiffness: Matrix4<f64>,
+    damping: Matrix4<f64>,
+    force: ForceFilter,
+    time: f64,
+    steps: u64,
+    halted: bool,
+}
+
 /// rapier's length unit (m): a typical object is a tenth of a metre.
 const LENGTH_UNIT: f32 = 0.1;
 
@@ -464,6 +488,60 @@ impl RocksWorld {
         let pitch =
             if pitch > std::f64::consts::PI { pitch - std::f64::consts::TAU } else { pitch };
         BucketPose { x: f(t.x), y: f(t.y), z: f(t.z), pitch }
+    }
+
+    /// A copy of the world's evolving state (see [`RocksSnapshot`]).
+    pub fn snapshot(&self) -> RocksSnapshot {
+        let w = &self.world;
+        RocksSnapshot {
+            seed: self.seed,
+            bodies: w.bodies.clone(),
+            colliders: w.colliders.clone(),
+            islands: w.islands.clone(),
+            broad_phase: w.broad_phase.clone(),
+            narrow_phase: w.narrow_phase.clone(),
+            impulse_joints: w.impulse_joints.clone(),
+            multibody_joints: w.multibody_joints.clone(),
+            q: self.q.clone(),
+            command: self.command,
+            stiffness: self.stiffness,
+            damping: self.damping,
+            force: self.force.clone(),
+            time: self.time,
+            steps: self.steps,
+            halted: self.halted,
+        }
+    }
+
+    /// Puts the world back to `snapshot`, which must be one of this world's (same pile): what
+    /// follows is bit for bit what followed the snapshot. The pipelines' workspaces are fresh.
+    pub fn restore(&mut self, snapshot: &RocksSnapshot) -> Result<()> {
+        if snapshot.seed != self.seed || snapshot.bodies.len() != self.world.bodies.len() {
+            return Err(Error::invalid_config(
+                "snapshot",
+                format!("taken of pile {}, this world holds pile {}", snapshot.seed, self.seed),
+            ));
+        }
+        let s = snapshot.clone();
+        let w = &mut self.world;
+        w.bodies = s.bodies;
+        w.colliders = s.colliders;
+        w.islands = s.islands;
+        w.broad_phase = s.broad_phase;
+        w.narrow_phase = s.narrow_phase;
+        w.impulse_joints = s.impulse_joints;
+        w.multibody_joints = s.multibody_joints;
+        w.physics_pipeline = PhysicsPipeline::new();
+        w.ccd_solver = CCDSolver::new();
+        self.q = s.q;
+        self.command = s.command;
+        self.stiffness = s.stiffness;
+        self.damping = s.damping;
+        self.force = s.force;
+        self.time = s.time;
+        self.steps = s.steps;
+        self.halted = s.halted;
+        Ok(())
     }
 
     /// The sensed state: measured pose and filtered contact force (world frame, N).

@@ -148,6 +148,14 @@ pub(crate) fn section(view: &RunView<'_, Config>, section: &mut Section) -> anyh
                     d,
                 ));
             }
+            let above: Vec<f64> = ran.iter().filter_map(|t| t.height_above_path_cm).collect();
+            if let Some(m) = stats::mean_stat(&above) {
+                rows.push(Row::new(
+                    format!("{name}, {d}: height above the path (all trials; ours)"),
+                    "cm",
+                    Ours::Mean(m),
+                ));
+            }
             if let Some(m) = stats::mean_stat(&ang) {
                 rows.push(with(
                     Row::new(format!("{name}, {d}: angle error"), "deg", Ours::Mean(m)),
@@ -162,12 +170,6 @@ pub(crate) fn section(view: &RunView<'_, Config>, section: &mut Section) -> anyh
                     d,
                 ));
             }
-            if matches!(method, MethodConfig::Mpc { .. }) {
-                let ms: Vec<f64> = ran.iter().map(|t| 1000.0 * t.decision_s).collect();
-                if let Some(m) = stats::mean_stat(&ms) {
-                    rows.push(Row::new(format!("{name}, {d}: decision time"), "ms", Ours::Mean(m)));
-                }
-            }
             let failed: Vec<&str> = all.iter().filter_map(|t| t.failure.as_deref()).collect();
             if !failed.is_empty() {
                 rows.push(Row::new(
@@ -179,6 +181,49 @@ pub(crate) fn section(view: &RunView<'_, Config>, section: &mut Section) -> anyh
         }
     }
     section.table("table2", "Table: Table II, per method and path.", rows);
+    let riding: Vec<String> = c
+        .methods
+        .iter()
+        .filter_map(|m| {
+            let name = m.name();
+            let above: Vec<f64> = s
+                .trials
+                .iter()
+                .filter(|t| t.method == name)
+                .filter_map(|t| t.height_above_path_cm)
+                .collect();
+            stats::mean_stat(&above).map(|a| format!("{name} {:+.1} cm (n = {})", a.mean, a.n))
+        })
+        .collect();
+    section.text(format!(
+        "Mean height of the bucket above its closest path point, over every trial and path (a \
+         controller that rides over the pile digs little): {}.",
+        riding.join(", ")
+    ));
+    // Wall-clock figures stay out of the tables (results.json is deterministic for a config).
+    let decisions: Vec<String> = c
+        .methods
+        .iter()
+        .filter(|m| matches!(m, MethodConfig::Mpc { .. }))
+        .filter_map(|m| {
+            let name = m.name();
+            let ms: Vec<f64> = s
+                .trials
+                .iter()
+                .filter(|t| t.method == name && t.failure.is_none() && t.actions > 0)
+                .map(|t| 1000.0 * t.decision_s)
+                .collect();
+            stats::mean_stat(&ms).map(|d| format!("{name} {:.0} ms", d.mean))
+        })
+        .collect();
+    if !decisions.is_empty() {
+        section.text(format!(
+            "Mean decision time inside the loop on this machine ({} trials at a time; a primitive \
+             takes 1.5 s): {}.",
+            c.threads,
+            decisions.join(", ")
+        ));
+    }
     claims(&s, c, section);
     fig7(view, &s, section)
 }
