@@ -324,6 +324,9 @@ pub struct TrialRecord {
     pub failure: Option<String>,
     /// Whether it ended in a jam.
     pub jammed: bool,
+    /// The primitive during which it jammed.
+    #[serde(default)]
+    pub jammed_on: Option<Primitive>,
     /// Whether the bucket reached the path's end.
     pub reached_end: bool,
     /// Primitives executed.
@@ -428,6 +431,7 @@ pub fn run_trial(
         seed,
         failure: None,
         jammed: false,
+        jammed_on: None,
         reached_end: false,
         actions: 0,
         mass_kg: 0.0,
@@ -514,6 +518,7 @@ pub fn run_trial(
     let actions = episode.actions.len();
     let measured = actions > 0;
     record.jammed = episode.jammed;
+    record.jammed_on = episode.actions.last().copied().filter(|_| episode.jammed);
     record.reached_end = episode.reached_end;
     record.actions = actions;
     record.mass_kg = episode.mass;

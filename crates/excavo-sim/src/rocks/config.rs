@@ -122,9 +122,9 @@ pub struct BucketConfig {
     pub joint_stiffness: f64,
     /// Damping ratio of the Cartesian spring-damper: 0.7.
     pub damping_ratio: f64,
-    /// Halt threshold on the filtered contact force (N): 20, libfranka's default collision
-    /// threshold (the paper halts at "a large contact force", not given) and near the cost's
-    /// 17.5 N knee, so the forces the models learn are on the paper's scale.
+    /// Halt threshold on the filtered contact force (N): 35, the paper's "a large contact
+    /// force" calibrated on its baselines' jam rates (Table II; docs/papers.md: at 20 N, above
+    /// the cost's 17.5 N knee by little, Closed-loop jammed more often than Follow).
     pub jam_force: f64,
     /// Length of the moving-average window of the force sensor (s): 0.2.
     pub force_window: f64,
@@ -147,7 +147,7 @@ impl Default for BucketConfig {
             effective_inertia: 0.18,
             joint_stiffness: 100.0,
             damping_ratio: 0.7,
-            jam_force: 20.0,
+            jam_force: 35.0,
             force_window: 0.2,
             anchor: CommandAnchor::Commanded,
         }

@@ -195,11 +195,27 @@ pub(crate) fn section(view: &RunView<'_, Config>, section: &mut Section) -> anyh
             stats::mean_stat(&above).map(|a| format!("{name} {:+.1} cm (n = {})", a.mean, a.n))
         })
         .collect();
-    section.text(format!(
-        "Mean height of the bucket above its closest path point, over every trial and path (a \
-         controller that rides over the pile digs little): {}.",
-        riding.join(", ")
-    ));
+    if !riding.is_empty() {
+        section.text(format!(
+            "Mean height of the bucket above its closest path point, over every trial and path \
+             (a controller that rides over the pile digs little): {}.",
+            riding.join(", ")
+        ));
+    }
+    let mut jams: BTreeMap<String, usize> = BTreeMap::new();
+    for t in &s.trials {
+        if let Some(p) = t.jammed_on {
+            *jams.entry(format!("{p:?}")).or_default() += 1;
+        }
+    }
+    if !jams.is_empty() {
+        let mut by: Vec<(String, usize)> = jams.into_iter().collect();
+        by.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        section.text(format!(
+            "The primitive during which each jam happened, over every trial: {}.",
+            by.iter().map(|(p, n)| format!("{p} {n}")).collect::<Vec<_>>().join(", ")
+        ));
+    }
     // Wall-clock figures stay out of the tables (results.json is deterministic for a config).
     let decisions: Vec<String> = c
         .methods
@@ -317,6 +333,88 @@ fn claims(
             "every planner outperforms every baseline (Sec. VI-C), in weight per action",
             holds,
             evidence,
+        );
+    }
+    // And in jams, pooled over the three paths: every planner's interval below every baseline's.
+    let pooled = |m: &str| {
+        let ran: Vec<_> =
+            s.trials.iter().filter(|t| t.method == m && t.failure.is_none()).collect();
+        stats::proportion(ran.iter().filter(|t| t.jammed).count() as u64, ran.len() as u64)
+    };
+    if !baselines.is_empty() && !planners.is_empty() {
+        let mut verdicts = Vec::new();
+        for p in &planners {
+            for b in &baselines {
+                let (jp, jb) = (pooled(p), pooled(b));
+                verdicts.push(if jp.ci95[1] < jb.ci95[0] {
+                    Some(true)
+                } else if jp.ci95[0] > jb.ci95[1] {
+                    Some(false)
+                } else {
+                    None
+                });
+            }
+        }
+        let holds = if verdicts.contains(&Some(false)) {
+            Some(false)
+        } else if verdicts.iter().all(|v| *v == Some(true)) {
+            Some(true)
+        } else {
+            None
+        };
+        let list = |ms: &[String]| {
+            ms.iter()
+                .map(|m| {
+                    let j = pooled(m);
+                    format!("{m} {}/{}", j.k, j.n)
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        section.claim(
+            "every planner jams less often than every baseline, over the three paths (Sec. VI-C)",
+            holds,
+            format!(
+                "jammed trials (Wilson intervals compared pairwise): {}; baselines {}",
+                list(&planners),
+                list(&baselines)
+            ),
+        );
+    }
+    // Ours: what the learned dynamics add, brute force k = 5 over the learned model against
+    // dead reckoning on the same piles.
+    let kinematic = c.methods.iter().find(|m| {
+        matches!(
+            m,
+            MethodConfig::Mpc {
+                planner: excavo_plan::PlannerConfig::BruteForce { horizon: 5 },
+                model: excavo_plan::mpc_evaluation::PlanningModel::Kinematics
+            }
+        )
+    });
+    if let (Some(k), Some(l)) = (kinematic.map(MethodConfig::name), name_of("brute_force_k5")) {
+        let (jl, jk) = (pooled(&l), pooled(&k));
+        let holds = if jl.ci95[1] < jk.ci95[0] {
+            Some(true)
+        } else if jl.ci95[0] > jk.ci95[1] {
+            Some(false)
+        } else {
+            None
+        };
+        section.claim(
+            "the learned dynamics avoid jams that dead reckoning walks into: brute force k = 5 jams less over the learned model than over kinematics (ours)",
+            holds,
+            format!(
+                "jammed over the three paths: learned {}/{} [{:.0}, {:.0}] %, kinematics {}/{} [{:.0}, {:.0}] %",
+                jl.k,
+                jl.n,
+                100.0 * jl.ci95[0],
+                100.0 * jl.ci95[1],
+                jk.k,
+                jk.n,
+                100.0 * jk.ci95[0],
+                100.0 * jk.ci95[1]
+            ),
         );
     }
     let pair_claim = |section: &mut Section, claim: &str, a: &str, b: &str, want: bool| {
