@@ -345,6 +345,9 @@ pub struct TrialRecord {
     pub grams_per_action: f64,
     /// Mean wall time of a decision (s).
     pub decision_s: f64,
+    /// Wall time of the whole trial: pile, approach, episode, lift and log (s).
+    #[serde(default)]
+    pub wall_s: f64,
     /// Its log, relative to the evaluation's folder.
     pub log: String,
 }
@@ -440,8 +443,10 @@ pub fn run_trial(
         height_above_path_cm: None,
         grams_per_action: 0.0,
         decision_s: 0.0,
+        wall_s: 0.0,
         log: log.clone(),
     };
+    let started = Instant::now();
     let cost = CostConfig::default();
     let params = world.primitives;
     let slot = SnapshotSlot::default();
@@ -564,6 +569,7 @@ pub fn run_trial(
         .collect::<Result<_>>()?;
     writer.write_trajectory_with(&trajectory, &extra)?;
     writer.finish()?;
+    record.wall_s = started.elapsed().as_secs_f64();
     Ok(record)
 }
 

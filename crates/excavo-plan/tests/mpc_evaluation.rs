@@ -43,6 +43,7 @@ fn temp(name: &str) -> std::path::PathBuf {
 fn without_timing(mut s: EvaluationSummary) -> EvaluationSummary {
     for t in &mut s.trials {
         t.decision_s = 0.0;
+        t.wall_s = 0.0;
     }
     s
 }

@@ -16,7 +16,7 @@ use excavo_plan::path::Depth;
 use super::{Config, depth_name};
 use crate::figures::{self, Chart, Series};
 use crate::papers::{PaperName, numbers};
-use crate::pipeline::{RunView, StageEnv, StageOutput};
+use crate::pipeline::{Paper as _, RunView, StageEnv, StageOutput};
 use crate::report::{Ours, Row, Section};
 use crate::stats::{self, MeanStat};
 
@@ -232,6 +232,9 @@ pub(crate) fn section(view: &RunView<'_, Config>, section: &mut Section) -> anyh
             stats::mean_stat(&ms).map(|d| format!("{name} {:.0} ms", d.mean))
         })
         .collect();
+    if let Some(text) = full_estimate(&s)? {
+        section.text(text);
+    }
     if !decisions.is_empty() {
         section.text(format!(
             "Mean decision time inside the loop on this machine ({} trials at a time; a primitive \
@@ -242,6 +245,48 @@ pub(crate) fn section(view: &RunView<'_, Config>, section: &mut Section) -> anyh
     }
     claims(&s, c, section);
     fig7(view, &s, section)
+}
+
+/// The full profile's evaluation cost, from this run's wall time per trial of each method the
+/// full profile also runs.
+fn full_estimate(s: &EvaluationSummary) -> anyhow::Result<Option<String>> {
+    let full: Config = crate::profile::resolve(
+        crate::profile::Source::Builtin {
+            name: "full".into(),
+            text: super::ZhuRocks::profile(crate::profile::Profile::Full),
+        },
+        &[],
+        None,
+    )?;
+    let mut cpu_s = 0.0;
+    let mut missing = Vec::new();
+    for m in &full.mpc.methods {
+        let name = m.name();
+        let walls: Vec<f64> = s
+            .trials
+            .iter()
+            .filter(|t| t.method == name && t.wall_s > 0.0)
+            .map(|t| t.wall_s)
+            .collect();
+        match stats::mean_stat(&walls) {
+            Some(w) => cpu_s += w.mean * (3 * full.mpc.trials) as f64,
+            None => missing.push(name),
+        }
+    }
+    if cpu_s == 0.0 {
+        return Ok(None);
+    }
+    Ok(Some(format!(
+        "The full profile's evaluation ({} trials per method and path), estimated from this run's \
+         wall time per trial: {:.1} CPU hours (one trial per thread){}.",
+        full.mpc.trials,
+        cpu_s / 3600.0,
+        if missing.is_empty() {
+            String::new()
+        } else {
+            format!(", without the methods this run did not measure ({})", missing.join(", "))
+        }
+    )))
 }
 
 /// The paper's Table II claims, each decided on its intervals.
