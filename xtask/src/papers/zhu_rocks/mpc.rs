@@ -202,6 +202,39 @@ pub(crate) fn section(view: &RunView<'_, Config>, section: &mut Section) -> anyh
             riding.join(", ")
         ));
     }
+    // Where the paths' drag lies against the bin's floor (z = 0), on the trials' piles.
+    let mut clearance = Vec::new();
+    for depth in Depth::ALL {
+        let mut lowest = Vec::new();
+        for seed in s
+            .trials
+            .iter()
+            .filter(|t| t.depth == depth)
+            .map(|t| t.seed)
+            .collect::<std::collections::BTreeSet<_>>()
+        {
+            let world = excavo_sim::rocks::RocksWorld::new(view.config.collect.world, seed)?;
+            let path = excavo_plan::path::dig_path(&c.path, depth, 0.0, &world.path_surface(0.0))?;
+            let drag = path.waypoints().iter().filter(|w| w.phase != excavo_plan::path::Phase::Dig);
+            lowest.push(100.0 * drag.map(|w| w.z).fold(f64::INFINITY, f64::min));
+        }
+        if let Some(m) = stats::mean_stat(&lowest) {
+            let below = lowest.iter().filter(|z| **z < 0.0).count();
+            clearance.push(format!(
+                "{} {:+.1} cm ({below} of {} piles below the floor)",
+                depth_name(depth),
+                m.mean,
+                m.n
+            ));
+        }
+    }
+    if !clearance.is_empty() {
+        section.text(format!(
+            "The lowest point of each path's drag and close above the bin's floor, mean over the \
+             trials' piles (below zero no bucket can follow it): {}.",
+            clearance.join(", ")
+        ));
+    }
     let mut jams: BTreeMap<String, usize> = BTreeMap::new();
     for t in &s.trials {
         if let Some(p) = t.jammed_on {
@@ -546,6 +579,18 @@ fn fig7(
     }
     if series.is_empty() {
         return Ok(());
+    }
+    // The reference path of that pile (the pile is rebuilt from its seed).
+    if let Some(t) = s.trials.iter().find(|t| t.depth == Depth::Deep && t.trial == 0) {
+        let world = excavo_sim::rocks::RocksWorld::new(view.config.collect.world, t.seed)?;
+        let path = excavo_plan::path::dig_path(
+            &view.config.mpc.path,
+            Depth::Deep,
+            0.0,
+            &world.path_surface(0.0),
+        )?;
+        let points = (0..=50).map(|i| path.at(f64::from(i) / 50.0)).map(|p| (p.x, p.z)).collect();
+        series.insert(0, Series { name: "reference path".into(), colour: 5, points, band: None });
     }
     let file = figures::render(
         &view.figures_dir()?,
