@@ -1,4 +1,4 @@
-//! Figures with plotters: line charts (means with ± std bands), bar charts (with 95 %
+//! Figures with plotters: line charts (means with ± std bands), scatter plots, bar charts (with 95 %
 //! intervals), heat maps (a value per grid cell, printed in it) and trajectory snapshots (an
 //! x-z path with points coloured by a value, above the camera image of the instant), each
 //! written as PNG (for the report) and SVG (beside it), atomically. The font is
@@ -93,6 +93,17 @@ pub(crate) enum Chart {
         /// y axis label (with unit).
         y_label: String,
         /// The lines.
+        series: Vec<Series>,
+    },
+    /// Points, one colour per series (its `band` is drawn as for lines).
+    Scatter {
+        /// Caption at the top.
+        title: String,
+        /// x axis label (with unit).
+        x_label: String,
+        /// y axis label (with unit).
+        y_label: String,
+        /// The point sets.
         series: Vec<Series>,
     },
     /// Labelled bars.
@@ -208,7 +219,9 @@ where
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plotting: {e:?}");
     root.fill(&WHITE).map_err(err)?;
     match chart {
-        Chart::Lines { title, x_label, y_label, series } => {
+        Chart::Lines { title, x_label, y_label, series }
+        | Chart::Scatter { title, x_label, y_label, series } => {
+            let dots = matches!(chart, Chart::Scatter { .. });
             let xs = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
             let ys = series.iter().flat_map(|s| {
                 s.points.iter().map(|p| p.1).chain(s.band.iter().flatten().flat_map(|b| [b.1, b.2]))
@@ -238,9 +251,15 @@ where
                     c.draw_series(std::iter::once(Polygon::new(poly, colour.mix(0.2))))
                         .map_err(err)?;
                 }
-                let drawn = c
-                    .draw_series(LineSeries::new(s.points.iter().copied(), colour.stroke_width(2)))
-                    .map_err(err)?;
+                let drawn = if dots {
+                    c.draw_series(
+                        s.points.iter().map(|p| Circle::new(*p, 3, colour.mix(0.6).filled())),
+                    )
+                    .map_err(err)?
+                } else {
+                    c.draw_series(LineSeries::new(s.points.iter().copied(), colour.stroke_width(2)))
+                        .map_err(err)?
+                };
                 // An unnamed series continues a named one (one legend entry for several paths).
                 if !s.name.is_empty() {
                     drawn.label(s.name.clone()).legend(move |(x, y)| {

@@ -14,7 +14,7 @@ use excavo_plan::mpc_evaluation::{
 use excavo_plan::path::Depth;
 
 use super::{Config, depth_name};
-use crate::figures::{self, Chart, Series};
+use crate::figures::{self, Chart, Series, SnapshotPanel};
 use crate::papers::{PaperName, numbers};
 use crate::pipeline::{Paper as _, RunView, StageEnv, StageOutput};
 use crate::report::{Ours, Row, Section};
@@ -604,7 +604,136 @@ fn fig7(
     )?;
     section.figure(
         format!("figures/{file}"),
-        "Each method's executed x-z path on the first deep trial's pile.",
+        "Each method's executed x-z path on the first deep trial's pile, and its reference path.",
+    );
+    fig8(view, s, section)?;
+    riding_figure(view, s, section)
+}
+
+/// Fig. 8's analogue: the camera frames before the halt of the first jammed planner trial (a
+/// baseline's when no planner jammed), with the bucket's x-z path up to each.
+fn fig8(
+    view: &RunView<'_, Config>,
+    s: &EvaluationSummary,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let planners: Vec<String> = view
+        .config
+        .mpc
+        .methods
+        .iter()
+        .filter(|m| matches!(m, MethodConfig::Mpc { .. }))
+        .map(MethodConfig::name)
+        .collect();
+    let jammed = |planner: bool| {
+        s.trials.iter().find(|t| t.jammed && planners.contains(&t.method) == planner)
+    };
+    let Some(t) = jammed(true).or_else(|| jammed(false)) else { return Ok(()) };
+    let dir = view.stage_dir("evaluate-mpc")?;
+    let log = excavo_sim::rocks::read_log_file(&dir.join(&t.log))?.whole()?;
+    let Some(traj) = log.trajectories.first() else { return Ok(()) };
+    let path: Vec<(f64, f64)> =
+        traj.steps.iter().map(|st| (st.state.pose.x, st.state.pose.z)).collect();
+    let n = traj.steps.len();
+    let panels: Vec<SnapshotPanel> = (n.saturating_sub(4)..n)
+        .filter_map(|i| {
+            let st = &traj.steps[i];
+            let image = st.image.as_ref()?;
+            Some(SnapshotPanel {
+                title: format!(
+                    "step {i}{}: |F| {:.1} N",
+                    st.action.map(|a| format!(" ({a:?})")).unwrap_or_default(),
+                    st.state.force_norm()
+                ),
+                path: path.clone(),
+                now: i,
+                truth: Vec::new(),
+                predicted: Vec::new(),
+                image: (image.width, image.height, image.data.clone()),
+            })
+        })
+        .collect();
+    if panels.is_empty() {
+        return Ok(());
+    }
+    let file = figures::render(
+        &view.figures_dir()?,
+        "mpc_jam_frames",
+        &Chart::Snapshots {
+            title: format!(
+                "{} on the {} path, trial {}: the last states before the halt (Fig. 8)",
+                t.method,
+                depth_name(t.depth),
+                t.trial
+            ),
+            value_label: "-".into(),
+            panels,
+        },
+    )?;
+    let during = t.jammed_on.map_or("its last primitive".to_string(), |p| format!("{p:?}"));
+    section.figure(
+        format!("figures/{file}"),
+        format!(
+            "The camera frames of the last four states of a jammed trial ({}, {} path, trial {}; \
+             it jammed during {during}), above the bucket's x-z path up to each.",
+            t.method,
+            depth_name(t.depth),
+            t.trial
+        ),
+    );
+    Ok(())
+}
+
+/// Which methods a group of the riding figure holds.
+type Member = fn(&MethodConfig) -> bool;
+
+/// Per trial, how high the bucket rode above the path against what it dug (ours).
+fn riding_figure(
+    view: &RunView<'_, Config>,
+    s: &EvaluationSummary,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    use excavo_plan::mpc_evaluation::PlanningModel;
+    let groups: [(&str, Member); 4] = [
+        ("baselines", |m| !matches!(m, MethodConfig::Mpc { .. })),
+        ("planners, learned model", MethodConfig::uses_learned_model),
+        ("planners, kinematics", |m| {
+            matches!(m, MethodConfig::Mpc { model: PlanningModel::Kinematics, .. })
+        }),
+        ("planners, oracle", |m| {
+            matches!(m, MethodConfig::Mpc { model: PlanningModel::Oracle, .. })
+        }),
+    ];
+    let mut series = Vec::new();
+    for (colour, (name, member)) in groups.iter().enumerate() {
+        let names: Vec<String> =
+            view.config.mpc.methods.iter().filter(|m| member(m)).map(MethodConfig::name).collect();
+        let points: Vec<(f64, f64)> = s
+            .trials
+            .iter()
+            .filter(|t| names.contains(&t.method))
+            .filter_map(|t| t.height_above_path_cm.map(|h| (h, t.grams_per_action)))
+            .collect();
+        if !points.is_empty() {
+            series.push(Series { name: (*name).into(), colour, points, band: None });
+        }
+    }
+    if series.is_empty() {
+        return Ok(());
+    }
+    let file = figures::render(
+        &view.figures_dir()?,
+        "mpc_height_against_weight",
+        &Chart::Scatter {
+            title: "Height above the path against weight per action, per trial".into(),
+            x_label: "mean height above the closest path point (cm)".into(),
+            y_label: "weight per action (g; jammed = 0)".into(),
+            series,
+        },
+    )?;
+    section.figure(
+        format!("figures/{file}"),
+        "Per trial: how far above its path the bucket rode, against what it dug per action.",
     );
     Ok(())
 }
