@@ -190,6 +190,9 @@ impl Default for EvaluationConfig {
     }
 }
 
+/// Mixed into the evaluation's pile seeds.
+const EVALUATION_STREAM: u64 = 0x6576_616c_0000_0000;
+
 /// Most trials per method and path: ten times the full profile's.
 pub const MAX_TRIALS: usize = 1000;
 
@@ -264,10 +267,13 @@ impl EvaluationConfig {
         out
     }
 
-    /// The pile seed of trial `trial` on the `depth` path (the same for every method).
+    /// The pile seed of trial `trial` on the `depth` path (the same for every method), on a
+    /// stream of its own: a collection or pretraining of the same seed (`--seed`) draws other
+    /// piles.
     pub fn pile_seed(&self, depth: Depth, trial: usize) -> u64 {
         let d = Depth::ALL.iter().position(|x| *x == depth).unwrap_or(0) as u64;
         self.seed.wrapping_mul(1_000_003).wrapping_add(d * MAX_TRIALS as u64 + trial as u64)
+            ^ EVALUATION_STREAM
     }
 
     /// Every pile seed the evaluation uses.
