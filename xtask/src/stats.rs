@@ -173,6 +173,60 @@ pub(crate) fn t_975(df: usize) -> f64 {
     }
 }
 
+/// Whether `b`'s mean lies above `a`'s (`up`) or below it: decided only where the 95 % intervals
+/// of the two means, each over at least two values, do not overlap (`None`: "not decided").
+pub(crate) fn separated(a: &MeanStat, b: &MeanStat, up: bool) -> Option<bool> {
+    let (lo, hi) = if up { (a, b) } else { (b, a) };
+    // One value has no interval: it decides nothing.
+    if a.n < 2 || b.n < 2 {
+        None
+    } else if hi.ci95[0] > lo.ci95[1] {
+        Some(true)
+    } else if hi.ci95[1] < lo.ci95[0] {
+        Some(false)
+    } else {
+        None
+    }
+}
+
+/// Whether a mean (over at least two values) lies above zero (`Some(true)`) or below it
+/// (`Some(false)`) by its 95 % interval; `None` where the interval spans zero.
+pub(crate) fn sign(d: &MeanStat) -> Option<bool> {
+    if d.n < 2 {
+        None
+    } else if d.ci95[0] > 0.0 {
+        Some(true)
+    } else if d.ci95[1] < 0.0 {
+        Some(false)
+    } else {
+        None
+    }
+}
+
+/// Whether proportion `a` is lower than `b`: `Some(true)` where `a`'s Wilson interval lies wholly
+/// below `b`'s, `Some(false)` wholly above, `None` where they overlap ("not decided").
+pub(crate) fn proportion_below(a: &Proportion, b: &Proportion) -> Option<bool> {
+    if a.ci95[1] < b.ci95[0] {
+        Some(true)
+    } else if a.ci95[0] > b.ci95[1] {
+        Some(false)
+    } else {
+        None
+    }
+}
+
+/// All of several decisions: false if any is false, true if every one is true (and there is
+/// at least one), else undecided.
+pub(crate) fn all_of(parts: &[Option<bool>]) -> Option<bool> {
+    if parts.contains(&Some(false)) {
+        Some(false)
+    } else if !parts.is_empty() && parts.iter().all(|p| *p == Some(true)) {
+        Some(true)
+    } else {
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -228,6 +282,31 @@ mod tests {
         let d = paired_difference(&c, &e, &[2.0, 1.0, 1.0], 3).unwrap();
         assert!((d.mean + 0.5).abs() < 1e-12, "{d:?}");
         assert!(paired_difference(&c, &[vec![1.0]], &[1.0, 1.0, 1.0], 3).is_none());
+    }
+
+    #[test]
+    fn decisions_need_separated_intervals() {
+        let m = |mean: f64, half: f64| MeanStat {
+            mean,
+            std: 1.0,
+            n: 5,
+            ci95: [mean - half, mean + half],
+        };
+        assert_eq!(separated(&m(0.0, 1.0), &m(3.0, 1.0), true), Some(true));
+        assert_eq!(separated(&m(0.0, 1.0), &m(3.0, 1.0), false), Some(false));
+        assert_eq!(separated(&m(0.0, 2.0), &m(3.0, 2.0), true), None);
+        assert_eq!(sign(&m(1.0, 0.5)), Some(true));
+        assert_eq!(sign(&m(-1.0, 0.5)), Some(false));
+        assert_eq!(sign(&m(1.0, 2.0)), None);
+        assert_eq!(sign(&MeanStat { n: 1, ..m(5.0, 0.0) }), None);
+        // 0/10 [0, 28] % against 10/10 [72, 100] %: separated; 2/10 against 6/10 overlap.
+        assert_eq!(proportion_below(&proportion(0, 10), &proportion(10, 10)), Some(true));
+        assert_eq!(proportion_below(&proportion(10, 10), &proportion(0, 10)), Some(false));
+        assert_eq!(proportion_below(&proportion(2, 10), &proportion(6, 10)), None);
+        assert_eq!(all_of(&[Some(true), None]), None);
+        assert_eq!(all_of(&[Some(true), None, Some(false)]), Some(false));
+        assert_eq!(all_of(&[Some(true), Some(true)]), Some(true));
+        assert_eq!(all_of(&[]), None);
     }
 
     #[test]

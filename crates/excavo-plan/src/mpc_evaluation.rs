@@ -26,7 +26,7 @@ use crate::kinematic::KinematicModel;
 use crate::model::{DynamicsModel, History};
 use crate::mpc::{Controller, Episode, EpisodeConfig, MpcController, run_episode};
 use crate::oracle::{OracleModel, OraclePlant, SnapshotSlot};
-use crate::path::{Depth, PathShape, ReferencePath, dig_path};
+use crate::path::{Depth, PathShape, ReferencePath, Waypoint, dig_path};
 use crate::planner::{Plan, PlannerConfig};
 use crate::rocks_plant::RocksPlant;
 use crate::{Error, Result};
@@ -254,17 +254,28 @@ impl EvaluationConfig {
         self.path.validate(&world.bin)
     }
 
+    /// How many trials: methods x paths x trials.
+    pub fn unit_count(&self) -> usize {
+        self.methods.len() * Depth::ALL.len() * self.trials
+    }
+
+    /// Trial `index` of the order methods, then paths (shallow first), then trial numbers;
+    /// `None` past [`Self::unit_count`].
+    pub fn unit(&self, index: usize) -> Option<TrialUnit> {
+        if index >= self.unit_count() {
+            return None;
+        }
+        let per_method = Depth::ALL.len() * self.trials;
+        Some(TrialUnit {
+            method: index / per_method,
+            depth: Depth::ALL[index % per_method / self.trials],
+            trial: index % self.trials,
+        })
+    }
+
     /// Every trial in order: methods, then paths (shallow first), then trial numbers.
     pub fn units(&self) -> Vec<TrialUnit> {
-        let mut out = Vec::new();
-        for method in 0..self.methods.len() {
-            for depth in Depth::ALL {
-                for trial in 0..self.trials {
-                    out.push(TrialUnit { method, depth, trial });
-                }
-            }
-        }
-        out
+        (0..self.unit_count()).filter_map(|i| self.unit(i)).collect()
     }
 
     /// The pile seed of trial `trial` on the `depth` path (the same for every method), on a
@@ -356,6 +367,10 @@ pub struct TrialRecord {
     pub wall_s: f64,
     /// Its log, relative to the evaluation's folder.
     pub log: String,
+    /// Its reference path's waypoints, drawn on its pile (empty if it failed before, and in
+    /// records of older runs).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub reference: Vec<Waypoint>,
 }
 
 /// What an evaluation (or a shard of one) ran.
@@ -425,10 +440,7 @@ pub fn run_trial(
     index: usize,
     dir: &Path,
 ) -> Result<TrialRecord> {
-    let unit = *config.units().get(index).ok_or_else(|| Error::InvalidConfig {
-        field: "trial".into(),
-        reason: format!("index {index} of {} trials", config.units().len()),
-    })?;
+    let unit = record_unit(config, index)?;
     let method = &config.methods[unit.method];
     let seed = config.pile_seed(unit.depth, unit.trial);
     let log = log_name(config, &unit);
@@ -451,6 +463,7 @@ pub fn run_trial(
         decision_s: 0.0,
         wall_s: 0.0,
         log: log.clone(),
+        reference: Vec::new(),
     };
     let started = Instant::now();
     let cost = CostConfig::default();
@@ -526,6 +539,7 @@ pub fn run_trial(
         }
         Err(e) => return Err(e),
     };
+    record.reference = path.waypoints().to_vec();
     let actions = episode.actions.len();
     let measured = actions > 0;
     record.jammed = episode.jammed;
@@ -548,10 +562,7 @@ pub fn run_trial(
     };
     // The log: the trajectory and, at each step, the decision taken from it.
     let file = dir.join(&log);
-    if let Some(parent) = file.parent() {
-        std::fs::create_dir_all(parent)
-            .map_err(|e| Error::Plant(format!("creating {}: {e}", parent.display())))?;
-    }
+    create_parent(&file)?;
     let mut writer = RocksLogWriter::create(&file, world)?;
     let topic = writer.add_topic(PLAN_TOPIC, "excavo.rocks.Plan", PLAN_SCHEMA)?;
     let extra: Vec<_> = decisions
@@ -581,7 +592,7 @@ pub fn run_trial(
 
 /// The record of trial `index` kept in `dir` by an earlier run, if it is there and is that trial.
 fn finished_trial(config: &EvaluationConfig, index: usize, dir: &Path) -> Option<TrialRecord> {
-    let unit = *config.units().get(index)?;
+    let unit = config.unit(index)?;
     let bytes = std::fs::read(dir.join(record_name(config, &unit))).ok()?;
     let record: TrialRecord = serde_json::from_slice(&bytes).ok()?;
     let same = record.unit == index
@@ -600,16 +611,30 @@ fn run_and_keep(
     dir: &Path,
 ) -> Result<TrialRecord> {
     let record = run_trial(config, world, learned, index, dir)?;
-    let unit = config.units()[index];
+    let unit = record_unit(config, index)?;
     let file = dir.join(record_name(config, &unit));
-    if let Some(parent) = file.parent() {
-        std::fs::create_dir_all(parent)
-            .map_err(|e| Error::Plant(format!("creating {}: {e}", parent.display())))?;
-    }
+    create_parent(&file)?;
     let json = serde_json::to_vec_pretty(&record)
         .map_err(|e| Error::Plant(format!("trial {index}'s record: {e}")))?;
     excavo_sim::stage::write_atomic(&file, &json)?;
     Ok(record)
+}
+
+/// Trial `index`'s unit, or the config error that it is not one.
+fn record_unit(config: &EvaluationConfig, index: usize) -> Result<TrialUnit> {
+    config.unit(index).ok_or_else(|| Error::InvalidConfig {
+        field: "trial".into(),
+        reason: format!("index {index} of {} trials", config.unit_count()),
+    })
+}
+
+/// Creates the folder `file` is written into.
+fn create_parent(file: &Path) -> Result<()> {
+    match file.parent() {
+        Some(parent) => std::fs::create_dir_all(parent)
+            .map_err(|e| Error::Plant(format!("creating {}: {e}", parent.display()))),
+        None => Ok(()),
+    }
 }
 
 /// The record file of trial `unit`, beside its log.
@@ -634,7 +659,7 @@ pub fn evaluate(
     if let Some(l) = learned {
         check_model_reads_the_world(l, world, config.pile_seed(Depth::Shallow, 0))?;
     }
-    let ids: Vec<usize> = (0..config.units().len()).filter(|i| shard.owns(*i)).collect();
+    let ids: Vec<usize> = (0..config.unit_count()).filter(|i| shard.owns(*i)).collect();
     let n = ids.len();
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Result<TrialRecord>>>> =
@@ -712,7 +737,7 @@ pub fn merge(config: &EvaluationConfig, shards: &[EvaluationSummary]) -> Result<
     let mut trials: Vec<TrialRecord> = shards.iter().flat_map(|s| s.trials.clone()).collect();
     trials.sort_by_key(|t| t.unit);
     let found: Vec<usize> = trials.iter().map(|t| t.unit).collect();
-    let expected: Vec<usize> = (0..config.units().len()).collect();
+    let expected: Vec<usize> = (0..config.unit_count()).collect();
     if found != expected {
         return Err(Error::Plant(format!(
             "the shards hold trials {found:?}, the evaluation has {}",

@@ -10,8 +10,9 @@ use excavo_plan::learned::{Seq2SeqModel, StateScaling};
 use excavo_plan::mpc::EpisodeConfig;
 use excavo_plan::mpc_evaluation::{
     EvaluationConfig, EvaluationSummary, LearnedModel, MethodConfig, PlanningModel,
-    check_disjoint_seeds, evaluate, merge,
+    TrialUnit, check_disjoint_seeds, evaluate, merge,
 };
+use excavo_plan::path::Depth;
 use excavo_sim::rocks::{CameraInput, RocksConfig, read_log_file};
 use excavo_sim::stage::Shard;
 
@@ -49,6 +50,25 @@ fn without_timing(mut s: EvaluationSummary) -> EvaluationSummary {
 }
 
 #[test]
+fn trials_are_numbered_methods_then_paths_then_trials() {
+    let c = EvaluationConfig { trials: 4, ..config() };
+    let mut expected = Vec::new();
+    for method in 0..2 {
+        for depth in Depth::ALL {
+            for trial in 0..4 {
+                expected.push(TrialUnit { method, depth, trial });
+            }
+        }
+    }
+    assert_eq!(c.unit_count(), expected.len());
+    assert_eq!(c.units(), expected);
+    for (i, u) in expected.iter().enumerate() {
+        assert_eq!(c.unit(i), Some(*u));
+    }
+    assert_eq!(c.unit(expected.len()), None);
+}
+
+#[test]
 fn each_trial_is_logged_as_summarised_and_shards_merge_into_the_unsharded_run() {
     let (c, world) = (config(), RocksConfig::default());
     let dir = temp("whole");
@@ -64,6 +84,13 @@ fn each_trial_is_logged_as_summarised_and_shards_merge_into_the_unsharded_run() 
         assert_eq!(logged.policy, t.method);
         let g = if t.actions == 0 { 0.0 } else { 1000.0 * t.mass_kg / t.actions as f64 };
         assert_eq!(t.grams_per_action, g);
+        // The record carries the path drawn on its pile: the start above the surface, the drag
+        // the path's depth below it.
+        let start = logged.steps[0].state.pose;
+        let r = &t.reference;
+        assert_eq!(r.len(), 4, "{}", t.log);
+        assert!((r[0].x - start.x).abs() < 0.02 && (r[0].z - start.z).abs() < 0.02, "{r:?}");
+        assert!((r[0].z - r[1].z - c.path.start_clearance - t.depth.meters()).abs() < 0.03);
     }
     // Run again over the same folder: every trial is read back (its wall-clock decision time
     // too), none rerun; a removed record reruns that trial to the same outcome.

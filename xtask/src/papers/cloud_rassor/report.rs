@@ -13,7 +13,7 @@ use crate::figures::{self, Bar, Chart, Series};
 use crate::papers::{PaperName, numbers};
 use crate::pipeline::RunView;
 use crate::report::{Ours, PaperNumbers, Row, Section};
-use crate::stats::{self, MeanStat};
+use crate::stats::{self, MeanStat, all_of, separated};
 
 /// Palette index per method, the same in every figure (the paper: learner red, auto dig green,
 /// teleoperation blue).
@@ -207,22 +207,6 @@ fn fifth_rows(
     Some((a, b))
 }
 
-/// Whether `b` lies above `a` (`up`) or below it: decided only where the 95 % intervals of the
-/// two means, each over at least two values, do not overlap (None otherwise: "not decided").
-fn separated(a: &MeanStat, b: &MeanStat, up: bool) -> Option<bool> {
-    let (lo, hi) = if up { (a, b) } else { (b, a) };
-    // One value has no interval: it decides nothing.
-    if a.n < 2 || b.n < 2 {
-        None
-    } else if hi.ci95[0] > lo.ci95[1] {
-        Some(true)
-    } else if hi.ci95[1] < lo.ci95[0] {
-        Some(false)
-    } else {
-        None
-    }
-}
-
 /// Whether a mean lies in `[lo, hi]`: decided where its 95 % interval lies wholly inside or
 /// wholly outside (None otherwise: "not decided").
 fn inside(s: &MeanStat, lo: f64, hi: f64) -> Option<bool> {
@@ -230,17 +214,6 @@ fn inside(s: &MeanStat, lo: f64, hi: f64) -> Option<bool> {
         Some(true)
     } else if s.ci95[1] < lo || s.ci95[0] > hi {
         Some(false)
-    } else {
-        None
-    }
-}
-
-/// All of several decisions: false if any is false, true if every one is true, else undecided.
-fn all_of(parts: &[Option<bool>]) -> Option<bool> {
-    if parts.contains(&Some(false)) {
-        Some(false)
-    } else if parts.iter().all(|p| *p == Some(true)) {
-        Some(true)
     } else {
         None
     }

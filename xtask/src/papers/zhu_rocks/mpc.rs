@@ -18,7 +18,7 @@ use crate::figures::{self, Chart, Series, SnapshotPanel};
 use crate::papers::{PaperName, numbers};
 use crate::pipeline::{Paper as _, RunView, StageEnv, StageOutput};
 use crate::report::{Ours, Row, Section};
-use crate::stats::{self, MeanStat};
+use crate::stats::{self, MeanStat, all_of, proportion_below, sign};
 
 /// Stage `evaluate-mpc`: every method of `config.mpc` on the three evaluation paths, the
 /// planners over the final model of `train-dynamics` (its camera input included).
@@ -71,19 +71,6 @@ fn paired(
     let (a, b) = (of(a), of(b));
     let diffs: Vec<f64> = a.iter().filter_map(|(k, v)| b.get(k).map(|w| v - w)).collect();
     stats::mean_stat(&diffs)
-}
-
-/// Whether an interval lies above zero (`Some(true)`), below (`Some(false)`), or spans it.
-fn sign(d: &MeanStat) -> Option<bool> {
-    if d.n < 2 {
-        None
-    } else if d.ci95[0] > 0.0 {
-        Some(true)
-    } else if d.ci95[1] < 0.0 {
-        Some(false)
-    } else {
-        None
-    }
 }
 
 fn fmt_diff(d: &MeanStat) -> String {
@@ -202,22 +189,19 @@ pub(crate) fn section(view: &RunView<'_, Config>, section: &mut Section) -> anyh
             riding.join(", ")
         ));
     }
-    // Where the paths' drag lies against the bin's floor (z = 0), on the trials' piles.
+    // Where the paths' drag lies against the bin's floor (z = 0), on the trials' piles (each
+    // pile once: every method digs the same piles).
     let mut clearance = Vec::new();
     for depth in Depth::ALL {
-        let mut lowest = Vec::new();
-        for seed in s
-            .trials
-            .iter()
-            .filter(|t| t.depth == depth)
-            .map(|t| t.seed)
-            .collect::<std::collections::BTreeSet<_>>()
-        {
-            let world = excavo_sim::rocks::RocksWorld::new(view.config.collect.world, seed)?;
-            let path = excavo_plan::path::dig_path(&c.path, depth, 0.0, &world.path_surface(0.0))?;
-            let drag = path.waypoints().iter().filter(|w| w.phase != excavo_plan::path::Phase::Dig);
-            lowest.push(100.0 * drag.map(|w| w.z).fold(f64::INFINITY, f64::min));
+        let mut piles = BTreeMap::new();
+        for t in s.trials.iter().filter(|t| t.depth == depth) {
+            let drag = t.reference.iter().filter(|w| w.phase != excavo_plan::path::Phase::Dig);
+            let lowest = drag.map(|w| 100.0 * w.z).fold(f64::INFINITY, f64::min);
+            if lowest.is_finite() {
+                piles.insert(t.seed, lowest);
+            }
         }
+        let lowest: Vec<f64> = piles.into_values().collect();
         if let Some(m) = stats::mean_stat(&lowest) {
             let below = lowest.iter().filter(|z| **z < 0.0).count();
             clearance.push(format!(
@@ -341,20 +325,7 @@ fn claims(
         (name_of("follow"), name_of("closed_loop"), name_of("open_loop"))
     {
         let (jf, jc, jo) = (jam(&f, Depth::Deep), jam(&cl, Depth::Deep), jam(&op, Depth::Deep));
-        let below = |x: &stats::Proportion| {
-            if x.ci95[1] < jf.ci95[0] {
-                Some(true)
-            } else if x.ci95[0] > jf.ci95[1] {
-                Some(false)
-            } else {
-                None
-            }
-        };
-        let holds = match (below(&jc), below(&jo)) {
-            (Some(true), Some(true)) => Some(true),
-            (Some(false), _) | (_, Some(false)) => Some(false),
-            _ => None,
-        };
+        let holds = all_of(&[proportion_below(&jc, &jf), proportion_below(&jo, &jf)]);
         let p = |x: &stats::Proportion| {
             format!("{}/{} [{:.0}, {:.0}] %", x.k, x.n, 100.0 * x.ci95[0], 100.0 * x.ci95[1])
         };
@@ -392,13 +363,7 @@ fn claims(
                 }
             }
         }
-        let holds = if outcomes.contains(&Some(false)) {
-            Some(false)
-        } else if !outcomes.is_empty() && outcomes.iter().all(|o| *o == Some(true)) {
-            Some(true)
-        } else {
-            None
-        };
+        let holds = all_of(&outcomes);
         let evidence = match &worst {
             Some((pair, d)) => format!(
                 "paired differences in weight per action (g) over every path, {} planner-baseline pairs; the least separated: {pair} {}",
@@ -423,23 +388,10 @@ fn claims(
         let mut verdicts = Vec::new();
         for p in &planners {
             for b in &baselines {
-                let (jp, jb) = (pooled(p), pooled(b));
-                verdicts.push(if jp.ci95[1] < jb.ci95[0] {
-                    Some(true)
-                } else if jp.ci95[0] > jb.ci95[1] {
-                    Some(false)
-                } else {
-                    None
-                });
+                verdicts.push(proportion_below(&pooled(p), &pooled(b)));
             }
         }
-        let holds = if verdicts.contains(&Some(false)) {
-            Some(false)
-        } else if verdicts.iter().all(|v| *v == Some(true)) {
-            Some(true)
-        } else {
-            None
-        };
+        let holds = all_of(&verdicts);
         let list = |ms: &[String]| {
             ms.iter()
                 .map(|m| {
@@ -472,13 +424,7 @@ fn claims(
     });
     if let (Some(k), Some(l)) = (kinematic.map(MethodConfig::name), name_of("brute_force_k5")) {
         let (jl, jk) = (pooled(&l), pooled(&k));
-        let holds = if jl.ci95[1] < jk.ci95[0] {
-            Some(true)
-        } else if jl.ci95[0] > jk.ci95[1] {
-            Some(false)
-        } else {
-            None
-        };
+        let holds = proportion_below(&jl, &jk);
         section.claim(
             "the learned dynamics avoid jams that dead reckoning walks into: brute force k = 5 jams less over the learned model than over kinematics (ours)",
             holds,
@@ -580,15 +526,11 @@ fn fig7(
     if series.is_empty() {
         return Ok(());
     }
-    // The reference path of that pile (the pile is rebuilt from its seed).
-    if let Some(t) = s.trials.iter().find(|t| t.depth == Depth::Deep && t.trial == 0) {
-        let world = excavo_sim::rocks::RocksWorld::new(view.config.collect.world, t.seed)?;
-        let path = excavo_plan::path::dig_path(
-            &view.config.mpc.path,
-            Depth::Deep,
-            0.0,
-            &world.path_surface(0.0),
-        )?;
+    // The reference path of that pile, as its trials recorded it.
+    let reference =
+        s.trials.iter().find(|t| t.depth == Depth::Deep && t.trial == 0 && !t.reference.is_empty());
+    if let Some(t) = reference {
+        let path = excavo_plan::path::ReferencePath::new(0.0, t.reference.clone())?;
         let points = (0..=50).map(|i| path.at(f64::from(i) / 50.0)).map(|p| (p.x, p.z)).collect();
         series.insert(0, Series { name: "reference path".into(), colour: 5, points, band: None });
     }
