@@ -19,7 +19,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         primitives,
         threads: 2,
         spacing: 0.03,
-        bounds: PoseBounds { min: [0.40, -0.03, 0.03, -0.3], max: [0.64, 0.03, 0.16, 0.8] },
+        bounds: PoseBounds { min: [0.40, -0.03, 0.03, -0.3], max: [0.64, 0.03, 0.19, 0.8] },
         path: Default::default(),
         world: Default::default(),
     };

@@ -452,7 +452,7 @@ mod tests {
                 stochastic_follow: 0.2,
             },
             p_follow: 0.7,
-            bounds: PoseBounds { min: [0.40, -0.03, 0.03, -0.3], max: [0.64, 0.03, 0.16, 0.8] },
+            bounds: PoseBounds { min: [0.40, -0.03, 0.03, -0.3], max: [0.64, 0.03, 0.19, 0.8] },
             path: PathShape::default(),
             family: None,
             world: RocksConfig::default(),

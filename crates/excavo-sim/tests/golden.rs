@@ -86,6 +86,6 @@ fn rassor_3d_digest() {
 
 // Recorded on x86_64 Linux, Rust 1.95, rapier 0.36.1 (commit of this file).
 const GOLDEN_M545: u64 = 0x5f65_b4e3_3adb_18c3;
-const GOLDEN_ROCKS: u64 = 0x40c3_8398_90a7_de50;
+const GOLDEN_ROCKS: u64 = 0x37e0_634e_af4e_627c;
 const GOLDEN_RASSOR_2D: u64 = 0xbdd2_c6fe_70c9_f25c;
 const GOLDEN_RASSOR_3D: u64 = 0x299c_53c0_2e72_d1ed;

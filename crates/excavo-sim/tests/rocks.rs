@@ -78,9 +78,9 @@ fn a_settled_pile_stays_at_rest() {
         before.heights.iter().zip(&after.heights).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     assert!(moved < 2e-3, "the surface moved by {moved} m");
     assert!(w.state().force_norm() < 1e-6);
-    // The pile is as deep as the deep path needs.
+    // The pile is as deep as the deep path needs: its drag runs 9 cm beneath the surface.
     let mean = after.heights.iter().sum::<f64>() / after.heights.len() as f64;
-    assert!(mean > 0.06 && mean < 0.11, "mean pile height {mean}");
+    assert!(mean > 0.10 && mean < 0.14, "mean pile height {mean}");
 }
 
 #[test]

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use super::primitive::{BucketPose, PrimitiveParams};
 use crate::{Error, Result};
 
-/// Most rocks a pile may hold (the default is 120; more than this takes minutes to settle).
+/// Most rocks a pile may hold (the default is 180; more than this takes minutes to settle).
 pub const MAX_ROCKS: usize = 2000;
 
 /// The bin the rocks lie in: a floor at z = 0 and four walls.
@@ -43,7 +43,10 @@ impl Default for BinConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RockConfig {
-    /// How many: 120 (at most [`MAX_ROCKS`]).
+    /// How many: 180 (at most [`MAX_ROCKS`]), a pile about 12 cm deep, so that the paper's deep
+    /// path (8-10 cm beneath the surface while dragging) stays above the bin's floor (at 120 the
+    /// pile was about 8 cm and the deep drag lay 1.8 cm below the floor on every evaluation
+    /// pile; docs/papers.md).
     pub count: usize,
     /// Range of the longest extent (m), drawn uniformly: 4 to 7 cm.
     pub size: [f64; 2],
@@ -77,7 +80,7 @@ pub struct RockConfig {
 impl Default for RockConfig {
     fn default() -> Self {
         Self {
-            count: 120,
+            count: 180,
             size: [0.04, 0.07],
             aspect: [0.5, 1.0],
             vertices: 18,

@@ -191,6 +191,12 @@ const LENGTH_UNIT: f32 = 0.1;
 /// Physics steps per world step while the dropped pile settles.
 const SETTLE_SUBSTEPS: f64 = 4.0;
 
+/// Rounds of the settled check (each half a second, every rock awake).
+const SETTLE_CHECKS: usize = 4;
+
+/// Largest rock displacement over a settled check's half second (m).
+const SETTLED_MOVE: f64 = 1e-3;
+
 /// Physics steps between updates of which rocks are simulated.
 const ACTIVITY_INTERVAL: u64 = 3;
 
@@ -200,6 +206,18 @@ fn f(v: f32) -> f64 {
 
 fn v3(x: f64, y: f64, z: f64) -> Vector {
     Vector::new(x as f32, y as f32, z as f32)
+}
+
+/// Steps `world` until every rock sleeps (checked every 60 steps) or `steps` have run;
+/// whether they all sleep.
+fn settle(world: &mut PhysicsWorld, rocks: &[Rock], steps: usize) -> bool {
+    for s in 0..steps {
+        world.step();
+        if s % 60 == 59 && rocks.iter().all(|r| world.bodies[r.body].is_sleeping()) {
+            return true;
+        }
+    }
+    false
 }
 
 impl RocksConfig {
@@ -342,20 +360,15 @@ impl RocksWorld {
         // Falling rocks are fast: settle at a quarter of the step so that none tunnels.
         world.integration_parameters.dt = (c.dt / SETTLE_SUBSTEPS) as f32;
         let steps = (c.rocks.settle_time * SETTLE_SUBSTEPS / c.dt).round() as usize;
-        for s in 0..steps {
-            world.step();
-            if s % 60 == 59 && rocks.iter().all(|r| world.bodies[r.body].is_sleeping()) {
-                break;
-            }
-        }
-        world.integration_parameters.dt = c.dt as f32;
-        // A rock that bounced out of the bin is taken away.
+        let asleep = settle(&mut world, &rocks, steps);
+        // A rock that bounced out of the bin (or lies on a wall's top) is taken away.
         let ([cx, cy], [lx, ly]) = (c.bin.center, c.bin.inner);
         let inside = |p: Vector| {
             (f(p.x) - cx).abs() < 0.5 * lx
                 && (f(p.y) - cy).abs() < 0.5 * ly
                 && f(p.z) < c.bin.wall_height
         };
+        let count = rocks.len();
         rocks.retain(|r| {
             let keep = inside(world.bodies[r.body].translation());
             if !keep {
@@ -363,6 +376,34 @@ impl RocksWorld {
             }
             keep
         });
+        // Rocks that leant on a removed one, a pile still moving, or rocks that went to sleep
+        // still tipping (rapier sleeps a body below 0.5 rad/s) settle again, all awake, until
+        // half a second moves no rock by a millimetre: a sleeping rock whose support is gone
+        // falls only when something wakes it, in the middle of a trial.
+        if !asleep || rocks.len() < count {
+            settle(&mut world, &rocks, steps);
+        }
+        // The check runs at the trials' step, whose contacts carry a tall pile a little softer.
+        world.integration_parameters.dt = c.dt as f32;
+        let check = (0.5 / c.dt).round() as usize;
+        for _ in 0..SETTLE_CHECKS {
+            let before: Vec<Vector> =
+                rocks.iter().map(|r| world.bodies[r.body].translation()).collect();
+            for r in &rocks {
+                world.bodies[r.body].wake_up(true);
+            }
+            for _ in 0..check {
+                world.step();
+            }
+            let moved = rocks
+                .iter()
+                .zip(&before)
+                .map(|(r, b)| f((world.bodies[r.body].translation() - *b).length()))
+                .fold(0.0, f64::max);
+            if moved < SETTLED_MOVE {
+                break;
+            }
+        }
         // The bucket: its mass and pitch inertia are the arm's effective ones at the tool.
         let b = &c.bucket;
         let inertia = b.effective_inertia as f32;
