@@ -367,6 +367,11 @@ pub struct TrialRecord {
     pub wall_s: f64,
     /// Its log, relative to the evaluation's folder.
     pub log: String,
+    /// Per primitive a planner chose: the contact force |F| (N) its plan predicted after that
+    /// primitive, and the |F| measured after it (how well the model foresees jams; empty for
+    /// the baselines and in records of older runs).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub forces: Vec<[f64; 2]>,
     /// Its reference path's waypoints, drawn on its pile (empty if it failed before, and in
     /// records of older runs).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -463,6 +468,7 @@ pub fn run_trial(
         decision_s: 0.0,
         wall_s: 0.0,
         log: log.clone(),
+        forces: Vec::new(),
         reference: Vec::new(),
     };
     let started = Instant::now();
@@ -540,6 +546,7 @@ pub fn run_trial(
         Err(e) => return Err(e),
     };
     record.reference = path.waypoints().to_vec();
+    record.forces = predicted_and_measured_forces(&decisions, &episode);
     let actions = episode.actions.len();
     let measured = actions > 0;
     record.jammed = episode.jammed;
@@ -618,6 +625,23 @@ fn run_and_keep(
         .map_err(|e| Error::Plant(format!("trial {index}'s record: {e}")))?;
     excavo_sim::stage::write_atomic(&file, &json)?;
     Ok(record)
+}
+
+/// |F| predicted by each executed decision's plan for the state after its first primitive,
+/// beside |F| measured in that state. Decision `k` chose action `k`, which led to state `k + 1`.
+fn predicted_and_measured_forces(decisions: &Decisions, episode: &Episode) -> Vec<[f64; 2]> {
+    let norm = |f: [f64; 3]| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+    decisions
+        .iter()
+        .zip(&episode.states[1..])
+        .filter_map(|((_, action, plan), measured)| {
+            let plan = plan
+                .as_ref()
+                .filter(|p| action.is_some() && p.actions.first() == action.as_ref())?;
+            let first = plan.predicted.first()?;
+            Some([norm(first.force), norm(measured.force)])
+        })
+        .collect()
 }
 
 /// Trial `index`'s unit, or the config error that it is not one.

@@ -9,8 +9,8 @@ use excavo_plan::PlannerConfig;
 use excavo_plan::learned::{Seq2SeqModel, StateScaling};
 use excavo_plan::mpc::EpisodeConfig;
 use excavo_plan::mpc_evaluation::{
-    EvaluationConfig, EvaluationSummary, LearnedModel, MethodConfig, PlanningModel,
-    TrialUnit, check_disjoint_seeds, evaluate, merge,
+    EvaluationConfig, EvaluationSummary, LearnedModel, MethodConfig, PlanningModel, TrialUnit,
+    check_disjoint_seeds, evaluate, merge,
 };
 use excavo_plan::path::Depth;
 use excavo_sim::rocks::{CameraInput, RocksConfig, read_log_file};
@@ -84,6 +84,17 @@ fn each_trial_is_logged_as_summarised_and_shards_merge_into_the_unsharded_run() 
         assert_eq!(logged.policy, t.method);
         let g = if t.actions == 0 { 0.0 } else { 1000.0 * t.mass_kg / t.actions as f64 };
         assert_eq!(t.grams_per_action, g);
+        // A planner's record pairs each chosen primitive's predicted force with the force the
+        // log then holds; a baseline predicts nothing.
+        let norm = |f: [f64; 3]| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+        if t.method == "follow" {
+            assert!(t.forces.is_empty());
+        } else {
+            assert_eq!(t.forces.len(), t.actions, "{}", t.log);
+            for (k, [_, measured]) in t.forces.iter().enumerate() {
+                assert_eq!(*measured, norm(logged.steps[k + 1].state.force));
+            }
+        }
         // The record carries the path drawn on its pile: the start above the surface, the drag
         // the path's depth below it.
         let start = logged.steps[0].state.pose;
@@ -210,6 +221,10 @@ fn the_oracle_predicts_exactly_what_the_world_then_does() {
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(s.trials[0].failure.is_none() && s.trials[0].actions == 3, "{:?}", s.trials[0]);
     assert_eq!(s.trials[0].method, "rs k=1 n=9 / oracle");
+    // Each chosen primitive's predicted force is the one then measured.
+    let forces = &s.trials[0].forces;
+    assert_eq!(forces.len(), 3);
+    assert!(forces.iter().all(|[p, m]| p == m), "{forces:?}");
 }
 
 /// A small vision model with random weights over `channels` channels of `h x w` images.

@@ -549,7 +549,8 @@ fn fig7(
         "Each method's executed x-z path on the first deep trial's pile, and its reference path.",
     );
     fig8(view, s, section)?;
-    riding_figure(view, s, section)
+    riding_figure(view, s, section)?;
+    force_figure(view, s, section)
 }
 
 /// Fig. 8's analogue: the camera frames before the halt of the first jammed planner trial (a
@@ -630,13 +631,10 @@ fn fig8(
 type Member = fn(&MethodConfig) -> bool;
 
 /// Per trial, how high the bucket rode above the path against what it dug (ours).
-fn riding_figure(
-    view: &RunView<'_, Config>,
-    s: &EvaluationSummary,
-    section: &mut Section,
-) -> anyhow::Result<()> {
+/// The method groups the per-trial figures colour by.
+fn method_groups() -> [(&'static str, Member); 4] {
     use excavo_plan::mpc_evaluation::PlanningModel;
-    let groups: [(&str, Member); 4] = [
+    [
         ("baselines", |m| !matches!(m, MethodConfig::Mpc { .. })),
         ("planners, learned model", MethodConfig::uses_learned_model),
         ("planners, kinematics", |m| {
@@ -645,9 +643,17 @@ fn riding_figure(
         ("planners, oracle", |m| {
             matches!(m, MethodConfig::Mpc { model: PlanningModel::Oracle, .. })
         }),
-    ];
+    ]
+}
+
+/// Per trial: height above the path against weight per action.
+fn riding_figure(
+    view: &RunView<'_, Config>,
+    s: &EvaluationSummary,
+    section: &mut Section,
+) -> anyhow::Result<()> {
     let mut series = Vec::new();
-    for (colour, (name, member)) in groups.iter().enumerate() {
+    for (colour, (name, member)) in method_groups().iter().enumerate() {
         let names: Vec<String> =
             view.config.mpc.methods.iter().filter(|m| member(m)).map(MethodConfig::name).collect();
         let points: Vec<(f64, f64)> = s
@@ -677,5 +683,65 @@ fn riding_figure(
         format!("figures/{file}"),
         "Per trial: how far above its path the bucket rode, against what it dug per action.",
     );
+    Ok(())
+}
+
+/// Item 6's scatter: per primitive a planner chose, the contact force its plan predicted against
+/// the force measured after it, and how many halts the plan saw coming (predicted above the
+/// cost's knee).
+fn force_figure(
+    view: &RunView<'_, Config>,
+    s: &EvaluationSummary,
+    section: &mut Section,
+) -> anyhow::Result<()> {
+    let knee = excavo_plan::cost::CostConfig::default().force_threshold;
+    let mut series = Vec::new();
+    let mut lines = Vec::new();
+    for (colour, (name, member)) in method_groups().iter().enumerate().skip(1) {
+        let names: Vec<String> =
+            view.config.mpc.methods.iter().filter(|m| member(m)).map(MethodConfig::name).collect();
+        let trials: Vec<&TrialRecord> =
+            s.trials.iter().filter(|t| names.contains(&t.method) && !t.forces.is_empty()).collect();
+        let points: Vec<(f64, f64)> =
+            trials.iter().flat_map(|t| t.forces.iter().map(|[p, m]| (*p, *m))).collect();
+        if points.is_empty() {
+            continue;
+        }
+        let error: Vec<f64> = points.iter().map(|(p, m)| (p - m).abs()).collect();
+        let halts: Vec<f64> = trials
+            .iter()
+            .filter(|t| t.jammed)
+            .filter_map(|t| t.forces.last())
+            .map(|f| f[0])
+            .collect();
+        let foreseen = halts.iter().filter(|p| **p > knee).count();
+        lines.push(format!(
+            "{name}: mean |predicted - measured| {:.1} N over {} primitives; {foreseen} of {} halts predicted above {knee} N",
+            error.iter().sum::<f64>() / error.len() as f64,
+            error.len(),
+            halts.len()
+        ));
+        series.push(Series { name: (*name).into(), colour, points, band: None });
+    }
+    if series.is_empty() {
+        return Ok(());
+    }
+    let file = figures::render(
+        &view.figures_dir()?,
+        "mpc_force_predicted_against_measured",
+        &Chart::Scatter {
+            title: "Predicted against measured contact force per chosen primitive".into(),
+            x_label: "|F| the plan predicted after the primitive (N)".into(),
+            y_label: "|F| measured after it (N)".into(),
+            series,
+        },
+    )?;
+    section.figure(
+        format!("figures/{file}"),
+        "Per primitive a planner chose: the force its plan predicted against the force measured \
+         after it (a halt is measured at the jam threshold or above).",
+    );
+    section
+        .text(format!("How well each planner's model foresaw the forces: {}.", lines.join("; ")));
     Ok(())
 }
