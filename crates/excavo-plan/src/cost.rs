@@ -54,6 +54,11 @@ pub struct CostTerms {
 }
 
 impl CostConfig {
+    /// Whether these are the paper's values.
+    pub fn is_paper(&self) -> bool {
+        *self == Self::default()
+    }
+
     /// Checks the values are finite and the thresholds non-negative.
     pub fn validate(&self) -> Result<()> {
         let all = [self.angle_weight, self.tolerance, self.tolerance_scale, self.force_threshold];

@@ -122,6 +122,10 @@ pub struct EvaluationConfig {
     pub path: PathShape,
     /// The rows of Table II, in order.
     pub methods: Vec<MethodConfig>,
+    /// The planners' objective (eq. 2) and the baselines' distance: the paper's unless given
+    /// (left out of a written config when it is the paper's, so older runs keep their hashes).
+    #[serde(default, skip_serializing_if = "CostConfig::is_paper")]
+    pub cost: CostConfig,
 }
 
 impl MethodConfig {
@@ -186,6 +190,7 @@ impl Default for EvaluationConfig {
             images: true,
             path: PathShape::default(),
             methods: MethodConfig::table2(),
+            cost: CostConfig::default(),
         }
     }
 }
@@ -236,6 +241,7 @@ impl EvaluationConfig {
                 format!("must be in (0, 1], got {}", self.episode.end_progress),
             );
         }
+        self.cost.validate()?;
         if self.methods.is_empty() {
             return bad("methods", "at least one is needed".into());
         }
@@ -472,7 +478,7 @@ pub fn run_trial(
         reference: Vec::new(),
     };
     let started = Instant::now();
-    let cost = CostConfig::default();
+    let cost = config.cost;
     let params = world.primitives;
     let slot = SnapshotSlot::default();
     // What the controller is; the model is built before the world, so a model error is an error.

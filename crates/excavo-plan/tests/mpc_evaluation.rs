@@ -31,6 +31,7 @@ fn config() -> EvaluationConfig {
                 model: PlanningModel::Kinematics,
             },
         ],
+        cost: Default::default(),
     }
 }
 
@@ -176,6 +177,14 @@ fn the_evaluation_refuses_piles_a_collection_used_and_bad_configs() {
     let names: Vec<String> = read.methods.iter().map(MethodConfig::name).collect();
     assert_eq!(names, ["follow", "mcts k=5 1000x20", "brute-force k=5 / kinematics"]);
     assert!(toml::from_str::<EvaluationConfig>(&format!("{text}\nwobble = 1\n")).is_err());
+    // The paper's objective is left out of a written config (older runs keep their hashes);
+    // another one is written and checked.
+    assert!(read.cost.is_paper() && !toml::to_string(&read).unwrap().contains("cost"));
+    let mut other = read.clone();
+    other.cost.weights[0] = 0.2;
+    assert!(toml::to_string(&other).unwrap().contains("[cost]"));
+    other.cost.weights[0] = f64::NAN;
+    assert!(other.validate(&RocksConfig::default()).is_err());
 }
 
 /// The oracle's prediction is what the world then does, bit for bit, and a trial plans over it.
