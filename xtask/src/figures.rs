@@ -14,15 +14,26 @@ use plotters::prelude::*;
 /// Size of every figure (px).
 const SIZE: (u32, u32) = (900, 540);
 
-/// One colour per series position, the same in every figure of a paper.
-const PALETTE: [RGBColor; 6] = [
+/// One colour per series position, the same in every figure of a paper (Table II's figures
+/// draw twelve methods and a reference, so thirteen, the last black).
+const PALETTE: [RGBColor; 13] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
     RGBColor(214, 39, 40),
     RGBColor(148, 103, 189),
     RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+    RGBColor(0, 0, 128),
+    RGBColor(128, 0, 0),
+    RGBColor(0, 0, 0),
 ];
+
+/// The black of [`PALETTE`], for a reference drawn beside the series.
+pub(crate) const REFERENCE_COLOUR: usize = 12;
 
 /// A line, with an optional band `(x, lo, hi)`.
 #[derive(Clone, Debug)]

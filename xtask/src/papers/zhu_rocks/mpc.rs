@@ -100,6 +100,19 @@ pub(crate) fn section(view: &RunView<'_, Config>, section: &mut Section) -> anyh
             " (this run: no family: the collection tracked these three paths on other piles)"
         }
     ));
+    let [w1, w2, w3] = c.cost.weights;
+    section.text(if c.cost.is_paper() {
+        "The planners' objective is the paper's (eq. 2: w = (0.8, -1.05, -1/1500), the 0.015 m \
+         tolerance scaled by 0.2, the 17.5 N force knee)."
+            .to_string()
+    } else {
+        format!(
+            "The planners' objective is not the paper's: w = ({w1}, {w2}, {w3:.6}), tolerance \
+             {} m scaled by {}, force knee {} N (the paper: w = (0.8, -1.05, -1/1500), 0.015 m, \
+             0.2, 17.5 N; docs/papers.md says why).",
+            c.cost.tolerance, c.cost.tolerance_scale, c.cost.force_threshold
+        )
+    });
     let mut rows = Vec::new();
     for method in &c.methods {
         let name = method.name();
@@ -532,7 +545,8 @@ fn fig7(
     if let Some(t) = reference {
         let path = excavo_plan::path::ReferencePath::new(0.0, t.reference.clone())?;
         let points = (0..=50).map(|i| path.at(f64::from(i) / 50.0)).map(|p| (p.x, p.z)).collect();
-        series.insert(0, Series { name: "reference path".into(), colour: 5, points, band: None });
+        let colour = figures::REFERENCE_COLOUR;
+        series.insert(0, Series { name: "reference path".into(), colour, points, band: None });
     }
     let file = figures::render(
         &view.figures_dir()?,
