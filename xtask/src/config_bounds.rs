@@ -144,6 +144,15 @@ const ACCEPTED: &[(&str, &[&str], &str)] = &[
     ("*path.start_clearance", &["-1", "0"], "a height above the surface, any sign"),
     ("*path.*_length", &["0"], "a phase may be left out (lengths >= 0)"),
     ("*family.dig_pitch[]", &["-1", "0"], "a pitch range in [-pi, pi]"),
+    (
+        "*cost.weights[]",
+        &["-1", "0"],
+        "J is maximised: a weight of either sign, the paper's tracking and force weights negative",
+    ),
+    ("*cost.angle_weight", &["0"], "0: the pitch is not tracked"),
+    ("*cost.tolerance", &["0"], "0: no tolerance band"),
+    ("*cost.tolerance_scale", &["0"], "0: distances inside the band are free"),
+    ("*cost.force_threshold", &["0"], "0: every force is penalised"),
     ("*family.*_length[]", &["0"], "a phase may be left out (lengths >= 0)"),
     ("*height_bins_cm[]", &["-1", "0"], "a bin edge, any sign"),
     // Temperatures in degrees Celsius and temperature laws.

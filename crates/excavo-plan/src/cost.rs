@@ -59,14 +59,25 @@ impl CostConfig {
         *self == Self::default()
     }
 
-    /// Checks the values are finite and the thresholds non-negative.
+    /// Checks the values: weights finite with |w| <= 1,000; the angle weight in [0, 10], the
+    /// tolerance in [0, 1] m and its scale in [0, 1]; the force threshold in [0, 1,000] N.
     pub fn validate(&self) -> Result<()> {
-        let all = [self.angle_weight, self.tolerance, self.tolerance_scale, self.force_threshold];
-        if self.weights.iter().chain(&all).any(|v| !v.is_finite()) || all.iter().any(|v| *v < 0.0) {
-            return Err(Error::InvalidConfig {
-                field: "cost".into(),
-                reason: "weights must be finite, thresholds and scales >= 0".into(),
-            });
+        let bad = |field: &str, reason: String| {
+            Err(Error::InvalidConfig { field: format!("cost.{field}"), reason })
+        };
+        if let Some(w) = self.weights.iter().find(|w| !(w.is_finite() && w.abs() <= 1e3)) {
+            return bad("weights", format!("each must be finite with |w| <= 1000, got {w}"));
+        }
+        let ranges = [
+            ("angle_weight", self.angle_weight, 10.0),
+            ("tolerance", self.tolerance, 1.0),
+            ("tolerance_scale", self.tolerance_scale, 1.0),
+            ("force_threshold", self.force_threshold, 1e3),
+        ];
+        for (field, v, max) in ranges {
+            if !(0.0..=max).contains(&v) {
+                return bad(field, format!("must be in [0, {max}], got {v}"));
+            }
         }
         Ok(())
     }
@@ -186,5 +197,9 @@ mod tests {
         let at = state(0.0, 0.0, 0.0, [0.0, 17.5, 0.0]);
         assert_eq!(c.state_terms(&line(), &at).2, 0.0);
         assert!(CostConfig { force_threshold: -1.0, ..c }.validate().is_err());
+        assert!(CostConfig { tolerance_scale: 2.0, ..c }.validate().is_err());
+        assert!(CostConfig { weights: [0.8, f64::NAN, 0.0], ..c }.validate().is_err());
+        assert!(CostConfig { weights: [0.2, -1.05, 0.0], ..c }.validate().is_ok());
+        assert!(c.validate().is_ok() && c.is_paper());
     }
 }
