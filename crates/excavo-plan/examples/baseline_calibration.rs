@@ -69,10 +69,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             for (m, method) in config.methods.iter().enumerate() {
                 let mut cells = Vec::new();
                 for (d, depth) in Depth::ALL.iter().enumerate() {
+                    let name = method.name();
                     let trials: Vec<_> = summary
                         .trials
                         .iter()
-                        .filter(|t| t.unit / (3 * piles) == m && t.depth == *depth)
+                        .filter(|t| t.method == name && t.depth == *depth)
                         .collect();
                     let jams = trials.iter().filter(|t| t.jammed).count();
                     let grams = trials.iter().map(|t| t.grams_per_action).sum::<f64>()

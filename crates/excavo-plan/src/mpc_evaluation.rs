@@ -636,7 +636,6 @@ fn run_and_keep(
 /// |F| predicted by each executed decision's plan for the state after its first primitive,
 /// beside |F| measured in that state. Decision `k` chose action `k`, which led to state `k + 1`.
 fn predicted_and_measured_forces(decisions: &Decisions, episode: &Episode) -> Vec<[f64; 2]> {
-    let norm = |f: [f64; 3]| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
     decisions
         .iter()
         .zip(&episode.states[1..])
@@ -645,7 +644,7 @@ fn predicted_and_measured_forces(decisions: &Decisions, episode: &Episode) -> Ve
                 .as_ref()
                 .filter(|p| action.is_some() && p.actions.first() == action.as_ref())?;
             let first = plan.predicted.first()?;
-            Some([norm(first.force), norm(measured.force)])
+            Some([first.force_norm(), measured.force_norm()])
         })
         .collect()
 }

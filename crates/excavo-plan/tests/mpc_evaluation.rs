@@ -87,13 +87,12 @@ fn each_trial_is_logged_as_summarised_and_shards_merge_into_the_unsharded_run() 
         assert_eq!(t.grams_per_action, g);
         // A planner's record pairs each chosen primitive's predicted force with the force the
         // log then holds; a baseline predicts nothing.
-        let norm = |f: [f64; 3]| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
         if t.method == "follow" {
             assert!(t.forces.is_empty());
         } else {
             assert_eq!(t.forces.len(), t.actions, "{}", t.log);
             for (k, [_, measured]) in t.forces.iter().enumerate() {
-                assert_eq!(*measured, norm(logged.steps[k + 1].state.force));
+                assert_eq!(*measured, logged.steps[k + 1].state.force_norm());
             }
         }
         // The record carries the path drawn on its pile: the start above the surface, the drag

@@ -644,7 +644,6 @@ fn fig8(
 /// Which methods a group of the riding figure holds.
 type Member = fn(&MethodConfig) -> bool;
 
-/// Per trial, how high the bucket rode above the path against what it dug (ours).
 /// The method groups the per-trial figures colour by.
 fn method_groups() -> [(&'static str, Member); 4] {
     use excavo_plan::mpc_evaluation::PlanningModel;
@@ -660,24 +659,31 @@ fn method_groups() -> [(&'static str, Member); 4] {
     ]
 }
 
-/// Per trial: height above the path against weight per action.
+/// The trials of the methods of `view`'s config that `member` holds.
+fn group_trials<'a>(
+    view: &RunView<'_, Config>,
+    s: &'a EvaluationSummary,
+    member: Member,
+) -> Vec<&'a TrialRecord> {
+    let names: Vec<String> =
+        view.config.mpc.methods.iter().filter(|m| member(m)).map(MethodConfig::name).collect();
+    s.trials.iter().filter(|t| names.contains(&t.method)).collect()
+}
+
+/// Per trial (ours): how high the bucket rode above the path against what it dug.
 fn riding_figure(
     view: &RunView<'_, Config>,
     s: &EvaluationSummary,
     section: &mut Section,
 ) -> anyhow::Result<()> {
     let mut series = Vec::new();
-    for (colour, (name, member)) in method_groups().iter().enumerate() {
-        let names: Vec<String> =
-            view.config.mpc.methods.iter().filter(|m| member(m)).map(MethodConfig::name).collect();
-        let points: Vec<(f64, f64)> = s
-            .trials
-            .iter()
-            .filter(|t| names.contains(&t.method))
+    for (colour, (name, member)) in method_groups().into_iter().enumerate() {
+        let points: Vec<(f64, f64)> = group_trials(view, s, member)
+            .into_iter()
             .filter_map(|t| t.height_above_path_cm.map(|h| (h, t.grams_per_action)))
             .collect();
         if !points.is_empty() {
-            series.push(Series { name: (*name).into(), colour, points, band: None });
+            series.push(Series { name: name.into(), colour, points, band: None });
         }
     }
     if series.is_empty() {
@@ -711,11 +717,9 @@ fn force_figure(
     let knee = excavo_plan::cost::CostConfig::default().force_threshold;
     let mut series = Vec::new();
     let mut lines = Vec::new();
-    for (colour, (name, member)) in method_groups().iter().enumerate().skip(1) {
-        let names: Vec<String> =
-            view.config.mpc.methods.iter().filter(|m| member(m)).map(MethodConfig::name).collect();
-        let trials: Vec<&TrialRecord> =
-            s.trials.iter().filter(|t| names.contains(&t.method) && !t.forces.is_empty()).collect();
+    for (colour, (name, member)) in method_groups().into_iter().enumerate().skip(1) {
+        let mut trials = group_trials(view, s, member);
+        trials.retain(|t| !t.forces.is_empty());
         let points: Vec<(f64, f64)> =
             trials.iter().flat_map(|t| t.forces.iter().map(|[p, m]| (*p, *m))).collect();
         if points.is_empty() {
@@ -735,7 +739,7 @@ fn force_figure(
             error.len(),
             halts.len()
         ));
-        series.push(Series { name: (*name).into(), colour, points, band: None });
+        series.push(Series { name: name.into(), colour, points, band: None });
     }
     if series.is_empty() {
         return Ok(());
