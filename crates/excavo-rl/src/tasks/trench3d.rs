@@ -191,6 +191,11 @@ pub struct Trench3dConfig {
     pub arm_jitter: f64,
     /// Drum heights beyond this are reported at it (m): 0.5.
     pub height_clip_m: f64,
+    /// Factors the four observation components are multiplied by before the policy sees them
+    /// (segment, front and rear height in cm, dig count): all 1, the raw values. The paper
+    /// gives the components, not their scale; a network fits inputs of order one more
+    /// evenly than a count up to 100 beside heights of a few centimetres.
+    pub observation_scale: [f64; 4],
     /// Table 1.
     pub rewards: Rewards3d,
 }
@@ -220,6 +225,7 @@ impl Default for Trench3dConfig {
             start_jitter_m: 0.05,
             arm_jitter: 0.02,
             height_clip_m: 0.5,
+            observation_scale: [1.0; 4],
             rewards: Rewards3d::default(),
         }
     }
@@ -240,6 +246,10 @@ impl Trench3dConfig {
             ("max_tilt_deg", self.max_tilt_deg),
             ("height_clip_m", self.height_clip_m),
             ("capture", self.capture.volume_cm3()),
+            ("observation_scale[0]", self.observation_scale[0]),
+            ("observation_scale[1]", self.observation_scale[1]),
+            ("observation_scale[2]", self.observation_scale[2]),
+            ("observation_scale[3]", self.observation_scale[3]),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -494,13 +504,14 @@ impl Trench3d {
         let c = &self.config;
         let segment = digitise(e.last.position[0], c.sim.dig_site, c.segments);
         let clip = c.height_clip_m;
-        let height = |h: f64| (100.0 * h.clamp(-clip, clip)) as f32;
-        vec![
-            segment as f32,
+        let height = |h: f64| 100.0 * h.clamp(-clip, clip);
+        let raw = [
+            segment as f64,
             height(e.last.drum_heights[0]),
             height(e.last.drum_heights[1]),
-            e.counts[segment] as f32,
-        ]
+            f64::from(e.counts[segment]),
+        ];
+        raw.iter().zip(c.observation_scale).map(|(v, k)| (v * k) as f32).collect()
     }
 
     /// The setpoints an action leads to, from the last ones and the latest readings.
@@ -634,10 +645,13 @@ impl Env for Trench3d {
     }
 
     fn observation_space(&self) -> Space {
-        let h = (100.0 * self.config.height_clip_m) as f32;
+        let c = &self.config;
+        let h = 100.0 * c.height_clip_m;
+        let k = c.observation_scale;
+        let scaled = |v: [f64; 4]| v.iter().zip(k).map(|(v, k)| (v * k) as f32).collect();
         Space::Box {
-            low: vec![0.0, -h, -h, 0.0],
-            high: vec![(self.config.segments - 1) as f32, h, h, self.config.max_dig_count as f32],
+            low: scaled([0.0, -h, -h, 0.0]),
+            high: scaled([(c.segments - 1) as f64, h, h, f64::from(c.max_dig_count)]),
         }
     }
 
@@ -776,6 +790,26 @@ mod tests {
         assert!(obs[1] > 5.0 && obs[2] > 5.0, "drums up at the start: {obs:?}");
         assert_eq!(obs[3], 0.0);
         assert!(env.observation_space().contains(&obs));
+    }
+
+    #[test]
+    fn an_observation_scale_multiplies_each_component_and_its_bounds() {
+        let (raw, _) = env().reset(Some(1)).unwrap();
+        let scale = [0.05, 0.1, 0.2, 0.01];
+        let mut c = env().config;
+        c.observation_scale = scale;
+        let mut scaled_env = Trench3d::new(c.clone()).unwrap();
+        let (scaled, _) = scaled_env.reset(Some(1)).unwrap();
+        for i in 0..4 {
+            let want = (f64::from(raw[i]) * scale[i]) as f32;
+            assert!((scaled[i] - want).abs() <= 1e-6 * want.abs().max(1.0), "{i}: {scaled:?}");
+        }
+        let Space::Box { low, high } = scaled_env.observation_space() else { panic!("a box") };
+        assert_eq!(high, vec![0.95, 5.0, 10.0, 1.0]);
+        assert_eq!(low[1], -5.0);
+        assert!(scaled_env.observation_space().contains(&scaled));
+        c.observation_scale[3] = 0.0;
+        assert!(matches!(Trench3d::new(c), Err(Error::InvalidConfig { .. })));
     }
 
     #[test]
