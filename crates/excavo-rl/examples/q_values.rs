@@ -11,10 +11,8 @@
 
 use std::path::PathBuf;
 
-use excavo_nn::Tensor;
-use excavo_rl::Env;
-use excavo_rl::tasks::training::load_q_network;
-use excavo_rl::tasks::trench3d::{Action3d, Trench3d, Trench3dConfig};
+use excavo_rl::tasks::training::{ActionGaps, greedy_episode, load_q_network};
+use excavo_rl::tasks::trench3d::{Action3d, Trench3dConfig};
 
 #[allow(clippy::print_stdout)]
 fn print_lines(lines: &[String]) {
@@ -51,32 +49,29 @@ fn main() -> Result<(), String> {
     let steps: u64 = arg(&args, 4, "STEPS", 1000)?;
     let seed: u64 = arg(&args, 5, "SEED", 0)?;
     let q = load_q_network(&policy, &[64, 64]).map_err(|e| e.to_string())?;
-    let mut env = Trench3d::new(config).map_err(|e| e.to_string())?;
-    let (mut obs, _) = env.reset(Some(seed)).map_err(|e| e.to_string())?;
-    let mut lines = vec!["step | observation | Q (idle, fwd, back, raise F, lower F, raise R, lower R) | best - second | action | reward | x (m)".to_string()];
-    for t in 0..steps {
-        let x = Tensor::from_vec(&[1, obs.len()], obs.clone()).map_err(|e| e.to_string())?;
-        let values = q.forward(&x).map_err(|e| e.to_string())?.data().to_vec();
-        let action = excavo_rl::dqn::greedy_action(&q, &obs).map_err(|e| e.to_string())?;
-        let mut sorted = values.clone();
-        sorted.sort_by(|a, b| b.total_cmp(a));
-        let step = env.step(&action).map_err(|e| e.to_string())?;
-        let x_m = step.info.get("x_m").copied().unwrap_or(f64::NAN);
-        let shown: Vec<String> = values.iter().map(|v| format!("{v:.2}")).collect();
-        let obs_shown: Vec<String> = obs.iter().map(|v| format!("{v:.2}")).collect();
+    config.max_steps = steps;
+    let (trace, outcome) = greedy_episode(&q, &config, seed).map_err(|e| e.to_string())?;
+    let mut lines = vec![
+        "step | observation | Q (idle, fwd, back, raise F, lower F, raise R, lower R) | best - second | action | reward | x (m)"
+            .to_string(),
+    ];
+    for (t, s) in trace.iter().enumerate() {
+        let gap = ActionGaps::of(std::slice::from_ref(s)).map_or(f64::NAN, |g| g.median_gap);
+        let shown = |v: &[f32]| v.iter().map(|v| format!("{v:.2}")).collect::<Vec<_>>().join(", ");
         lines.push(format!(
-            "{t} | {} | {} | {:.3} | {:?} | {:.2} | {x_m:.3}",
-            obs_shown.join(", "),
-            shown.join(", "),
-            sorted[0] - sorted[1],
-            Action3d::ALL[action],
-            step.reward,
+            "{t} | {} | {} | {gap:.3} | {:?} | {:.2} | {:.3}",
+            shown(&s.obs),
+            shown(&s.values),
+            Action3d::ALL[s.action],
+            s.reward,
+            s.x_m,
         ));
-        obs = step.obs;
-        if step.terminated || step.truncated {
-            lines.push(format!("ended after {} steps: {:?}", t + 1, env.outcome()));
-            break;
-        }
+    }
+    if let Some(g) = ActionGaps::of(&trace) {
+        lines.push(format!(
+            "ended after {} steps: {outcome:?}; median gap {:.3}, largest value {:.1}",
+            g.steps, g.median_gap, g.max_value
+        ));
     }
     print_lines(&lines);
     Ok(())

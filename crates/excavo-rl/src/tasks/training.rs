@@ -17,7 +17,7 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::trench2d::{Trench2d, Trench2dConfig};
-use super::trench3d::{EpisodeStats, Trench3d, Trench3dConfig};
+use super::trench3d::{EpisodeStats, Outcome3d, Trench3d, Trench3dConfig};
 use crate::agent::{Agent, run_episodes};
 use crate::checkpoint::{load_json, save_json};
 use crate::dqn::{Dqn, DqnConfig};
@@ -140,6 +140,87 @@ pub struct SeedRun3d {
     pub random: Evaluation,
     /// The Q-network's file name in the stage folder.
     pub weights: String,
+    /// How far apart its action values lie along one greedy episode (absent in runs from
+    /// before it was measured).
+    #[serde(default)]
+    pub action_gaps: Option<ActionGaps>,
+}
+
+/// One step of a greedy episode, with the values the policy chose by.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GreedyStep {
+    /// The observation acted on.
+    pub obs: Vec<f32>,
+    /// The seven action values (`Action3d::ALL`'s order).
+    pub values: Vec<f32>,
+    /// The action taken (the first largest value).
+    pub action: usize,
+    /// The step's reward.
+    pub reward: f64,
+    /// The chassis position after the step (m).
+    pub x_m: f64,
+}
+
+/// A greedy episode of a 3D Q-network from `seed`, step by step, with how it ended.
+pub fn greedy_episode(
+    q: &Mlp,
+    task: &Trench3dConfig,
+    seed: u64,
+) -> Result<(Vec<GreedyStep>, Outcome3d)> {
+    let mut env = Trench3d::new(task.clone())?;
+    let (mut obs, _) = env.reset(Some(seed))?;
+    let mut steps = Vec::new();
+    loop {
+        let x = excavo_nn::Tensor::from_vec(&[1, obs.len()], obs.clone())?;
+        let values = q.forward(&x)?.data().to_vec();
+        let action = crate::dqn::greedy_action(q, &obs)?;
+        let step = env.step(&action)?;
+        let x_m = step.info.get("x_m").copied().unwrap_or(f64::NAN);
+        steps.push(GreedyStep { obs, values, action, reward: step.reward, x_m });
+        obs = step.obs;
+        if step.terminated || step.truncated {
+            return Ok((steps, env.outcome()));
+        }
+    }
+}
+
+/// How far apart a policy's action values lie along a greedy episode: where the best and the
+/// second best differ by a small part of their size, the choice between them rests on the
+/// network's fitting error (measured: gaps of 0.01-0.2 at values near 100, the return of a
+/// step reward of 1 at gamma 0.99).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ActionGaps {
+    /// Steps of the episode.
+    pub steps: u64,
+    /// Median over its steps of the best action value minus the second best.
+    pub median_gap: f64,
+    /// The largest action value met (a diverged network shows here).
+    pub max_value: f64,
+}
+
+impl ActionGaps {
+    /// The gaps of a greedy episode; `None` for an empty one.
+    pub fn of(steps: &[GreedyStep]) -> Option<Self> {
+        let mut gaps: Vec<f64> = steps
+            .iter()
+            .map(|s| {
+                let mut v: Vec<f64> = s.values.iter().map(|v| f64::from(*v)).collect();
+                v.sort_by(|a, b| b.total_cmp(a));
+                v[0] - v.get(1).copied().unwrap_or(v[0])
+            })
+            .collect();
+        if gaps.is_empty() {
+            return None;
+        }
+        gaps.sort_by(f64::total_cmp);
+        let n = gaps.len();
+        let median = if n % 2 == 1 { gaps[n / 2] } else { 0.5 * (gaps[n / 2 - 1] + gaps[n / 2]) };
+        let max_value = steps
+            .iter()
+            .flat_map(|s| s.values.iter().map(|v| f64::from(*v)))
+            .fold(f64::NEG_INFINITY, f64::max);
+        Some(Self { steps: n as u64, median_gap: median, max_value })
+    }
 }
 
 /// A training stage's result: each seed's run, in the config's order.
@@ -386,6 +467,7 @@ pub fn train_dqn_3d(
         meta.insert("hidden".to_string(), format!("{:?}", config.dqn.hidden));
         meta.insert("task".to_string(), "RassorTrench3d".to_string());
         excavo_nn::io::save(dqn.q_network(), &dir.join(&weights), &meta)?;
+        let (trace, _) = greedy_episode(dqn.q_network(), &config.task, EVAL_FIRST_SEED)?;
         let run = SeedRun3d {
             seed,
             episodes: dqn.log().episodes.clone(),
@@ -393,6 +475,7 @@ pub fn train_dqn_3d(
             greedy,
             random,
             weights,
+            action_gaps: ActionGaps::of(&trace),
         };
         save_json(&result, &run)?;
         remove_if_exists(&ckpt)?;
@@ -421,4 +504,44 @@ pub fn load_q_network(path: &Path, hidden: &[usize]) -> Result<Mlp> {
         });
     }
     Ok(q)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step(values: &[f32]) -> GreedyStep {
+        GreedyStep { obs: vec![0.0; 4], values: values.to_vec(), action: 0, reward: 0.0, x_m: 0.0 }
+    }
+
+    #[test]
+    fn action_gaps_are_the_median_best_minus_second_and_the_largest_value() {
+        let steps = [
+            step(&[1.0, 3.0, 2.5, 0.0]),    // gap 0.5
+            step(&[10.0, 9.0, 9.9, 0.0]),   // gap 0.1
+            step(&[5.0, 5.0, 1.0, 0.0]),    // a tie: gap 0
+            step(&[-1.0, -4.0, -2.0, 0.0]), // gap 1 (0 is the best)
+        ];
+        let g = ActionGaps::of(&steps).unwrap();
+        assert_eq!(g.steps, 4);
+        assert!((g.median_gap - 0.3).abs() < 1e-6, "median of 0, 0.1, 0.5, 1: {g:?}");
+        assert_eq!(g.max_value, 10.0);
+        assert!((ActionGaps::of(&steps[..3]).unwrap().median_gap - 0.1).abs() < 1e-6);
+        assert_eq!(ActionGaps::of(&[]), None);
+    }
+
+    #[test]
+    fn a_greedy_episode_follows_the_network_to_its_end() {
+        let task = Trench3dConfig { max_steps: 5, ..Trench3dConfig::default() };
+        let q = MlpConfig::relu(4, &[8], 7).init(&mut crate::rng_from_seed(3)).unwrap();
+        let (trace, outcome) = greedy_episode(&q, &task, 0).unwrap();
+        assert!(!trace.is_empty() && trace.len() <= 5, "{} steps", trace.len());
+        for s in &trace {
+            assert_eq!(s.values.len(), 7);
+            assert_eq!(s.action, crate::dqn::greedy_action(&q, &s.obs).unwrap());
+        }
+        assert_ne!(outcome, Outcome3d::Running);
+        let again = greedy_episode(&q, &task, 0).unwrap();
+        assert_eq!(again.0, trace, "deterministic for a seed");
+    }
 }

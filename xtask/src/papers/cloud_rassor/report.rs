@@ -3,7 +3,7 @@
 //! numbers with the drum-height, efficiency and volume curves (Figs. 13-16).
 
 use excavo_rl::log::EpisodeRecord;
-use excavo_rl::tasks::training::{SeedRun2d, SeedRun3d, Training};
+use excavo_rl::tasks::training::{ActionGaps, SeedRun2d, SeedRun3d, Training};
 use excavo_rl::tasks::trench3d::Outcome3d;
 use excavo_rl::tasks::trials::{Evaluation3d, Method, TrialMetrics, TrialSeries};
 use excavo_sim::regolith::{CycleSummary, read_log_2d};
@@ -433,7 +433,41 @@ fn learning_3d(
     }
     rows.extend(mean_row("greedy policy: mean return per seed".into(), "", &greedy));
     rows.extend(mean_row("random policy: mean return per seed".into(), "", &random));
+    for run in &t.runs {
+        let Some(g) = run.action_gaps else { continue };
+        let name = format!("seed {}, one greedy episode ({} steps)", run.seed, g.steps);
+        rows.push(Row::new(
+            format!("{name}: median gap between the best and the second-best action value"),
+            "",
+            value(g.median_gap),
+        ));
+        rows.push(Row::new(format!("{name}: largest action value"), "", value(g.max_value)));
+    }
     section.table("train_3d", "Table: 3D DQN training, per seed.", rows);
+    let gaps: Vec<ActionGaps> = t.runs.iter().filter_map(|r| r.action_gaps).collect();
+    if !gaps.is_empty() {
+        let range = |f: fn(&ActionGaps) -> f64| {
+            let v = gaps.iter().map(f);
+            (v.clone().fold(f64::INFINITY, f64::min), v.fold(f64::NEG_INFINITY, f64::max))
+        };
+        let span = |(lo, hi): (f64, f64), digits: usize| {
+            if lo == hi {
+                format!("{lo:.digits$}")
+            } else {
+                format!("{lo:.digits$} to {hi:.digits$}")
+            }
+        };
+        let gap = span(range(|g| g.median_gap), 3);
+        let largest = span(range(|g| g.max_value), 1);
+        section.text(format!(
+            "Along one greedy episode per seed, the median gap between the best and the \
+             second-best action value is {gap}, where the largest values are {largest} (a step \
+             reward of 1 at gamma {} discounts to about {:.0}): the greedy choice rests on \
+             differences of that size.",
+            c.dqn.gamma,
+            1.0 / (1.0 - f64::from(c.dqn.gamma)),
+        ));
+    }
     beats_random(
         section,
         "DQN learns the 3D trenching task (greedy beats random)",
