@@ -199,14 +199,15 @@ pub struct ActionGaps {
 }
 
 impl ActionGaps {
-    /// The gaps of a greedy episode; `None` for an empty one.
+    /// The gaps of a greedy episode; `None` for one without values.
     pub fn of(steps: &[GreedyStep]) -> Option<Self> {
         let mut gaps: Vec<f64> = steps
             .iter()
-            .map(|s| {
+            .filter_map(|s| {
                 let mut v: Vec<f64> = s.values.iter().map(|v| f64::from(*v)).collect();
                 v.sort_by(|a, b| b.total_cmp(a));
-                v[0] - v.get(1).copied().unwrap_or(v[0])
+                let best = *v.first()?;
+                Some(best - v.get(1).copied().unwrap_or(best))
             })
             .collect();
         if gaps.is_empty() {
@@ -528,6 +529,7 @@ mod tests {
         assert_eq!(g.max_value, 10.0);
         assert!((ActionGaps::of(&steps[..3]).unwrap().median_gap - 0.1).abs() < 1e-6);
         assert_eq!(ActionGaps::of(&[]), None);
+        assert_eq!(ActionGaps::of(&[step(&[])]), None, "a step without values is skipped");
     }
 
     #[test]
