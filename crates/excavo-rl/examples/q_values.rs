@@ -56,7 +56,7 @@ fn main() -> Result<(), String> {
             .to_string(),
     ];
     for (t, s) in trace.iter().enumerate() {
-        let gap = ActionGaps::of(std::slice::from_ref(s)).map_or(f64::NAN, |g| g.median_gap);
+        let gap = s.gap().unwrap_or(f64::NAN);
         let shown = |v: &[f32]| v.iter().map(|v| format!("{v:.2}")).collect::<Vec<_>>().join(", ");
         lines.push(format!(
             "{t} | {} | {} | {gap:.3} | {:?} | {:.2} | {:.3}",

@@ -161,6 +161,16 @@ pub struct GreedyStep {
     pub x_m: f64,
 }
 
+impl GreedyStep {
+    /// The best action value minus the second best (0 for one action); `None` without values.
+    pub fn gap(&self) -> Option<f64> {
+        let mut v: Vec<f64> = self.values.iter().map(|v| f64::from(*v)).collect();
+        v.sort_by(|a, b| b.total_cmp(a));
+        let best = *v.first()?;
+        Some(best - v.get(1).copied().unwrap_or(best))
+    }
+}
+
 /// A greedy episode of a 3D Q-network from `seed`, step by step, with how it ended.
 pub fn greedy_episode(
     q: &Mlp,
@@ -173,7 +183,8 @@ pub fn greedy_episode(
     loop {
         let x = excavo_nn::Tensor::from_vec(&[1, obs.len()], obs.clone())?;
         let values = q.forward(&x)?.data().to_vec();
-        let action = crate::dqn::greedy_action(q, &obs)?;
+        // `dqn::greedy_action`'s choice, from the values already computed.
+        let action = crate::dqn::argmax(&values);
         let step = env.step(&action)?;
         let x_m = step.info.get("x_m").copied().unwrap_or(f64::NAN);
         steps.push(GreedyStep { obs, values, action, reward: step.reward, x_m });
@@ -201,15 +212,7 @@ pub struct ActionGaps {
 impl ActionGaps {
     /// The gaps of a greedy episode; `None` for one without values.
     pub fn of(steps: &[GreedyStep]) -> Option<Self> {
-        let mut gaps: Vec<f64> = steps
-            .iter()
-            .filter_map(|s| {
-                let mut v: Vec<f64> = s.values.iter().map(|v| f64::from(*v)).collect();
-                v.sort_by(|a, b| b.total_cmp(a));
-                let best = *v.first()?;
-                Some(best - v.get(1).copied().unwrap_or(best))
-            })
-            .collect();
+        let mut gaps: Vec<f64> = steps.iter().filter_map(GreedyStep::gap).collect();
         if gaps.is_empty() {
             return None;
         }

@@ -511,7 +511,12 @@ impl Trench3d {
             height(e.last.drum_heights[1]),
             f64::from(e.counts[segment]),
         ];
-        raw.iter().zip(c.observation_scale).map(|(v, k)| (v * k) as f32).collect()
+        self.scaled(raw)
+    }
+
+    /// Observation components in the policy's units (`observation_scale`).
+    fn scaled(&self, raw: [f64; 4]) -> Vec<f32> {
+        raw.iter().zip(self.config.observation_scale).map(|(v, k)| (v * k) as f32).collect()
     }
 
     /// The setpoints an action leads to, from the last ones and the latest readings.
@@ -647,11 +652,9 @@ impl Env for Trench3d {
     fn observation_space(&self) -> Space {
         let c = &self.config;
         let h = 100.0 * c.height_clip_m;
-        let k = c.observation_scale;
-        let scaled = |v: [f64; 4]| v.iter().zip(k).map(|(v, k)| (v * k) as f32).collect();
         Space::Box {
-            low: scaled([0.0, -h, -h, 0.0]),
-            high: scaled([(c.segments - 1) as f64, h, h, f64::from(c.max_dig_count)]),
+            low: self.scaled([0.0, -h, -h, 0.0]),
+            high: self.scaled([(c.segments - 1) as f64, h, h, f64::from(c.max_dig_count)]),
         }
     }
 
