@@ -3,6 +3,8 @@
 //! Adam and gradient clipping, a target network updated by Polyak averaging every
 //! `target_update_interval` steps, and epsilon-greedy exploration decaying linearly over the
 //! first `exploration_fraction` of training (random actions before `learning_starts`).
+//! Optionally Double DQN (van Hasselt et al. 2016), which stable-baselines3's DQN does not have:
+//! the online network picks the next action and the target network values it.
 
 use std::path::Path;
 
@@ -67,6 +69,11 @@ pub struct DqnConfig {
     pub hidden: Vec<usize>,
     /// TD loss.
     pub loss: QLoss,
+    /// Double DQN's target `r + gamma Q_target(s', argmax_a' Q(s', a'))` in place of the max
+    /// over the target network, which over-estimates where the values are noisy (absent in a
+    /// config = false, stable-baselines3's DQN).
+    #[serde(default)]
+    pub double_q: bool,
     /// Evaluate the greedy policy every this many steps and at the end (0 = never).
     pub eval_every: u64,
     /// Episodes per evaluation.
@@ -98,6 +105,7 @@ impl Default for DqnConfig {
             max_grad_norm: 10.0,
             hidden: vec![64, 64],
             loss: QLoss::Huber,
+            double_q: false,
             eval_every: 0,
             eval_episodes: 10,
             seed: 0,
@@ -127,6 +135,7 @@ impl DqnConfig {
             max_grad_norm: 10.0,
             hidden: vec![256, 256],
             loss: QLoss::Huber,
+            double_q: false,
             eval_every: 5_000,
             eval_episodes: 10,
             seed: 0,
@@ -154,6 +163,7 @@ impl DqnConfig {
             max_grad_norm: 10.0,
             hidden: vec![64, 64],
             loss: QLoss::Huber,
+            double_q: false,
             eval_every: 10_000,
             eval_episodes: 10,
             seed: 0,
@@ -355,15 +365,17 @@ impl<E: Env<Action = usize>> Dqn<E> {
             self.replay.sample_into(b, &mut self.rng.0, &mut self.batch);
             let next = Tensor::from_vec(&[b, obs_dim], std::mem::take(&mut self.batch.next_obs))?;
             let next_q = self.target.forward(&next)?;
+            let next_online =
+                if self.config.double_q { Some(self.q.forward(&next)?) } else { None };
             self.batch.next_obs = next.into_vec();
             let a = next_q.cols();
-            let targets: Vec<f32> = (0..b)
-                .map(|i| {
-                    let max = next_q.row(i).iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let not_done = if self.batch.terminated[i] { 0.0 } else { 1.0 };
-                    self.batch.rewards[i] + not_done * gamma * max
-                })
-                .collect();
+            let targets = td_targets(
+                &self.batch.rewards,
+                &self.batch.terminated,
+                &next_q,
+                next_online.as_ref(),
+                gamma,
+            );
             let target = Tensor::from_vec(&[b, 1], targets)?;
             let obs = Tensor::from_vec(&[b, obs_dim], std::mem::take(&mut self.batch.obs))?;
             let actions = &self.batch.actions;
@@ -573,6 +585,29 @@ pub fn greedy_action(q: &Mlp, obs: &[f32]) -> Result<usize> {
     Ok(argmax(q.forward(&x)?.data()))
 }
 
+/// The TD targets of a minibatch: `r + gamma (1 - terminated) v'`, where `v'` is the largest of
+/// `next_target`'s row, or with `next_online` (Double DQN) `next_target`'s value at the online
+/// row's first largest.
+fn td_targets(
+    rewards: &[f32],
+    terminated: &[bool],
+    next_target: &Tensor,
+    next_online: Option<&Tensor>,
+    gamma: f32,
+) -> Vec<f32> {
+    (0..rewards.len())
+        .map(|i| {
+            let values = next_target.row(i);
+            let next = match next_online {
+                Some(online) => values[argmax(online.row(i))],
+                None => values.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+            };
+            let not_done = if terminated[i] { 0.0 } else { 1.0 };
+            rewards[i] + not_done * gamma * next
+        })
+        .collect()
+}
+
 /// Index of the first maximum.
 pub(crate) fn argmax(values: &[f32]) -> usize {
     let mut best = 0;
@@ -582,4 +617,24 @@ pub(crate) fn argmax(values: &[f32]) -> usize {
         }
     }
     best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn td_targets_take_the_max_or_the_target_value_at_the_online_choice() {
+        let next_target = Tensor::from_vec(&[2, 3], vec![1.0, 5.0, 2.0, 4.0, 0.0, 3.0]).unwrap();
+        // The online network prefers action 2 in row 0 and action 1 in row 1.
+        let next_online = Tensor::from_vec(&[2, 3], vec![0.0, 1.0, 9.0, 0.0, 7.0, 7.0]).unwrap();
+        let (rewards, done) = ([1.0, -1.0], [false, false]);
+        assert_eq!(td_targets(&rewards, &done, &next_target, None, 0.5), vec![3.5, 1.0]);
+        let double = td_targets(&rewards, &done, &next_target, Some(&next_online), 0.5);
+        assert_eq!(double, vec![2.0, -1.0]);
+        // A terminal transition's target is its reward under both.
+        let done = [true, false];
+        assert_eq!(td_targets(&rewards, &done, &next_target, None, 0.5)[0], 1.0);
+        assert_eq!(td_targets(&rewards, &done, &next_target, Some(&next_online), 0.5)[0], 1.0);
+    }
 }

@@ -2,6 +2,7 @@
 //! 11-12), and the evaluation table of efficiency, balance and charge beside the paper's
 //! numbers with the drum-height, efficiency and volume curves (Figs. 13-16).
 
+use excavo_rl::dqn::DqnConfig;
 use excavo_rl::log::EpisodeRecord;
 use excavo_rl::tasks::training::{ActionGaps, SeedRun2d, SeedRun3d, Training};
 use excavo_rl::tasks::trench3d::Outcome3d;
@@ -342,6 +343,35 @@ fn learning_2d(view: &RunView<'_, Config>, section: &mut Section) -> anyhow::Res
     Ok(())
 }
 
+/// Which of Table 2's values (and its plain DQN) a run's DQN departs from, as a sentence.
+fn table_2_departures(dqn: &DqnConfig) -> String {
+    let paper = DqnConfig::cloud_rassor();
+    let mut departs = Vec::new();
+    let mut differs = |name: &str, ours: String, table: String| {
+        if ours != table {
+            departs.push(format!("{name} {ours} (Table 2: {table})"));
+        }
+    };
+    differs("lr", dqn.learning_rate.to_string(), paper.learning_rate.to_string());
+    differs(
+        "final epsilon",
+        dqn.exploration_final_eps.to_string(),
+        paper.exploration_final_eps.to_string(),
+    );
+    differs("gamma", dqn.gamma.to_string(), paper.gamma.to_string());
+    differs("tau", dqn.tau.to_string(), paper.tau.to_string());
+    differs("buffer", dqn.buffer_size.to_string(), paper.buffer_size.to_string());
+    differs("network", format!("{:?}", dqn.hidden), format!("{:?}", paper.hidden));
+    if dqn.double_q {
+        departs.push("Double DQN targets (eq. 4 is plain DQN's)".into());
+    }
+    if departs.is_empty() {
+        "These are Table 2's values and eq. (4)'s plain DQN.".into()
+    } else {
+        format!("This run departs from the paper in: {}.", departs.join("; "))
+    }
+}
+
 fn learning_3d(
     view: &RunView<'_, Config>,
     paper: &PaperNumbers,
@@ -351,8 +381,9 @@ fn learning_3d(
     let c = &view.config.train_3d;
     section.heading("3D: DQN (Sec. VI-A, Figs. 11-12)");
     section.text(format!(
-        "DQN with Table 2's settings (lr {}, final epsilon {}, gamma {}, tau {}, buffer {}, {:?}) \
-         for {} env steps per seed ({} physics frames of {:.3} s each), {} seeds.",
+        "{} (lr {}, final epsilon {}, gamma {}, tau {}, buffer {}, {:?}) for {} env steps per \
+         seed ({} physics frames of {:.3} s each), {} seeds. {}",
+        if c.dqn.double_q { "Double DQN" } else { "DQN" },
         c.dqn.learning_rate,
         c.dqn.exploration_final_eps,
         c.dqn.gamma,
@@ -362,7 +393,8 @@ fn learning_3d(
         c.dqn.total_steps,
         c.task.frames_per_step,
         c.task.sim.dt,
-        c.seeds.len()
+        c.seeds.len(),
+        table_2_departures(&c.dqn),
     ));
     let total = c.dqn.total_steps;
     let returns: Vec<_> = t.runs.iter().map(|r| per_episode(&r.episodes, |e| e.ret)).collect();
