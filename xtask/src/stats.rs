@@ -153,6 +153,40 @@ pub(crate) fn proportion(k: u64, n: u64) -> Proportion {
     Proportion { k, n, p, ci95: [(centre - half).max(0.0), (centre + half).min(1.0)] }
 }
 
+/// A least-squares line `y = intercept + slope x` with the slope's 95 % t-interval (df n - 2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct LineFit {
+    /// The slope.
+    pub(crate) slope: f64,
+    /// Its 95 % interval (infinite for two points).
+    pub(crate) slope_ci95: [f64; 2],
+    /// Points.
+    pub(crate) n: u64,
+}
+
+/// The least-squares line through `(x, y)` (`None` for fewer than two points, unequal lengths
+/// or no spread in x).
+pub(crate) fn line_fit(x: &[f64], y: &[f64]) -> Option<LineFit> {
+    let n = x.len();
+    if n < 2 || y.len() != n {
+        return None;
+    }
+    let (mx, my) = (x.iter().sum::<f64>() / n as f64, y.iter().sum::<f64>() / n as f64);
+    let sxx: f64 = x.iter().map(|v| (v - mx).powi(2)).sum();
+    if sxx <= 0.0 {
+        return None;
+    }
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let slope = sxy / sxx;
+    let half = if n < 3 {
+        f64::INFINITY
+    } else {
+        let residual: f64 = x.iter().zip(y).map(|(a, b)| (b - my - slope * (a - mx)).powi(2)).sum();
+        t_975(n - 2) * (residual / (n - 2) as f64 / sxx).sqrt()
+    };
+    Some(LineFit { slope, slope_ci95: [slope - half, slope + half], n: n as u64 })
+}
+
 /// The 97.5 % quantile of Student's t with `df` degrees of freedom (exact to 3 decimals).
 pub(crate) fn t_975(df: usize) -> f64 {
     const TABLE: [f64; 30] = [
@@ -230,6 +264,24 @@ pub(crate) fn all_of(parts: &[Option<bool>]) -> Option<bool> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_line_fit_by_hand() {
+        // y = 1 + 2x exactly: the slope, with no residual, has a zero-width interval.
+        let exact = line_fit(&[0.0, 1.0, 2.0], &[1.0, 3.0, 5.0]).unwrap();
+        assert!((exact.slope - 2.0).abs() < 1e-12 && exact.slope_ci95 == [2.0, 2.0]);
+        // Residuals -1/6, 1/3, -1/6 about the slope 1.5 line through (0,0), (1,2), (2,3):
+        // s^2 = (1/6) / 1, sxx = 2, half = 12.706 * sqrt(1/12).
+        let fit = line_fit(&[0.0, 1.0, 2.0], &[0.0, 2.0, 3.0]).unwrap();
+        let half = 12.706 * (1.0f64 / 12.0).sqrt();
+        assert!((fit.slope - 1.5).abs() < 1e-12, "{fit:?}");
+        assert!((fit.slope_ci95[1] - 1.5 - half).abs() < 1e-9, "{fit:?}");
+        let two = line_fit(&[0.0, 1.0], &[0.0, 1.0]).unwrap();
+        assert!(two.slope_ci95[1].is_infinite());
+        assert!(line_fit(&[1.0, 1.0], &[0.0, 1.0]).is_none());
+        assert!(line_fit(&[1.0], &[0.0]).is_none());
+        assert!(line_fit(&[1.0, 2.0], &[0.0]).is_none());
+    }
 
     #[test]
     fn means_and_t_intervals_by_hand() {

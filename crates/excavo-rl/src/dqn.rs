@@ -71,8 +71,9 @@ pub struct DqnConfig {
     pub loss: QLoss,
     /// Double DQN's target `r + gamma Q_target(s', argmax_a' Q(s', a'))` in place of the max
     /// over the target network, which over-estimates where the values are noisy (absent in a
-    /// config = false, stable-baselines3's DQN).
-    #[serde(default)]
+    /// config = false, stable-baselines3's DQN; not written when false, so that configs and
+    /// stage hashes from before it existed stay as they were).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub double_q: bool,
     /// Evaluate the greedy policy every this many steps and at the end (0 = never).
     pub eval_every: u64,

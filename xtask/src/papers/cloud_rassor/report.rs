@@ -949,6 +949,47 @@ fn per_policy(e: &Evaluation3d, section: &mut Section) {
     if !rows.is_empty() {
         section.table("learner_by_policy", "Table: the learner's trials by training run.", rows);
     }
+    distance_and_efficiency(e, section);
+}
+
+/// Whether the policies that drive farther dig more efficiently: a line through each policy's
+/// mean distance and efficiency over its filled trials (a policy's trials are alike, so the
+/// policies, not the trials, are the independent points).
+fn distance_and_efficiency(e: &Evaluation3d, section: &mut Section) {
+    let filled = filled_only(&e.learner.trials);
+    let policies: std::collections::BTreeSet<usize> =
+        filled.iter().filter_map(|t| t.policy).collect();
+    let (mut distance, mut efficiency) = (Vec::new(), Vec::new());
+    for p in &policies {
+        let mine: Vec<&TrialMetrics> = filled.iter().filter(|t| t.policy == Some(*p)).collect();
+        let n = mine.len() as f64;
+        distance.push(mine.iter().map(|t| t.distance_m).sum::<f64>() / n);
+        efficiency.push(mine.iter().map(|t| t.efficiency_cm3_per_j).sum::<f64>() / n);
+    }
+    let Some(fit) = stats::line_fit(&distance, &efficiency) else { return };
+    let auto = mean(&values(&e.auto_dig.trials, |t| t.distance_m));
+    let pairs: Vec<String> =
+        distance.iter().zip(&efficiency).map(|(d, f)| format!("{d:.2} m: {f:.2}")).collect();
+    let reading = if fit.slope_ci95[0] > 0.0 {
+        "the policies that drive farther fill more efficiently"
+    } else if fit.slope_ci95[1] < 0.0 {
+        "the policies that drive farther fill less efficiently"
+    } else {
+        "not decided whether driving farther goes with efficiency"
+    };
+    let interval = if fit.slope_ci95[1].is_finite() {
+        format!("95 % interval [{:.2}, {:.2}]", fit.slope_ci95[0], fit.slope_ci95[1])
+    } else {
+        "no interval from two points".to_string()
+    };
+    section.text(format!(
+        "Distance driven and efficiency over the filled trials, per policy ({}; cm³/J): a \
+         least-squares slope of {:+.2} cm³/J per metre, {interval}, over {} policies: \
+         {reading}. Auto dig drives {auto:.2} m per trial.",
+        pairs.join(", "),
+        fit.slope,
+        fit.n,
+    ));
 }
 
 /// The issue's scale and charge checks: each method within 2x of the paper's efficiency, and
