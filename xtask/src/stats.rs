@@ -164,6 +164,14 @@ pub(crate) struct LineFit {
     pub(crate) n: u64,
 }
 
+impl LineFit {
+    /// Whether the slope is positive or negative by its 95 % interval (`None`: not decided,
+    /// always so for two points).
+    pub(crate) fn sign(&self) -> Option<bool> {
+        interval_sign(self.slope_ci95)
+    }
+}
+
 /// The least-squares line through `(x, y)` (`None` for fewer than two points, unequal lengths
 /// or no spread in x).
 pub(crate) fn line_fit(x: &[f64], y: &[f64]) -> Option<LineFit> {
@@ -226,11 +234,14 @@ pub(crate) fn separated(a: &MeanStat, b: &MeanStat, up: bool) -> Option<bool> {
 /// Whether a mean (over at least two values) lies above zero (`Some(true)`) or below it
 /// (`Some(false)`) by its 95 % interval; `None` where the interval spans zero.
 pub(crate) fn sign(d: &MeanStat) -> Option<bool> {
-    if d.n < 2 {
-        None
-    } else if d.ci95[0] > 0.0 {
+    if d.n < 2 { None } else { interval_sign(d.ci95) }
+}
+
+/// Whether a 95 % interval lies above zero (`Some(true)`), below it (`Some(false)`), or spans it.
+fn interval_sign(ci95: [f64; 2]) -> Option<bool> {
+    if ci95[0] > 0.0 {
         Some(true)
-    } else if d.ci95[1] < 0.0 {
+    } else if ci95[1] < 0.0 {
         Some(false)
     } else {
         None
@@ -276,8 +287,11 @@ mod tests {
         let half = 12.706 * (1.0f64 / 12.0).sqrt();
         assert!((fit.slope - 1.5).abs() < 1e-12, "{fit:?}");
         assert!((fit.slope_ci95[1] - 1.5 - half).abs() < 1e-9, "{fit:?}");
+        assert_eq!(fit.sign(), None, "the interval spans zero: {fit:?}");
+        assert_eq!(exact.sign(), Some(true));
         let two = line_fit(&[0.0, 1.0], &[0.0, 1.0]).unwrap();
         assert!(two.slope_ci95[1].is_infinite());
+        assert_eq!(two.sign(), None);
         assert!(line_fit(&[1.0, 1.0], &[0.0, 1.0]).is_none());
         assert!(line_fit(&[1.0], &[0.0]).is_none());
         assert!(line_fit(&[1.0, 2.0], &[0.0]).is_none());

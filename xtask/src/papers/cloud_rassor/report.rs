@@ -917,9 +917,18 @@ fn per_policy(e: &Evaluation3d, section: &mut Section) {
     let policies: std::collections::BTreeSet<usize> =
         trials.iter().filter_map(|t| t.policy).collect();
     let mut rows = Vec::new();
+    // Each policy's mean distance and efficiency over its filled trials.
+    let mut filled_means = Vec::new();
     for p in policies {
         let mine: Vec<TrialMetrics> =
             trials.iter().filter(|t| t.policy == Some(p)).cloned().collect();
+        let filled = filled_only(&mine);
+        if !filled.is_empty() {
+            filled_means.push((
+                mean(&values(&filled, |t| t.distance_m)),
+                mean(&values(&filled, |t| t.efficiency_cm3_per_j)),
+            ));
+        }
         let n = mine.len() as u64;
         let count = |o: Outcome3d| mine.iter().filter(|t| t.outcome == o).count() as u64;
         let name = format!("policy of training run {p}");
@@ -949,33 +958,21 @@ fn per_policy(e: &Evaluation3d, section: &mut Section) {
     if !rows.is_empty() {
         section.table("learner_by_policy", "Table: the learner's trials by training run.", rows);
     }
-    distance_and_efficiency(e, section);
+    distance_and_efficiency(&filled_means, e, section);
 }
 
 /// Whether the policies that drive farther dig more efficiently: a line through each policy's
-/// mean distance and efficiency over its filled trials (a policy's trials are alike, so the
+/// (mean distance, mean efficiency) over its filled trials (a policy's trials are alike, so the
 /// policies, not the trials, are the independent points).
-fn distance_and_efficiency(e: &Evaluation3d, section: &mut Section) {
-    let filled = filled_only(&e.learner.trials);
-    let policies: std::collections::BTreeSet<usize> =
-        filled.iter().filter_map(|t| t.policy).collect();
-    let (mut distance, mut efficiency) = (Vec::new(), Vec::new());
-    for p in &policies {
-        let mine: Vec<&TrialMetrics> = filled.iter().filter(|t| t.policy == Some(*p)).collect();
-        let n = mine.len() as f64;
-        distance.push(mine.iter().map(|t| t.distance_m).sum::<f64>() / n);
-        efficiency.push(mine.iter().map(|t| t.efficiency_cm3_per_j).sum::<f64>() / n);
-    }
+fn distance_and_efficiency(policies: &[(f64, f64)], e: &Evaluation3d, section: &mut Section) {
+    let (distance, efficiency): (Vec<f64>, Vec<f64>) = policies.iter().copied().unzip();
     let Some(fit) = stats::line_fit(&distance, &efficiency) else { return };
     let auto = mean(&values(&e.auto_dig.trials, |t| t.distance_m));
-    let pairs: Vec<String> =
-        distance.iter().zip(&efficiency).map(|(d, f)| format!("{d:.2} m: {f:.2}")).collect();
-    let reading = if fit.slope_ci95[0] > 0.0 {
-        "the policies that drive farther fill more efficiently"
-    } else if fit.slope_ci95[1] < 0.0 {
-        "the policies that drive farther fill less efficiently"
-    } else {
-        "not decided whether driving farther goes with efficiency"
+    let pairs: Vec<String> = policies.iter().map(|(d, f)| format!("{d:.2} m: {f:.2}")).collect();
+    let reading = match fit.sign() {
+        Some(true) => "the policies that drive farther fill more efficiently",
+        Some(false) => "the policies that drive farther fill less efficiently",
+        None => "not decided whether driving farther goes with efficiency",
     };
     let interval = if fit.slope_ci95[1].is_finite() {
         format!("95 % interval [{:.2}, {:.2}]", fit.slope_ci95[0], fit.slope_ci95[1])
