@@ -98,11 +98,13 @@ fn cloud_rassor_simulator_check_through_the_library() {
 #[test]
 fn cloud_rassor_training_resumes_from_its_checkpoint_and_its_policies_drive_the_trials() {
     use excavo_rl::Agent;
+    use excavo_rl::dqn::{Dqn, DqnConfig};
     use excavo_rl::schedule::Schedule;
     use excavo_rl::tabular::{QLearner, QLearningConfig};
+    use excavo_rl::tasks::selection::Selection3d;
     use excavo_rl::tasks::training::{self, DqnTraining3d, QTraining2d};
     use excavo_rl::tasks::trench2d::{Trench2d, Trench2dConfig};
-    use excavo_rl::tasks::trench3d::Trench3dConfig;
+    use excavo_rl::tasks::trench3d::{Trench3d, Trench3dConfig};
     use excavo_rl::tasks::trials::{self, EvaluationConfig, Method, TrialCounts};
 
     let q_learning = QLearningConfig {
@@ -145,7 +147,7 @@ fn cloud_rassor_training_resumes_from_its_checkpoint_and_its_policies_drive_the_
     assert_eq!(training::train_q_2d(&config, &whole, &mut |_| {}).unwrap(), uninterrupted);
 
     let task = Trench3dConfig { max_steps: 40, ..Trench3dConfig::default() };
-    let dqn = excavo_rl::dqn::DqnConfig {
+    let dqn = DqnConfig {
         total_steps: 200,
         learning_starts: 50,
         ..excavo_rl::dqn::DqnConfig::cloud_rassor()
@@ -156,8 +158,37 @@ fn cloud_rassor_training_resumes_from_its_checkpoint_and_its_policies_drive_the_
         seeds: vec![0],
         eval_episodes: 1,
         checkpoint_every: 100,
+        selection: None,
     };
     let trained = training::train_dqn_3d(&dqn, &whole, &mut |_| {}).unwrap();
+    assert_eq!(trained.runs[0].selection, None, "no selection: the last network, as the paper");
+    // With a selection every checkpoint's network is scored on validation episodes; a stage
+    // killed at its first checkpoint, before that checkpoint's score was written, ends as the
+    // whole one.
+    let selecting =
+        DqnTraining3d { selection: Some(Selection3d { episodes: 1, from_step: 0 }), ..dqn.clone() };
+    let selecting_dir = temp("rassor-selecting");
+    let selected =
+        training::train_dqn_3d(&selecting, &selecting_dir, &mut |_| {}).unwrap().runs.remove(0);
+    let log = selected.selection.as_ref().unwrap();
+    let steps: Vec<u64> = log.candidates.iter().map(|c| c.step).collect();
+    assert_eq!(steps, [100, 200]);
+    assert!(steps.contains(&log.chosen_step));
+    assert!(log.candidates.iter().all(|c| c.episodes == 1 && c.filled <= 1));
+    let killed_3d = temp("rassor-killed-3d");
+    let mut agent = Dqn::new(
+        DqnConfig { seed: 0, ..dqn.dqn.clone() },
+        Trench3d::new(task.clone()).unwrap(),
+        Trench3d::new(task.clone()).unwrap(),
+    )
+    .unwrap();
+    agent.learn(100, &mut ()).unwrap();
+    agent.save_checkpoint(&killed_3d.join("dqn3d-seed-0.ckpt.json")).unwrap();
+    let resumed = training::train_dqn_3d(&selecting, &killed_3d, &mut |_| {}).unwrap();
+    assert_eq!(resumed.runs[0], selected, "the resumed seed scores its step and ends the same");
+    assert!(!killed_3d.join("dqn3d-seed-0.selection.json").exists(), "the state goes at the end");
+    std::fs::remove_dir_all(&killed_3d).unwrap();
+    std::fs::remove_dir_all(&selecting_dir).unwrap();
     let weights = whole.join(&trained.runs[0].weights);
     let q = training::load_q_network(&weights, &dqn.dqn.hidden).unwrap();
     let mut policies = vec![training::greedy_policy(q)];

@@ -183,6 +183,7 @@ const ACCEPTED: &[(&str, &[&str], &str)] = &[
     ("*variation.*", &["0"], "the nominal machine"),
     ("*drum_soil.damping", &["0"], "an undamped drum-soil contact"),
     ("*drum_soil.friction", &["0"], "a frictionless drum body: the soil pushes, never drags"),
+    ("*selection.from_step", &["0"], "every checkpoint's network a candidate"),
     ("*auto_dig_sweep.trials", &["0"], "auto dig at its own setpoint only"),
     ("*dyna.rounds", &["0"], "no refresh rounds"),
     ("*link_mass_kg[]", &["0"], "a massless link"),

@@ -6,6 +6,8 @@
 //! - [`trench3d`]: the 3D trenching task on `Rassor3d` (eq. 11's digitised position, drum
 //!   heights, dig count; seven actions; Table 1's rewards), learnt by DQN.
 //! - [`training`]: the training stages (several seeds, checkpointed, resumable).
+//! - [`selection`]: beyond the paper, which checkpoint's network a 3D run deploys (scored on
+//!   validation episodes by fills and efficiency).
 //! - [`trials`]: the evaluation stage (learner, auto dig and teleoperator model over the same
 //!   task, logged to MCAP) and the paper's metrics.
 //!
@@ -29,6 +31,7 @@ pub mod m545_policy;
 pub mod m545_reach;
 pub mod m545_sim;
 pub mod m545_tracking;
+pub mod selection;
 pub mod training;
 pub mod trench2d;
 pub mod trench3d;

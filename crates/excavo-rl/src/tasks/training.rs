@@ -16,6 +16,7 @@ use rand::RngExt;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use super::selection::{Selection3d, SelectionLog, SelectionState};
 use super::trench2d::{Trench2d, Trench2dConfig};
 use super::trench3d::{EpisodeStats, Outcome3d, Trench3d, Trench3dConfig};
 use crate::agent::{Agent, run_episodes};
@@ -59,6 +60,10 @@ pub struct DqnTraining3d {
     pub eval_episodes: u64,
     /// Env steps between checkpoints.
     pub checkpoint_every: u64,
+    /// Deploy the checkpoint's network that scores best on validation episodes rather than
+    /// the last one (beyond the paper, [`super::selection`]); none: the last, as the paper.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection: Option<Selection3d>,
 }
 
 fn check_common(seeds: &[u64], checkpoint_every: u64, eval_episodes: u64) -> Result<()> {
@@ -103,6 +108,18 @@ impl DqnTraining3d {
     pub fn validate(&self) -> Result<()> {
         self.task.validate()?;
         self.dqn.validate()?;
+        if let Some(s) = &self.selection {
+            s.validate()?;
+            if s.from_step > self.dqn.total_steps {
+                return Err(Error::InvalidConfig {
+                    field: "selection.from_step".into(),
+                    reason: format!(
+                        "{} is past the {} training steps: no network would be a candidate",
+                        s.from_step, self.dqn.total_steps
+                    ),
+                });
+            }
+        }
         check_common(&self.seeds, self.checkpoint_every, self.eval_episodes)
     }
 }
@@ -144,6 +161,10 @@ pub struct SeedRun3d {
     /// before it was measured).
     #[serde(default)]
     pub action_gaps: Option<ActionGaps>,
+    /// The validation of each checkpoint's network and the one deployed, where the stage
+    /// selects ([`DqnTraining3d::selection`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection: Option<SelectionLog>,
 }
 
 /// One step of a greedy episode, with the values the policy chose by.
@@ -320,19 +341,22 @@ pub(crate) fn seed_file(dir: &Path, task: &str, seed: u64, ext: &str) -> PathBuf
     dir.join(format!("{task}-seed-{seed}.{ext}"))
 }
 
-/// Learns with `agent` until `steps`, checkpointing every `every` steps to `ckpt`.
+/// Learns with `agent` until `steps`, checkpointing every `every` steps to `ckpt`, with
+/// `after(agent)` run at the end of every stretch (once its checkpoint is written) and at the
+/// end.
 fn learn_with_checkpoints<A>(
     agent: &mut A,
     steps: u64,
     every: u64,
     ckpt: &Path,
     report: &mut dyn FnMut(u64),
+    after: &mut dyn FnMut(&mut A) -> Result<()>,
 ) -> Result<()>
 where
     A: Agent,
     A::Env: Serialize,
 {
-    learn_with_curriculum(agent, steps, every, ckpt, report, &mut |_, _| {})
+    learn_in_stretches(agent, steps, every, ckpt, report, &mut |_, _| {}, after)
 }
 
 /// [`learn_with_checkpoints`] with `before(iteration, env)` run before every iteration (a
@@ -344,6 +368,22 @@ pub(crate) fn learn_with_curriculum<A>(
     ckpt: &Path,
     report: &mut dyn FnMut(u64),
     before: &mut dyn FnMut(u64, &mut A::Env),
+) -> Result<()>
+where
+    A: Agent,
+    A::Env: Serialize,
+{
+    learn_in_stretches(agent, steps, every, ckpt, report, before, &mut |_| Ok(()))
+}
+
+fn learn_in_stretches<A>(
+    agent: &mut A,
+    steps: u64,
+    every: u64,
+    ckpt: &Path,
+    report: &mut dyn FnMut(u64),
+    before: &mut dyn FnMut(u64, &mut A::Env),
+    after: &mut dyn FnMut(&mut A) -> Result<()>,
 ) -> Result<()>
 where
     A: Agent,
@@ -366,11 +406,13 @@ where
         agent.learn(until, &mut Hooks { report: &mut *report, before: &mut *before })?;
         if agent.steps() < until {
             // A trainer that stops early (DQN at its configured total) is done.
+            after(agent)?;
             break;
         }
         if agent.steps() < steps {
             agent.save_checkpoint(ckpt)?;
         }
+        after(agent)?;
         report(agent.steps());
     }
     Ok(())
@@ -406,7 +448,8 @@ pub fn train_q_2d(
             let env = Trench2d::new(config.task.clone())?;
             QLearner::new(q, env.clone(), env)?
         };
-        learn_with_checkpoints(&mut learner, config.steps, config.checkpoint_every, &ckpt, report)?;
+        let every = config.checkpoint_every;
+        learn_with_checkpoints(&mut learner, config.steps, every, &ckpt, report, &mut |_| Ok(()))?;
         let greedy = learner.evaluate(config.eval_episodes, EVAL_FIRST_SEED)?;
         let mut env = Trench2d::new(config.task.clone())?;
         let random = random_episodes(&mut env, config.eval_episodes, EVAL_FIRST_SEED)?;
@@ -454,24 +497,53 @@ pub fn train_dqn_3d(
             return Ok(run);
         }
         let ckpt = seed_file(dir, "dqn3d", seed, "ckpt.json");
+        let selected = seed_file(dir, "dqn3d", seed, "selection.json");
         let c = DqnConfig { seed, ..config.dqn.clone() };
-        let mut dqn = if ckpt.exists() {
+        let (mut dqn, mut selection) = if ckpt.exists() {
             let dqn = Dqn::<Trench3d>::load_checkpoint(&ckpt)?;
             same_config(&ckpt, dqn.config() == &c && dqn.env().config() == &config.task)?;
-            dqn
+            (dqn, SelectionState::load_or_new(&selected)?)
         } else {
-            Dqn::new(c, Trench3d::new(config.task.clone())?, Trench3d::new(config.task.clone())?)?
+            let dqn = Dqn::new(
+                c,
+                Trench3d::new(config.task.clone())?,
+                Trench3d::new(config.task.clone())?,
+            )?;
+            (dqn, SelectionState::default())
         };
-        learn_with_checkpoints(&mut dqn, steps, config.checkpoint_every, &ckpt, report)?;
-        let greedy = dqn.evaluate(config.eval_episodes, EVAL_FIRST_SEED)?;
+        // Each checkpoint's network is a candidate; its score is written after the checkpoint,
+        // so a resumed stage finds every candidate before its step scored, and scores the one
+        // at its step if the score was not written.
+        let mut after = |dqn: &mut Dqn<Trench3d>| -> Result<()> {
+            let Some(s) = &config.selection else { return Ok(()) };
+            let step = dqn.steps();
+            selection.consider(s, &config.task, step, dqn.q_network())?;
+            if step < steps { selection.save(&selected) } else { Ok(()) }
+        };
+        if dqn.steps() > 0 {
+            after(&mut dqn)?;
+        }
+        learn_with_checkpoints(
+            &mut dqn,
+            steps,
+            config.checkpoint_every,
+            &ckpt,
+            report,
+            &mut after,
+        )?;
+        let (q, chosen_step) = selection.chosen(dqn.q_network(), &selected)?;
+        let mut env = Trench3d::new(config.task.clone())?;
+        let greedy = run_episodes(&mut env, config.eval_episodes, EVAL_FIRST_SEED, |obs| {
+            crate::dqn::greedy_action(&q, obs)
+        })?;
         let mut env = Trench3d::new(config.task.clone())?;
         let random = random_episodes(&mut env, config.eval_episodes, EVAL_FIRST_SEED)?;
         let weights = format!("dqn3d-seed-{seed}.safetensors");
         let mut meta = BTreeMap::new();
         meta.insert("hidden".to_string(), format!("{:?}", config.dqn.hidden));
         meta.insert("task".to_string(), "RassorTrench3d".to_string());
-        excavo_nn::io::save(dqn.q_network(), &dir.join(&weights), &meta)?;
-        let (trace, _) = greedy_episode(dqn.q_network(), &config.task, EVAL_FIRST_SEED)?;
+        excavo_nn::io::save(&q, &dir.join(&weights), &meta)?;
+        let (trace, _) = greedy_episode(&q, &config.task, EVAL_FIRST_SEED)?;
         let run = SeedRun3d {
             seed,
             episodes: dqn.log().episodes.clone(),
@@ -480,9 +552,14 @@ pub fn train_dqn_3d(
             random,
             weights,
             action_gaps: ActionGaps::of(&trace),
+            selection: config.selection.as_ref().map(|_| SelectionLog {
+                candidates: selection.candidates.clone(),
+                chosen_step: chosen_step.unwrap_or(steps),
+            }),
         };
         save_json(&result, &run)?;
         remove_if_exists(&ckpt)?;
+        remove_if_exists(&selected)?;
         Ok(run)
     };
     let runs = per_seed(config.seeds.len(), total, progress, &work)?;

@@ -4,7 +4,8 @@
 
 use excavo_rl::dqn::DqnConfig;
 use excavo_rl::log::EpisodeRecord;
-use excavo_rl::tasks::training::{ActionGaps, SeedRun2d, SeedRun3d, Training};
+use excavo_rl::tasks::selection::{Candidate, VALIDATION_FIRST_SEED};
+use excavo_rl::tasks::training::{ActionGaps, DqnTraining3d, SeedRun2d, SeedRun3d, Training};
 use excavo_rl::tasks::trench3d::Outcome3d;
 use excavo_rl::tasks::trials::{Evaluation3d, Method, TrialMetrics, TrialSeries};
 use excavo_sim::regolith::{CycleSummary, read_log_2d};
@@ -476,6 +477,7 @@ fn learning_3d(
         rows.push(Row::new(format!("{name}: largest action value"), "", value(g.max_value)));
     }
     section.table("train_3d", "Table: 3D DQN training, per seed.", rows);
+    selection(c, &t, section);
     let gaps: Vec<ActionGaps> = t.runs.iter().filter_map(|r| r.action_gaps).collect();
     if !gaps.is_empty() {
         let range = |f: fn(&ActionGaps) -> f64| {
@@ -507,6 +509,43 @@ fn learning_3d(
         &random,
     );
     Ok(())
+}
+
+/// Which network each seed deploys where the run selects, against its last one.
+fn selection(c: &DqnTraining3d, t: &Training<SeedRun3d>, section: &mut Section) {
+    let Some(s) = &c.selection else { return };
+    section.text(format!(
+        "Beyond the paper, which deploys its converged learner: each seed deploys the network of \
+         the checkpoint (every {} steps, from step {}) that fills the most of {} greedy \
+         validation episodes (seeds from {VALIDATION_FIRST_SEED}, disjoint from training's and \
+         the trials'), the most efficient over its filled episodes among equals.",
+        c.checkpoint_every, s.from_step, s.episodes
+    ));
+    let mut rows = Vec::new();
+    let describe = |c: &Candidate| {
+        format!(
+            "{} of {} filled, {:.2} cm³/J over the filled",
+            c.filled, c.episodes, c.filled_efficiency
+        )
+    };
+    for run in &t.runs {
+        let Some(log) = &run.selection else { continue };
+        let at = |step: u64| log.candidates.iter().find(|c| c.step == step);
+        let chosen = at(log.chosen_step).map_or_else(|| "not scored".into(), describe);
+        rows.push(Row::new(
+            format!("seed {}: deployed the network of step {}", run.seed, log.chosen_step),
+            "",
+            Ours::Text { text: chosen },
+        ));
+        if let Some(last) = log.candidates.last().filter(|l| l.step != log.chosen_step) {
+            rows.push(Row::new(
+                format!("seed {}: the last network (step {})", run.seed, last.step),
+                "",
+                Ours::Text { text: describe(last) },
+            ));
+        }
+    }
+    section.table("train_3d_selection", "Table: the network each seed deploys.", rows);
 }
 
 /// Mean and standard deviation over the trials still running at each time of the grid.
