@@ -72,6 +72,10 @@ fn all_papers_smoke_writes_every_output_and_a_resumed_run_skips_every_stage() {
     for title in ["## egli-m545", "## zhu-rocks", "## cloud-rassor"] {
         assert!(report.contains(title), "{title} missing from the report");
     }
+    assert!(
+        report.contains("seed 0: deployed the network of step"),
+        "cloud-rassor's smoke profile selects a checkpoint and the report says which"
+    );
     let results: serde_json::Value =
         serde_json::from_str(&read(&root.join("results.json"))).unwrap();
     assert_eq!(results["schema"], "excavo.results/1");

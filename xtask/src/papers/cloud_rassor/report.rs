@@ -956,11 +956,14 @@ fn per_policy(e: &Evaluation3d, section: &mut Section) {
     let policies: std::collections::BTreeSet<usize> =
         trials.iter().filter_map(|t| t.policy).collect();
     let mut rows = Vec::new();
-    // Each policy's mean distance and efficiency over its filled trials.
+    // Each policy's mean distance and efficiency over its filled trials, and its mean
+    // efficiency over all its trials.
     let mut filled_means = Vec::new();
+    let mut run_means = Vec::new();
     for p in policies {
         let mine: Vec<TrialMetrics> =
             trials.iter().filter(|t| t.policy == Some(p)).cloned().collect();
+        run_means.push(mean(&values(&mine, |t| t.efficiency_cm3_per_j)));
         let filled = filled_only(&mine);
         if !filled.is_empty() {
             filled_means.push((
@@ -998,6 +1001,30 @@ fn per_policy(e: &Evaluation3d, section: &mut Section) {
         section.table("learner_by_policy", "Table: the learner's trials by training run.", rows);
     }
     distance_and_efficiency(&filled_means, e, section);
+    across_runs(&run_means, e, section);
+}
+
+/// Whether another training run would beat auto dig: the trials of one policy are alike, so
+/// the trial interval speaks for these policies only; one point per training run speaks for
+/// the training.
+fn across_runs(run_means: &[f64], e: &Evaluation3d, section: &mut Section) {
+    let Some((runs, auto, holds)) = runs_against(run_means, &e.auto_dig.trials) else { return };
+    let above = run_means.iter().filter(|m| **m > auto.ci95[1]).count();
+    let each: Vec<String> = run_means.iter().map(|m| format!("{m:.2}")).collect();
+    section.claim(
+        "a training run's learner is more efficient than auto dig (one point per training run: \
+         the mean over its policy's trials)",
+        holds,
+        format!(
+            "{} over {} runs ({}) against auto dig's {} cm³/J; {above} of {} runs above auto \
+             dig's interval",
+            with_interval(&runs, 2),
+            runs.n,
+            each.join(", "),
+            with_interval(&auto, 2),
+            runs.n,
+        ),
+    );
 }
 
 /// Whether the policies that drive farther dig more efficiently: a line through each policy's
@@ -1026,6 +1053,16 @@ fn distance_and_efficiency(policies: &[(f64, f64)], e: &Evaluation3d, section: &
         fit.slope,
         fit.n,
     ));
+}
+
+/// The runs' mean efficiency and auto dig's, and whether the runs lie above it by their
+/// intervals; `None` for fewer than two runs or no auto dig trial.
+fn runs_against(
+    run_means: &[f64],
+    auto: &[TrialMetrics],
+) -> Option<(MeanStat, MeanStat, Option<bool>)> {
+    let (runs, auto) = (stats::mean_stat(run_means)?, efficiency_stat(auto)?);
+    (runs.n >= 2).then(|| (runs, auto, separated(&auto, &runs, true)))
 }
 
 /// The issue's scale and charge checks: each method within 2x of the paper's efficiency, and
@@ -1294,6 +1331,19 @@ mod tests {
 
     fn trials(efficiencies: &[(f64, Outcome3d)]) -> Vec<TrialMetrics> {
         efficiencies.iter().map(|(e, o)| trial(*e, *o)).collect()
+    }
+
+    #[test]
+    fn training_runs_beat_auto_dig_only_by_the_interval_over_runs() {
+        use Outcome3d::Full;
+        let auto = trials(&[(3.0, Full), (3.1, Full), (3.05, Full), (3.0, Full), (3.1, Full)]);
+        // The quick run's four selected policies: each trial interval is narrow, the runs' not.
+        let (runs, _, holds) = runs_against(&[3.38, 3.04, 3.33, 3.80], &auto).unwrap();
+        assert_eq!((runs.n, holds), (4, None), "{runs:?}");
+        assert_eq!(runs_against(&[3.5, 3.6, 3.55, 3.52], &auto).unwrap().2, Some(true));
+        assert_eq!(runs_against(&[2.5, 2.6, 2.55], &auto).unwrap().2, Some(false));
+        assert!(runs_against(&[3.9], &auto).is_none(), "one run decides nothing");
+        assert!(runs_against(&[3.5, 3.6], &[]).is_none());
     }
 
     #[test]
