@@ -631,7 +631,7 @@ fn evaluation(
         "Every method performs the same task: fill both drum pairs to {} kg each on a flat dig \
          site, drums at {} rad/s, trial i of every method from the same seed (start position and \
          arm angles jittered by ±{} m and ±{} rad). The learner's trials cycle through the trained \
-         seeds' greedy policies. Auto dig is PD on each arm pair's drum current (setpoint {} A, \
+         seeds' greedy policies ({}). Auto dig is PD on each arm pair's drum current (setpoint {} A, \
          deadband {} A, wheels at {} rad/s). The teleoperation rows are **our operator model**, not \
          a person: it watches one arm at a time (switching every {} s), judges drum height with \
          {} m of noise, reacts after {} s and presses coarse buttons; the paper's numbers beside it \
@@ -647,6 +647,11 @@ fn evaluation(
         task.drum_speed,
         task.start_jitter_m,
         task.arm_jitter,
+        if view.config.train_3d.selection.is_some() {
+            "each seed's selected network, above"
+        } else {
+            "each seed's last network"
+        },
         view.config.evaluate.auto_dig.current_setpoint_a,
         view.config.evaluate.auto_dig.deadband_a,
         view.config.evaluate.auto_dig.wheel_speed,
@@ -1094,16 +1099,38 @@ fn scale_and_charge(
     let current =
         |m: Method| stats::mean_stat(&values(&e.of(m).trials, TrialMetrics::mean_current_a));
     if let (Some(l), Some(a)) = (current(Method::Learner), current(Method::AutoDig)) {
+        let mut evidence = format!(
+            "mean bus current {} A against {} A ({:+.0} %)",
+            with_interval(&l, 1),
+            with_interval(&a, 1),
+            100.0 * (l.mean / a.mean - 1.0)
+        );
+        // At equal volumes, the efficiency ratio times the current ratio is the ratio of the
+        // times taken: what the paper's figures imply against what ours took.
+        let to_full = |m: Method| {
+            let t: Vec<f64> = e.of(m).trials.iter().filter_map(|t| t.time_to_full_s).collect();
+            (!t.is_empty()).then(|| mean(&t))
+        };
+        let (el, ea, charge) = (
+            paper.get("efficiency.learner")?.value,
+            paper.get("efficiency.auto_dig")?.value,
+            paper.get("charge.learner_vs_auto_dig")?.value,
+        );
+        if let (Some(tl), Some(ta), Some(el), Some(ea), Some(charge)) =
+            (to_full(Method::Learner), to_full(Method::AutoDig), el, ea, charge)
+        {
+            evidence += &format!(
+                "; auto dig takes {:.2}x the learner's time to full drums ({ta:.1} s against \
+                 {tl:.1} s), where the paper's efficiencies and charge imply {:.1}x",
+                ta / tl,
+                el / ea * (1.0 + charge / 100.0)
+            );
+        }
         section.claim(
             "the learner draws more charge than auto dig over the same period (Sec. VI-B: \
              +155.40 %)",
             separated(&a, &l, true),
-            format!(
-                "mean bus current {} A against {} A ({:+.0} %)",
-                with_interval(&l, 1),
-                with_interval(&a, 1),
-                100.0 * (l.mean / a.mean - 1.0)
-            ),
+            evidence,
         );
     }
     Ok(())
