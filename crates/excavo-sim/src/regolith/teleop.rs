@@ -21,7 +21,9 @@ pub struct OperatorConfig {
     pub reaction_s: f64,
     /// How often the operator looks again (s): 0.25.
     pub look_every_s: f64,
-    /// Time spent on one arm before attending to the other (s): 2.0.
+    /// Time spent on one arm before attending to the other (s): 5.0, the value at which the
+    /// model's front/rear imbalance matches the paper's teleoperator's (62.64 %, Sec. VI-B; 64 %
+    /// over 50 trials of the `full` task, 38 % at 2 s; docs/papers.md).
     pub attention_s: f64,
     /// Standard deviation of the judged drum height (m): 0.03.
     pub height_noise_m: f64,
@@ -42,7 +44,7 @@ impl Default for OperatorConfig {
         Self {
             reaction_s: 0.5,
             look_every_s: 0.25,
-            attention_s: 2.0,
+            attention_s: 5.0,
             height_noise_m: 0.03,
             target_depth_m: 0.04,
             band_m: 0.02,
@@ -225,7 +227,8 @@ mod tests {
 
     #[test]
     fn attention_switches_between_the_arms() {
-        let mut op = Operator::new(quiet(), [0.0; 2], [-0.6, 1.4], 0).unwrap();
+        let config = OperatorConfig { attention_s: 2.0, ..quiet() };
+        let mut op = Operator::new(config, [0.0; 2], [-0.6, 1.4], 0).unwrap();
         let dt = 1.0 / 60.0;
         let mut watched = Vec::new();
         for _ in 0..(5.0 / dt) as usize {

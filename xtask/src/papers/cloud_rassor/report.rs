@@ -1070,6 +1070,12 @@ fn runs_against(
     (runs.n >= 2).then(|| (runs, auto, separated(&auto, &runs, true)))
 }
 
+/// Whether a mean's 95 % interval lies within a factor 2 of the paper's value (outside it:
+/// does not hold; across a bound: not decided).
+fn within_2x(s: &MeanStat, theirs: f64) -> Option<bool> {
+    inside(s, 0.5 * theirs, 2.0 * theirs)
+}
+
 /// The issue's scale and charge checks: each method within 2x of the paper's efficiency, and
 /// the learner's charge over the same period above auto dig's.
 fn scale_and_charge(
@@ -1079,20 +1085,26 @@ fn scale_and_charge(
     section: &mut Section,
 ) -> anyhow::Result<()> {
     let mut within = Vec::new();
-    let mut all_within = true;
+    let mut verdicts = Vec::new();
     for (m, s) in effs {
         let Some(theirs) = paper.get(&format!("efficiency.{}", m.name()))?.value else {
             continue;
         };
-        let ratio = s.mean / theirs;
-        all_within &= (0.5..=2.0).contains(&ratio);
-        within.push(format!("{} {:.2} against {theirs:.2} ({ratio:.2}x)", label(*m), s.mean));
+        verdicts.push(within_2x(s, theirs));
+        within.push(format!(
+            "{} {} against {theirs:.2} ({:.2}x [{:.2}, {:.2}])",
+            label(*m),
+            with_interval(s, 2),
+            s.mean / theirs,
+            s.ci95[0] / theirs,
+            s.ci95[1] / theirs
+        ));
     }
     if !within.is_empty() {
         section.claim(
             "each method's efficiency is within 2x of the paper's (ours: the scale of our power \
-             model against the paper's unpublished one)",
-            Some(all_within),
+             model against the paper's unpublished one; 95 % intervals of our mean)",
+            stats::all_of(&verdicts),
             within.join("; "),
         );
     }
@@ -1371,6 +1383,18 @@ mod tests {
         assert_eq!(runs_against(&[2.5, 2.6, 2.55], &auto).unwrap().2, Some(false));
         assert!(runs_against(&[3.9], &auto).is_none(), "one run decides nothing");
         assert!(runs_against(&[3.5, 3.6], &[]).is_none());
+    }
+
+    #[test]
+    fn within_2x_of_the_paper_is_decided_by_the_interval() {
+        let stat = |mean: f64, lo: f64, hi: f64| MeanStat { mean, std: 0.0, n: 50, ci95: [lo, hi] };
+        // The full run's learner and teleoperation, and a teleoperation across the bound.
+        assert_eq!(within_2x(&stat(3.40, 3.34, 3.45), 3.80), Some(true));
+        assert_eq!(within_2x(&stat(2.24, 2.18, 2.31), 1.06), Some(false));
+        assert_eq!(within_2x(&stat(2.10, 2.05, 2.15), 1.06), None);
+        assert_eq!(within_2x(&stat(1.5, 1.4, 1.6), 3.80), Some(false), "below half");
+        let verdicts = [Some(true), None];
+        assert_eq!(stats::all_of(&verdicts), None);
     }
 
     #[test]
