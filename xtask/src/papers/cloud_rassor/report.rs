@@ -633,9 +633,10 @@ fn evaluation(
          arm angles jittered by ±{} m and ±{} rad). The learner's trials cycle through the trained \
          seeds' greedy policies ({}). Auto dig is PD on each arm pair's drum current (setpoint {} A, \
          deadband {} A, wheels at {} rad/s). The teleoperation rows are **our operator model**, not \
-         a person: it watches one arm at a time (switching every {} s), judges drum height with \
-         {} m of noise, reacts after {} s and presses coarse buttons; the paper's numbers beside it \
-         are a trained robotics engineer's. Efficiency is the cumulative volume over the cumulative \
+         a person: it watches one arm at a time (switching every {} s; by default 5 s, the span \
+         at which its front/rear imbalance matches the paper's operator's 62.64 %, docs/papers.md), \
+         judges drum height with {} m of noise, reacts after {} s and presses coarse buttons; the \
+         paper's numbers beside it are a trained robotics engineer's. Efficiency is the cumulative volume over the cumulative \
          bus energy (cm³/J; the paper prints \"cm³/W\" and computes it \"by dividing cumulative \
          regolith excavated by power\"; our reading, docs/papers.md: the only one under which \
          the paper's charge figure and its ordering agree); the second efficiency row is the \
