@@ -8,7 +8,7 @@ use excavo_rl::tasks::selection::{Candidate, VALIDATION_FIRST_SEED};
 use excavo_rl::tasks::training::{ActionGaps, DqnTraining3d, SeedRun2d, SeedRun3d, Training};
 use excavo_rl::tasks::trench3d::Outcome3d;
 use excavo_rl::tasks::trials::{Evaluation3d, Method, TrialMetrics, TrialSeries};
-use excavo_sim::regolith::{CycleSummary, read_log_2d};
+use excavo_sim::regolith::{CycleSummary, OperatorConfig, read_log_2d};
 
 use super::Config;
 use crate::figures::{self, Bar, Chart, Series};
@@ -633,10 +633,9 @@ fn evaluation(
          arm angles jittered by ±{} m and ±{} rad). The learner's trials cycle through the trained \
          seeds' greedy policies ({}). Auto dig is PD on each arm pair's drum current (setpoint {} A, \
          deadband {} A, wheels at {} rad/s). The teleoperation rows are **our operator model**, not \
-         a person: it watches one arm at a time (switching every {} s; by default 5 s, the span \
-         at which its front/rear imbalance matches the paper's operator's 62.64 %, docs/papers.md), \
-         judges drum height with {} m of noise, reacts after {} s and presses coarse buttons; the \
-         paper's numbers beside it are a trained robotics engineer's. Efficiency is the cumulative volume over the cumulative \
+         a person: it watches one arm at a time (switching every {} s{}), judges drum height \
+         with {} m of noise, reacts after {} s and presses coarse buttons; the paper's numbers \
+         beside it are a trained robotics engineer's. Efficiency is the cumulative volume over the cumulative \
          bus energy (cm³/J; the paper prints \"cm³/W\" and computes it \"by dividing cumulative \
          regolith excavated by power\"; our reading, docs/papers.md: the only one under which \
          the paper's charge figure and its ordering agree); the second efficiency row is the \
@@ -657,6 +656,12 @@ fn evaluation(
         view.config.evaluate.auto_dig.deadband_a,
         view.config.evaluate.auto_dig.wheel_speed,
         view.config.evaluate.operator.attention_s,
+        if view.config.evaluate.operator.attention_s == OperatorConfig::default().attention_s {
+            ", the span at which its front/rear imbalance matches the paper's operator's 62.64 %, \
+             docs/papers.md"
+        } else {
+            ""
+        },
         view.config.evaluate.operator.height_noise_m,
         view.config.evaluate.operator.reaction_s,
     ));
