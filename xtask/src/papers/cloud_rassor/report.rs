@@ -523,10 +523,14 @@ fn selection(c: &DqnTraining3d, t: &Training<SeedRun3d>, section: &mut Section) 
     ));
     let mut rows = Vec::new();
     let describe = |c: &Candidate| {
-        format!(
-            "{} of {} filled, {:.2} cm³/J over the filled",
-            c.filled, c.episodes, c.filled_efficiency
-        )
+        if c.filled == 0 {
+            format!("0 of {} filled", c.episodes)
+        } else {
+            format!(
+                "{} of {} filled, {:.2} cm³/J over the filled",
+                c.filled, c.episodes, c.filled_efficiency
+            )
+        }
     };
     for run in &t.runs {
         let Some(log) = &run.selection else { continue };
