@@ -1100,15 +1100,30 @@ fn scale_and_charge(
         let Some(theirs) = paper.get(&format!("efficiency.{}", m.name()))?.value else {
             continue;
         };
-        verdicts.push(within_2x(s, theirs));
-        within.push(format!(
+        let verdict = within_2x(s, theirs);
+        verdicts.push(verdict);
+        let mut line = format!(
             "{} {} against {theirs:.2} ({:.2}x [{:.2}, {:.2}])",
             label(*m),
             with_interval(s, 2),
             s.mean / theirs,
             s.ci95[0] / theirs,
             s.ci95[1] / theirs
-        ));
+        );
+        // Energy is power times time, so at our power and volume the paper's efficiency is a
+        // time to full drums: where ours is not inside 2x, the two times say how far apart.
+        let filled = filled_only(&e.of(*m).trials);
+        let to_full: Vec<f64> = filled.iter().filter_map(|t| t.time_to_full_s).collect();
+        if verdict != Some(true)
+            && let (false, Some(eff)) = (to_full.is_empty(), efficiency_stat(&filled))
+        {
+            let t = mean(&to_full);
+            line += &format!(
+                ", where the paper's value at our power means {:.0} s to full drums against our {t:.1} s",
+                t * eff.mean / theirs
+            );
+        }
+        within.push(line);
     }
     if !within.is_empty() {
         section.claim(
