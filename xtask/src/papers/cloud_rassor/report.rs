@@ -1119,7 +1119,8 @@ fn scale_and_charge(
         {
             let t = mean(&to_full);
             line += &format!(
-                ", where the paper's value at our power means {:.0} s to full drums against our {t:.1} s",
+                ", where the paper's value at our power means {:.0} s to full drums against \
+                 our {t:.1} s",
                 t * eff.mean / theirs
             );
         }
