@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::m545_reach::{M545Reach, NoiseConfig, OBS_DIM, ObsScaling, ReachConfig};
 use super::m545_sim::ActuatorModel;
 use super::training::{
-    finished, learn_with_curriculum, per_seed, remove_if_exists, same_config, seed_file,
+    finished, learn_with_checkpoints, per_seed, remove_if_exists, same_config, seed_file,
 };
 use crate::agent::Agent;
 use crate::checkpoint::save_json;
@@ -172,13 +172,14 @@ pub fn train_policy(
             let eval = M545Reach::new(reach.clone(), model.clone(), seed)?;
             Trpo::new(c, env, eval)?
         };
-        learn_with_curriculum(
+        learn_with_checkpoints(
             &mut trpo,
             steps,
             config.checkpoint_every,
             &ckpt,
             report,
             &mut curriculum,
+            &mut |_| Ok(()),
         )?;
         finish_run(&mut trpo, &|i| reach.curriculum.factors(i), config, &model, seed, dir)
     };
@@ -274,13 +275,14 @@ pub fn fine_tune_policy(
             t
         };
         let mut at_final_factors = |_: u64, env: &mut M545Reach| env.set_iteration(u64::MAX);
-        learn_with_curriculum(
+        learn_with_checkpoints(
             &mut trpo,
             steps,
             config.checkpoint_every,
             &ckpt,
             report,
             &mut at_final_factors,
+            &mut |_| Ok(()),
         )?;
         let last = reach.curriculum.factors(u64::MAX);
         finish_run(&mut trpo, &|_| last, config, &model, seed, dir)

@@ -342,41 +342,9 @@ pub(crate) fn seed_file(dir: &Path, task: &str, seed: u64, ext: &str) -> PathBuf
 }
 
 /// Learns with `agent` until `steps`, checkpointing every `every` steps to `ckpt`, with
-/// `after(agent)` run at the end of every stretch (once its checkpoint is written) and at the
-/// end.
-fn learn_with_checkpoints<A>(
-    agent: &mut A,
-    steps: u64,
-    every: u64,
-    ckpt: &Path,
-    report: &mut dyn FnMut(u64),
-    after: &mut dyn FnMut(&mut A) -> Result<()>,
-) -> Result<()>
-where
-    A: Agent,
-    A::Env: Serialize,
-{
-    learn_in_stretches(agent, steps, every, ckpt, report, &mut |_, _| {}, after)
-}
-
-/// [`learn_with_checkpoints`] with `before(iteration, env)` run before every iteration (a
-/// curriculum).
-pub(crate) fn learn_with_curriculum<A>(
-    agent: &mut A,
-    steps: u64,
-    every: u64,
-    ckpt: &Path,
-    report: &mut dyn FnMut(u64),
-    before: &mut dyn FnMut(u64, &mut A::Env),
-) -> Result<()>
-where
-    A: Agent,
-    A::Env: Serialize,
-{
-    learn_in_stretches(agent, steps, every, ckpt, report, before, &mut |_| Ok(()))
-}
-
-fn learn_in_stretches<A>(
+/// `before(iteration, env)` run before every iteration (a curriculum) and `after(agent)` at the
+/// end of every stretch (once its checkpoint is written) and at the end.
+pub(crate) fn learn_with_checkpoints<A>(
     agent: &mut A,
     steps: u64,
     every: u64,
@@ -448,8 +416,15 @@ pub fn train_q_2d(
             let env = Trench2d::new(config.task.clone())?;
             QLearner::new(q, env.clone(), env)?
         };
-        let every = config.checkpoint_every;
-        learn_with_checkpoints(&mut learner, config.steps, every, &ckpt, report, &mut |_| Ok(()))?;
+        learn_with_checkpoints(
+            &mut learner,
+            config.steps,
+            config.checkpoint_every,
+            &ckpt,
+            report,
+            &mut |_, _| {},
+            &mut |_| Ok(()),
+        )?;
         let greedy = learner.evaluate(config.eval_episodes, EVAL_FIRST_SEED)?;
         let mut env = Trench2d::new(config.task.clone())?;
         let random = random_episodes(&mut env, config.eval_episodes, EVAL_FIRST_SEED)?;
@@ -529,6 +504,7 @@ pub fn train_dqn_3d(
             config.checkpoint_every,
             &ckpt,
             report,
+            &mut |_, _| {},
             &mut after,
         )?;
         let (q, chosen_step) = selection.chosen(dqn.q_network(), &selected)?;

@@ -810,8 +810,19 @@ fn fill_rows(name: &str, trials: &[TrialMetrics]) -> [Option<Row>; 2] {
             Ours::Proportion(stats::proportion(full, trials.len() as u64)),
         )
     });
-    let times: Vec<f64> = trials.iter().filter_map(|t| t.time_to_full_s).collect();
+    let times = times_to_full(trials);
     [filled, mean_row(format!("{name}: time to full drums (filled trials)"), "s", &times)]
+}
+
+/// The filled trials' times to full drums (the others have none).
+fn times_to_full(trials: &[TrialMetrics]) -> Vec<f64> {
+    trials.iter().filter_map(|t| t.time_to_full_s).collect()
+}
+
+/// Their mean, where a trial filled.
+fn mean_time_to_full(trials: &[TrialMetrics]) -> Option<f64> {
+    let t = times_to_full(trials);
+    (!t.is_empty()).then(|| mean(&t))
 }
 
 fn efficiency_stat(trials: &[TrialMetrics]) -> Option<MeanStat> {
@@ -1113,11 +1124,9 @@ fn scale_and_charge(
         // Energy is power times time, so at our power and volume the paper's efficiency is a
         // time to full drums: where ours is not inside 2x, the two times say how far apart.
         let filled = filled_only(&e.of(*m).trials);
-        let to_full: Vec<f64> = filled.iter().filter_map(|t| t.time_to_full_s).collect();
         if verdict != Some(true)
-            && let (false, Some(eff)) = (to_full.is_empty(), efficiency_stat(&filled))
+            && let (Some(t), Some(eff)) = (mean_time_to_full(&filled), efficiency_stat(&filled))
         {
-            let t = mean(&to_full);
             line += &format!(
                 ", where the paper's value at our power means {:.0} s to full drums against \
                  our {t:.1} s",
@@ -1145,10 +1154,7 @@ fn scale_and_charge(
         );
         // At equal volumes, the efficiency ratio times the current ratio is the ratio of the
         // times taken: what the paper's figures imply against what ours took.
-        let to_full = |m: Method| {
-            let t: Vec<f64> = e.of(m).trials.iter().filter_map(|t| t.time_to_full_s).collect();
-            (!t.is_empty()).then(|| mean(&t))
-        };
+        let to_full = |m: Method| mean_time_to_full(&e.of(m).trials);
         let (el, ea, charge) = (
             paper.get("efficiency.learner")?.value,
             paper.get("efficiency.auto_dig")?.value,
