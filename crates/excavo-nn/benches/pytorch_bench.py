@@ -19,7 +19,8 @@ from gen_reference import Dense, Frame, ImageEncoder, Mlp, Seq2Seq  # noqa: E402
 
 
 def seq2seq(k, images):
-    image = ImageEncoder([(3, 16, 5, 2, 2), (16, 32, 3, 1, 1), (32, 32, 3, 1, 1)], 32 * 4 * 4, 64)
+    # The zhu-rocks camera's 96 x 48 frames: three conv + 2x2 pool stages leave 32 x 3 x 6.
+    image = ImageEncoder([(3, 16, 5, 2, 2), (16, 32, 3, 1, 1), (32, 32, 3, 1, 1)], 32 * 3 * 6, 64)
     frame = Frame(image, 32, 32, 128)
     if not images:
         frame.image = None
@@ -63,7 +64,7 @@ def planner(reps, k=5, actions=None):
 
 def train_epoch(reps):
     n_traj, T, l, k = 300, 60, 7, 7
-    images = torch.rand(n_traj * T, 3, 64, 64) * 2 - 1
+    images = torch.rand(n_traj * T, 3, 48, 96) * 2 - 1
     poses, wrenches = torch.randn(n_traj * T, 4), torch.randn(n_traj * T, 3)
     actions = torch.randint(0, 9, (n_traj * T,))
     windows = [(tr, s) for tr in range(n_traj) for s in range(T - k)]

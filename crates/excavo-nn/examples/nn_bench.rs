@@ -4,7 +4,7 @@
 //!
 //! Scenarios (hidden 128, l = 7, as the excavo-nn issue specifies):
 //! - `planner`: all 59,049 sequences of length 5 from one history (brute force), prefix tree.
-//! - `train-epoch`: one epoch of `Seq2SeqDynamics` with 64x64 images on 300 trajectories x 60
+//! - `train-epoch`: one epoch of `Seq2SeqDynamics` with the zhu-rocks camera's 96 x 48 images on 300 trajectories x 60
 //!   steps, batch 16, l = k = 7 (random data: speed only).
 //! - `actuator-step`: one full-batch Adam step of the 186-128-128-128-4 ReLU MLP on 720,000 rows.
 //!
@@ -67,13 +67,17 @@ struct Trajectories {
 
 const T: usize = 60;
 
+/// A frame's channels, rows and columns: the zhu-rocks camera's, which `Seq2SeqConfig::zhu_rocks`
+/// expects.
+const FRAME: [usize; 3] = [3, 48, 96];
+
 impl Dataset<DynamicsTrainBatch> for Trajectories {
     fn len(&self) -> usize {
         self.windows.len()
     }
 
     fn batch(&self, idx: &[usize]) -> Result<DynamicsTrainBatch> {
-        let (l, k, px) = (7, 7, 3 * 64 * 64);
+        let (l, k, px) = (7, 7, FRAME.iter().product::<usize>());
         let b = idx.len();
         let (mut img, mut pose, mut wr, mut act, mut target) =
             (Vec::with_capacity(b * l * px), Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -97,7 +101,7 @@ impl Dataset<DynamicsTrainBatch> for Trajectories {
                 batch: b,
                 frames: Frames {
                     image_features: None,
-                    images: Some(Tensor::from_vec(&[b * l, 3, 64, 64], img)?),
+                    images: Some(Tensor::from_vec(&[b * l, FRAME[0], FRAME[1], FRAME[2]], img)?),
                     poses: Tensor::from_vec(&[b * l, 4], pose)?,
                     wrenches: Tensor::from_vec(&[b * l, 3], wr)?,
                 },
@@ -113,7 +117,7 @@ fn train_epoch(reps: usize) -> Vec<f64> {
     let mut rng = rng_from_seed(3);
     let n = 300 * T;
     let data = Trajectories {
-        images: random(&[n, 3, 64, 64], &mut rng),
+        images: random(&[n, FRAME[0], FRAME[1], FRAME[2]], &mut rng),
         poses: random(&[n, 4], &mut rng),
         wrenches: random(&[n, 3], &mut rng),
         windows: (0..300).flat_map(|tr| (0..T - 7).map(move |s| (tr, s))).collect(),
