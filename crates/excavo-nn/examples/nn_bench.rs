@@ -67,9 +67,13 @@ struct Trajectories {
 
 const T: usize = 60;
 
-/// A frame's channels, rows and columns: the zhu-rocks camera's, which `Seq2SeqConfig::zhu_rocks`
-/// expects.
-const FRAME: [usize; 3] = [3, 48, 96];
+/// A frame's channels, rows and columns, read from the model's config (the zhu-rocks camera's),
+/// so that the bench follows the camera.
+fn frame_shape() -> [usize; 3] {
+    let image = Seq2SeqConfig::zhu_rocks(7, true).frame.image.expect("the preset reads images");
+    let [h, w] = image.image_shape();
+    [image.in_channels, h, w]
+}
 
 impl Dataset<DynamicsTrainBatch> for Trajectories {
     fn len(&self) -> usize {
@@ -77,7 +81,8 @@ impl Dataset<DynamicsTrainBatch> for Trajectories {
     }
 
     fn batch(&self, idx: &[usize]) -> Result<DynamicsTrainBatch> {
-        let (l, k, px) = (7, 7, FRAME.iter().product::<usize>());
+        let [c, h, w] = frame_shape();
+        let (l, k, px) = (7, 7, c * h * w);
         let b = idx.len();
         let (mut img, mut pose, mut wr, mut act, mut target) =
             (Vec::with_capacity(b * l * px), Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -101,7 +106,7 @@ impl Dataset<DynamicsTrainBatch> for Trajectories {
                 batch: b,
                 frames: Frames {
                     image_features: None,
-                    images: Some(Tensor::from_vec(&[b * l, FRAME[0], FRAME[1], FRAME[2]], img)?),
+                    images: Some(Tensor::from_vec(&[b * l, c, h, w], img)?),
                     poses: Tensor::from_vec(&[b * l, 4], pose)?,
                     wrenches: Tensor::from_vec(&[b * l, 3], wr)?,
                 },
@@ -116,8 +121,9 @@ impl Dataset<DynamicsTrainBatch> for Trajectories {
 fn train_epoch(reps: usize) -> Vec<f64> {
     let mut rng = rng_from_seed(3);
     let n = 300 * T;
+    let [c, h, w] = frame_shape();
     let data = Trajectories {
-        images: random(&[n, FRAME[0], FRAME[1], FRAME[2]], &mut rng),
+        images: random(&[n, c, h, w], &mut rng),
         poses: random(&[n, 4], &mut rng),
         wrenches: random(&[n, 3], &mut rng),
         windows: (0..300).flat_map(|tr| (0..T - 7).map(move |s| (tr, s))).collect(),
