@@ -114,6 +114,11 @@ pub struct ControllerRuns {
     pub mean: TrackingMetrics,
     /// Steps in a forbidden state over all runs.
     pub violation_steps: u64,
+    /// Setpoint sign reversals per second and joint, averaged over the circles
+    /// ([`TrackingTrace::setpoint_reversals_per_s`]); `None` in summaries written before it was
+    /// measured.
+    #[serde(default)]
+    pub setpoint_reversals_per_s: Option<f64>,
 }
 
 /// What the stage measured; traces of every run are in `traces.json`.
@@ -339,6 +344,9 @@ fn run_all(
         },
         circles,
         violation_steps,
+        setpoint_reversals_per_s: Some(
+            out[1..].iter().map(TrackingTrace::setpoint_reversals_per_s).sum::<f64>() / n,
+        ),
     })
 }
 

@@ -248,6 +248,10 @@ pub struct StepResponse {
 /// The band a step response settles into (m).
 pub const SETTLING_BAND_M: f64 = 0.05;
 
+/// Setpoints within this of zero have no sign for [`TrackingTrace::setpoint_reversals_per_s`]
+/// (below the valves' dead zone, so a reversal there moves nothing).
+pub const REVERSAL_BAND: f64 = 0.1;
+
 fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
@@ -273,6 +277,30 @@ impl TrackingTrace {
             .fold(0.0, f64::max);
         let rho_s = (v_max_m_s > 0.0).then(|| e_max_m / v_max_m_s);
         TrackingMetrics { e_avg_m, e_max_m, v_max_m_s, rho_s }
+    }
+
+    /// How often a setpoint reverses after the hold: sign changes per second and joint, a
+    /// setpoint counting as signed only beyond [`REVERSAL_BAND`] (so that one hovering at zero
+    /// reverses nothing). A smooth controller reverses a joint a few times a circle; one that
+    /// dithers its valves many times a second.
+    pub fn setpoint_reversals_per_s(&self) -> f64 {
+        let from = self.hold_steps.min(self.commands.len());
+        let moving = &self.commands[from..];
+        if moving.is_empty() {
+            return 0.0;
+        }
+        let mut reversals = 0usize;
+        for j in 0..4 {
+            let mut sign = 0.0;
+            for u in moving {
+                if u[j].abs() > REVERSAL_BAND {
+                    let s = u[j].signum();
+                    reversals += usize::from(sign != 0.0 && s != sign);
+                    sign = s;
+                }
+            }
+        }
+        reversals as f64 / (4.0 * moving.len() as f64 * STEP_S)
     }
 
     /// The step response: overshoot along the step, settling time, final error.
@@ -383,6 +411,20 @@ mod tests {
         assert!(distance(fd, c.targets[k].velocity) < 1e-5);
         assert_eq!(quintic(0.5), (0.5, QUINTIC_PEAK_OVER_MEAN));
         assert!(Trajectory::circle("bad", [0.0; 2], -1.0, 0.1, 0.0).is_err());
+    }
+
+    #[test]
+    fn setpoint_reversals_count_sign_changes_beyond_the_band_after_the_hold() {
+        let mut trace = TrackingTrace { hold_steps: 2, ..Default::default() };
+        // The hold's reversals do not count; 0.05 has no sign; the boom reverses twice
+        // (+0.5 -> -0.3 -> +0.2), the others never, over 5 steps after the hold.
+        let boom = [0.9, -0.9, 0.5, 0.05, -0.3, -0.05, 0.2];
+        for u in boom {
+            trace.commands.push([u, 0.4, 0.0, -0.2]);
+        }
+        let per_s = trace.setpoint_reversals_per_s();
+        assert!((per_s - 2.0 / (4.0 * 5.0 * STEP_S)).abs() < 1e-9, "{per_s}");
+        assert_eq!(TrackingTrace::default().setpoint_reversals_per_s(), 0.0);
     }
 
     #[test]

@@ -332,6 +332,12 @@ fn runs_rows(
         Row::new(format!("{prefix}: |e|max"), "cm", stat(|r| Some(100.0 * r.mean.e_max_m))),
         Row::new(format!("{prefix}: |v|max"), "cm/s", stat(|r| Some(100.0 * r.mean.v_max_m_s))),
         Row::new(format!("{prefix}: rho"), "s", stat(|r| r.mean.rho_s)),
+        // Ours: Fig. 8 shows the paper's learned setpoints as smooth as the IK's.
+        Row::new(
+            format!("{prefix}: setpoint reversals (ours)"),
+            "per s and joint",
+            stat(|r| r.setpoint_reversals_per_s),
+        ),
     ];
     if let Some(key) = paper_key {
         for (row, field) in rows.iter_mut().zip(["e_avg_cm", "e_max_cm", "v_max_cm_s", "rho_s"]) {
@@ -525,9 +531,19 @@ pub(super) fn tracking_section(
         } else {
             String::new()
         };
+        let reversals =
+            r.learned.iter().filter_map(|x| x.setpoint_reversals_per_s).reduce(f64::min);
+        let reversals = match (reversals, r.ik.setpoint_reversals_per_s) {
+            (Some(l), Some(ik)) => format!(
+                "; its setpoints reverse sign {l:.1} times a second per joint (fewest over \
+                 seeds; the IK's {ik:.1}), where Fig. 8 shows smooth learned setpoints"
+            ),
+            _ => String::new(),
+        };
         format!(
             "; on the same references in the learned simulator its |e|avg is {:.1} cm: it tracks \
-             {transfer}; its fastest contact speed is {:.1} cm/s (largest over seeds){drift}",
+             {transfer}; its fastest contact speed is {:.1} cm/s (largest over seeds){reversals}\
+             {drift}",
             100.0 * sim_e,
             100.0 * v_max,
         )
