@@ -87,8 +87,23 @@ fn table_3_observation_layout_at_known_indices() {
     assert_eq!(&o[..4], &q);
     // Velocities at t, t - 0.1 s, t - 0.2 s: samples 100, 90, 80.
     assert_eq!([o[4], o[8], o[12]], [100.0, 90.0, 80.0]);
-    // Setpoints at t - 0.1 s ... t - 1.0 s: samples 90 ... 0.
-    assert_eq!([o[16], o[20], o[16 + 4 * 9]], [-90.0, -80.0, 0.0]);
+    // Setpoints at t - 0.1 s ... t - 1.0 s: each the mean over its interval, samples 90-99,
+    // 80-89, ..., 0-9 (a 100 Hz controller's every command counts).
+    assert_eq!([o[16], o[20], o[16 + 4 * 9]], [-94.5, -84.5, -4.5]);
+    // At the training's 10 Hz a command is held for its interval: exactly that command.
+    let held: Vec<M545Sample> = history
+        .iter()
+        .enumerate()
+        .map(|(i, s)| M545Sample {
+            valve_cmd: [0.1 * (i / 10) as f64 + 0.037, 0.0, -0.3, 0.7],
+            ..*s
+        })
+        .collect();
+    let o = raw_observation(&held, &kin, [5.0, -1.0]);
+    for lag in 1..=10 {
+        let k = 100 - 10 * lag;
+        assert_eq!(&o[12 + 4 * lag..16 + 4 * lag], &held[k].valve_cmd, "lag {lag}");
+    }
     assert_eq!([o[56], o[57]], [1750.0, 45.0]);
     assert_eq!(&o[58..60], &kin.shovel_position(&q));
     let j = kin.jacobian(&q);

@@ -238,7 +238,10 @@ impl ReachConfig {
 }
 
 /// Table III's observation (raw units) at the last sample of `history` (at least 101 samples at
-/// 100 Hz), with the shovel position and velocity from `kinematics` and the goal `goal`.
+/// 100 Hz), with the shovel position and velocity from `kinematics` and the goal `goal`. The
+/// setpoint at t - 0.1k s is the mean command over that 0.1 s interval: the held command at
+/// the training's 10 Hz, every command of it at the deployment's 100 Hz (ours: the paper does
+/// not say how its 100 Hz deployment builds the 0.1 s history).
 pub fn raw_observation(
     history: &[M545Sample],
     kinematics: &ArmKinematics,
@@ -252,9 +255,18 @@ pub fn raw_observation(
         let s = &history[n - 1 - lag * LAG_SAMPLES];
         o[4 + 4 * lag..8 + 4 * lag].copy_from_slice(&s.joint_vel);
     }
+    // Each setpoint lag is the mean over its 0.1 s interval: at the training's 10 Hz the held
+    // command itself (exactly: the deviations from the first sum to 0), at the deployment's
+    // 100 Hz every command of the interval rather than the one 10k samples back, which alone
+    // would split the policy into ten interleaved 10 Hz loops that dither against each other.
     for lag in 1..=SETPOINT_LAGS {
-        let s = &history[n - 1 - lag * LAG_SAMPLES];
-        o[16 + 4 * (lag - 1)..20 + 4 * (lag - 1)].copy_from_slice(&s.valve_cmd);
+        let end = n - 1 - (lag - 1) * LAG_SAMPLES;
+        let window = &history[end - LAG_SAMPLES..end];
+        let first = window[0].valve_cmd;
+        for j in 0..4 {
+            let deviation: f64 = window.iter().map(|s| s.valve_cmd[j] - first[j]).sum();
+            o[16 + 4 * (lag - 1) + j] = first[j] + deviation / LAG_SAMPLES as f64;
+        }
     }
     o[56] = now.engine_rpm;
     o[57] = now.oil_temp_c;

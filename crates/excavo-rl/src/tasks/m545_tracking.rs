@@ -119,6 +119,10 @@ pub struct ControllerRuns {
     /// measured.
     #[serde(default)]
     pub setpoint_reversals_per_s: Option<f64>,
+    /// The circles' best time shift and the |e|avg left at it ([`TrackingTrace::best_lag`]),
+    /// averaged over the circles: `(lag_s, e_avg_m)`; `None` in summaries written before.
+    #[serde(default)]
+    pub lag: Option<(f64, f64)>,
 }
 
 /// What the stage measured; traces of every run are in `traces.json`.
@@ -346,6 +350,12 @@ fn run_all(
         violation_steps,
         setpoint_reversals_per_s: Some(
             out[1..].iter().map(TrackingTrace::setpoint_reversals_per_s).sum::<f64>() / n,
+        ),
+        lag: Some(
+            out[1..]
+                .iter()
+                .map(TrackingTrace::best_lag)
+                .fold((0.0, 0.0), |a, b| (a.0 + b.0 / n, a.1 + b.1 / n)),
         ),
     })
 }

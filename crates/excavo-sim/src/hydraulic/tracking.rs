@@ -248,6 +248,9 @@ pub struct StepResponse {
 /// The band a step response settles into (m).
 pub const SETTLING_BAND_M: f64 = 0.05;
 
+/// The largest shift [`TrackingTrace::best_lag`] tries (s).
+pub const MAX_LAG_S: f64 = 4.0;
+
 /// Setpoints within this of zero have no sign for [`TrackingTrace::setpoint_reversals_per_s`]
 /// (below the valves' dead zone, so a reversal there moves nothing).
 pub const REVERSAL_BAND: f64 = 0.1;
@@ -277,6 +280,29 @@ impl TrackingTrace {
             .fold(0.0, f64::max);
         let rho_s = (v_max_m_s > 0.0).then(|| e_max_m / v_max_m_s);
         TrackingMetrics { e_avg_m, e_max_m, v_max_m_s, rho_s }
+    }
+
+    /// The time shift that best aligns the contact with the target after the hold, and the
+    /// |e|avg left at it: `(lag_s, e_avg_m)` over shifts of 0 to [`MAX_LAG_S`] in steps of 0.1 s,
+    /// the contact at t against the target at t - lag. A controller that follows the reference
+    /// late, as one trained on fixed goals may, has most of its error in the lag.
+    pub fn best_lag(&self) -> (f64, f64) {
+        let from = self.hold_steps.min(self.contact.len());
+        let n = self.contact.len();
+        let stride = (0.1 / STEP_S).round() as usize;
+        let max = (MAX_LAG_S / STEP_S).round() as usize;
+        let mut best = (0.0, f64::INFINITY);
+        for shift in (0..=max).step_by(stride) {
+            // The target before the hold's end is the hold's own (it stood still there).
+            let e: f64 = (from..n)
+                .map(|k| distance(self.contact[k], self.target[k.saturating_sub(shift).max(from)]))
+                .sum::<f64>();
+            let e = e / (n - from).max(1) as f64;
+            if e < best.1 {
+                best = (shift as f64 * STEP_S, e);
+            }
+        }
+        best
     }
 
     /// How often a setpoint reverses after the hold: sign changes per second and joint, a
@@ -411,6 +437,22 @@ mod tests {
         assert!(distance(fd, c.targets[k].velocity) < 1e-5);
         assert_eq!(quintic(0.5), (0.5, QUINTIC_PEAK_OVER_MEAN));
         assert!(Trajectory::circle("bad", [0.0; 2], -1.0, 0.1, 0.0).is_err());
+    }
+
+    #[test]
+    fn the_best_lag_finds_a_contact_that_follows_the_target_late() {
+        // A target moving 1 cm a step for 300 steps after a 10-step hold, and a contact 50
+        // steps (0.5 s) behind it: the lag is 0.5 s and nothing is left at it.
+        let mut trace = TrackingTrace { hold_steps: 10, ..Default::default() };
+        for k in 0..310usize {
+            let x = |k: usize| 0.01 * k.saturating_sub(10) as f64;
+            trace.target.push([x(k), 0.0]);
+            trace.contact.push([x(k.saturating_sub(50)), 0.0]);
+        }
+        let (lag, left) = trace.best_lag();
+        assert!((lag - 0.5).abs() < 1e-9 && left < 1e-12, "{lag} {left}");
+        assert!(trace.metrics().e_avg_m > 0.4, "unshifted, it is 50 cm behind most of the way");
+        assert_eq!(TrackingTrace::default().best_lag().0, 0.0);
     }
 
     #[test]

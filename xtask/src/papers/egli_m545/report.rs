@@ -317,6 +317,12 @@ pub(super) fn policy_section(
     Ok(())
 }
 
+/// A run's time shift and what is left at it, where the contact moved: a still contact aligns
+/// with no shift of a moving target.
+fn moved_lag(r: &ControllerRuns) -> Option<(f64, f64)> {
+    r.lag.filter(|_| r.mean.v_max_m_s >= MOVED_M_S)
+}
+
 fn runs_rows(
     prefix: &str,
     runs: &[&ControllerRuns],
@@ -332,11 +338,21 @@ fn runs_rows(
         Row::new(format!("{prefix}: |e|max"), "cm", stat(|r| Some(100.0 * r.mean.e_max_m))),
         Row::new(format!("{prefix}: |v|max"), "cm/s", stat(|r| Some(100.0 * r.mean.v_max_m_s))),
         Row::new(format!("{prefix}: rho"), "s", stat(|r| r.mean.rho_s)),
-        // Ours: Fig. 8 shows the paper's learned setpoints as smooth as the IK's.
+        // Ours: how much of the error is dither and how much lag.
         Row::new(
             format!("{prefix}: setpoint reversals (ours)"),
             "per s and joint",
             stat(|r| r.setpoint_reversals_per_s),
+        ),
+        Row::new(
+            format!("{prefix}: time shift that best aligns contact and target (ours)"),
+            "s",
+            stat(|r| moved_lag(r).map(|l| l.0)),
+        ),
+        Row::new(
+            format!("{prefix}: |e|avg at that shift (ours)"),
+            "cm",
+            stat(|r| moved_lag(r).map(|l| 100.0 * l.1)),
         ),
     ];
     if let Some(key) = paper_key {
@@ -531,19 +547,35 @@ pub(super) fn tracking_section(
         } else {
             String::new()
         };
-        let reversals =
-            r.learned.iter().filter_map(|x| x.setpoint_reversals_per_s).reduce(f64::min);
+        let reversals = r
+            .learned
+            .iter()
+            .filter(|x| x.mean.v_max_m_s >= MOVED_M_S)
+            .filter_map(|x| x.setpoint_reversals_per_s)
+            .reduce(f64::min);
         let reversals = match (reversals, r.ik.setpoint_reversals_per_s) {
             (Some(l), Some(ik)) => format!(
                 "; its setpoints reverse sign {l:.1} times a second per joint (fewest over \
-                 seeds; the IK's {ik:.1}), where Fig. 8 shows smooth learned setpoints"
+                 the seeds that moved; the IK's {ik:.1})"
             ),
             _ => String::new(),
         };
+        let lags: Vec<(f64, f64)> = r.learned.iter().filter_map(moved_lag).collect();
+        let lag = if lags.is_empty() {
+            String::new()
+        } else {
+            let n = lags.len() as f64;
+            format!(
+                "; it follows the circles {:.1} s late on average (the time shift that best \
+                 aligns contact and target), and {:.1} cm of its error is left at that shift",
+                lags.iter().map(|l| l.0).sum::<f64>() / n,
+                100.0 * lags.iter().map(|l| l.1).sum::<f64>() / n,
+            )
+        };
         format!(
             "; on the same references in the learned simulator its |e|avg is {:.1} cm: it tracks \
-             {transfer}; its fastest contact speed is {:.1} cm/s (largest over seeds){reversals}\
-             {drift}",
+             {transfer}; its fastest contact speed is {:.1} cm/s (largest over seeds){lag}\
+             {reversals}{drift}",
             100.0 * sim_e,
             100.0 * v_max,
         )
