@@ -598,9 +598,11 @@ fn mark_for_shards(dir: &Path, hash: &str) -> anyhow::Result<()> {
     }
 }
 
-/// Makes `dir` ready for a (re)run with `hash`: stale `done.json`/`summary.json` go; everything
-/// else stays when the last start had the same hash (so the stage can resume) and is removed
-/// otherwise.
+/// Makes `dir` (`<run>/stages/<folder>`) ready for a (re)run with `hash`: stale
+/// `done.json`/`summary.json` go; everything else stays when the last start had the same hash
+/// (so the stage can resume) and is moved to `<run>/superseded/<folder>` otherwise, replacing
+/// an older copy there: a changed config reruns the stage without deleting what the previous
+/// one computed (a Dyna round, a trained model).
 fn prepare_stage_dir(dir: &Path, hash: &str) -> anyhow::Result<()> {
     let started = dir.join("started.json");
     let same = std::fs::read(&started)
@@ -608,7 +610,23 @@ fn prepare_stage_dir(dir: &Path, hash: &str) -> anyhow::Result<()> {
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
         .is_some_and(|v| v["hash"] == hash);
     if !same && dir.exists() {
-        std::fs::remove_dir_all(dir).with_context(|| format!("clearing {}", dir.display()))?;
+        let (Some(stages), Some(folder)) = (dir.parent(), dir.file_name()) else {
+            bail!("{} is not a stage folder", dir.display());
+        };
+        let aside = stages.with_file_name("superseded").join(folder);
+        if aside.exists() {
+            std::fs::remove_dir_all(&aside)
+                .with_context(|| format!("clearing {}", aside.display()))?;
+        }
+        std::fs::create_dir_all(stages.with_file_name("superseded"))
+            .with_context(|| format!("creating the folder of {}", aside.display()))?;
+        std::fs::rename(dir, &aside)
+            .with_context(|| format!("moving {} to {}", dir.display(), aside.display()))?;
+        tracing::warn!(
+            stage = %dir.display(),
+            kept = %aside.display(),
+            "config changed: the stage reruns, its previous outputs are kept"
+        );
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     for stale in ["done.json", "summary.json"] {

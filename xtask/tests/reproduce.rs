@@ -436,6 +436,9 @@ fn a_changed_config_reruns_its_stage_and_the_collect_command_stops_after_collect
         "{out}"
     );
     assert!(read(&root.join("config.toml")).contains("duration_s = 2.0"));
+    // The previous config's outputs are moved aside, not deleted.
+    let kept = root.join("superseded/02-cycle-3d");
+    assert!(kept.join("summary.json").exists() && kept.join("done.json").exists());
     let err =
         fails(&["collect", "--paper", "cloud-rassor", "--profile", "smoke", "--runs", s(&runs)]);
     assert!(err.contains("no stage `collect`"), "{err}");
