@@ -613,13 +613,14 @@ fn prepare_stage_dir(dir: &Path, hash: &str) -> anyhow::Result<()> {
         let (Some(stages), Some(folder)) = (dir.parent(), dir.file_name()) else {
             bail!("{} is not a stage folder", dir.display());
         };
-        let aside = stages.with_file_name("superseded").join(folder);
+        let superseded = stages.with_file_name("superseded");
+        let aside = superseded.join(folder);
         if aside.exists() {
             std::fs::remove_dir_all(&aside)
                 .with_context(|| format!("clearing {}", aside.display()))?;
         }
-        std::fs::create_dir_all(stages.with_file_name("superseded"))
-            .with_context(|| format!("creating the folder of {}", aside.display()))?;
+        std::fs::create_dir_all(&superseded)
+            .with_context(|| format!("creating {}", superseded.display()))?;
         std::fs::rename(dir, &aside)
             .with_context(|| format!("moving {} to {}", dir.display(), aside.display()))?;
         tracing::warn!(

@@ -317,10 +317,16 @@ pub(super) fn policy_section(
     Ok(())
 }
 
+/// Whether a controller moved: its fastest contact speed, averaged over the circles, reaches
+/// [`MOVED_M_S`].
+fn moved(r: &ControllerRuns) -> bool {
+    r.mean.v_max_m_s >= MOVED_M_S
+}
+
 /// A run's time shift and what is left at it, where the contact moved: a still contact aligns
 /// with no shift of a moving target.
 fn moved_lag(r: &ControllerRuns) -> Option<(f64, f64)> {
-    r.lag.filter(|_| r.mean.v_max_m_s >= MOVED_M_S)
+    r.lag.filter(|_| moved(r))
 }
 
 fn runs_rows(
@@ -525,7 +531,7 @@ pub(super) fn tracking_section(
     let mean_cm = |v: &[f64]| 100.0 * v.iter().sum::<f64>() / v.len().max(1) as f64;
     // A controller whose fastest contact speed stays below 1 cm/s on every circle has not
     // moved: comparing its error with another's decides nothing.
-    let moved = r.learned.iter().any(|x| x.mean.v_max_m_s >= MOVED_M_S);
+    let any_moved = r.learned.iter().any(moved);
     let v_max = r.learned.iter().map(|x| x.mean.v_max_m_s).fold(0.0, f64::max);
     let why = if tracks {
         String::new()
@@ -550,7 +556,7 @@ pub(super) fn tracking_section(
         let reversals = r
             .learned
             .iter()
-            .filter(|x| x.mean.v_max_m_s >= MOVED_M_S)
+            .filter(|x| moved(x))
             .filter_map(|x| x.setpoint_reversals_per_s)
             .reduce(f64::min);
         let reversals = match (reversals, r.ik.setpoint_reversals_per_s) {
@@ -612,13 +618,13 @@ pub(super) fn tracking_section(
     );
     section.claim(
         "the IK controller tracks the circles more accurately than the learned controller (Table IV: 1.4 vs 7.8 cm)",
-        moved.then_some(r.ik.mean.e_avg_m < learned_e),
+        any_moved.then_some(r.ik.mean.e_avg_m < learned_e),
         format!(
             "|e|avg IK {:.1} cm, learned {:.1} cm (mean over {}){}",
             100.0 * r.ik.mean.e_avg_m,
             100.0 * learned_e,
             seeds(r.learned.len()),
-            if moved {
+            if any_moved {
                 String::new()
             } else {
                 format!(
