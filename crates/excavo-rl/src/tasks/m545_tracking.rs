@@ -123,6 +123,13 @@ pub struct ControllerRuns {
     /// averaged over the circles: `(lag_s, e_avg_m)`; `None` in summaries written before.
     #[serde(default)]
     pub lag: Option<(f64, f64)>,
+    /// Per joint, over every run (step and circles), the steps pushed for a second beyond the
+    /// breakaway and, of those, the ones after which the joint stood still
+    /// ([`TrackingTrace::held_while_pushed`]): `(held, pushed)`. On the machine no joint is held
+    /// so; in a learned simulator it is the model. Zero in summaries written before it was
+    /// counted.
+    #[serde(default)]
+    pub held_while_pushed: ([u64; 4], [u64; 4]),
 }
 
 /// What the stage measured; traces of every run are in `traces.json`.
@@ -323,10 +330,15 @@ fn run_all(
 ) -> Result<ControllerRuns> {
     let mut out = Vec::new();
     let mut violation_steps = 0;
+    let mut held_while_pushed = ([0; 4], [0; 4]);
     for r in refs {
         let mut arm = make(r)?;
         let trace = track(arm.as_mut(), controller, r)?;
         violation_steps += trace.violation_steps;
+        for j in 0..4 {
+            held_while_pushed.0[j] += trace.held_while_pushed_steps[j];
+            held_while_pushed.1[j] += trace.pushed_steps[j];
+        }
         out.push(trace.clone());
         traces.insert(format!("{name} / {}", r.name), trace);
     }
@@ -357,6 +369,7 @@ fn run_all(
                 .map(TrackingTrace::best_lag)
                 .fold((0.0, 0.0), |a, b| (a.0 + b.0 / n, a.1 + b.1 / n)),
         ),
+        held_while_pushed,
     })
 }
 

@@ -190,6 +190,15 @@ pub struct TrackingTrace {
     pub commands: Vec<[f64; 4]>,
     /// Steps that ended in a forbidden state.
     pub violation_steps: u64,
+    /// Per joint, the steps that ended inside the allowed states after [`PUSH_WINDOW_S`] of
+    /// setpoints beyond [`PUSH_SETPOINT`] one way (hold included); empty in traces written
+    /// before it was counted.
+    #[serde(default)]
+    pub pushed_steps: [u64; 4],
+    /// Per joint, those of `pushed_steps` after which the joint read exactly zero velocity
+    /// ([`TrackingTrace::held_while_pushed`]).
+    #[serde(default)]
+    pub held_while_pushed_steps: [u64; 4],
 }
 
 /// Runs `trajectory` on `arm` with `controller`: the hold, then every target for one step.
@@ -207,6 +216,9 @@ pub fn track(
     let reference: Vec<TargetSample> = std::iter::repeat_n(first, trajectory.hold_steps)
         .chain(trajectory.targets.iter().copied())
         .collect();
+    let window = (PUSH_WINDOW_S / STEP_S).round() as usize;
+    // Per joint: the sign of the setpoints beyond PUSH_SETPOINT and how many steps in a row.
+    let mut push = [(0.0f64, 0usize); 4];
     for (k, target) in reference.iter().enumerate() {
         let u = controller.command(&readings, &reference[k..])?;
         readings = arm.step(u)?;
@@ -214,7 +226,17 @@ pub fn track(
         trace.target.push(target.position);
         trace.contact.push(arm.contact());
         trace.commands.push(u);
-        trace.violation_steps += u64::from(arm.violates());
+        let violates = arm.violates();
+        trace.violation_steps += u64::from(violates);
+        for (j, (sign, run)) in push.iter_mut().enumerate() {
+            let s = if u[j].abs() > PUSH_SETPOINT { u[j].signum() } else { 0.0 };
+            *run = if s != 0.0 && s == *sign { *run + 1 } else { usize::from(s != 0.0) };
+            *sign = s;
+            if *run >= window && !violates {
+                trace.pushed_steps[j] += 1;
+                trace.held_while_pushed_steps[j] += u64::from(readings.joint_vel[j] == 0.0);
+            }
+        }
     }
     Ok(trace)
 }
@@ -248,12 +270,27 @@ pub struct StepResponse {
 /// The band a step response settles into (m).
 pub const SETTLING_BAND_M: f64 = 0.05;
 
+/// A setpoint beyond this, held one way for [`PUSH_WINDOW_S`], moves every joint of the M545:
+/// it is above every valve's breakaway (about 0.27 with the dead zone and stiction) and the
+/// window is longer than the longest delay and lag (about 0.9 s). A joint that stands still
+/// then, inside the allowed states, is held by something other than the valves: in a learned
+/// simulator, its model ([`TrackingTrace::held_while_pushed`]).
+pub const PUSH_SETPOINT: f64 = 0.4;
+
+/// How long a setpoint stays beyond [`PUSH_SETPOINT`] before its joint must move (s).
+pub const PUSH_WINDOW_S: f64 = 1.0;
+
 /// The largest shift [`TrackingTrace::best_lag`] tries (s).
 pub const MAX_LAG_S: f64 = 4.0;
 
 /// Setpoints within this of zero have no sign for [`TrackingTrace::setpoint_reversals_per_s`]
 /// (below the valves' dead zone, so a reversal there moves nothing).
 pub const REVERSAL_BAND: f64 = 0.1;
+
+/// `held / pushed` per joint, `None` where nothing was pushed.
+pub fn held_share(held: &[u64; 4], pushed: &[u64; 4]) -> [Option<f64>; 4] {
+    std::array::from_fn(|j| (pushed[j] > 0).then(|| held[j] as f64 / pushed[j] as f64))
+}
 
 fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
@@ -327,6 +364,14 @@ impl TrackingTrace {
             }
         }
         reversals as f64 / (4.0 * moving.len() as f64 * STEP_S)
+    }
+
+    /// Per joint, the share of the steps pushed for [`PUSH_WINDOW_S`] beyond [`PUSH_SETPOINT`]
+    /// (inside the allowed states) after which the joint stood still; `None` for a joint never
+    /// pushed that long. On the machine every such joint moves, so a share above zero in a
+    /// learned simulator is its model holding a joint the valves would move.
+    pub fn held_while_pushed(&self) -> [Option<f64>; 4] {
+        held_share(&self.held_while_pushed_steps, &self.pushed_steps)
     }
 
     /// The step response: overshoot along the step, settling time, final error.
@@ -488,5 +533,89 @@ mod tests {
         let m = trace.metrics();
         assert!((m.v_max_m_s - 0.6 / STEP_S).abs() < 1e-9);
         assert!((m.e_max_m - 0.5).abs() < 1e-12, "the first step after the target moved");
+    }
+
+    /// Setpoints that never change.
+    struct Constant([f64; 4]);
+
+    impl TrackingController for Constant {
+        fn reset(&mut self, _readings: &M545Readings) {}
+
+        fn command(&mut self, _: &M545Readings, _: &[TargetSample]) -> Result<[f64; 4]> {
+            Ok(self.0)
+        }
+    }
+
+    /// Constant setpoints but the boom's, negated for call `at` (0-based).
+    struct FlipOnce {
+        u: [f64; 4],
+        calls: usize,
+        at: usize,
+    }
+
+    impl TrackingController for FlipOnce {
+        fn reset(&mut self, _readings: &M545Readings) {}
+
+        fn command(&mut self, _: &M545Readings, _: &[TargetSample]) -> Result<[f64; 4]> {
+            let mut u = self.u;
+            if self.calls == self.at {
+                u[0] = -u[0];
+            }
+            self.calls += 1;
+            Ok(u)
+        }
+    }
+
+    /// An arm whose boom never moves and whose other joints move with their setpoints: a
+    /// learned simulator holding one joint.
+    struct HeldBoom(M545Readings);
+
+    impl TrackedArm for HeldBoom {
+        fn readings(&self) -> M545Readings {
+            self.0
+        }
+
+        fn step(&mut self, u: [f64; 4]) -> Result<M545Readings> {
+            self.0.joint_vel = [0.0, 0.1 * u[1], 0.1 * u[2], 0.1 * u[3]];
+            Ok(self.0)
+        }
+
+        fn contact(&self) -> [f64; 2] {
+            [0.0; 2]
+        }
+
+        fn violates(&self) -> bool {
+            false
+        }
+    }
+
+    #[test]
+    fn joints_held_while_pushed_count_after_the_window_and_the_machine_moves_every_one() {
+        // 0.5 s hold + 1.5 s: 200 steps, of which the last 101 follow a full 1 s window.
+        let reference = Trajectory::step([5.0, 0.0], [0.0, 0.0], 0.5, 1.5);
+        let u = [0.5, -0.5, 0.3, 0.6];
+        let readings = M545Readings {
+            time_s: 0.0,
+            joint_pos: [0.5, -1.2, 0.3, 0.2],
+            joint_vel: [0.0; 4],
+            cylinder_m: [0.0; 4],
+            engine_rpm: 1800.0,
+            oil_temp_c: 40.0,
+        };
+        let trace = track(&mut HeldBoom(readings), &mut Constant(u), &reference).unwrap();
+        assert_eq!(trace.pushed_steps, [101, 101, 0, 101], "the telescope's 0.3 is no push");
+        assert_eq!(trace.held_while_pushed(), [Some(1.0), Some(0.0), None, Some(0.0)]);
+        // A boom setpoint that flips sign for step 149 restarts its window: steps 99-148 end
+        // a full one, and the run after the flip ends before another fills.
+        let mut flip = FlipOnce { u, calls: 0, at: 149 };
+        let trace = track(&mut HeldBoom(readings), &mut flip, &reference).unwrap();
+        assert_eq!(trace.pushed_steps, [50, 101, 0, 101]);
+        // The machine: every joint pushed that long moves (the valves' breakaway is below the
+        // push and their delays shorter than the window).
+        let conditions = crate::hydraulic::OperatingConditions::default();
+        let mut machine = M545::new(crate::hydraulic::M545Config::default(), conditions).unwrap();
+        let trace = track(&mut machine, &mut Constant(u), &reference).unwrap();
+        assert_eq!(trace.pushed_steps, [101, 101, 0, 101]);
+        assert_eq!(trace.held_while_pushed(), [Some(0.0), Some(0.0), None, Some(0.0)]);
     }
 }

@@ -9,7 +9,9 @@ use excavo_rl::tasks::m545_dyna::DynaReport;
 use excavo_rl::tasks::m545_policy::{PolicyReport, ReachEvaluation};
 use excavo_rl::tasks::m545_sim::OpenLoopRollout;
 use excavo_rl::tasks::m545_tracking::{ControllerRuns, Deployment, TrackingReport};
-use excavo_sim::hydraulic::tracking::{SETTLING_BAND_M, TrackingTrace};
+use excavo_sim::hydraulic::tracking::{
+    PUSH_SETPOINT, PUSH_WINDOW_S, SETTLING_BAND_M, TrackingTrace,
+};
 
 use super::{Config, HOLDS_STILL_M, JOINTS};
 use crate::figures::{self, Chart, Series};
@@ -329,6 +331,30 @@ fn moved_lag(r: &ControllerRuns) -> Option<(f64, f64)> {
     r.lag.filter(|_| moved(r))
 }
 
+/// Per joint, the share of the steps pushed for a second beyond the breakaway after which the
+/// joint stood still, pooled over `runs` (the machine holds none; a learned simulator's model
+/// may): "boom 0 %, dipper 41 % of 5,544, ...".
+fn held_while_pushed(runs: &[&ControllerRuns]) -> Ours {
+    let (mut held, mut pushed) = ([0u64; 4], [0u64; 4]);
+    for r in runs {
+        for j in 0..4 {
+            held[j] += r.held_while_pushed.0[j];
+            pushed[j] += r.held_while_pushed.1[j];
+        }
+    }
+    if pushed.iter().all(|p| *p == 0) {
+        return Ours::Text { text: "- (not counted)".into() };
+    }
+    let text = (0..4)
+        .map(|j| match excavo_sim::hydraulic::tracking::held_share(&held, &pushed)[j] {
+            Some(share) => format!("{} {:.0} % of {}", JOINTS[j], 100.0 * share, pushed[j]),
+            None => format!("{} never pushed", JOINTS[j]),
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    Ours::Text { text }
+}
+
 fn runs_rows(
     prefix: &str,
     runs: &[&ControllerRuns],
@@ -359,6 +385,14 @@ fn runs_rows(
             format!("{prefix}: |e|avg at that shift (ours)"),
             "cm",
             stat(|r| moved_lag(r).map(|l| 100.0 * l.1)),
+        ),
+        Row::new(
+            format!(
+                "{prefix}: joints standing still after setpoints beyond {PUSH_SETPOINT} one way \
+                 for {PUSH_WINDOW_S} s (ours; the machine's valves move every one)"
+            ),
+            "steps",
+            held_while_pushed(runs),
         ),
     ];
     if let Some(key) = paper_key {
@@ -814,6 +848,19 @@ pub(super) fn dyna_section(
             format!("{p}: circles in its learned simulator, |e|avg"),
             "cm",
             seeds_mean(&tracking.learned_sim, |x| 100.0 * x.mean.e_avg_m),
+        ));
+        rows.push(Row::new(
+            format!("{p}: IK baseline's circles in its learned simulator, |e|avg"),
+            "cm",
+            value(100.0 * tracking.ik_sim.mean.e_avg_m),
+        ));
+        rows.push(Row::new(
+            format!(
+                "{p}: IK baseline in its learned simulator, joints standing still after \
+                 setpoints beyond {PUSH_SETPOINT} for {PUSH_WINDOW_S} s"
+            ),
+            "steps",
+            held_while_pushed(&[&tracking.ik_sim]),
         ));
         let forbidden: u64 = tracking.learned.iter().map(|x| x.violation_steps).sum();
         rows.push(Row::new(
