@@ -46,6 +46,11 @@ pub(crate) struct Stage<C> {
     pub(crate) run: fn(&C, &mut StageEnv<'_>) -> anyhow::Result<StageOutput>,
     /// Joins the shards' outputs (their stage folders, in shard order) into this run's.
     pub(crate) merge: Option<MergeFn<C>>,
+    /// The part of `config` whose change invalidates the units the stage finished (hashed
+    /// into `started.json`); `None`: all of it. A stage of resumable units whose count is a
+    /// setting (Dyna rounds) leaves the count out, so that a larger count continues from the
+    /// units done instead of moving them to `superseded/` and starting over.
+    pub(crate) resume_part: Option<fn(&C) -> anyhow::Result<serde_json::Value>>,
 }
 
 /// How a stage's independent units are split over workers.
@@ -72,6 +77,9 @@ pub(crate) struct StageHash {
     pub(crate) config: String,
     /// The stage's hash (config part, name and inputs).
     pub(crate) full: String,
+    /// The same over the stage's `resume_part` instead of its config part: what a rerun must
+    /// match to keep the stage folder's finished units.
+    pub(crate) resume: String,
     /// The inputs' full hashes, by stage name.
     pub(crate) inputs: BTreeMap<String, String>,
 }
@@ -353,14 +361,21 @@ pub(crate) fn stage_hashes<P: Paper>(config: &P::Config) -> anyhow::Result<Vec<S
             })?;
             inputs.insert(input.to_string(), h.clone());
         }
-        let hash = hash_json(&serde_json::json!({
-            "format": RUN_FORMAT,
-            "stage": stage_folder(i, stage.name),
-            "config": config_hash,
-            "inputs": inputs,
-        }));
+        let chained = |config: &str| {
+            hash_json(&serde_json::json!({
+                "format": RUN_FORMAT,
+                "stage": stage_folder(i, stage.name),
+                "config": config,
+                "inputs": inputs,
+            }))
+        };
+        let hash = chained(&config_hash);
+        let resume = match stage.resume_part {
+            Some(part) => chained(&hash_json(&part(config)?)),
+            None => hash.clone(),
+        };
         by_name.insert(stage.name, hash.clone());
-        out.push(StageHash { config: config_hash, full: hash, inputs });
+        out.push(StageHash { config: config_hash, full: hash, resume, inputs });
     }
     Ok(out)
 }
@@ -539,13 +554,13 @@ pub(crate) fn run_paper<P: Paper>(target: Target, opts: &RunOptions) -> anyhow::
             })
             .collect::<anyhow::Result<BTreeMap<_, _>>>()?;
         if in_place && let Some(s) = stage_shard {
-            mark_for_shards(&dir, &hash.full)?;
+            mark_for_shards(&dir, &hash.resume)?;
             run_stage_body(stage, &config, &format!("{folder} (shard {s})"), dir, env_inputs, s)?;
             tracing::info!(stage = %folder, shard = %s, "in-place shard done; run without --shard to finish the stage");
             outcome.ran.push(format!("{folder} (shard {s})"));
             return Ok(outcome);
         }
-        prepare_stage_dir(&dir, &hash.full)?;
+        prepare_stage_dir(&dir, hash)?;
         let done = run_stage(
             stage,
             &config,
@@ -603,12 +618,13 @@ fn mark_for_shards(dir: &Path, hash: &str) -> anyhow::Result<()> {
 /// (so the stage can resume) and is moved to `<run>/superseded/<folder>` otherwise, replacing
 /// an older copy there: a changed config reruns the stage without deleting what the previous
 /// one computed (a Dyna round, a trained model).
-fn prepare_stage_dir(dir: &Path, hash: &str) -> anyhow::Result<()> {
+fn prepare_stage_dir(dir: &Path, hash: &StageHash) -> anyhow::Result<()> {
     let started = dir.join("started.json");
+    // A folder started before the stage had a resume part holds its full hash.
     let same = std::fs::read(&started)
         .ok()
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .is_some_and(|v| v["hash"] == hash);
+        .is_some_and(|v| v["hash"] == hash.resume || v["hash"] == hash.full);
     if !same && dir.exists() {
         let (Some(stages), Some(folder)) = (dir.parent(), dir.file_name()) else {
             bail!("{} is not a stage folder", dir.display());
@@ -636,7 +652,7 @@ fn prepare_stage_dir(dir: &Path, hash: &str) -> anyhow::Result<()> {
             std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
         }
     }
-    excavo_sim::stage::write_json(&started, &serde_json::json!({ "hash": hash }))?;
+    excavo_sim::stage::write_json(&started, &serde_json::json!({ "hash": hash.resume }))?;
     Ok(())
 }
 

@@ -447,6 +447,13 @@ fn a_changed_config_reruns_its_stage_and_the_collect_command_stops_after_collect
     assert!(root.join("stages/01-collect/done.json").exists() && !root.join("report.md").exists());
     let out = ok(&["reproduce-paper", "--run", s(&root)]);
     assert!(out.contains("already done: 01-collect") && out.contains("report"), "{out}");
+    // More Dyna rounds continue from the finished one instead of starting over.
+    let dyna = root.join("stages/05-dyna");
+    let first = read(&dyna.join("round-1/round.json"));
+    let out = ok(&["reproduce-paper", "--run", s(&root), "--set", "dyna.rounds=2"]);
+    assert!(out.contains("stages run: 05-dyna"), "{out}");
+    assert_eq!(read(&dyna.join("round-1/round.json")), first, "round 1 is kept as it was");
+    assert!(dyna.join("round-2/round.json").exists() && !root.join("superseded").exists());
     std::fs::remove_dir_all(&runs).unwrap();
 }
 

@@ -71,6 +71,7 @@ impl Paper for CloudRassor {
                 config: |c| Ok(serde_json::json!({ "script": c.cycle_2d, "sim": c.sim2d })),
                 run: cycle_2d,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "cycle-3d",
@@ -79,6 +80,7 @@ impl Paper for CloudRassor {
                 config: |c| Ok(serde_json::json!({ "script": c.cycle_3d, "sim": c.sim3d })),
                 run: cycle_3d,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "train-2d",
@@ -87,6 +89,7 @@ impl Paper for CloudRassor {
                 config: |c| Ok(serde_json::to_value(&c.train_2d)?),
                 run: train_2d,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "train-3d",
@@ -95,6 +98,7 @@ impl Paper for CloudRassor {
                 config: |c| Ok(serde_json::to_value(&c.train_3d)?),
                 run: train_3d,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "evaluate",
@@ -105,6 +109,7 @@ impl Paper for CloudRassor {
                 },
                 run: evaluate,
                 merge: None,
+                resume_part: None,
             },
         ]
     }

@@ -69,6 +69,7 @@ impl Paper for EgliM545 {
                 config: |c| Ok(serde_json::to_value(&c.collect)?),
                 run: collect,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "train-actuator",
@@ -77,6 +78,7 @@ impl Paper for EgliM545 {
                 config: |c| Ok(serde_json::to_value(&c.train_actuator)?),
                 run: train_actuator,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "train-policy",
@@ -90,6 +92,7 @@ impl Paper for EgliM545 {
                 },
                 run: train_policy,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "evaluate",
@@ -104,6 +107,7 @@ impl Paper for EgliM545 {
                 },
                 run: evaluate,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "dyna",
@@ -119,6 +123,16 @@ impl Paper for EgliM545 {
                 },
                 run: dyna,
                 merge: None,
+                // A round does not depend on how many follow it: more rounds continue from
+                // the finished ones (fewer read back the first ones).
+                resume_part: Some(|c| {
+                    Ok(serde_json::json!({
+                        "dyna": DynaConfig { rounds: 0, ..c.dyna.clone() },
+                        "actuator": c.train_actuator,
+                        "policy": c.train_policy,
+                        "evaluate": c.evaluate,
+                    }))
+                }),
             },
         ]
     }

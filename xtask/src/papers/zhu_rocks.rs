@@ -103,6 +103,7 @@ impl Paper for ZhuRocks {
                 },
                 run: collect,
                 merge: Some(merge),
+                resume_part: None,
             },
             Stage {
                 name: "dataset",
@@ -111,6 +112,7 @@ impl Paper for ZhuRocks {
                 config: |c| Ok(serde_json::to_value(&c.dataset)?),
                 run: dataset,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "pretrain",
@@ -126,6 +128,7 @@ impl Paper for ZhuRocks {
                 },
                 run: dynamics::pretrain,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "train-dynamics",
@@ -142,6 +145,7 @@ impl Paper for ZhuRocks {
                 },
                 run: dynamics::train,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "evaluate-dynamics",
@@ -150,6 +154,7 @@ impl Paper for ZhuRocks {
                 config: |c| Ok(serde_json::json!({ "grid": c.dynamics.grid })),
                 run: dynamics::evaluate,
                 merge: None,
+                resume_part: None,
             },
             Stage {
                 name: "evaluate-mpc",
@@ -166,6 +171,7 @@ impl Paper for ZhuRocks {
                 },
                 run: mpc::evaluate,
                 merge: None,
+                resume_part: None,
             },
         ]
     }
