@@ -333,7 +333,7 @@ fn moved_lag(r: &ControllerRuns) -> Option<(f64, f64)> {
 
 /// Per joint, the share of the steps pushed for a second beyond the breakaway after which the
 /// joint stood still, pooled over `runs` (the machine holds none; a learned simulator's model
-/// may): "boom 0 %, dipper 41 % of 5,544, ...".
+/// may): "boom 0 % of 1377, dipper 40 % of 5699, ...".
 fn held_while_pushed(runs: &[&ControllerRuns]) -> Ours {
     let (mut held, mut pushed) = ([0u64; 4], [0u64; 4]);
     for r in runs {
@@ -391,7 +391,7 @@ fn runs_rows(
                 "{prefix}: joints standing still after setpoints beyond {PUSH_SETPOINT} one way \
                  for {PUSH_WINDOW_S} s (ours; the machine's valves move every one)"
             ),
-            "steps",
+            "% of such steps",
             held_while_pushed(runs),
         ),
     ];
@@ -859,7 +859,7 @@ pub(super) fn dyna_section(
                 "{p}: IK baseline in its learned simulator, joints standing still after \
                  setpoints beyond {PUSH_SETPOINT} for {PUSH_WINDOW_S} s"
             ),
-            "steps",
+            "% of such steps",
             held_while_pushed(&[&tracking.ik_sim]),
         ));
         let forbidden: u64 = tracking.learned.iter().map(|x| x.violation_steps).sum();
