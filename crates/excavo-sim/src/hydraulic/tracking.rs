@@ -191,7 +191,7 @@ pub struct TrackingTrace {
     /// Steps that ended in a forbidden state.
     pub violation_steps: u64,
     /// Per joint, the steps that ended inside the allowed states after [`PUSH_WINDOW_S`] of
-    /// setpoints beyond [`PUSH_SETPOINT`] one way (hold included); empty in traces written
+    /// setpoints beyond [`PUSH_SETPOINT`] one way (hold included); zero in traces written
     /// before it was counted.
     #[serde(default)]
     pub pushed_steps: [u64; 4],
