@@ -46,11 +46,11 @@ pub(crate) struct Stage<C> {
     pub(crate) run: fn(&C, &mut StageEnv<'_>) -> anyhow::Result<StageOutput>,
     /// Joins the shards' outputs (their stage folders, in shard order) into this run's.
     pub(crate) merge: Option<MergeFn<C>>,
-    /// The part of `config` whose change invalidates the units the stage finished (hashed
-    /// into `started.json`); `None`: all of it. A stage of resumable units whose count is a
-    /// setting (Dyna rounds) leaves the count out, so that a larger count continues from the
-    /// units done instead of moving them to `superseded/` and starting over.
-    pub(crate) resume_part: Option<fn(&C) -> anyhow::Result<serde_json::Value>>,
+    /// JSON pointers into the config part whose change does not invalidate the units the
+    /// stage finished (left out of the hash in `started.json`). A stage of resumable units
+    /// whose count is a setting (Dyna rounds) names the count, so that a larger count
+    /// continues from the units done instead of moving them to `superseded/` and starting over.
+    pub(crate) resume_ignores: &'static [&'static str],
 }
 
 /// How a stage's independent units are split over workers.
@@ -77,7 +77,7 @@ pub(crate) struct StageHash {
     pub(crate) config: String,
     /// The stage's hash (config part, name and inputs).
     pub(crate) full: String,
-    /// The same over the stage's `resume_part` instead of its config part: what a rerun must
+    /// The same over the config part without the stage's `resume_ignores`: what a rerun must
     /// match to keep the stage folder's finished units.
     pub(crate) resume: String,
     /// The inputs' full hashes, by stage name.
@@ -370,9 +370,20 @@ pub(crate) fn stage_hashes<P: Paper>(config: &P::Config) -> anyhow::Result<Vec<S
             }))
         };
         let hash = chained(&config_hash);
-        let resume = match stage.resume_part {
-            Some(part) => chained(&hash_json(&part(config)?)),
-            None => hash.clone(),
+        let resume = if stage.resume_ignores.is_empty() {
+            hash.clone()
+        } else {
+            let mut kept = part.clone();
+            for pointer in stage.resume_ignores {
+                let (parent, key) = pointer.rsplit_once('/').unwrap_or(("", pointer));
+                kept.pointer_mut(parent)
+                    .and_then(|v| v.as_object_mut())
+                    .and_then(|o| o.remove(key))
+                    .ok_or_else(|| {
+                        anyhow!("stage `{}`: no `{pointer}` to resume across", stage.name)
+                    })?;
+            }
+            chained(&hash_json(&kept))
         };
         by_name.insert(stage.name, hash.clone());
         out.push(StageHash { config: config_hash, full: hash, resume, inputs });

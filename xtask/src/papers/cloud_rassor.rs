@@ -71,7 +71,7 @@ impl Paper for CloudRassor {
                 config: |c| Ok(serde_json::json!({ "script": c.cycle_2d, "sim": c.sim2d })),
                 run: cycle_2d,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "cycle-3d",
@@ -80,7 +80,7 @@ impl Paper for CloudRassor {
                 config: |c| Ok(serde_json::json!({ "script": c.cycle_3d, "sim": c.sim3d })),
                 run: cycle_3d,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "train-2d",
@@ -89,7 +89,7 @@ impl Paper for CloudRassor {
                 config: |c| Ok(serde_json::to_value(&c.train_2d)?),
                 run: train_2d,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "train-3d",
@@ -98,7 +98,7 @@ impl Paper for CloudRassor {
                 config: |c| Ok(serde_json::to_value(&c.train_3d)?),
                 run: train_3d,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "evaluate",
@@ -109,7 +109,7 @@ impl Paper for CloudRassor {
                 },
                 run: evaluate,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
         ]
     }

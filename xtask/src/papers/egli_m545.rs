@@ -69,7 +69,7 @@ impl Paper for EgliM545 {
                 config: |c| Ok(serde_json::to_value(&c.collect)?),
                 run: collect,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "train-actuator",
@@ -78,7 +78,7 @@ impl Paper for EgliM545 {
                 config: |c| Ok(serde_json::to_value(&c.train_actuator)?),
                 run: train_actuator,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "train-policy",
@@ -92,7 +92,7 @@ impl Paper for EgliM545 {
                 },
                 run: train_policy,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "evaluate",
@@ -107,7 +107,7 @@ impl Paper for EgliM545 {
                 },
                 run: evaluate,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "dyna",
@@ -125,14 +125,7 @@ impl Paper for EgliM545 {
                 merge: None,
                 // A round does not depend on how many follow it: more rounds continue from
                 // the finished ones (fewer read back the first ones).
-                resume_part: Some(|c| {
-                    Ok(serde_json::json!({
-                        "dyna": DynaConfig { rounds: 0, ..c.dyna.clone() },
-                        "actuator": c.train_actuator,
-                        "policy": c.train_policy,
-                        "evaluate": c.evaluate,
-                    }))
-                }),
+                resume_ignores: &["/dyna/rounds"],
             },
         ]
     }

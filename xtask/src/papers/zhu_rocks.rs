@@ -103,7 +103,7 @@ impl Paper for ZhuRocks {
                 },
                 run: collect,
                 merge: Some(merge),
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "dataset",
@@ -112,7 +112,7 @@ impl Paper for ZhuRocks {
                 config: |c| Ok(serde_json::to_value(&c.dataset)?),
                 run: dataset,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "pretrain",
@@ -128,7 +128,7 @@ impl Paper for ZhuRocks {
                 },
                 run: dynamics::pretrain,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "train-dynamics",
@@ -145,7 +145,7 @@ impl Paper for ZhuRocks {
                 },
                 run: dynamics::train,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "evaluate-dynamics",
@@ -154,7 +154,7 @@ impl Paper for ZhuRocks {
                 config: |c| Ok(serde_json::json!({ "grid": c.dynamics.grid })),
                 run: dynamics::evaluate,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
             Stage {
                 name: "evaluate-mpc",
@@ -171,7 +171,7 @@ impl Paper for ZhuRocks {
                 },
                 run: mpc::evaluate,
                 merge: None,
-                resume_part: None,
+                resume_ignores: &[],
             },
         ]
     }

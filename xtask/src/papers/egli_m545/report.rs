@@ -10,7 +10,7 @@ use excavo_rl::tasks::m545_policy::{PolicyReport, ReachEvaluation};
 use excavo_rl::tasks::m545_sim::OpenLoopRollout;
 use excavo_rl::tasks::m545_tracking::{ControllerRuns, Deployment, TrackingReport};
 use excavo_sim::hydraulic::tracking::{
-    PUSH_SETPOINT, PUSH_WINDOW_S, SETTLING_BAND_M, TrackingTrace,
+    PUSH_SETPOINT, PUSH_WINDOW_S, SETTLING_BAND_M, TrackingTrace, held_share,
 };
 
 use super::{Config, HOLDS_STILL_M, JOINTS};
@@ -343,10 +343,10 @@ fn held_while_pushed(runs: &[&ControllerRuns]) -> Ours {
         }
     }
     if pushed.iter().all(|p| *p == 0) {
-        return Ours::Text { text: "- (not counted)".into() };
+        return Ours::Text { text: "- (no joint pushed that long)".into() };
     }
     let text = (0..4)
-        .map(|j| match excavo_sim::hydraulic::tracking::held_share(&held, &pushed)[j] {
+        .map(|j| match held_share(&held, &pushed)[j] {
             Some(share) => format!("{} {:.0} % of {}", JOINTS[j], 100.0 * share, pushed[j]),
             None => format!("{} never pushed", JOINTS[j]),
         })
