@@ -164,6 +164,8 @@ const ACCEPTED: &[(&str, &[&str], &str)] = &[
     ("*rewards.*", &["-1", "0"], "a reward term, any sign"),
     ("*penalty_weight", &["0"], "no penalty"),
     ("*smoothness_weight", &["0"], "plain TRPO: no smoothness term"),
+    ("*moving_goals.share", &["0"], "the paper's fixed goals only"),
+    ("*moving_goals.hold_s", &["0"], "a goal that moves from the start"),
     ("*wheel_speed", &["-1", "0"], "a signed speed (direction)"),
     ("*drum_speed", &["-1", "0"], "a signed speed (direction)"),
     ("*drive_speed", &["-1", "0"], "a signed speed (direction)"),

@@ -8,7 +8,8 @@ use std::path::PathBuf;
 use excavo_rl::tasks::m545_actuator::{ActuatorTraining, train_actuator_model};
 use excavo_rl::tasks::m545_policy::{PolicyTraining, load_policy, train_policy};
 use excavo_rl::tasks::m545_reach::{
-    Curriculum, M545Reach, NoiseConfig, OBS_DIM, ReachBatch, ReachConfig, raw_observation, reward,
+    Curriculum, M545Reach, MovingGoals, NoiseConfig, OBS_DIM, ReachBatch, ReachConfig,
+    raw_observation, reward, sample_allowed_joints, sample_goal_path,
 };
 use excavo_rl::tasks::m545_sim::{ActuatorModel, HISTORY_LEN, SampleHistory};
 use excavo_rl::trpo::TrpoConfig;
@@ -63,6 +64,48 @@ fn reward_and_curriculum_by_hand() {
     assert_eq!(c.factors(200), (10.0, 5.5));
     assert_eq!(c.factors(400), (10.0, 10.0));
     assert_eq!(c.factors(10_000), (10.0, 10.0));
+}
+
+#[test]
+fn a_moving_goal_holds_then_travels_its_path_at_its_mean_speed() {
+    let kin = ArmKinematics::new(M545Config::default().geometry);
+    let moving = MovingGoals { share: 1.0, mean_speed_m_s: 0.1, hold_s: 1.0 };
+    let config = ReachConfig { moving_goals: moving, ..ReachConfig::default() };
+    let ground = config.geometry.ground_z_m;
+    let mut rng = rng_from_seed(4);
+    for _ in 0..20 {
+        let q0 = sample_allowed_joints(&kin, 0.1, &mut rng, "test").unwrap();
+        let path = sample_goal_path(&config, &kin, &q0, &mut rng).unwrap();
+        let x0 = kin.shovel_position(&q0);
+        assert_eq!(path.at(0.0), x0);
+        assert_eq!(path.at(1.0), x0, "held 1 s");
+        let travel_s = path.length_m() / 0.1;
+        let (mut travelled, mut peak, mut prev) = (0.0, 0.0f64, x0);
+        for k in 1..=((travel_s + 2.0) * 100.0) as usize {
+            let p = path.at(1.0 + k as f64 * 0.01);
+            let d = (p[0] - prev[0]).hypot(p[1] - prev[1]);
+            travelled += d;
+            peak = peak.max(d / 0.01);
+            assert!(p[1] > ground, "above the ground: {p:?}");
+            prev = p;
+        }
+        let end = path.at(1.0 + travel_s);
+        // 100 Hz chords cut the path's corners a little.
+        let length = path.length_m();
+        assert!((travelled - length).abs() <= 1e-3 * length + 1e-12, "{travelled} of {length} m");
+        assert_eq!(prev, end, "it stops at its end");
+        assert!((end[0] - x0[0]).hypot(end[1] - x0[1]) <= config.max_goal_distance_m + 1e-12);
+        // The circles' quintic: peak speed 1.875 times the mean.
+        assert!((peak - 0.1875).abs() < 0.002, "peak {peak} m/s over {travel_s} s");
+    }
+    for (share, speed, hold) in [(1.5, 0.1, 1.0), (0.5, 0.0, 1.0), (0.5, 0.1, f64::NAN)] {
+        let bad = ReachConfig {
+            moving_goals: MovingGoals { share, mean_speed_m_s: speed, hold_s: hold },
+            ..ReachConfig::default()
+        };
+        let err = bad.validate().unwrap_err().to_string();
+        assert!(err.contains("moving_goals"), "{err}");
+    }
 }
 
 #[test]
@@ -143,6 +186,31 @@ fn the_task_noise_terminations_and_batch_behave_as_specified() {
         moved += usize::from(d > 0.0);
     }
     assert!(moved >= 20, "noise reaches the noisy components ({moved})");
+    // A moving goal starts where the fixed goal's episode starts, at the start's contact; it
+    // holds 1 s, then moves, and the reward is taken to where it is now.
+    let moving_cfg = ReachConfig {
+        moving_goals: MovingGoals { share: 1.0, ..MovingGoals::default() },
+        ..quiet_cfg.clone()
+    };
+    let mut moving = M545Reach::new(moving_cfg, model.clone(), 0)
+        .unwrap()
+        .with_scaling(scaling.clone())
+        .unwrap();
+    moving.reset(Some(7)).unwrap();
+    assert_eq!(moving.contact(), quiet.contact(), "the same start");
+    let start = moving.contact();
+    assert_eq!(moving.goal(), start);
+    for t in 1..=30 {
+        let step = moving.step(&[0.0; 4]).unwrap();
+        let (g, x) = (moving.goal(), moving.contact());
+        let expected = reward(g, x, &[0.0; 4], &[0.0; 4], moving.factors());
+        assert!((step.reward - expected).abs() < 1e-12, "step {t}");
+        if t <= 10 {
+            assert_eq!(g, start, "held at step {t}");
+        }
+    }
+    let g = moving.goal();
+    assert!((g[0] - start[0]).hypot(g[1] - start[1]) > 0.01, "moved after 2 s: {g:?}");
     // Random full-scale commands end episodes on limits and collisions with -1.0; closed valves
     // run into the time limit at 100 agent steps.
     let mut rng = rng_from_seed(1);

@@ -11,7 +11,7 @@ use std::path::Path;
 use excavo_nn::layers::{Mlp, MlpConfig};
 use serde::{Deserialize, Serialize};
 
-use super::m545_reach::{M545Reach, NoiseConfig, OBS_DIM, ObsScaling, ReachConfig};
+use super::m545_reach::{M545Reach, MovingGoals, NoiseConfig, OBS_DIM, ObsScaling, ReachConfig};
 use super::m545_sim::ActuatorModel;
 use super::training::{
     finished, learn_with_checkpoints, per_seed, remove_if_exists, same_config, seed_file,
@@ -329,7 +329,12 @@ pub fn evaluate_reaching(
     model: &ActuatorModel,
     episodes: u64,
 ) -> Result<ReachEvaluation> {
-    let quiet = ReachConfig { noise: NoiseConfig::none(), ..reach.clone() };
+    // Fixed goals, whatever the training drew: this measures reaching.
+    let quiet = ReachConfig {
+        noise: NoiseConfig::none(),
+        moving_goals: MovingGoals { share: 0.0, ..reach.moving_goals.clone() },
+        ..reach.clone()
+    };
     let mut env = M545Reach::new(quiet, model.clone(), 0)?.with_scaling(scaling.clone())?;
     env.set_iteration(u64::MAX);
     let (mut dist, mut within, mut terminated, mut ret) = (0.0, 0, 0, 0.0);

@@ -34,6 +34,8 @@ pub const OBS_DIM: usize = 4 + 12 + 40 + 2 + 2 + 2 + 2;
 pub const SETPOINT_LAGS: usize = 10;
 /// 100 Hz samples per 0.1 s: the lag unit of the observation and the agent's period.
 pub const LAG_SAMPLES: usize = 10;
+/// The agent's period (s).
+pub const AGENT_PERIOD_S: f64 = 0.1;
 /// What the env reports as its name.
 pub const NAME: &str = "M545Reach";
 
@@ -124,6 +126,123 @@ impl Curriculum {
     }
 }
 
+/// Episodes whose goal moves (ours, beyond the paper: its policy saw fixed goals only and, on
+/// moving references, "needs a certain offset to the commanded position in order to move").
+///
+/// A moving episode's goal starts at the start's contact position, holds there `hold_s`, then
+/// travels the contact's path from the start configuration to a second allowed one, joints
+/// interpolated linearly (so the path stays inside the joint limits; one that touches the
+/// ground or the cabin is redrawn), timed by the circles' quintic so that its mean speed is
+/// `mean_speed_m_s` and its peak 1.875 times that. The observation is unchanged: the policy
+/// still sees the current goal only.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MovingGoals {
+    /// Share of episodes whose goal moves, in [0, 1] (0: the paper's fixed goals).
+    pub share: f64,
+    /// The goal's mean speed along its path (m/s, at most 1).
+    pub mean_speed_m_s: f64,
+    /// Seconds the goal holds at the start's contact position before it moves (at most the
+    /// episode's length).
+    pub hold_s: f64,
+}
+
+impl Default for MovingGoals {
+    fn default() -> Self {
+        Self { share: 0.0, mean_speed_m_s: 0.1, hold_s: 1.0 }
+    }
+}
+
+/// Samples along a moving goal's path (joint interpolation between its two configurations).
+const GOAL_PATH_SAMPLES: usize = 33;
+
+/// A moving goal: the contact's path between two configurations and its timing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GoalPath {
+    /// Contact positions along the path (m).
+    points: Vec<[f64; 2]>,
+    /// Arc length from the first point to each (m).
+    arc: Vec<f64>,
+    /// Seconds held at the first point.
+    hold_s: f64,
+    /// Seconds from the first point to the last.
+    travel_s: f64,
+}
+
+impl GoalPath {
+    /// The contact's path from `q0` to `q1`, `None` when a sample along it is not allowed.
+    fn between(
+        kin: &ArmKinematics,
+        q0: &[f64; 4],
+        q1: &[f64; 4],
+        moving: &MovingGoals,
+    ) -> Option<Self> {
+        let mut points = Vec::with_capacity(GOAL_PATH_SAMPLES);
+        let mut arc = Vec::with_capacity(GOAL_PATH_SAMPLES);
+        for k in 0..GOAL_PATH_SAMPLES {
+            let s = k as f64 / (GOAL_PATH_SAMPLES - 1) as f64;
+            let q: [f64; 4] = std::array::from_fn(|j| q0[j] + s * (q1[j] - q0[j]));
+            if kin.violation(&q).is_some() {
+                return None;
+            }
+            let x = kin.shovel_position(&q);
+            let a = points.last().map_or(0.0, |p: &[f64; 2]| {
+                arc.last().copied().unwrap_or(0.0) + (x[0] - p[0]).hypot(x[1] - p[1])
+            });
+            points.push(x);
+            arc.push(a);
+        }
+        let length = arc.last().copied().unwrap_or(0.0);
+        Some(Self { points, arc, hold_s: moving.hold_s, travel_s: length / moving.mean_speed_m_s })
+    }
+
+    /// The goal `t` seconds after the episode's start.
+    pub fn at(&self, t: f64) -> [f64; 2] {
+        let length = self.arc.last().copied().unwrap_or(0.0);
+        if t <= self.hold_s || length <= 0.0 {
+            return self.points[0];
+        }
+        let tau = ((t - self.hold_s) / self.travel_s).min(1.0);
+        let a = excavo_sim::hydraulic::tracking::quintic(tau).0 * length;
+        let k = self.arc.partition_point(|&x| x <= a).clamp(1, self.points.len() - 1);
+        let (a0, a1) = (self.arc[k - 1], self.arc[k]);
+        let w = if a1 > a0 { ((a - a0) / (a1 - a0)).clamp(0.0, 1.0) } else { 1.0 };
+        let (p, q) = (self.points[k - 1], self.points[k]);
+        [p[0] + w * (q[0] - p[0]), p[1] + w * (q[1] - p[1])]
+    }
+
+    /// The path's length (m).
+    pub fn length_m(&self) -> f64 {
+        self.arc.last().copied().unwrap_or(0.0)
+    }
+}
+
+/// A moving goal from `q0` ([`MovingGoals`]): a second allowed configuration whose contact lies
+/// within `max_goal_distance_m` of the start's, redrawn until the path between them is allowed.
+pub fn sample_goal_path(
+    config: &ReachConfig,
+    kin: &ArmKinematics,
+    q0: &[f64; 4],
+    rng: &mut crate::ChaCha8Rng,
+) -> Result<GoalPath> {
+    let field = "reach.moving_goals";
+    let x0 = kin.shovel_position(q0);
+    for _ in 0..10_000 {
+        let q1 = sample_allowed_joints(kin, config.start_margin, rng, field)?;
+        let g = kin.shovel_position(&q1);
+        if (g[0] - x0[0]).hypot(g[1] - x0[1]) > config.max_goal_distance_m {
+            continue;
+        }
+        if let Some(path) = GoalPath::between(kin, q0, &q1, &config.moving_goals) {
+            return Ok(path);
+        }
+    }
+    Err(Error::InvalidConfig {
+        field: field.into(),
+        reason: "no allowed goal path found in 10,000 draws".into(),
+    })
+}
+
 /// Reward eq. (2): `0.005 (0.5 + exp(-k1 |x* - x|)) - 0.0005 k2 |u| - 0.025 k2 |u - u_prev|`.
 pub fn reward(
     goal: [f64; 2],
@@ -165,6 +284,8 @@ pub struct ReachConfig {
     /// mean action in the policy step instead (TRPO's `smoothness_weight`): the reward's term
     /// charges the exploration noise too.
     pub change_in_reward: bool,
+    /// Episodes whose goal moves (ours; none by default, as the paper's).
+    pub moving_goals: MovingGoals,
     /// The arm the controller believes it has (the nominal M545's).
     pub geometry: GeometryConfig,
 }
@@ -181,6 +302,7 @@ impl Default for ReachConfig {
             curriculum: Curriculum::default(),
             penalty_weight: 1.0,
             change_in_reward: true,
+            moving_goals: MovingGoals::default(),
             geometry: M545Config::default().geometry,
         }
     }
@@ -227,6 +349,19 @@ impl ReachConfig {
         }
         if !(self.curriculum.k_max.is_finite() && self.curriculum.k_max >= 1.0) {
             return bad("curriculum.k_max", format!("must be >= 1, got {}", self.curriculum.k_max));
+        }
+        let m = &self.moving_goals;
+        if !(0.0..=1.0).contains(&m.share) {
+            return bad("moving_goals.share", format!("must be in [0, 1], got {}", m.share));
+        }
+        // The arm's contact reaches about 1.4 m/s at full valves.
+        if !(m.mean_speed_m_s > 0.0 && m.mean_speed_m_s <= 1.0) {
+            let v = m.mean_speed_m_s;
+            return bad("moving_goals.mean_speed_m_s", format!("must be in (0, 1] m/s, got {v}"));
+        }
+        if !(0.0..=self.episode_s).contains(&m.hold_s) {
+            let h = m.hold_s;
+            return bad("moving_goals.hold_s", format!("must be in [0, episode_s], got {h}"));
         }
         Ok(())
     }
@@ -401,6 +536,9 @@ pub fn sample_start_and_goal(
 struct ReachState {
     history: SampleHistory,
     goal: [f64; 2],
+    /// The goal's path in a moving episode ([`MovingGoals`]).
+    #[serde(default)]
+    goal_path: Option<GoalPath>,
     prev_action: [f64; 4],
     /// The action being applied (agent's, clipped).
     action: [f64; 4],
@@ -414,6 +552,7 @@ impl ReachState {
         Self {
             history: SampleHistory::at_rest([0.0; 4], 1800.0, 50.0),
             goal: [0.0; 2],
+            goal_path: None,
             prev_action: [0.0; 4],
             action: [0.0; 4],
             elapsed: 0,
@@ -427,6 +566,16 @@ impl ReachState {
         let (q0, goal) = sample_start_and_goal(config, kin, &mut self.rng.0)?;
         self.history = SampleHistory::at_rest(q0, rpm, temp);
         self.goal = goal;
+        // No draw at share 0, so that fixed-goal runs draw what they drew before moving goals.
+        let share = config.moving_goals.share;
+        self.goal_path = if share > 0.0 && self.rng.0.random_bool(share) {
+            Some(sample_goal_path(config, kin, &q0, &mut self.rng.0)?)
+        } else {
+            None
+        };
+        if let Some(path) = &self.goal_path {
+            self.goal = path.at(0.0);
+        }
         self.prev_action = [0.0; 4];
         self.action = [0.0; 4];
         self.elapsed = 0;
@@ -479,6 +628,9 @@ impl ReachState {
         k: (f64, f64),
     ) -> Step {
         self.elapsed += 1;
+        if let Some(path) = &self.goal_path {
+            self.goal = path.at(self.elapsed as f64 * AGENT_PERIOD_S);
+        }
         let contact = kin.shovel_position(&self.history.now().joint_pos);
         let r = if self.terminated {
             -1.0

@@ -181,7 +181,7 @@ pub(super) fn policy_section(
         "TRPO + GAE, policy and value MLPs {:?} ReLU, gamma {}, rollouts of {} steps ({} arms \
          stepping together), {} steps per seed ({} iterations); the curriculum k_c1, k_c2 from 1 to {} over {} and {} iterations; \
          episodes of {} s at 10 Hz over the actuator model at 100 Hz, goals at most {} m from the \
-         start; noise as the paper's; exploration std starting at {:.3}, each draw held {} agent \
+         start{}; noise as the paper's; exploration std starting at {:.3}, each draw held {} agent \
          steps; {}. Seeds: {:?}. Reaching is measured afterwards with the mean \
          action, without noise, at the final curriculum, over {} episodes per seed.",
         c.trpo.hidden,
@@ -195,6 +195,7 @@ pub(super) fn policy_section(
         c.reach.curriculum.k2_iterations,
         c.reach.episode_s,
         c.reach.max_goal_distance_m,
+        moving_goals_text(&c.reach.moving_goals),
         f64::from(c.trpo.log_std_init).exp(),
         c.trpo.exploration_hold,
         smoothness_text(c),
@@ -684,6 +685,21 @@ pub(super) fn tracking_section(
         ),
     );
     Ok(())
+}
+
+/// The moving goals' share and timing, when the training has any (ours).
+fn moving_goals_text(m: &excavo_rl::tasks::m545_reach::MovingGoals) -> String {
+    if m.share == 0.0 {
+        return String::new();
+    }
+    format!(
+        " ({:.0} % of the episodes, ours: the goal holds {} s at the start's contact, then \
+         moves along the contact's path to a second configuration at a mean {} m/s, timed as \
+         the circles)",
+        100.0 * m.share,
+        m.hold_s,
+        m.mean_speed_m_s
+    )
 }
 
 /// How the policy is kept smooth: eq. (2)'s change term in the reward, TRPO's smoothness term
