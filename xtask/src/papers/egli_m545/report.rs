@@ -693,9 +693,9 @@ fn moving_goals_text(m: &excavo_rl::tasks::m545_reach::MovingGoals) -> String {
         return String::new();
     }
     format!(
-        " ({:.0} % of the episodes, ours: the goal holds {} s at the start's contact, then \
-         moves along the contact's path to a second configuration at a mean {} m/s, timed as \
-         the circles)",
+        "; in {:.0} % of the episodes the goal moves (ours): it holds {} s at the start's \
+         contact, then travels the contact's path to a second allowed configuration at a mean \
+         {} m/s, timed as the circles",
         100.0 * m.share,
         m.hold_s,
         m.mean_speed_m_s
