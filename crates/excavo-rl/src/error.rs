@@ -70,5 +70,18 @@ pub enum Error {
     Sim(#[from] excavo_sim::Error),
 }
 
+impl Error {
+    /// The error with `prefix` put before an invalid config's field name (a caller that nests
+    /// a config adds its path); other errors as they are.
+    pub fn prefixed(self, prefix: &str) -> Self {
+        match self {
+            Error::InvalidConfig { field, reason } => {
+                Error::InvalidConfig { field: format!("{prefix}{field}"), reason }
+            }
+            other => other,
+        }
+    }
+}
+
 /// `Result` with [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::m545_actuator::{ActuatorReport, ActuatorTraining, train_actuator_model};
 use super::m545_policy::{PolicyReport, PolicyTraining, fine_tune_policy, load_policy};
+use super::m545_reach::MovingGoals;
 use super::m545_tracking::{
     Deployment, PolicyController, TrackingEvaluation, TrackingReport, deploy_reaching,
     evaluate_tracking,
@@ -40,11 +41,14 @@ pub struct DynaConfig {
     /// Seed of the deployments' starts and goals (round `r`, policy seed `s` draws from
     /// `seed + 1000 r + s`).
     pub seed: u64,
+    /// The fine-tuning's moving goals (ours); none: the policy stage's. The deployments on the
+    /// machine reach fixed goals either way.
+    pub moving_goals: Option<MovingGoals>,
 }
 
 impl Default for DynaConfig {
     fn default() -> Self {
-        Self { rounds: 2, episodes: 60, fine_tune_steps: 1_048_576, seed: 0 }
+        Self { rounds: 2, episodes: 60, fine_tune_steps: 1_048_576, seed: 0, moving_goals: None }
     }
 }
 
@@ -63,6 +67,9 @@ impl DynaConfig {
         }
         if !(1..=1_000_000_000).contains(&self.fine_tune_steps) {
             return Err(bad("fine_tune_steps", format!("1 to 1e9, got {}", self.fine_tune_steps)));
+        }
+        if let Some(m) = &self.moving_goals {
+            m.validate().map_err(|e| e.prefixed("dyna.moving_goals."))?;
         }
         Ok(())
     }
@@ -180,9 +187,14 @@ pub fn refresh_rounds(
         let weights = actuator_dir.join(&actuator.weights);
         let tuned_dir = round_dir.join("policy");
         create_dir(&tuned_dir)?;
+        let mut from = policies.clone();
+        if let Some(moving) = &config.moving_goals {
+            from.reach.moving_goals = moving.clone();
+            from.reach.validate().map_err(|e| e.prefixed("dyna."))?;
+        }
         let tuned = fine_tune_policy(
             start.training,
-            &policies,
+            &from,
             &policy_dir,
             &weights,
             &start.actuator.hidden,

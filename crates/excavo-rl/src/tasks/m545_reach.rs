@@ -153,6 +153,26 @@ impl Default for MovingGoals {
     }
 }
 
+impl MovingGoals {
+    /// Checks the ranges; field names are relative (`share`, ...).
+    pub fn validate(&self) -> Result<()> {
+        let bad =
+            |field: &str, reason: String| Err(Error::InvalidConfig { field: field.into(), reason });
+        if !(0.0..=1.0).contains(&self.share) {
+            return bad("share", format!("must be in [0, 1], got {}", self.share));
+        }
+        // The arm's contact reaches about 1.4 m/s at full valves.
+        if !(self.mean_speed_m_s > 0.0 && self.mean_speed_m_s <= 1.0) {
+            let v = self.mean_speed_m_s;
+            return bad("mean_speed_m_s", format!("must be in (0, 1] m/s, got {v}"));
+        }
+        if !(0.0..=60.0).contains(&self.hold_s) {
+            return bad("hold_s", format!("must be in [0, 60] s, got {}", self.hold_s));
+        }
+        Ok(())
+    }
+}
+
 /// Samples along a moving goal's path (joint interpolation between its two configurations).
 const GOAL_PATH_SAMPLES: usize = 33;
 
@@ -351,17 +371,10 @@ impl ReachConfig {
             return bad("curriculum.k_max", format!("must be >= 1, got {}", self.curriculum.k_max));
         }
         let m = &self.moving_goals;
-        if !(0.0..=1.0).contains(&m.share) {
-            return bad("moving_goals.share", format!("must be in [0, 1], got {}", m.share));
-        }
-        // The arm's contact reaches about 1.4 m/s at full valves.
-        if !(m.mean_speed_m_s > 0.0 && m.mean_speed_m_s <= 1.0) {
-            let v = m.mean_speed_m_s;
-            return bad("moving_goals.mean_speed_m_s", format!("must be in (0, 1] m/s, got {v}"));
-        }
-        if !(0.0..=self.episode_s).contains(&m.hold_s) {
+        m.validate().map_err(|e| e.prefixed("moving_goals."))?;
+        if m.hold_s > self.episode_s {
             let h = m.hold_s;
-            return bad("moving_goals.hold_s", format!("must be in [0, episode_s], got {h}"));
+            return bad("moving_goals.hold_s", format!("must be at most episode_s, got {h}"));
         }
         Ok(())
     }
