@@ -433,10 +433,26 @@ fn a_refresh_round_retrains_on_its_deployments_fine_tunes_and_resumes() {
         policy_dir: &policy_dir,
         evaluation: &evaluation,
     };
-    let config = DynaConfig { rounds: 1, episodes: 2, fine_tune_steps: 256, seed: 0 };
+    // The fine-tuning's goals move; the policy stage's did not.
+    let moving = MovingGoals { share: 1.0, ..MovingGoals::default() };
+    let config = DynaConfig {
+        rounds: 1,
+        episodes: 2,
+        fine_tune_steps: 256,
+        seed: 0,
+        moving_goals: Some(moving.clone()),
+    };
+    let bad = DynaConfig {
+        moving_goals: Some(MovingGoals { share: 2.0, ..moving.clone() }),
+        ..config.clone()
+    };
+    let err = refresh_rounds(&bad, &start, &dir.join("bad"), &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("dyna.moving_goals.share"), "{err}");
     let out = dir.join("dyna");
     let report = refresh_rounds(&config, &start, &out, &mut |_| {}).unwrap();
     let round = &report.rounds[0];
+    assert_eq!(policies.reach.moving_goals.share, 0.0);
+    assert_eq!(round.policies.reach.moving_goals, moving);
     assert_eq!(round.deployments.len(), 1);
     let samples = round.deployments[0].deployment.samples as usize;
     // Each 2 s episode gives its samples less the 0.99 s window and the last sample as rows.
