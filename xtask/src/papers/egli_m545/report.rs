@@ -10,7 +10,7 @@ use excavo_rl::tasks::m545_policy::{PolicyReport, ReachEvaluation};
 use excavo_rl::tasks::m545_sim::OpenLoopRollout;
 use excavo_rl::tasks::m545_tracking::{ControllerRuns, Deployment, TrackingReport};
 use excavo_sim::hydraulic::tracking::{
-    PUSH_SETPOINT, PUSH_WINDOW_S, SETTLING_BAND_M, TrackingTrace, held_share,
+    PUSH_SETPOINT, PUSH_WINDOW_S, SETTLING_BAND_M, TrackingMetrics, TrackingTrace, held_share,
 };
 
 use super::{Config, HOLDS_STILL_M, JOINTS};
@@ -924,6 +924,50 @@ pub(super) fn dyna_section(
         "the refresh rounds narrow the sim-to-real gap (ours: |machine - learned simulator| of the circles' |e|avg)",
         decided,
         format!("round {} minus round 0, per seed: {text} (decided when the interval excludes 0)", last.round),
+    );
+    last_round_claim(section, last.round, &last.tracking)
+}
+
+/// The last round's controller against Table IV: each of |e|avg, |e|max and |v|max within
+/// twice the paper's over the seeds' 95 % interval, and no forbidden step. Holds when every
+/// upper bound is inside and no step was forbidden; does not hold when a lower bound is outside
+/// or a step was; not decided otherwise.
+fn last_round_claim(
+    section: &mut Section,
+    round: usize,
+    tracking: &TrackingReport,
+) -> anyhow::Result<()> {
+    let paper = numbers(PaperName::EgliM545)?;
+    let forbidden: u64 = tracking.learned.iter().map(|x| x.violation_steps).sum();
+    let mut parts = Vec::new();
+    let (mut inside, mut outside) = (forbidden == 0, forbidden > 0);
+    type Metric = fn(&TrackingMetrics) -> f64;
+    let metrics: [(&str, &str, &str, Metric); 3] = [
+        ("|e|avg", "table4.learned.e_avg_cm", "cm", |m| m.e_avg_m),
+        ("|e|max", "table4.learned.e_max_cm", "cm", |m| m.e_max_m),
+        ("|v|max", "table4.learned.v_max_cm_s", "cm/s", |m| m.v_max_m_s),
+    ];
+    for (name, key, unit, get) in metrics {
+        let bound = 2.0 * paper.get(key)?.value.unwrap_or(f64::NAN);
+        let values: Vec<f64> = tracking.learned.iter().map(|x| 100.0 * get(&x.mean)).collect();
+        let Some(s) = mean_stat(&values) else { return Ok(()) };
+        inside &= s.ci95[1] <= bound;
+        outside |= s.ci95[0] > bound;
+        parts.push(format!(
+            "{name} {:.1} {unit} [{:.1}, {:.1}] against at most {bound:.1}",
+            s.mean, s.ci95[0], s.ci95[1]
+        ));
+    }
+    let decided = if outside { Some(false) } else { inside.then_some(true) };
+    section.claim(
+        "the refreshed controller tracks the six circles within twice Table IV (ours: the last round's policies on the machine)",
+        decided,
+        format!(
+            "round {round}, over {}: {}; {forbidden} steps in a forbidden state (none allowed); \
+             decided when every interval is inside or one is outside",
+            seeds(tracking.learned.len()),
+            parts.join(", ")
+        ),
     );
     Ok(())
 }
