@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::m545_actuator::{ActuatorReport, ActuatorTraining, train_actuator_model};
 use super::m545_policy::{PolicyReport, PolicyTraining, fine_tune_policy, load_policy};
-use super::m545_reach::MovingGoals;
+use super::m545_reach::{MovingGoals, ReachConfig};
 use super::m545_tracking::{
     Deployment, PolicyController, TrackingEvaluation, TrackingReport, deploy_reaching,
     evaluate_tracking,
@@ -135,6 +135,11 @@ pub fn refresh_rounds(
     progress: &mut dyn FnMut(Progress),
 ) -> Result<DynaReport> {
     config.validate()?;
+    if let Some(moving) = &config.moving_goals {
+        // Against the episodes it will run in (its hold inside them).
+        let reach = ReachConfig { moving_goals: moving.clone(), ..start.policies.reach.clone() };
+        reach.validate().map_err(|e| e.prefixed("dyna."))?;
+    }
     let machine = start.evaluation.variant()?;
     let hidden = &start.training.trpo.hidden;
     let mut policies = start.policies.clone();
@@ -190,7 +195,6 @@ pub fn refresh_rounds(
         let mut from = policies.clone();
         if let Some(moving) = &config.moving_goals {
             from.reach.moving_goals = moving.clone();
-            from.reach.validate().map_err(|e| e.prefixed("dyna."))?;
         }
         let tuned = fine_tune_policy(
             start.training,

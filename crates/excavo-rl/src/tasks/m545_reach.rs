@@ -197,8 +197,9 @@ impl GoalPath {
         q1: &[f64; 4],
         moving: &MovingGoals,
     ) -> Option<Self> {
-        let mut points = Vec::with_capacity(GOAL_PATH_SAMPLES);
+        let mut points: Vec<[f64; 2]> = Vec::with_capacity(GOAL_PATH_SAMPLES);
         let mut arc = Vec::with_capacity(GOAL_PATH_SAMPLES);
+        let mut length = 0.0;
         for k in 0..GOAL_PATH_SAMPLES {
             let s = k as f64 / (GOAL_PATH_SAMPLES - 1) as f64;
             let q: [f64; 4] = std::array::from_fn(|j| q0[j] + s * (q1[j] - q0[j]));
@@ -206,19 +207,18 @@ impl GoalPath {
                 return None;
             }
             let x = kin.shovel_position(&q);
-            let a = points.last().map_or(0.0, |p: &[f64; 2]| {
-                arc.last().copied().unwrap_or(0.0) + (x[0] - p[0]).hypot(x[1] - p[1])
-            });
+            if let Some(p) = points.last() {
+                length += (x[0] - p[0]).hypot(x[1] - p[1]);
+            }
             points.push(x);
-            arc.push(a);
+            arc.push(length);
         }
-        let length = arc.last().copied().unwrap_or(0.0);
         Some(Self { points, arc, hold_s: moving.hold_s, travel_s: length / moving.mean_speed_m_s })
     }
 
     /// The goal `t` seconds after the episode's start.
     pub fn at(&self, t: f64) -> [f64; 2] {
-        let length = self.arc.last().copied().unwrap_or(0.0);
+        let length = self.length_m();
         if t <= self.hold_s || length <= 0.0 {
             return self.points[0];
         }
